@@ -1,0 +1,16 @@
+# Source this file (bash) to get the venv and the built workspace on the path:
+#   source scripts/env.sh
+_SAR_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+if [ -f /opt/ros/jazzy/setup.bash ] && [ -z "${SAR_FORCE_VENV:-}" ]; then
+  source /opt/ros/jazzy/setup.bash
+else
+  _SAR_VENV="${SAR_VENV:-$_SAR_ROOT/.venv}"
+  source "$_SAR_VENV/bin/activate"
+  export AMENT_PREFIX_PATH="$_SAR_VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+fi
+if [ -f "$_SAR_ROOT/ros2_ws/install/local_setup.bash" ]; then
+  source "$_SAR_ROOT/ros2_ws/install/local_setup.bash"
+fi
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+export MPLCONFIGDIR="${MPLCONFIGDIR:-$_SAR_ROOT/.cache/matplotlib}"
+unset _SAR_ROOT _SAR_VENV

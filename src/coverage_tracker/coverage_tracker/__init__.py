@@ -1,0 +1,1 @@
+"""Probabilistic search model (camera footprint, terrain occlusion, GSD-dependent detection) and the coverage and eta bookkeeping node."""

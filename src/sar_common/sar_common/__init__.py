@@ -1,0 +1,1 @@
+"""Shared, rclpy-free building blocks of the UAV search-and-rescue stack."""

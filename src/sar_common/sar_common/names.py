@@ -1,0 +1,60 @@
+"""Topic, service and frame names: the one place every package takes them from.
+
+Global topics are absolute. Per-UAV topics are relative names that live under the
+UAV's namespace (``/uav0``, ``/uav1``, ...); use :func:`uav_topic` to build them.
+Frames follow REP-105: ``map`` is the local ENU frame anchored at the geodetic home
+point, ``odom`` coincides with ``map`` in simulation, and each UAV has
+``<uav>/base_link`` and ``<uav>/camera_optical``.
+"""
+
+# --- frames (REP-105) -------------------------------------------------------
+MAP_FRAME = "map"
+ODOM_FRAME = "odom"
+BASE_LINK = "base_link"
+CAMERA_OPTICAL_FRAME = "camera_optical"
+
+# --- global topics ----------------------------------------------------------
+CLOCK = "/clock"
+TERRAIN_ELEVATION = "/terrain/elevation"        # sar_interfaces/RasterField, transient local
+SEARCH_AREA = "/search/area"                    # sar_interfaces/SearchArea, transient local
+PRIOR_DENSITY = "/search/prior"                 # sar_interfaces/RasterField, transient local
+COVERAGE = "/search/coverage"                   # sar_interfaces/RasterField
+UNDETECTED_DENSITY = "/search/undetected"       # sar_interfaces/RasterField (m)
+SEARCH_STATUS = "/search/status"                # sar_interfaces/SearchStatus
+POTENTIAL = "/planner/potential"                # sar_interfaces/RasterField (u)
+PEOPLE_GROUND_TRUTH = "/evaluation/people"      # geometry_msgs/PoseArray, evaluation only
+MISSION_EVENTS = "/mission/events"              # std_msgs/String
+
+# --- services ----------------------------------------------------------------
+GET_HEIGHT = "/terrain/get_height"              # sar_interfaces/GetHeight
+
+# --- per-UAV topics (relative: resolved inside the UAV namespace) -----------
+ODOMETRY = "odom"                               # nav_msgs/Odometry
+POSE = "pose"                                   # geometry_msgs/PoseStamped
+CAMERA_CAPTURE = "camera/capture"               # sar_interfaces/CameraCapture
+CAMERA_IMAGE = "camera/image_raw"               # sensor_msgs/Image
+CAMERA_INFO = "camera/camera_info"              # sensor_msgs/CameraInfo
+DETECTIONS = "detections"                       # sar_interfaces/DetectionArray
+DETECTIONS_IMAGE = "detections/image"           # sensor_msgs/Image (annotated debug)
+REFERENCE_HEADING = "planner/heading"           # sar_interfaces/HeadingReference
+REFERENCE_ROUTE = "planner/route"               # nav_msgs/Path
+SETPOINT = "setpoint/velocity"                  # geometry_msgs/TwistStamped, ENU, frame map
+CONTROLLER_STATUS = "controller/status"         # diagnostic_msgs/DiagnosticStatus
+
+
+def uav_namespace(uav_id: str) -> str:
+    """Absolute namespace of one UAV, e.g. ``uav0`` -> ``/uav0``."""
+    if not uav_id or not uav_id.replace("_", "").isalnum() or uav_id[0].isdigit():
+        raise ValueError(f"invalid UAV id {uav_id!r}: use letters, digits and '_', not starting with a digit")
+    return "/" + uav_id
+
+
+def uav_topic(uav_id: str, relative: str) -> str:
+    """Absolute name of a per-UAV topic, e.g. ``uav_topic('uav0', ODOMETRY)`` -> ``/uav0/odom``."""
+    return f"{uav_namespace(uav_id)}/{relative}"
+
+
+def uav_frame(uav_id: str, frame: str) -> str:
+    """Frame id of a UAV-attached frame, e.g. ``uav0/base_link``."""
+    uav_namespace(uav_id)
+    return f"{uav_id}/{frame}"

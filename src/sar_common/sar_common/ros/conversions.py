@@ -1,0 +1,99 @@
+"""Fast conversions between numpy grids and sar_interfaces messages.
+
+Assigning numpy arrays to message sequence fields element by element is slow (hundreds
+of ms for a few MB); going through ``array.array`` over the array's buffer is about
+a thousand times faster, so every node uses these helpers.
+"""
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Point32, Polygon
+from sar_interfaces.msg import GeoAnchor as GeoAnchorMsg
+from sar_interfaces.msg import RasterField
+
+from sar_common.geodesy import GeoAnchor
+from sar_common.grid import GridSpec
+from sar_common.names import MAP_FRAME
+
+
+def float32_sequence(values: np.ndarray) -> array.array:
+    """A float32 ``array.array`` view-copy of any numeric array (flattened, C order)."""
+    flat = np.ascontiguousarray(values, dtype=np.float32).ravel()
+    out = array.array("f")
+    out.frombytes(flat.tobytes())
+    return out
+
+
+def float64_sequence(values: np.ndarray) -> array.array:
+    flat = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    out = array.array("d")
+    out.frombytes(flat.tobytes())
+    return out
+
+
+def anchor_to_msg(anchor: GeoAnchor) -> GeoAnchorMsg:
+    return GeoAnchorMsg(latitude=anchor.latitude, longitude=anchor.longitude, altitude=anchor.altitude)
+
+
+def anchor_from_msg(msg: GeoAnchorMsg) -> GeoAnchor:
+    return GeoAnchor(msg.latitude, msg.longitude, msg.altitude)
+
+
+def raster_to_msg(
+    grid: GridSpec,
+    values: np.ndarray,
+    field_name: str,
+    units: str,
+    anchor: GeoAnchor,
+    stamp: Time | None = None,
+    revision: int = 0,
+    frame_id: str = MAP_FRAME,
+) -> RasterField:
+    if values.shape != grid.shape:
+        raise ValueError(f"{field_name}: array shape {values.shape} != grid shape {grid.shape}")
+    msg = RasterField()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.field_name = field_name
+    msg.units = units
+    msg.revision = int(revision)
+    msg.resolution = float(grid.resolution)
+    msg.origin = Point(x=float(grid.origin_x), y=float(grid.origin_y), z=0.0)
+    msg.width = grid.width
+    msg.height = grid.height
+    msg.data = float32_sequence(values)
+    msg.anchor = anchor_to_msg(anchor)
+    return msg
+
+
+def raster_from_msg(msg: RasterField) -> tuple[GridSpec, np.ndarray]:
+    """Grid and a float32 ``(height, width)`` array (a copy, safe to modify)."""
+    grid = GridSpec(msg.origin.x, msg.origin.y, msg.resolution, int(msg.width), int(msg.height))
+    data = np.frombuffer(msg.data, dtype=np.float32) if len(msg.data) else np.zeros(0, np.float32)
+    if data.size != grid.width * grid.height:
+        raise ValueError(
+            f"RasterField '{msg.field_name}': {data.size} values for a {grid.width} x {grid.height} grid"
+        )
+    return grid, data.reshape(grid.shape).copy()
+
+
+def polygon_to_msg(vertices: np.ndarray) -> Polygon:
+    """(N, 2) ENU vertices -> geometry_msgs/Polygon (z = 0)."""
+    return Polygon(points=[Point32(x=float(x), y=float(y), z=0.0) for x, y in np.asarray(vertices)[:, :2]])
+
+
+def polygon_from_msg(msg: Polygon) -> np.ndarray:
+    return np.array([[p.x, p.y] for p in msg.points], dtype=float).reshape(-1, 2)
+
+
+def seconds_to_time(seconds: float) -> Time:
+    nanoseconds = int(round(seconds * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def time_to_seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9

@@ -1,0 +1,26 @@
+cmake_minimum_required(VERSION 3.8)
+project(sar_interfaces)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/GeoAnchor.msg"
+  "msg/RasterField.msg"
+  "msg/SearchZone.msg"
+  "msg/SearchArea.msg"
+  "msg/UavSearchStatus.msg"
+  "msg/SearchStatus.msg"
+  "msg/CameraCapture.msg"
+  "msg/Detection.msg"
+  "msg/DetectionArray.msg"
+  "msg/HeadingReference.msg"
+  "srv/GetHeight.srv"
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "terrain_server"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
+        ("share/" + package_name + "/launch", glob("launch/*")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="UAV SAR maintainers",
+    maintainer_email="maintainers@uav-sar.org",
+    description="Terrain server: loads a GeoTIFF DEM in any CRS (or generates the built-in karst terrain), the search area and zones from GeoJSON, and serves elevation, prior and height queries.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "terrain_server = terrain_server.terrain_server_node:main",
+        ],
+    },
+)
