@@ -13,7 +13,7 @@ if [ -f /opt/ros/jazzy/setup.bash ] && [ -z "${SAR_FORCE_VENV:-}" ]; then
   # A real ROS 2 Jazzy install: use it, and the system's rosdep for dependencies.
   log "found /opt/ros/jazzy: building against the system ROS install"
   set +u; source /opt/ros/jazzy/setup.bash; set -u
-  (cd "$WS" && colcon build --symlink-install --event-handlers console_cohesion- 2>&1 | tail -n 3)
+  (cd "$WS" && colcon build --symlink-install --base-paths src --event-handlers console_cohesion- 2>&1 | tail -n 3)
   exit 0
 fi
 
@@ -50,7 +50,7 @@ fi
 # Build the workspace only when a source file changed since the last successful build.
 # Python modules are symlinked into the install (--symlink-install), so only package
 # structure (setup.py, package.xml, msg files, config and launch files) needs a rebuild.
-src_hash="$(cd "$ROOT" && find src -type f -not -path '*/__pycache__/*' \( -not -name '*.py' -o -name setup.py \) -print0 | sort -z \
+src_hash="$(cd "$ROOT" && find src ros2_ws/vendor -type f -not -path '*/__pycache__/*' \( -not -name '*.py' -o -name setup.py \) -print0 | sort -z \
   | xargs -0 sha256sum | sha256sum | cut -c1-16)"
 build_stamp="$WS/install/.sar-build-$src_hash"
 if [ ! -f "$build_stamp" ]; then
@@ -58,7 +58,8 @@ if [ ! -f "$build_stamp" ]; then
   export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
   export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   export PATH="$VENV/bin:$PATH"
-  if ! (cd "$WS" && colcon build --symlink-install --event-handlers console_cohesion- \
+  # vendor/ holds interface packages the pip wheels lack (tf2_msgs); a real install has them.
+  if ! (cd "$WS" && colcon build --symlink-install --base-paths src vendor --event-handlers console_cohesion- \
         --cmake-args -DPython3_EXECUTABLE="$PY" -DBUILD_TESTING=OFF > "$WS/build.log" 2>&1); then
     tail -n 40 "$WS/build.log" >&2
     log "error: colcon build failed (full log: $WS/build.log)"

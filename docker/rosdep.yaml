@@ -1,0 +1,58 @@
+# rosdep keys for pip-only dependencies (not in rosdistro). Pins match requirements.txt.
+# Install: copy to /etc/ros/rosdep/ and list it in /etc/ros/rosdep/sources.list.d (see README).
+python3-casadi-pip:
+  ubuntu:
+    pip:
+      packages: [casadi==3.8.2]
+  debian:
+    pip:
+      packages: [casadi==3.8.2]
+python3-rasterio-pip:
+  ubuntu:
+    pip:
+      packages: [rasterio==1.4.4]
+  debian:
+    pip:
+      packages: [rasterio==1.4.4]
+python3-pymap3d-pip:
+  ubuntu:
+    pip:
+      packages: [pymap3d==3.2.0]
+  debian:
+    pip:
+      packages: [pymap3d==3.2.0]
+python3-mcap-pip:
+  ubuntu:
+    pip:
+      packages: [mcap==1.6.0]
+  debian:
+    pip:
+      packages: [mcap==1.6.0]
+python3-mcap-ros2-support-pip:
+  ubuntu:
+    pip:
+      packages: [mcap-ros2-support==0.6.0]
+  debian:
+    pip:
+      packages: [mcap-ros2-support==0.6.0]
+python3-zstandard-pip:
+  ubuntu:
+    pip:
+      packages: [zstandard==0.26.0]
+  debian:
+    pip:
+      packages: [zstandard==0.26.0]
+python3-rosbags-pip:
+  ubuntu:
+    pip:
+      packages: [rosbags==0.11.9]
+  debian:
+    pip:
+      packages: [rosbags==0.11.9]
+python3-pymavlink-pip:
+  ubuntu:
+    pip:
+      packages: [pymavlink==2.4.50]
+  debian:
+    pip:
+      packages: [pymavlink==2.4.50]

@@ -1,0 +1,331 @@
+"""``mcap_recorder``: records every topic of the run to one ROS 2 MCAP file.
+
+Every ``discovery_period`` (wall time) the node lists the graph's topics and subscribes,
+as raw CDR, to each new one that passes the include/exclude filters and has at least
+one publisher, with a QoS matching the publishers' offers (transient local when they
+all offer it, so latched state published before the recorder started is caught).
+Messages are stamped on receipt with the node clock: simulated time under
+``use_sim_time`` (messages that arrive before the first ``/clock`` are held and
+stamped with the first simulated time), otherwise system time; ``publish_time`` is
+the same receive stamp. Every ``flush_period`` (wall time) the open chunk is written
+and fsynced. SIGINT, SIGTERM and rclpy shutdown close the file cleanly; after SIGKILL
+run ``mcap_recover`` on it. The MCAP logic is in :mod:`mission_recorder.mcap_writer`.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from functools import partial
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sar_common.ros.params import ParameterError, declare
+
+from mission_recorder.mcap_writer import COMPRESSIONS, RunWriter
+from mission_recorder.schemas import SchemaNotFoundError, split_type_name
+from mission_recorder.selection import (
+    OfferedQos,
+    RequestedQos,
+    TopicFilter,
+    adapt_request,
+    is_compatible,
+    offered_qos_yaml,
+)
+
+NODE_NAME = "mcap_recorder"
+
+
+def offered_from_profile(profile: QoSProfile) -> OfferedQos:
+    """rclpy's view of a publisher's QoS -> the plain record stored in the file."""
+    return OfferedQos(
+        history=int(profile.history),
+        depth=int(profile.depth),
+        reliability=int(profile.reliability),
+        durability=int(profile.durability),
+        deadline_ns=int(profile.deadline.nanoseconds),
+        lifespan_ns=int(profile.lifespan.nanoseconds),
+        liveliness=int(profile.liveliness),
+        liveliness_lease_duration_ns=int(profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def subscription_profile(request: RequestedQos) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=request.depth,
+        reliability=ReliabilityPolicy.RELIABLE if request.reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if request.transient_local else DurabilityPolicy.VOLATILE,
+    )
+
+
+def import_message_type(type_name: str) -> Any:
+    """Python class of ``pkg/msg/Type`` (needed for its type support, even when raw)."""
+    package, interface, name = split_type_name(type_name)
+    module = importlib.import_module(f"{package}.{interface}")
+    try:
+        return getattr(module, name)
+    except AttributeError as exc:
+        raise ImportError(f"module {package}.{interface} has no type {name}") from exc
+
+
+class McapRecorderNode(Node):
+    """Discovers topics, subscribes raw, and hands the bytes to a :class:`RunWriter`."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        output = declare(self, "output", "", "MCAP file; empty: mission_<UTC time>.mcap in the working directory")
+        overwrite = declare(self, "overwrite", False, "replace the output file if it exists")
+        include = declare(self, "topics_include", [".*"], "regexes (full match) of topics to record; [''] = all")
+        exclude = declare(self, "topics_exclude", ["/parameter_events"], "regexes (full match) never recorded")
+        self._flush_period = declare(
+            self, "flush_period", 1.0, "wall seconds between flushes to disk (bounds the loss on a crash)",
+            min_value=0.05, max_value=10.0,
+        )
+        self._discovery_period = declare(
+            self, "discovery_period", 0.5, "wall seconds between topic discovery polls", min_value=0.05, max_value=10.0
+        )
+        chunk_size = declare(
+            self, "chunk_size", 1048576, "MCAP chunk size in bytes (uncompressed)", min_value=4096, max_value=268435456
+        )
+        compression = declare(self, "compression", "zstd", "chunk compression", choices=sorted(COMPRESSIONS))
+        self._depth = declare(
+            self, "qos_depth", 100, "keep-last depth of each recording subscription", min_value=1, max_value=100000
+        )
+        buffer_mb = declare(
+            self, "pre_clock_buffer_mb", 64.0, "MB of messages held until the first /clock under use_sim_time",
+            min_value=0.0, max_value=4096.0,
+        )
+        self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        try:
+            # an empty list on the command line or in YAML arrives as "not set" (None)
+            self._filter = TopicFilter(list(include or []), list(exclude or []))
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from exc
+        if not output:
+            output = time.strftime("mission_%Y%m%d-%H%M%S.mcap", time.gmtime())
+        output = os.path.abspath(os.path.expanduser(output))
+        self._writer = RunWriter(
+            output,
+            chunk_size=chunk_size,
+            compression=compression,
+            overwrite=overwrite,
+            ros_distro=os.environ.get("ROS_DISTRO", "jazzy"),
+        )
+        self.output = output
+        self._recording: dict[str, tuple[Any, RequestedQos]] = {}
+        self._ignored: dict[str, str] = {}
+        self._warned: set[tuple[str, str]] = set()
+        self._pending: deque[tuple[str, bytes]] = deque()
+        self._pending_bytes = 0
+        self._pending_limit = int(buffer_mb * 1e6)
+        self._last_log_time = 0
+        self._closed = False
+        self.failed = False
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.context.on_shutdown(self.close)
+        self.create_timer(self._discovery_period, self._discover, clock=self._wall)
+        self.create_timer(self._flush_period, self._flush, clock=self._wall)
+        self.get_logger().info(
+            f"recording to {output} (flush every {self._flush_period:g} s, {compression} chunks of "
+            f"{chunk_size} B, {'simulated' if self._use_sim_time else 'system'} time)"
+        )
+        self._discover()
+
+    # --- discovery ------------------------------------------------------------
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._ignored:
+                continue
+            if topic in self._recording:
+                self._check_new_publishers(topic)
+                continue
+            if not self._filter(topic):
+                self._ignored[topic] = "filtered"
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue  # nothing to record yet; its offered QoS is unknown until a publisher appears
+            self._start_recording(topic, types, infos)
+
+    def _start_recording(self, topic: str, types: list[str], infos: list[Any]) -> None:
+        type_name = infos[0].topic_type
+        if len(set(types)) > 1:
+            self.get_logger().warning(f"{topic} carries several types {types}; recording {type_name} only")
+        same_type = [i for i in infos if i.topic_type == type_name]
+        offers = [offered_from_profile(i.qos_profile) for i in same_type]
+        try:
+            msg_class = import_message_type(type_name)
+        except (ImportError, SchemaNotFoundError) as exc:
+            self._ignore(topic, f"cannot load Python type {type_name}: {exc}")
+            return
+        request = adapt_request(topic, offers, self._depth)
+        type_hash = str(same_type[0].topic_type_hash)
+        try:
+            self._writer.add_channel(
+                topic, type_name, offered_qos_yaml(offers), type_hash if type_hash.startswith("RIHS01_") else None
+            )
+        except SchemaNotFoundError as exc:
+            self._ignore(topic, f"no message definition for {type_name}: {exc}")
+            return
+        for warning in request.warnings:
+            self.get_logger().warning(warning)
+        subscription = self.create_subscription(
+            msg_class, topic, partial(self._on_message, topic), subscription_profile(request), raw=True
+        )
+        self._recording[topic] = (subscription, request)
+        self.get_logger().info(
+            f"recording {topic} [{type_name}] ({'reliable' if request.reliable else 'best effort'}, "
+            f"{'transient local' if request.transient_local else 'volatile'}, {len(offers)} publisher(s))"
+        )
+
+    def _ignore(self, topic: str, reason: str) -> None:
+        self._ignored[topic] = reason
+        self.get_logger().error(f"not recording {topic}: {reason}")
+
+    def _check_new_publishers(self, topic: str) -> None:
+        _, request = self._recording[topic]
+        for info in self.get_publishers_info_by_topic(topic):
+            key = (topic, bytes(info.endpoint_gid).hex())
+            if key in self._warned or is_compatible(request, offered_from_profile(info.qos_profile)):
+                continue
+            self._warned.add(key)
+            self.get_logger().warning(
+                f"{topic}: publisher {info.node_namespace.rstrip('/')}/{info.node_name} offers QoS "
+                "incompatible with the recording subscription (subscribed when the topic first "
+                "appeared); its messages are not recorded"
+            )
+
+    # --- data -----------------------------------------------------------------
+    def _log_time(self) -> int | None:
+        """Receive stamp in ns, or None while simulated time has not started."""
+        now = self.get_clock().now().nanoseconds
+        if self._use_sim_time and now <= 0:
+            return None
+        return now
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        if self._closed:
+            return
+        stamp = self._log_time()
+        if stamp is None:
+            self._hold(topic, data)
+            return
+        self._drain(stamp)
+        self._write(topic, data, stamp)
+
+    def _hold(self, topic: str, data: bytes) -> None:
+        if self._pending_bytes + len(data) > self._pending_limit:
+            self.get_logger().warning(
+                "no /clock yet and the pre-clock buffer is full: writing held messages with time 0",
+                once=True,
+            )
+            self._drain(0)
+            self._write(topic, data, 0)
+            return
+        self._pending.append((topic, data))
+        self._pending_bytes += len(data)
+
+    def _drain(self, stamp: int) -> None:
+        while self._pending:
+            topic, data = self._pending.popleft()
+            self._write(topic, data, stamp)
+        self._pending_bytes = 0
+
+    def _write(self, topic: str, data: bytes, stamp: int) -> None:
+        if stamp + 1_000_000_000 < self._last_log_time:
+            self.get_logger().warning(
+                f"clock went back {(self._last_log_time - stamp) * 1e-9:.3f} s (restarted simulation?)",
+                throttle_duration_sec=10.0,
+            )
+        self._last_log_time = max(self._last_log_time, stamp)
+        try:
+            self._writer.write(topic, data, stamp)
+        except OSError as exc:
+            self._fail(f"cannot write to {self.output}: {exc}")
+
+    def _flush(self) -> None:
+        if self._closed:
+            return
+        if self._pending:
+            stamp = self._log_time()
+            if stamp is not None:
+                self._drain(stamp)
+        if self._writer.unflushed_messages:
+            try:
+                self._writer.flush()
+            except OSError as exc:
+                self._fail(f"cannot flush {self.output}: {exc}")
+
+    def _fail(self, reason: str) -> None:
+        if not self.failed:
+            self.get_logger().fatal(f"{reason}; stopping the recording")
+        self.failed = True
+
+    # --- shutdown -------------------------------------------------------------
+    def close(self) -> None:
+        """Write held messages, the summary and the footer; log the counts. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._pending:
+                stamp = self._log_time()
+                if stamp is None:
+                    self.get_logger().warning(f"no /clock ever arrived: {len(self._pending)} messages stamped 0")
+                self._drain(stamp or 0)
+            self._writer.close()
+        except OSError as exc:
+            self.get_logger().error(f"could not close {self.output} cleanly ({exc}); run mcap_recover on it")
+            return
+        counts = self._writer.message_counts()
+        lines = [f"closed {self.output}: {sum(counts.values())} messages on {len(counts)} topics"]
+        lines += [f"  {topic}: {count}" for topic, count in counts.items()]
+        self.get_logger().info("\n".join(lines))
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+    try:
+        node = McapRecorderNode()
+    except (ParameterError, ParameterException, OSError, ValueError) as exc:
+        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 1
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop.is_set() and not node.failed and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
+        pass
+    finally:
+        node.close()
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 2 if node.failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,27 @@
+# The built-in default scenario: the paper's Mission 1 / Flight 1 setup (Table 4) on the
+# built-in karst terrain: one Matrice 210 v2 with a Zenmuse X5S, min/goal height 35/55 m,
+# zones A, B and C (Table 5), HEDAC + MPC.
+mission:
+  name: default
+  seed: 1
+  planner: hedac            # hedac | lawnmower
+  controller: mpc           # mpc | simple
+  dt: 0.1                   # sim step [s] = setpoint period (10 Hz)
+  planning_period: 1.0      # planner epoch [s]
+  end:
+    sim_time: 1500.0        # [s]; the paper's flight 1 lasted about 23 min
+    eta_target: 0.95        # stop early once eta reaches this
+    endurance: true         # stop when a UAV reaches its preset's endurance
+  uavs:
+    - id: uav0
+      preset: matrice_210_v2
+      camera: zenmuse_x5s
+      goal_height: 55.0
+      min_height_above_terrain: 35.0
+terrain:
+  dem_path: ""              # "" = built-in karst terrain
+  scenario_path: ""         # "" = default zones A, B, C (Table 5)
+  resolution: 5.0           # [m]
+  seed: 1
+# Per-node parameter overrides, merged over each package's config/<node>.yaml.
+nodes: {}

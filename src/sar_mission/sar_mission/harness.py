@@ -1,0 +1,351 @@
+"""The scripted mission harness: one command runs a whole simulated search mission.
+
+    run_mission [--config mission.yaml] [--out DIR] [--planner hedac|lawnmower] ...
+
+It starts every node in its own process from the mission YAML (package defaults merged
+with what the mission implies), records the run to MCAP, shows progress, stops when the
+mission's end condition is met (simulated time, eta target, or flight endurance) or when a
+node fails, stops every process cleanly, and writes the report into the output folder:
+``mission.mcap``, ``summary.json``, plots, ``mission.yaml`` (resolved), ``params/``, ``logs/``.
+No ``launch`` package is needed; ``launch/search_mission.launch.py`` is the ``ros2 launch``
+equivalent for real ROS 2 installs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import sys
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sar_mission.mission_config import (
+    MissionConfig,
+    MissionConfigError,
+    controller_executable,
+    default_mission_path,
+    load_mission,
+    node_parameters,
+    planner_executable,
+)
+from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
+
+
+@dataclass
+class MissionResult:
+    run_dir: Path
+    ok: bool
+    reason: str
+    sim_time: float
+    eta: float
+    wall_time: float
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def _package_defaults(package: str, node_file: str) -> dict[str, Any]:
+    """ros__parameters of ``share/<package>/config/<node_file>.yaml`` (first node entry)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    path = Path(get_package_share_directory(package)) / "config" / f"{node_file}.yaml"
+    if not path.exists():
+        return {}
+    with open(path, encoding="utf-8") as handle:
+        data = yaml.safe_load(handle) or {}
+    for entry in data.values():
+        if isinstance(entry, dict) and "ros__parameters" in entry:
+            return dict(entry["ros__parameters"])
+    return {}
+
+
+def _write_params(path: Path, params: dict[str, Any]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as handle:
+        yaml.safe_dump({"/**": {"ros__parameters": params}}, handle, sort_keys=True)
+    return path
+
+
+def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str) -> list[NodeProcess]:
+    """The node processes of the mission, recorder first and simulator last (start order)."""
+    implied = node_parameters(config, run_dir, run_id)
+    planner_pkg, planner_exe = planner_executable(config)
+    controller_pkg, controller_exe = controller_executable(config)
+    specs: list[tuple[str, str, str, str, str]] = [
+        # (process name, package, executable, default config file, namespace)
+        ("mcap_recorder", "mission_recorder", "mcap_recorder", "mcap_recorder", ""),
+        ("terrain_server", "terrain_server", "terrain_server", "terrain_server", ""),
+        ("coverage_node", "coverage_tracker", "coverage_node", "coverage_node", ""),
+        ("planner", planner_pkg, planner_exe, planner_exe, ""),
+    ]
+    for uav in config.uavs:
+        specs.append((f"controller_{uav.id}", controller_pkg, controller_exe, controller_exe, "/" + uav.id))
+    specs.append(("sim_uav", "sim_uav", "sim_uav", "sim_uav", ""))
+
+    processes = []
+    for name, package, executable, config_file, namespace in specs:
+        params = _package_defaults(package, config_file)
+        params.update(implied.get(name, {}))
+        params.update(config.nodes.get(name, {}))
+        params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
+        command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
+        if namespace:
+            command += ["-r", f"__ns:={namespace}"]
+        processes.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))
+    return processes
+
+
+class MissionMonitor:
+    """A small rclpy node that follows /clock and /search/status for progress and end conditions."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+        from sar_interfaces.msg import SearchStatus
+
+        from sar_common import names
+        from sar_common.ros import qos
+        from sar_common.ros.conversions import time_to_seconds
+
+        self._context = Context()
+        rclpy.init(context=self._context, domain_id=domain_id)
+        self._node = rclpy.create_node("mission_monitor", context=self._context)
+        self.sim_time = 0.0
+        self.eta = 0.0
+        self.status_valid = True
+        self.images = 0
+        self._lock = threading.Lock()
+
+        def on_clock(msg: Clock) -> None:
+            with self._lock:
+                self.sim_time = max(self.sim_time, time_to_seconds(msg.clock))
+
+        def on_status(msg: SearchStatus) -> None:
+            with self._lock:
+                self.eta = max(self.eta, msg.eta)
+                self.status_valid = msg.valid
+                self.images = msg.images_total
+
+        self._node.create_subscription(Clock, names.CLOCK, on_clock, 10)
+        self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while self._context.ok():
+            try:
+                self._executor.spin_once(timeout_sec=0.1)
+            except Exception:  # context shut down while spinning
+                break
+
+    def snapshot(self) -> tuple[float, float, bool, int]:
+        with self._lock:
+            return self.sim_time, self.eta, self.status_valid, self.images
+
+    def close(self) -> None:
+        import rclpy
+
+        try:
+            self._executor.shutdown(timeout_sec=1.0)
+            self._node.destroy_node()
+        finally:
+            rclpy.shutdown(context=self._context)
+        self._thread.join(timeout=2.0)
+
+
+def _progress_line(sim_time: float, end_time: float, eta: float, images: int, wall: float) -> str:
+    rtf = sim_time / wall if wall > 0 else 0.0
+    return (
+        f"[mission] t = {sim_time:7.1f} / {end_time:.0f} s   eta = {eta:6.4f}   "
+        f"images = {images:5d}   real-time factor = {rtf:5.1f}x"
+    )
+
+
+def run_mission(
+    config: MissionConfig,
+    run_dir: Path,
+    domain_id: int | None = None,
+    stall_timeout: float = 60.0,
+    progress: bool = True,
+    report: bool = True,
+) -> MissionResult:
+    """Run one mission to its end condition and write its report; never leaves processes behind."""
+    run_dir = run_dir.resolve()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / "mission.yaml", "w", encoding="utf-8") as handle:
+        yaml.safe_dump(config.to_dict(), handle, sort_keys=False)
+    if domain_id is None:
+        domain_id = random.Random(os.getpid() ^ time.time_ns()).randint(100, 200)
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))
+    run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
+    end_time = config.end_time()
+
+    processes = build_processes(config, run_dir, env, run_id)
+    recorder, nodes = processes[0], processes[1:]
+    monitor = MissionMonitor(domain_id)
+    wall_start = time.monotonic()
+    reason, ok = "", False
+    sim_time = eta = 0.0
+    try:
+        recorder.start()
+        time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
+        for process in nodes:
+            process.start()
+        last_progress = 0.0
+        last_advance_wall, last_sim_time = time.monotonic(), 0.0
+        while True:
+            time.sleep(0.1)
+            sim_time, eta, valid, images = monitor.snapshot()
+            now = time.monotonic()
+            failed = [p for p in processes if not p.running()]
+            if failed:
+                p = failed[0]
+                reason = f"process '{p.name}' exited with code {p.returncode}; last log lines:\n{p.log_tail()}"
+                break
+            if not valid:
+                reason = "the coverage bookkeeping reported an invalid state (see logs/coverage_node.log)"
+                break
+            if sim_time >= end_time - 1e-6:
+                ok, reason = True, f"simulated time reached {end_time:.0f} s"
+                break
+            if eta >= config.end_eta_target:
+                ok, reason = True, f"eta reached the target {config.end_eta_target}"
+                break
+            if sim_time > last_sim_time:
+                last_sim_time, last_advance_wall = sim_time, now
+            elif now - last_advance_wall > stall_timeout:
+                reason = f"simulated time stalled at {sim_time:.1f} s for {stall_timeout:.0f} s (see logs/)"
+                break
+            if progress and now - last_progress >= 2.0:
+                print(_progress_line(sim_time, end_time, eta, images, now - wall_start), flush=True)
+                last_progress = now
+    except KeyboardInterrupt:
+        reason = "interrupted by the user"
+    except Exception as exc:  # a harness bug must still stop the nodes and close the recording
+        reason = f"harness error: {exc!r}"
+    finally:
+        wall_time = time.monotonic() - wall_start
+        sim_time, eta, _, images = monitor.snapshot()
+        exit_codes = stop_all(nodes)
+        exit_codes.update(stop_all([recorder], grace=10.0))
+        monitor.close()
+    result = MissionResult(run_dir, ok, reason, sim_time, eta, wall_time, exit_codes)
+    if progress:
+        print(_progress_line(sim_time, end_time, eta, images, wall_time), flush=True)
+        print(f"[mission] {'finished' if ok else 'FAILED'}: {reason}", flush=True)
+    mcap_path = run_dir / "mission.mcap"
+    if report and mcap_path.exists():
+        from sar_mission.report import write_report
+
+        try:
+            result.summary = write_report(
+                mcap_path, run_dir, {u.id: u.preset for u in config.uavs}, wall_time_s=wall_time
+            )
+        except Exception as exc:
+            result.ok = False
+            result.reason += f"; report failed: {exc!r}"
+            print(f"[mission] report failed: {exc!r}", file=sys.stderr, flush=True)
+    with open(run_dir / "result.json", "w", encoding="utf-8") as handle:
+        json.dump(
+            {
+                "ok": result.ok,
+                "reason": result.reason,
+                "sim_time": sim_time,
+                "eta": eta,
+                "wall_time": wall_time,
+                "exit_codes": exit_codes,
+                "domain_id": domain_id,
+                "run_id": run_id,
+            },
+            handle,
+            indent=2,
+        )
+    return result
+
+
+def _apply_cli_overrides(config: MissionConfig, args: argparse.Namespace) -> MissionConfig:
+    if args.planner:
+        config.planner = args.planner
+    if args.controller:
+        config.controller = args.controller
+    if args.duration:
+        config.end_sim_time = args.duration
+    if args.eta_target:
+        config.end_eta_target = args.eta_target
+    if args.seed is not None:
+        config.seed = args.seed
+        config.terrain["seed"] = args.seed
+    return config
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="run_mission", description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=None, help="mission YAML (default: the built-in scenario)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<name>-<time>)")
+    parser.add_argument("--planner", choices=["hedac", "lawnmower"], default=None)
+    parser.add_argument("--controller", choices=["mpc", "simple"], default=None)
+    parser.add_argument("--duration", type=float, default=None, help="end after this simulated time [s]")
+    parser.add_argument("--eta-target", type=float, default=None, help="end once eta reaches this")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--compare", action="store_true", help="fly HEDAC and the lawnmower and compare eta(t)")
+    parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 100-200)")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    args = parser.parse_args(argv)
+
+    try:
+        config = load_mission(args.config or default_mission_path())
+        config = _apply_cli_overrides(config, args)
+    except MissionConfigError as exc:
+        print(f"run_mission: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / f"{config.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    planners = ["hedac", "lawnmower"] if args.compare else [config.planner]
+    results: list[MissionResult] = []
+    try:
+        for planner in planners:
+            config.planner = planner
+            run_dir = out / planner if args.compare else out
+            print(f"[mission] {config.name}: planner {planner}, controller {config.controller}, "
+                  f"{len(config.uavs)} UAV(s), output {run_dir.resolve()}", flush=True)
+            results.append(run_mission(config, run_dir, args.domain_id, progress=not args.quiet))
+    except ExecutableNotFound as exc:
+        print(f"run_mission: {exc}", file=sys.stderr)
+        return 2
+    if args.compare and all((r.run_dir / "mission.mcap").exists() for r in results):
+        from sar_mission.report import write_report
+
+        write_report(
+            results[0].run_dir / "mission.mcap",
+            out,
+            {u.id: u.preset for u in config.uavs},
+            compare_with=[results[1].run_dir / "mission.mcap"],
+            labels=planners,
+        )
+    for result in results:
+        summary = result.summary
+        print(f"[mission] output: {result.run_dir}")
+        if summary:
+            final_eta = summary.get("final_eta")
+            final_eta = result.eta if final_eta is None else final_eta
+            print(f"[mission] final eta {final_eta:.4f}, "
+                  f"time to eta 0.5: {summary.get('time_to_eta_0.5')} s, "
+                  f"real-time factor {summary.get('real_time_factor')}")
+    return 0 if all(r.ok for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

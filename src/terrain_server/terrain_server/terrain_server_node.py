@@ -1,0 +1,182 @@
+"""Terrain server node: publishes the terrain, the prior and the search area (latched), and
+answers height queries.
+
+Topics (``sar_common.names``, QoS ``LATCHED``):
+- ``TERRAIN_ELEVATION``: RasterField ``elevation`` [m], map-frame z on the working grid;
+- ``PRIOR_DENSITY``: RasterField ``prior`` [1/m^2], the zones' densities, 0 elsewhere in the
+  domain and NaN outside it (flight area minus no-fly zones); sums to 1 / cell_area;
+- ``SEARCH_AREA``: SearchArea (anchor, flight area, no-fly zones, zones, altitude limits).
+Service ``GET_HEIGHT`` (GetHeight): bilinear terrain z at any points; ``valid`` is false
+and the value NaN outside the grid or for non-finite input.
+
+If the DEM or the scenario cannot be used the node logs why and exits with status 1.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sar_interfaces.msg import RasterField, SearchArea, SearchZone
+from sar_interfaces.srv import GetHeight
+
+from sar_common import names
+from sar_common.ros.conversions import anchor_to_msg, float64_sequence, polygon_to_msg, raster_to_msg
+from sar_common.ros.params import declare
+from sar_common.ros.qos import LATCHED
+from terrain_server.builtin_terrain import DEFAULT_RELIEF
+from terrain_server.dem import DEFAULT_MAX_MISSING_FRACTION
+from terrain_server.scenario import default_scenario_path, domain_mask, load_scenario, prior_density
+from terrain_server.terrain import DEFAULT_MARGIN, DEFAULT_RESOLUTION, build_terrain
+
+NODE_NAME = "terrain_server"
+
+
+class TerrainServer(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        dem_path = declare(self, "dem_path", "", "GeoTIFF DEM in any CRS; '' = built-in karst terrain",
+                           read_only=True)
+        scenario_path = declare(self, "scenario_path", "",
+                                "scenario GeoJSON (zones, flight area, home); '' = the paper's default",
+                                read_only=True)
+        resolution = declare(self, "resolution", DEFAULT_RESOLUTION, "working grid cell size [m]",
+                             min_value=0.5, max_value=100.0, read_only=True)
+        margin = declare(self, "margin", DEFAULT_MARGIN, "grid margin around the flight area [m]",
+                         min_value=0.0, max_value=5000.0, read_only=True)
+        seed = declare(self, "seed", 0, "seed of the built-in terrain", min_value=0, max_value=2**62,
+                       read_only=True)
+        relief = declare(self, "builtin_relief", DEFAULT_RELIEF, "relief of the built-in terrain [m]",
+                         min_value=10.0, max_value=3000.0, read_only=True)
+        max_missing = declare(self, "max_missing_fraction", DEFAULT_MAX_MISSING_FRACTION,
+                              "largest share of the flight area a DEM may lack (filled by interpolation)",
+                              min_value=0.0, max_value=1.0, read_only=True)
+
+        scenario = load_scenario(scenario_path or default_scenario_path())
+        self.terrain = build_terrain(scenario, dem_path or None, resolution, seed, margin=margin, relief=relief,
+                                     max_missing_fraction=max_missing)
+        self.scenario = scenario.with_anchor(self.terrain.anchor)
+        grid = self.terrain.grid
+        domain = domain_mask(self.scenario, grid)
+        prior = prior_density(self.scenario, grid)
+        prior_msg_values = np.where(domain, prior, np.nan)
+
+        stamp = self.get_clock().now().to_msg()
+        self._elevation_pub = self.create_publisher(RasterField, names.TERRAIN_ELEVATION, LATCHED)
+        self._prior_pub = self.create_publisher(RasterField, names.PRIOR_DENSITY, LATCHED)
+        self._area_pub = self.create_publisher(SearchArea, names.SEARCH_AREA, LATCHED)
+        self._elevation_pub.publish(
+            raster_to_msg(grid, self.terrain.elevation, "elevation", "m", self.terrain.anchor, stamp, revision=1))
+        self._prior_pub.publish(
+            raster_to_msg(grid, prior_msg_values, "prior", "1/m^2", self.terrain.anchor, stamp, revision=1))
+        self._area_pub.publish(self._search_area_msg(stamp))
+        self._service = self.create_service(GetHeight, names.GET_HEIGHT, self._on_get_height)
+        self._log_summary(domain)
+
+    def _search_area_msg(self, stamp) -> SearchArea:
+        s = self.scenario
+        msg = SearchArea()
+        msg.header.stamp = stamp
+        msg.header.frame_id = names.MAP_FRAME
+        msg.anchor = anchor_to_msg(self.terrain.anchor)
+        msg.flight_area = polygon_to_msg(s.flight_area)
+        msg.no_fly_zones = [polygon_to_msg(p) for p in s.no_fly_zones]
+        msg.zones = [
+            SearchZone(name=z.name, polygon=polygon_to_msg(z.polygon), area=z.area, people=z.people, density=z.density)
+            for z in s.zones
+        ]
+        msg.max_altitude = float(s.max_altitude)
+        msg.min_height_above_terrain = float(s.min_height_above_terrain)
+        return msg
+
+    def _on_get_height(self, request: GetHeight.Request, response: GetHeight.Response) -> GetHeight.Response:
+        try:
+            x = np.asarray(request.x, dtype=float)
+            y = np.asarray(request.y, dtype=float)
+            if x.shape != y.shape:
+                response.message = f"x has {x.size} values but y has {y.size}: nothing computed"
+                return response
+            z = self.terrain.height_at(x, y)
+            valid = np.isfinite(z)
+            response.elevation = float64_sequence(z)
+            response.valid = valid.tolist()
+            bad = int(x.size - valid.sum())
+            if bad:
+                x0, x1, y0, y1 = self.terrain.grid.extent
+                response.message = (f"{bad} of {x.size} points invalid (non-finite or outside the terrain grid "
+                                    f"x [{x0:.0f}, {x1:.0f}] m, y [{y0:.0f}, {y1:.0f}] m)")
+            else:
+                response.message = "ok"
+        except Exception as exc:  # noqa: BLE001 - a bad request must never take the server down
+            self.get_logger().warning(f"get_height failed: {exc}")
+            response.elevation = []
+            response.valid = []
+            response.message = f"error: {exc}"
+        return response
+
+    def _log_summary(self, domain: np.ndarray) -> None:
+        t, s, grid = self.terrain, self.scenario, self.terrain.grid
+        x0, x1, y0, y1 = grid.extent
+        log = self.get_logger()
+        log.info(f"terrain: {t.source}")
+        log.info(
+            f"grid: {grid.width} x {grid.height} cells at {grid.resolution:g} m "
+            f"({(x1 - x0) / 1000:.2f} km x {(y1 - y0) / 1000:.2f} km, x [{x0:.0f}, {x1:.0f}], y [{y0:.0f}, {y1:.0f}])"
+        )
+        log.info(
+            f"anchor {t.anchor.latitude:.6f} N {t.anchor.longitude:.6f} E, home ground {t.anchor.altitude:.1f} m AMSL; "
+            f"elevation {t.elevation.min():.1f} to {t.elevation.max():.1f} m (relief {t.relief():.0f} m on the grid, "
+            f"{t.relief(domain):.0f} m in the domain)"
+        )
+        log.info(
+            f"scenario '{s.name}': flight area {s.flight_area_polygon().area / 1e6:.3f} km^2, "
+            f"{len(s.no_fly_zones)} no-fly zone(s), min height above terrain {s.min_height_above_terrain:g} m, "
+            f"ceiling {s.max_altitude:g} m above home"
+        )
+        for z in s.zones:
+            log.info(f"zone {z.name}: area {z.area:,.0f} m^2, people {z.people:g}, density {z.density:.4e} 1/m^2")
+        top = float(t.elevation[domain].max()) if domain.any() else 0.0
+        if top + s.min_height_above_terrain > s.max_altitude:
+            log.warning(
+                f"the ceiling ({s.max_altitude:g} m) is below the highest ground of the domain ({top:.0f} m) plus the "
+                f"minimum height above terrain ({s.min_height_above_terrain:g} m): part of the area cannot be flown"
+            )
+        log.info(f"publishing {names.TERRAIN_ELEVATION}, {names.PRIOR_DENSITY}, {names.SEARCH_AREA}; "
+                 f"serving {names.GET_HEIGHT}")
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main(args: list[str] | None = None) -> int:
+    # rclpy's handler shuts the context down and then chains to the previous handler, which
+    # for SIGTERM would kill the process: make it an interrupt, handled like Ctrl-C.
+    signal.signal(signal.SIGTERM, _interrupt)
+    rclpy.init(args=args)
+    try:
+        node = TerrainServer()
+    except KeyboardInterrupt:
+        rclpy.try_shutdown()
+        return 0
+    except Exception as exc:  # noqa: BLE001 - any failure to load is reported, then the process stops
+        stopped = not rclpy.ok()  # SIGTERM while loading: a clean stop, not a failure
+        if not stopped:
+            rclpy.logging.get_logger(NODE_NAME).error(f"cannot start: {exc}")
+        rclpy.try_shutdown()
+        return 0 if stopped else 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

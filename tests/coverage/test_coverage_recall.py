@@ -1,0 +1,67 @@
+"""Recall table loading and lookup (the paper's Table 1)."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coverage_tracker.recall import RecallTable, RecallTableError, default_table_path
+
+PAPER_TABLE_1 = [
+    (0.5, 1.0, 0.95), (1.0, 1.5, 0.977), (1.5, 2.0, 0.956), (2.0, 2.5, 0.953),
+    (2.5, 3.0, 0.897), (3.0, 3.5, 0.881), (3.5, 4.0, 0.781), (4.0, 4.5, 0.796),
+    (4.5, 5.0, 0.719), (5.0, 5.5, 0.699), (5.5, 6.0, 0.621), (6.0, 6.5, 0.142),
+]
+
+
+def test_coverage_default_table_is_paper_table_1():
+    table = RecallTable.load()
+    assert Path(default_table_path()).name == "recall_paper_table1.csv"
+    np.testing.assert_array_equal(table.gsd_min_cm, [r[0] for r in PAPER_TABLE_1])
+    np.testing.assert_array_equal(table.gsd_max_cm, [r[1] for r in PAPER_TABLE_1])
+    np.testing.assert_array_equal(table.recall, [r[2] for r in PAPER_TABLE_1])
+    # Bin centres give each bin's value.
+    centres = np.array([(lo + hi) / 2 for lo, hi, _ in PAPER_TABLE_1])
+    np.testing.assert_array_equal(table.recall_at(centres), [r[2] for r in PAPER_TABLE_1])
+
+
+def test_coverage_recall_edges():
+    table = RecallTable.load("")
+    got = table.recall_at(np.array([0.01, 0.5, 0.999, 1.0, 3.0, 6.4999, 6.5, 6.5001, 50.0, np.nan]))
+    np.testing.assert_array_equal(got, [0.95, 0.95, 0.95, 0.977, 0.881, 0.142, 0.142, 0.0, 0.0, 0.0])
+    assert table.recall_at(2.2).shape == ()
+    assert table.max_gsd_cm == 6.5
+    assert table.recall_at(np.zeros((3, 4))).shape == (3, 4)
+
+
+def test_coverage_recall_generic_loader_with_extra_columns(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("# measured\n\nrecall,gsd_max_cm,gsd_min_cm,n_images\n0.9,2,1,10\n0.5,4,2,7\n")
+    table = RecallTable.load(path)
+    np.testing.assert_array_equal(table.recall_at(np.array([0.5, 1.5, 2.0, 3.9, 4.0, 4.1])), [0.9, 0.9, 0.5, 0.5, 0.5, 0.0])
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("gsd_min_cm,gsd_max_cm,recall\n1,2,0.9\n1.5,3,0.8\n", "overlaps"),
+        ("gsd_min_cm,gsd_max_cm,recall\n1,2,0.9\n2.5,3,0.8\n", "gap"),
+        ("gsd_min_cm,gsd_max_cm,recall\n1,2,1.2\n", "outside [0, 1]"),
+        ("gsd_min_cm,gsd_max_cm,recall\n2,1,0.5\n", "empty or reversed"),
+        ("gsd_min,gsd_max_cm,recall\n1,2,0.5\n", "lacks column"),
+        ("gsd_min_cm,gsd_max_cm,recall\n1,2,abc\n", ":2: not a number"),
+        ("gsd_min_cm,gsd_max_cm,recall\n1,2\n", "expected 3 fields"),
+        ("gsd_min_cm,gsd_max_cm,recall\n", "no bins"),
+        ("# only comments\n", "no header"),
+        ("gsd_min_cm,gsd_max_cm,recall\n1,2,nan\n", "finite"),
+    ],
+)
+def test_coverage_recall_bad_files(tmp_path, text, message):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(RecallTableError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        RecallTable.load(path)
+
+
+def test_coverage_recall_missing_file(tmp_path):
+    with pytest.raises(RecallTableError, match="cannot read"):
+        RecallTable.load(tmp_path / "nope.csv")

@@ -1,0 +1,181 @@
+"""The closed search loop over real DDS, every node in its own process, through the harness.
+
+terrain -> coverage/eta -> HEDAC -> controller -> simulated UAV -> coverage, recorded to MCAP
+and read back with rosbags (an independent reader).
+"""
+from __future__ import annotations
+
+import copy
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from sar_mission.harness import run_mission
+from sar_mission.mission_config import MissionConfig, default_mission_path, load_mission
+
+SHORT_MISSION_S = 150.0
+ETA_AFTER_SHORT_MISSION = 0.02  # stated lower bound for 150 s of one M210 at 55 m
+
+
+def short_config(duration: float = SHORT_MISSION_S, controller: str = "simple", planner: str = "hedac") -> MissionConfig:
+    config = load_mission(default_mission_path())
+    config.end_sim_time = duration
+    config.end_eta_target = 1.0
+    config.controller = controller
+    config.planner = planner
+    return config
+
+
+def read_topic(mcap: Path, topic: str) -> list[tuple[int, object]]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([mcap]) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        return [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(connections=connections)]
+
+
+class LiveListener:
+    """Subscribes, in this test process, to what the graph publishes, for comparison with the MCAP."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from nav_msgs.msg import Odometry
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from sar_interfaces.msg import SearchStatus
+
+        from sar_common import names
+        from sar_common.ros import qos
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node("test_listener", context=self.context)
+        self.status: list[tuple[int, int, float, int]] = []
+        self.odometry: list[tuple[int, int, float, float, float]] = []
+        self.node.create_subscription(
+            SearchStatus, names.SEARCH_STATUS,
+            lambda m: self.status.append((m.header.stamp.sec, m.header.stamp.nanosec, m.eta, m.images_total)),
+            qos.RELIABLE)
+        self.node.create_subscription(
+            Odometry, names.uav_topic("uav0", names.ODOMETRY),
+            lambda m: self.odometry.append((m.header.stamp.sec, m.header.stamp.nanosec, m.pose.pose.position.x,
+                                            m.pose.pose.position.y, m.pose.pose.position.z)),
+            qos.RELIABLE)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                break
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self.thread.join(timeout=2.0)
+
+
+@pytest.fixture(scope="module")
+def hedac_run(tmp_path_factory) -> tuple[Path, LiveListener, object]:
+    domain_id = 91
+    listener = LiveListener(domain_id)
+    run_dir = tmp_path_factory.mktemp("closed_loop") / "run"
+    try:
+        result = run_mission(short_config(), run_dir, domain_id=domain_id, progress=False)
+        time.sleep(0.5)
+    finally:
+        listener.close()
+    assert result.ok, result.reason
+    return run_dir, listener, result
+
+
+def test_eta_never_decreases_and_ends_above_the_stated_value(hedac_run) -> None:
+    run_dir, _, result = hedac_run
+    statuses = read_topic(run_dir / "mission.mcap", "/search/status")
+    assert len(statuses) > 10
+    etas = np.array([m.eta for _, m in statuses])
+    assert np.all(np.diff(etas) >= -1e-12), "eta decreased"
+    assert etas[-1] > ETA_AFTER_SHORT_MISSION
+    assert result.sim_time >= SHORT_MISSION_S - 1e-6
+
+
+def test_uav_stays_inside_the_flight_area(hedac_run) -> None:
+    run_dir, _, _ = hedac_run
+    (_, area), = read_topic(run_dir / "mission.mcap", "/search/area")
+    polygon = Polygon([(p.x, p.y) for p in area.flight_area.points])
+    odometry = read_topic(run_dir / "mission.mcap", "/uav0/odom")
+    assert len(odometry) >= SHORT_MISSION_S / 0.1 * 0.99
+    outside = [(m.pose.pose.position.x, m.pose.pose.position.y) for _, m in odometry
+               if not polygon.buffer(1.0).contains(Point(m.pose.pose.position.x, m.pose.pose.position.y))]
+    assert not outside, f"{len(outside)} poses outside the flight area, e.g. {outside[:3]}"
+
+
+def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -> None:
+    run_dir, listener, _ = hedac_run
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([run_dir / "mission.mcap"]) as reader:
+        topics = {c.topic for c in reader.connections}
+    expected = {"/clock", "/terrain/elevation", "/search/area", "/search/prior", "/search/status",
+                "/search/undetected", "/search/coverage", "/planner/potential", "/uav0/odom", "/uav0/pose",
+                "/uav0/camera/capture", "/uav0/planner/route", "/uav0/planner/heading",
+                "/uav0/setpoint/velocity", "/tf"}
+    assert expected <= topics, f"missing topics: {sorted(expected - topics)}"
+    recorded_status = [(m.header.stamp.sec, m.header.stamp.nanosec, m.eta, m.images_total)
+                       for _, m in read_topic(run_dir / "mission.mcap", "/search/status")]
+    assert listener.status and recorded_status == listener.status
+    recorded_odometry = [(m.header.stamp.sec, m.header.stamp.nanosec, m.pose.pose.position.x,
+                          m.pose.pose.position.y, m.pose.pose.position.z)
+                         for _, m in read_topic(run_dir / "mission.mcap", "/uav0/odom")]
+    assert listener.odometry and recorded_odometry == listener.odometry
+
+
+def test_report_is_written(hedac_run) -> None:
+    run_dir, _, result = hedac_run
+    import json
+
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["final_eta"] == pytest.approx(result.eta, abs=1e-9)
+    for name in ("trajectories.png", "eta.png", "fields.png", "motion_uav0.png"):
+        assert (run_dir / name).stat().st_size > 10_000, name
+
+
+def _trajectory(run_dir: Path) -> np.ndarray:
+    return np.array([(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z)
+                     for _, m in read_topic(run_dir / "mission.mcap", "/uav0/odom")])
+
+
+def test_same_seed_same_trajectory(hedac_run, tmp_path) -> None:
+    first_dir, _, _ = hedac_run
+    again = run_mission(short_config(), tmp_path / "again", domain_id=92, progress=False, report=False)
+    assert again.ok, again.reason
+    first, second = _trajectory(first_dir), _trajectory(tmp_path / "again")
+    n = min(len(first), len(second))
+    assert n >= SHORT_MISSION_S / 0.1 * 0.99
+    np.testing.assert_array_equal(first[:n], second[:n])
+
+
+def test_two_uavs_cover_more_than_one(hedac_run, tmp_path) -> None:
+    _, _, single = hedac_run
+    config = short_config()
+    config.uavs = [copy.deepcopy(config.uavs[0])]
+    two = load_mission(default_mission_path().parent / "two_uav_mission.yaml")
+    config.uavs = two.uavs
+    result = run_mission(config, tmp_path / "two", domain_id=93, progress=False, report=False)
+    assert result.ok, result.reason
+    statuses = read_topic(tmp_path / "two" / "mission.mcap", "/search/status")
+    last = statuses[-1][1]
+    per_uav = {u.uav_id: u for u in last.uavs}
+    assert set(per_uav) == {"uav0", "uav1"} and all(u.images > 0 for u in per_uav.values())
+    assert last.eta > single.eta * 1.3, f"two UAVs: eta {last.eta:.4f}, one UAV: {single.eta:.4f}"

@@ -1,0 +1,147 @@
+"""Shared helpers of the recorder tests: running the recorder process, publishing, comparing.
+
+Each test that starts ROS processes takes its own ROS_DOMAIN_ID (61-69) so that tests of
+other packages running at the same time cannot leak into the recording.
+"""
+from __future__ import annotations
+
+import array
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "src" / "mission_recorder" / "config" / "mcap_recorder.yaml"
+
+
+def ros_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
+    return env
+
+
+def start_recorder(output: Path, domain_id: int, log_path: Path, params: dict[str, str] | None = None,
+                   params_file: Path | None = None) -> subprocess.Popen:
+    """The recorder as its own process (``python -m mission_recorder.recorder_node``)."""
+    cmd = [sys.executable, "-m", "mission_recorder.recorder_node", "--ros-args"]
+    if params_file is not None:
+        cmd += ["--params-file", str(params_file)]
+    cmd += ["-p", f"output:={output}"]
+    for key, value in (params or {}).items():
+        cmd += ["-p", f"{key}:={value}"]
+    log = open(log_path, "wb")  # noqa: SIM115 - the child owns it
+    try:
+        return subprocess.Popen(cmd, env=ros_env(domain_id), stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+    finally:
+        log.close()
+
+
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:
+    """Send ``sig`` and wait; kill it if it does not exit. Returns the exit code."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=5)
+        raise AssertionError(f"recorder did not exit within {timeout} s of signal {sig}") from None
+
+
+def kill_quietly(proc: subprocess.Popen | None) -> None:
+    if proc is not None and proc.poll() is None:
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+class RosSession:
+    """An rclpy context + node + executor of the test process, on its own domain."""
+
+    def __init__(self, domain_id: int, name: str = "recorder_test_peer") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+
+    def wait_for_subscribers(self, publishers: list[Any], timeout: float, proc: subprocess.Popen | None = None,
+                             log_path: Path | None = None) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(p.get_subscription_count() > 0 for p in publishers):
+                return
+            if proc is not None and proc.poll() is not None:
+                raise AssertionError(f"recorder exited early ({proc.returncode}):\n{read_log(log_path)}")
+            self.spin_for(0.05)
+        missing = [p.topic_name for p in publishers if p.get_subscription_count() == 0]
+        raise AssertionError(f"recorder never subscribed to {missing}:\n{read_log(log_path)}")
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def read_log(path: Path | None) -> str:
+    if path is None or not path.exists():
+        return ""
+    return path.read_text(errors="replace")
+
+
+# --- comparing rclpy messages (as published) with decoded ones ---------------------
+def _as_array(value: Any) -> np.ndarray | None:
+    if isinstance(value, np.ndarray):
+        return value
+    if isinstance(value, array.array):
+        return np.array(value)
+    if isinstance(value, (bytes, bytearray)):
+        return np.frombuffer(bytes(value), dtype=np.uint8)
+    return None
+
+
+def assert_same(published: Any, decoded: Any, path: str = "msg") -> None:
+    """Field-by-field equality of an rclpy message and a decoded one (rosbags / mcap_ros2)."""
+    if hasattr(published, "get_fields_and_field_types"):
+        for field in published.get_fields_and_field_types():
+            assert hasattr(decoded, field), f"{path}.{field} missing in decoded message"
+            assert_same(getattr(published, field), getattr(decoded, field), f"{path}.{field}")
+        return
+    pub_arr, dec_arr = _as_array(published), _as_array(decoded)
+    if pub_arr is not None or dec_arr is not None or isinstance(published, (list, tuple)):
+        pub_list = list(published) if pub_arr is None else pub_arr
+        dec_list = list(decoded) if dec_arr is None else dec_arr
+        assert len(pub_list) == len(dec_list), f"{path}: length {len(pub_list)} != {len(dec_list)}"
+        if pub_arr is not None and dec_arr is not None and pub_arr.dtype.kind in "fiub":
+            floats = pub_arr.dtype.kind == "f"
+            assert np.array_equal(pub_arr, dec_arr, equal_nan=floats), f"{path}: arrays differ"
+            return
+        for i, (a, b) in enumerate(zip(pub_list, dec_list)):
+            assert_same(a, b, f"{path}[{i}]")
+        return
+    if isinstance(published, float) and math.isnan(published):
+        assert isinstance(decoded, float) and math.isnan(decoded), f"{path}: NaN became {decoded!r}"
+        return
+    if isinstance(published, (bytes, bytearray)) and isinstance(decoded, int):
+        published = published[0]
+    assert published == decoded, f"{path}: {published!r} != {decoded!r}"
