@@ -1,0 +1,23 @@
+# Defaults of the sim_uav node (ROS params-file format). SI units: s, m, rad.
+sim_uav:
+  ros__parameters:
+    uav_ids: ["uav0"]
+    uav_presets: ["matrice_210_v2"]      # sar_common presets (Table 2): one for all or one per UAV
+    camera_presets: ["zenmuse_x5s"]      # sar_common presets (Table 3): one for all or one per UAV
+    capture_interval: [0.0]              # s between images, one for all or per UAV; <= 0: the camera preset's
+    dt: 0.1                              # simulation step [s]
+    velocity_time_constant: 0.7          # first-order velocity response [s]
+    seed: 0                              # odometry noise generator
+    odometry_noise_std: 0.0              # position noise on odom/pose only [m]
+    start_offsets: [0.0, 0.0]            # flat (dx, dy) pairs from the home point [m]; others at (i * start_spacing, 0)
+    start_spacing: 5.0                   # [m]
+    start_height: 0.0                    # above the ground at the start point [m]; 0 = on the ground
+    start_yaw: 0.0                       # ENU heading [rad]
+    lockstep: true                       # wait for every controller's setpoint each step
+    lockstep_timeout: 10.0               # longest wait for a setpoint / coverage acknowledgement [wall s]
+    startup_timeout: 30.0                # longest wait for the controllers to be discovered [wall s]
+    real_time_factor: 0.0                # free-running pace (lockstep false); 0 = as fast as possible
+    max_sim_time: 0.0                    # stop after this simulated time [s]; 0 = unlimited
+    wait_for_coverage_ack: true          # wait for /search/status to count each capture
+    setpoint_decay_time: 1.0             # decay to hover of a setpoint not renewed in time [s]; 0 = hover at once
+    publish_tf: true                     # /tf and /tf_static (needs tf2_msgs)

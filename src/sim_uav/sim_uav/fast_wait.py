@@ -1,0 +1,69 @@
+"""A lean wait on a fixed set of subscriptions, for loops that must turn fast.
+
+rclpy's executors rebuild their wait set (and create a timer for every timeout) on each
+``spin_once``, which costs a large part of a millisecond; a lockstep loop waits several
+times per simulated step. This waiter keeps one wait set over the subscriptions it was
+given and dispatches their callbacks itself, the way ``rclpy.wait_for_message`` does.
+
+Do not also spin the node in an executor: interleaving an executor's waits with these
+on the same subscriptions was seen to lose wake-ups (rmw_fastrtps). A node served only
+by this waiter should be created with ``start_parameter_services=False``.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.subscription import Subscription
+
+
+class ShutdownRequested(Exception):
+    """The context was shut down (Ctrl-C or rclpy.shutdown) while waiting."""
+
+
+class SubscriptionWaiter:
+    """Waits on ``subscriptions`` and runs their callbacks for every message taken."""
+
+    def __init__(self, node: Node, subscriptions: list[Subscription]) -> None:
+        self._subs = list(subscriptions)
+        self._context = node.context
+        self._sigint = SignalHandlerGuardCondition(context=self._context)
+        self._wait_set = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0, self._context.handle)
+        self.blocked_time = 0.0  # wall seconds spent blocked in waits (for overhead figures)
+
+    def spin_once(self, timeout: float) -> int:
+        """Wait up to ``timeout`` seconds for messages; dispatch all queued ones; return how many."""
+        if not self._context.ok():
+            raise ShutdownRequested()
+        ws = self._wait_set
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        ws.add_guard_condition(self._sigint.handle)
+        start = time.perf_counter()
+        ws.wait(max(0, int(timeout * 1e9)))
+        self.blocked_time += time.perf_counter() - start
+        if not self._context.ok():
+            raise ShutdownRequested()
+        ready = ws.get_ready_entities("subscription")
+        taken = 0
+        if ready:
+            for sub in self._subs:
+                if sub.handle.pointer not in ready:
+                    continue
+                while True:
+                    info = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if info is None:
+                        break
+                    taken += 1
+                    sub.callback(info[0])
+        return taken
+
+    def drain(self) -> int:
+        """Dispatch whatever is queued without waiting."""
+        return self.spin_once(0.0)
+
+    def close(self) -> None:
+        self._sigint.destroy()

@@ -1,0 +1,75 @@
+"""Frame geometry of the simulated vehicles (pure: no rclpy).
+
+Frames (REP-103/105):
+
+- ``map``: ENU. The vehicle is a point mass with heading only (no roll/pitch), so
+  ``<uav>/base_link`` is the map frame rotated by the yaw about z (x forward, y left,
+  z up: FLU).
+- ``<uav>/camera_optical``: a nadir camera at the base_link origin, REP-103 optical
+  convention (z along the viewing direction, x to the image's right, y to its bottom).
+  z points down (body -z); the image **width** axis (x, spanning the preset's
+  ``horizontal_fov``) lies across track, pointing to the body's right (body -y); the
+  image height axis (y) lies along track with the top of the image towards the nose
+  (y = body -x). As a rotation: 180 deg about the body axis (1, -1, 0)/sqrt(2).
+
+Quaternions are (x, y, z, w) tuples.
+"""
+from __future__ import annotations
+
+import math
+
+Quaternion = tuple[float, float, float, float]
+
+_H = math.sqrt(0.5)
+# Orientation of camera_optical in base_link.
+BODY_TO_CAMERA_OPTICAL: Quaternion = (_H, -_H, 0.0, 0.0)
+IDENTITY: Quaternion = (0.0, 0.0, 0.0, 1.0)
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    """Rotation by ``yaw`` about z."""
+    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def quat_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
+    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def rotate(q: Quaternion, v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Vector ``v`` rotated by the unit quaternion ``q``."""
+    qx, qy, qz, qw = q
+    vx, vy, vz = v
+    # t = 2 q_vec x v; v' = v + w t + q_vec x t
+    tx = 2.0 * (qy * vz - qz * vy)
+    ty = 2.0 * (qz * vx - qx * vz)
+    tz = 2.0 * (qx * vy - qy * vx)
+    return (
+        vx + qw * tx + (qy * tz - qz * ty),
+        vy + qw * ty + (qz * tx - qx * tz),
+        vz + qw * tz + (qx * ty - qy * tx),
+    )
+
+
+def camera_optical_orientation(yaw: float) -> Quaternion:
+    """Orientation of the nadir optical frame in map for a vehicle heading ``yaw``."""
+    return quat_multiply(yaw_quaternion(yaw), BODY_TO_CAMERA_OPTICAL)
+
+
+def map_to_body_velocity(vx: float, vy: float, yaw: float) -> tuple[float, float]:
+    """ENU horizontal velocity expressed in base_link (x forward, y left)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return c * vx + s * vy, -s * vx + c * vy
+
+
+def body_to_map_velocity(vx: float, vy: float, yaw: float) -> tuple[float, float]:
+    """base_link horizontal velocity expressed in ENU."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return c * vx - s * vy, s * vx + c * vy

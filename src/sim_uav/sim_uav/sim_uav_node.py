@@ -1,0 +1,676 @@
+"""sim_uav: N simulated multirotors in one process, the graph's lockstep time source.
+
+One step of ``dt`` (docs/ARCHITECTURE.md, "Simulated time and lockstep"):
+
+1. advance every vehicle to ``t_k`` with the setpoint it holds (:mod:`sim_uav.kinematics`);
+2. publish the camera captures that fell due in ``(t_{k-1}, t_k]`` (stamps: exact
+   multiples of the capture interval, pose interpolated exactly inside the step) and, with
+   ``wait_for_coverage_ack``, wait until ``/search/status`` reports ``images >=`` the
+   captures sent for that UAV;
+3. publish ``/clock = t_k``, then per UAV ``odom``, ``pose`` and one ``/tf`` message;
+4. (``lockstep``) wait until every UAV's ``setpoint/velocity`` with ``header.stamp == t_k``
+   arrived; older stamps are ignored, newer ones are errors (logged once).
+
+Every wait is bounded by ``lockstep_timeout`` wall seconds; on a timeout the missing
+party is logged and counted and the vehicle brakes towards hover: it keeps its last
+setpoint, capped at its current velocity, decaying with ``setpoint_decay_time``. Without ``lockstep`` the sim runs free, paced by
+``real_time_factor`` (0: as fast as it can), flying the latest setpoint of each UAV.
+
+Outputs per UAV (under ``/<uav>``):
+
+- ``odom`` (nav_msgs/Odometry): ``header.frame_id = map`` (``odom`` coincides with
+  ``map`` in simulation), ``child_frame_id = <uav>/base_link``; the pose is in map; the
+  twist is in the child frame as nav_msgs and REP-105 define it (x forward, y left,
+  z up; ``angular.z`` = yaw rate). Rotate it by the yaw to get the ENU velocity.
+- ``pose`` (PoseStamped, map).
+- ``camera/capture`` (sar_interfaces/CameraCapture): optical-frame pose in map, see
+  :mod:`sim_uav.frames` for the camera axes (image width across track).
+- ``/tf``: ``map -> <uav>/base_link``; ``/tf_static``: ``map -> odom`` (identity) and
+  ``<uav>/base_link -> <uav>/camera_optical`` (nadir).
+
+Setpoints (``setpoint/velocity``, TwistStamped): linear = ENU velocity with
+``header.frame_id`` ``map`` (or empty); ``<uav>/base_link`` is accepted too and rotated
+by the current yaw. ``angular.z`` = yaw rate. NaN/inf setpoints fly hover and are counted.
+
+The dynamics never read the wall clock: with ``lockstep`` a given seed and sequence of
+setpoints give bit-identical trajectories.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
+from rosgraph_msgs.msg import Clock
+from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus
+from std_msgs.msg import String
+
+from sar_common import names, presets
+from sar_common.ros import qos
+from sar_common.ros.conversions import raster_from_msg
+from sar_common.ros.params import ParameterError, declare
+from sim_uav import frames
+from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
+from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
+
+try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the installation
+    TFMessage = None
+
+NS = 1_000_000_000
+LOG_FIRST = 5          # log this many of each kind of repeated fault, then every LOG_EVERY-th
+LOG_EVERY = 100
+# After the controllers matched, let discovery finish in the other direction too
+# (their setpoint writers matching our readers) so the first setpoint is not lost.
+DISCOVERY_SETTLE = 0.5   # [wall s]
+# Ground contact is only sampled when a vehicle is near the highest terrain of its
+# neighbourhood (blocks of TERRAIN_BLOCK cells): sampling every step costs more than a step.
+TERRAIN_BLOCK = 8
+GROUND_MARGIN = 20.0     # [m] far more than one step of the fastest descent
+
+
+def _ns_to_time(ns: int) -> Time:
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+def _stamp_ns(stamp: Time) -> int:
+    return stamp.sec * NS + stamp.nanosec
+
+
+def _per_uav(values: list, count: int, what: str) -> list:
+    """A list given once for all UAVs or once per UAV."""
+    if len(values) == 1:
+        return list(values) * count
+    if len(values) != count:
+        raise ParameterError(f"parameter '{what}': give 1 value or one per UAV ({count}), got {len(values)}")
+    return list(values)
+
+
+def _should_log(count: int) -> bool:
+    return count <= LOG_FIRST or count % LOG_EVERY == 0
+
+
+class _Vehicle:
+    """Everything the sim keeps for one UAV."""
+
+    def __init__(self, uav_id: str, limits: presets.UavLimits, camera: presets.CameraSpec,
+                 interval_ns: int, offset: tuple[float, float]) -> None:
+        self.uav_id = uav_id
+        self.limits = limits
+        self.camera = camera
+        self.interval_ns = interval_ns
+        self.offset = offset
+        self.base_link = names.uav_frame(uav_id, names.BASE_LINK)
+        self.camera_frame = names.uav_frame(uav_id, names.CAMERA_OPTICAL_FRAME)
+        self.state = VehicleState()
+        self.prev_state = VehicleState()
+        self.held = HOVER                 # setpoint flown over the next step
+        self.answered_ns = -1             # stamp of the last accepted setpoint
+        self.answered_wall = 0.0
+        self.captures_sent = 0
+        self.images_acked = 0
+        self.next_capture = 1             # index j of the next capture at j * interval
+        # counters
+        self.setpoint_timeouts = 0
+        self.ack_timeouts = 0
+        self.rejected_setpoints = 0
+        self.stale_setpoints = 0
+        self.future_setpoints = 0
+        self.bad_frame_setpoints = 0
+        # ROS entities, set by the node
+        self.odom_pub = None
+        self.pose_pub = None
+        self.capture_pub = None
+        self.setpoint_sub = None
+        self.odom_msg = Odometry()
+        self.pose_msg = PoseStamped()
+        self.tf_msg = TransformStamped()
+
+    def counters(self) -> dict:
+        return {
+            "captures": self.captures_sent,
+            "images_acked": self.images_acked,
+            "setpoint_timeouts": self.setpoint_timeouts,
+            "ack_timeouts": self.ack_timeouts,
+            "rejected_setpoints": self.rejected_setpoints,
+            "stale_setpoints": self.stale_setpoints,
+            "future_setpoints": self.future_setpoints,
+            "bad_frame_setpoints": self.bad_frame_setpoints,
+        }
+
+
+class SimUav(Node):
+    """The simulator node; :meth:`run` is its loop.
+
+    It is not spun by an executor: :class:`SubscriptionWaiter` dispatches its subscriptions
+    (a lockstep step must cost well under a millisecond), so it offers no parameter or
+    type-description services.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        kwargs.setdefault("start_parameter_services", False)
+        overrides = list(kwargs.pop("parameter_overrides", None) or [])
+        overrides.append(Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False))
+        super().__init__("sim_uav", parameter_overrides=overrides, **kwargs)
+        self._read_parameters()
+        self._terrain = None              # (GridSpec, values)
+        self._terrain_revision = None
+        self._block_max: list[list[float]] = [[math.inf]]
+        self._now_ns = 0
+        self._step = 0
+
+        self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.RELIABLE)
+        self._events_pub = self.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
+        self._tf_pub = self._tf_static_pub = None
+        if self._publish_tf:
+            if TFMessage is None:
+                self.get_logger().warning("tf2_msgs is not installed: /tf and /tf_static are not published")
+            else:
+                self._tf_pub = self.create_publisher(TFMessage, "/tf", qos.RELIABLE)
+                self._tf_static_pub = self.create_publisher(TFMessage, "/tf_static", qos.LATCHED)
+
+        self._status_sub = self.create_subscription(SearchStatus, names.SEARCH_STATUS, self._on_status, qos.RELIABLE)
+        subs = [
+            self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED),
+            self._status_sub,
+        ]
+        for v in self._vehicles:
+            v.odom_pub = self.create_publisher(Odometry, names.uav_topic(v.uav_id, names.ODOMETRY), qos.RELIABLE)
+            v.pose_pub = self.create_publisher(PoseStamped, names.uav_topic(v.uav_id, names.POSE), qos.RELIABLE)
+            v.capture_pub = self.create_publisher(
+                CameraCapture, names.uav_topic(v.uav_id, names.CAMERA_CAPTURE), qos.RELIABLE)
+            v.setpoint_sub = self.create_subscription(
+                TwistStamped, names.uav_topic(v.uav_id, names.SETPOINT),
+                lambda msg, vehicle=v: self._on_setpoint(vehicle, msg), qos.RELIABLE)
+            subs.append(v.setpoint_sub)
+            v.odom_msg.header.frame_id = names.MAP_FRAME
+            v.odom_msg.child_frame_id = v.base_link
+            v.pose_msg.header.frame_id = names.MAP_FRAME
+            v.tf_msg.header.frame_id = names.MAP_FRAME
+            v.tf_msg.child_frame_id = v.base_link
+        self._waiter = SubscriptionWaiter(self, subs)
+        self._clock_msg = Clock()
+        self.get_logger().info(
+            f"{len(self._vehicles)} UAV(s) {[v.uav_id for v in self._vehicles]}, dt {self._dt_ns / NS} s, "
+            f"lockstep {self._lockstep} (timeout {self._timeout} s), coverage ack {self._wait_ack}, "
+            f"max sim time {self._max_ns / NS or 'unlimited'}; waiting for {names.TERRAIN_ELEVATION}")
+
+    # ------------------------------------------------------------------ parameters
+    def _read_parameters(self) -> None:
+        ids = list(declare(self, "uav_ids", ["uav0"], "UAV ids (namespaces), one vehicle each"))
+        if not ids:
+            raise ParameterError("parameter 'uav_ids' is empty")
+        for uav in ids:
+            try:
+                names.uav_namespace(uav)
+            except ValueError as exc:
+                raise ParameterError(f"parameter 'uav_ids': {exc}") from exc
+        if len(set(ids)) != len(ids):
+            raise ParameterError(f"parameter 'uav_ids' has duplicates: {ids}")
+        n = len(ids)
+        uav_presets = _per_uav(list(declare(
+            self, "uav_presets", ["matrice_210_v2"], "UAV presets (Table 2), one for all or one per UAV")),
+            n, "uav_presets")
+        cam_presets = _per_uav(list(declare(
+            self, "camera_presets", ["zenmuse_x5s"], "camera presets (Table 3), one for all or one per UAV")),
+            n, "camera_presets")
+        intervals = _per_uav(list(declare(
+            self, "capture_interval", [0.0],
+            "seconds between images, one for all or one per UAV; <= 0 takes the camera preset's")),
+            n, "capture_interval")
+        offsets = [float(o) for o in declare(
+            self, "start_offsets", [0.0, 0.0],
+            "start (dx, dy) of each UAV from the home point [m], flat list; UAVs without a pair "
+            "start at (i * start_spacing, 0)")]
+        if len(offsets) % 2:
+            raise ParameterError(f"parameter 'start_offsets' needs (dx, dy) pairs, got {len(offsets)} values")
+        spacing = declare(self, "start_spacing", 5.0, "east spacing of UAVs without a start offset [m]",
+                          min_value=0.0, max_value=1e4)
+        self._start_height = declare(self, "start_height", 0.0,
+                                     "start height above the ground at each start point [m] (0: on the ground)",
+                                     min_value=0.0, max_value=5000.0)
+        self._start_yaw = declare(self, "start_yaw", 0.0, "start heading, ENU yaw [rad]",
+                                  min_value=-math.pi, max_value=math.pi)
+        dt = declare(self, "dt", 0.1, "simulation step [s]", min_value=1e-3, max_value=1.0)
+        self._dt_ns = int(round(dt * NS))
+        self._tau = declare(self, "velocity_time_constant", 0.7,
+                            "first-order time constant of the velocity response [s]", min_value=0.05, max_value=10.0)
+        self._seed = declare(self, "seed", 0, "seed of the odometry noise generator", min_value=0)
+        self._noise_std = declare(self, "odometry_noise_std", 0.0,
+                                  "std of the position noise added to odom/pose only (not the camera) [m]",
+                                  min_value=0.0, max_value=100.0)
+        self._lockstep = declare(self, "lockstep", True, "wait for every controller's setpoint each step")
+        self._timeout = declare(self, "lockstep_timeout", 10.0,
+                                "longest wait for a setpoint or a coverage acknowledgement [wall s]",
+                                min_value=1e-3, max_value=3600.0)
+        self._startup_timeout = declare(self, "startup_timeout", 30.0,
+                                        "longest wait for the controllers to appear before the first step [wall s]",
+                                        min_value=0.0, max_value=3600.0)
+        self._rtf = declare(self, "real_time_factor", 0.0,
+                            "pace of the free-running sim (lockstep false): 0 = as fast as possible",
+                            min_value=0.0, max_value=1e6)
+        max_time = declare(self, "max_sim_time", 0.0, "stop after this simulated time [s] (0: unlimited)",
+                           min_value=0.0, max_value=1e7)
+        self._max_ns = int(round(max_time * NS))
+        self._wait_ack = declare(self, "wait_for_coverage_ack", True,
+                                 "after each capture wait until /search/status acknowledges it")
+        self._decay = declare(self, "setpoint_decay_time", 1.0,
+                              "time constant of the decay to hover of a setpoint not renewed in time [s]",
+                              min_value=0.0, max_value=1e3)
+        self._publish_tf = declare(self, "publish_tf", True, "publish /tf and /tf_static")
+        if self.get_parameter("use_sim_time").value:
+            self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
+
+        self._vehicles: list[_Vehicle] = []
+        for i, uav in enumerate(ids):
+            try:
+                limits = presets.uav_limits(uav_presets[i])
+                camera = presets.camera_spec(cam_presets[i])
+            except KeyError as exc:
+                raise ParameterError(f"UAV {uav}: {exc.args[0]}") from exc
+            interval = float(intervals[i]) if float(intervals[i]) > 0.0 else camera.capture_interval
+            interval_ns = int(round(interval * NS))
+            if interval_ns <= 0 or not math.isfinite(interval):
+                raise ParameterError(f"UAV {uav}: capture interval must be positive, got {interval}")
+            offset = (offsets[2 * i], offsets[2 * i + 1]) if 2 * i + 1 < len(offsets) else (i * spacing, 0.0)
+            if not all(math.isfinite(o) for o in offset):
+                raise ParameterError(f"UAV {uav}: start offset must be finite, got {offset}")
+            self._vehicles.append(_Vehicle(uav, limits, camera, interval_ns, offset))
+        self._rng = np.random.default_rng(self._seed)
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_terrain(self, msg: RasterField) -> None:
+        try:
+            grid, values = raster_from_msg(msg)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring malformed terrain: {exc}")
+            return
+        if not np.isfinite(values).any():
+            self.get_logger().error("ignoring terrain without a single finite cell")
+            return
+        self._terrain = (grid, values)
+        self._terrain_revision = msg.revision
+        self._block_max = self._terrain_block_max(values)
+        self.get_logger().info(
+            f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
+
+    def _on_status(self, msg: SearchStatus) -> None:
+        for entry in msg.uavs:
+            for v in self._vehicles:
+                if v.uav_id == entry.uav_id:
+                    v.images_acked = int(entry.images)
+
+    def _on_setpoint(self, v: _Vehicle, msg: TwistStamped) -> None:
+        stamp = _stamp_ns(msg.header.stamp)
+        if self._lockstep:
+            if stamp < self._now_ns:
+                v.stale_setpoints += 1
+                return
+            if stamp > self._now_ns:
+                v.future_setpoints += 1
+                if v.future_setpoints == 1:
+                    self.get_logger().error(
+                        f"{v.uav_id}: setpoint stamped {stamp / NS:.3f} s is ahead of the sim "
+                        f"({self._now_ns / NS:.3f} s): ignored (logged once; is an old run still publishing?)")
+                return
+        lin, ang = msg.twist.linear, msg.twist.angular
+        setpoint = Setpoint(lin.x, lin.y, lin.z, ang.z)
+        frame = msg.header.frame_id
+        if frame == v.base_link:
+            vx, vy = frames.body_to_map_velocity(lin.x, lin.y, v.state.yaw)
+            setpoint = replace(setpoint, vx=vx, vy=vy)
+        elif frame not in ("", names.MAP_FRAME):
+            v.bad_frame_setpoints += 1
+            if _should_log(v.bad_frame_setpoints):
+                self.get_logger().error(
+                    f"{v.uav_id}: setpoint in frame '{frame}' (expected '{names.MAP_FRAME}' or "
+                    f"'{v.base_link}'): flying hover ({v.bad_frame_setpoints} so far)")
+            setpoint = HOVER
+        setpoint, rejected = sanitize_setpoint(setpoint)
+        if rejected:
+            v.rejected_setpoints += 1
+            if _should_log(v.rejected_setpoints):
+                self.get_logger().error(
+                    f"{v.uav_id}: non-finite setpoint at t={stamp / NS:.3f} s: flying hover "
+                    f"({v.rejected_setpoints} so far)")
+        v.held = setpoint
+        v.answered_ns = stamp
+        v.answered_wall = time.monotonic()
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _terrain_block_max(values: np.ndarray) -> list[list[float]]:
+        """Highest terrain over each TERRAIN_BLOCK^2-cell block and its 8 neighbours (NaN-free)."""
+        h, w = values.shape
+        b = TERRAIN_BLOCK
+        padded = np.full((-(-h // b) * b, -(-w // b) * b), -np.inf)
+        padded[:h, :w] = np.where(np.isfinite(values), values, -np.inf)
+        blocks = padded.reshape(padded.shape[0] // b, b, padded.shape[1] // b, b).max(axis=(1, 3))
+        grown = np.pad(blocks, 1, constant_values=-np.inf)
+        near = np.max([grown[i:i + blocks.shape[0], j:j + blocks.shape[1]] for i in range(3) for j in range(3)], axis=0)
+        return near.tolist()
+
+    def _ground(self, x: float, y: float, z: float = math.inf) -> float:
+        """Terrain height under (x, y); -inf where unknown, or where ``z`` is so far above
+        every terrain nearby that the ground cannot be reached within a step."""
+        grid, values = self._terrain
+        if z < math.inf:
+            rows, cols = len(self._block_max), len(self._block_max[0])
+            r = min(max(int((y - grid.origin_y) / grid.resolution) // TERRAIN_BLOCK, 0), rows - 1)
+            c = min(max(int((x - grid.origin_x) / grid.resolution) // TERRAIN_BLOCK, 0), cols - 1)
+            if z > self._block_max[r][c] + GROUND_MARGIN:
+                return -math.inf
+        h = float(grid.sample_bilinear(values, x, y))
+        return h if math.isfinite(h) else -math.inf
+
+    def _event(self, event: str, **fields) -> None:
+        payload = {"source": "sim_uav", "event": event, "t": self._now_ns / NS, **fields}
+        self._events_pub.publish(String(data=json.dumps(payload, sort_keys=True)))
+
+    def counters(self) -> dict:
+        """Fault counters per UAV (captures, timeouts, rejected setpoints, ...)."""
+        return {v.uav_id: v.counters() for v in self._vehicles}
+
+    def _decay_held(self, v: _Vehicle) -> None:
+        """A step without a fresh setpoint: brake towards hover.
+
+        The held setpoint decays with ``setpoint_decay_time``; it is first capped at the
+        current velocity, so a vehicle that was still accelerating towards its last
+        command does not speed up any further.
+        """
+        if self._decay <= 0.0:
+            v.held = HOVER
+            return
+        f = math.exp(-(self._dt_ns / NS) / self._decay)
+        h, s = v.held, v.state
+        hx, hy = h.vx, h.vy
+        if math.hypot(hx, hy) > s.horizontal_speed:
+            hx, hy = s.vx, s.vy
+        hz = h.vz if abs(h.vz) <= abs(s.vz) else s.vz
+        v.held = Setpoint(hx * f, hy * f, hz * f, h.yaw_rate * f)
+
+    # ------------------------------------------------------------------ the loop
+    def _wait_for_terrain(self) -> None:
+        last_log = time.monotonic()
+        while self._terrain is None:
+            self._waiter.spin_once(0.5)
+            if time.monotonic() - last_log > 10.0:
+                last_log = time.monotonic()
+                self.get_logger().info(f"still waiting for {names.TERRAIN_ELEVATION} (latched RasterField)")
+
+    def _initialise_vehicles(self) -> None:
+        for v in self._vehicles:
+            x, y = v.offset
+            ground = self._ground(x, y)
+            if not math.isfinite(ground):
+                self.get_logger().error(f"{v.uav_id}: no terrain height at the start point ({x}, {y}); using z = 0")
+                ground = 0.0
+            v.state = VehicleState(x=x, y=y, z=ground + self._start_height, yaw=self._start_yaw, t=0.0)
+            v.prev_state = v.state
+            self.get_logger().info(f"{v.uav_id} ({v.limits.name}, {v.camera.name}, image every "
+                                   f"{v.interval_ns / NS} s) starts at ({x:.1f}, {y:.1f}, {v.state.z:.1f})")
+
+    def _publish_static_tf(self) -> None:
+        if self._tf_static_pub is None:
+            return
+        transforms = []
+        odom = TransformStamped()
+        odom.header.frame_id = names.MAP_FRAME
+        odom.child_frame_id = names.ODOM_FRAME
+        odom.transform.rotation.w = 1.0
+        transforms.append(odom)
+        for v in self._vehicles:
+            cam = TransformStamped()
+            cam.header.frame_id = v.base_link
+            cam.child_frame_id = v.camera_frame
+            q = frames.BODY_TO_CAMERA_OPTICAL
+            cam.transform.rotation.x, cam.transform.rotation.y = q[0], q[1]
+            cam.transform.rotation.z, cam.transform.rotation.w = q[2], q[3]
+            transforms.append(cam)
+        self._tf_static_pub.publish(TFMessage(transforms=transforms))
+
+    def _wait_for_peers(self) -> None:
+        """Give the controllers (and the coverage node) a chance to be discovered, so that
+        neither step 0 nor the first capture is lost."""
+        deadline = time.monotonic() + self._startup_timeout
+        while True:
+            missing = [f"controller of {v.uav_id}" for v in self._vehicles
+                       if v.setpoint_sub.get_publisher_count() == 0 or v.odom_pub.get_subscription_count() == 0]
+            if self._wait_ack and self._status_sub.get_publisher_count() == 0:
+                missing.append(f"coverage node ({names.SEARCH_STATUS} publisher)")
+            if not missing:
+                settle = time.monotonic() + DISCOVERY_SETTLE
+                while time.monotonic() < settle:
+                    self._waiter.spin_once(settle - time.monotonic())
+                return
+            if time.monotonic() >= deadline:
+                self.get_logger().warning(
+                    f"starting without {', '.join(missing)}: not discovered within {self._startup_timeout} s")
+                return
+            self._waiter.spin_once(0.05)
+
+    def _advance(self) -> None:
+        dt = self._dt_ns / NS
+        t = self._now_ns / NS
+        for v in self._vehicles:
+            v.prev_state = v.state
+            ground = self._ground(v.state.x, v.state.y, v.state.z)
+            nxt = step(v.state, v.held, v.limits, dt, self._tau, ground)
+            v.state = replace(nxt, t=t)  # time from the integer step count: no drift
+
+    def _publish_captures(self) -> list[_Vehicle]:
+        due = []
+        for v in self._vehicles:
+            while v.next_capture * v.interval_ns <= self._now_ns:
+                t_ns = v.next_capture * v.interval_ns
+                v.next_capture += 1
+                s = interpolate(v.prev_state, v.state, t_ns / NS)
+                v.captures_sent += 1
+                msg = CameraCapture()
+                msg.header.stamp = _ns_to_time(t_ns)
+                msg.header.frame_id = names.MAP_FRAME
+                msg.uav_id = v.uav_id
+                msg.sequence = v.captures_sent
+                p = msg.camera_pose
+                p.position.x, p.position.y, p.position.z = s.x, s.y, s.z
+                q = frames.camera_optical_orientation(s.yaw)
+                p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
+                msg.camera_model = v.camera.name
+                msg.horizontal_fov = v.camera.horizontal_fov
+                msg.vertical_fov = v.camera.vertical_fov
+                msg.image_width = v.camera.image_width
+                msg.image_height = v.camera.image_height
+                v.capture_pub.publish(msg)
+                if v not in due:
+                    due.append(v)
+        return due
+
+    def _wait_for_acks(self, due: list[_Vehicle]) -> None:
+        deadline = time.monotonic() + self._timeout
+        while True:
+            missing = [v for v in due if v.images_acked < v.captures_sent]
+            if not missing:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                for v in missing:
+                    v.ack_timeouts += 1
+                    if _should_log(v.ack_timeouts):
+                        self.get_logger().warning(
+                            f"lockstep: coverage node did not acknowledge {v.uav_id}'s image #{v.captures_sent} "
+                            f"(status reports {v.images_acked}) within {self._timeout} s at t={self._now_ns / NS:.3f} s "
+                            f"(timeout #{v.ack_timeouts}); going on")
+                return
+            self._waiter.spin_once(remaining)
+
+    def _publish_state(self) -> None:
+        stamp = _ns_to_time(self._now_ns)
+        self._clock_msg.clock = stamp
+        self._clock_pub.publish(self._clock_msg)
+        transforms = []
+        for v in self._vehicles:
+            s = v.state
+            px, py, pz = s.x, s.y, s.z
+            if self._noise_std > 0.0:
+                nx, ny, nz = self._rng.normal(0.0, self._noise_std, 3)
+                px, py, pz = px + float(nx), py + float(ny), pz + float(nz)
+            qx, qy, qz, qw = frames.yaw_quaternion(s.yaw)
+            bvx, bvy = frames.map_to_body_velocity(s.vx, s.vy, s.yaw)
+
+            odom = v.odom_msg
+            odom.header.stamp = stamp
+            pose = odom.pose.pose
+            pose.position.x, pose.position.y, pose.position.z = px, py, pz
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
+            tw = odom.twist.twist
+            tw.linear.x, tw.linear.y, tw.linear.z = bvx, bvy, s.vz
+            tw.angular.z = s.yaw_rate
+            v.odom_pub.publish(odom)
+
+            ps = v.pose_msg
+            ps.header.stamp = stamp
+            ps.pose = pose
+            v.pose_pub.publish(ps)
+
+            if self._tf_pub is not None:
+                tf = v.tf_msg
+                tf.header.stamp = stamp
+                tr = tf.transform.translation
+                tr.x, tr.y, tr.z = px, py, pz
+                tf.transform.rotation = pose.orientation
+                transforms.append(tf)
+        if self._tf_pub is not None:
+            self._tf_pub.publish(TFMessage(transforms=transforms))
+
+    def _wait_for_setpoints(self) -> None:
+        deadline = time.monotonic() + self._timeout
+        while True:
+            missing = [v for v in self._vehicles if v.answered_ns != self._now_ns]
+            if not missing:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                for v in missing:
+                    v.setpoint_timeouts += 1
+                    self._decay_held(v)
+                    if _should_log(v.setpoint_timeouts):
+                        self.get_logger().warning(
+                            f"lockstep: no {names.uav_topic(v.uav_id, names.SETPOINT)} stamped "
+                            f"{self._now_ns / NS:.3f} s within {self._timeout} s (timeout #{v.setpoint_timeouts}); "
+                            f"{v.uav_id} brakes towards hover")
+                    if v.setpoint_timeouts == 1:
+                        self._event("lockstep_timeout", uav_id=v.uav_id, party="controller")
+                return
+            self._waiter.spin_once(remaining)
+
+    def _pace(self, wall_start: float) -> None:
+        """Free-running mode: keep the real-time factor, take in the latest setpoints."""
+        if self._rtf > 0.0:
+            target = wall_start + (self._now_ns / NS) / self._rtf
+            while True:
+                remaining = target - time.monotonic()
+                if remaining <= 0.0:
+                    break
+                self._waiter.spin_once(remaining)
+        while self._waiter.drain():
+            pass
+        now = time.monotonic()
+        for v in self._vehicles:
+            if now - v.answered_wall > self._timeout:
+                self._decay_held(v)
+
+    def run(self) -> None:
+        """Simulate until ``max_sim_time`` (or forever); returns on shutdown or the end."""
+        self._wait_for_terrain()
+        self._initialise_vehicles()
+        self._publish_static_tf()
+        self._wait_for_peers()
+        self._event("started", uav_ids=[v.uav_id for v in self._vehicles], dt=self._dt_ns / NS,
+                    lockstep=self._lockstep)
+        self._publish_state()
+        wall_start = wall_log = time.monotonic()
+        blocked_start = self._waiter.blocked_time
+        cpu_start = time.process_time()
+        steps_at_log = 0
+        while True:
+            # the last state's setpoints are awaited too: they confirm it was delivered
+            if self._lockstep:
+                self._wait_for_setpoints()
+            else:
+                self._pace(wall_start)
+            if self._max_ns and self._now_ns >= self._max_ns:
+                break
+            self._step += 1
+            self._now_ns = self._step * self._dt_ns
+            self._advance()
+            due = self._publish_captures()
+            if due and self._wait_ack:
+                self._wait_for_acks(due)
+            self._publish_state()
+            now = time.monotonic()
+            if now - wall_log >= 30.0:
+                rate = (self._step - steps_at_log) / (now - wall_log)
+                self.get_logger().info(
+                    f"t={self._now_ns / NS:.1f} s, {rate:.0f} steps/s (x{rate * self._dt_ns / NS:.0f} real time), "
+                    f"counters {self.counters()}")
+                wall_log, steps_at_log = now, self._step
+        if not self._lockstep:
+            linger = time.monotonic() + 0.2  # let reliable data reach the subscribers before exiting
+            while time.monotonic() < linger:
+                self._waiter.spin_once(linger - time.monotonic())
+        wall = time.monotonic() - wall_start
+        busy = wall - (self._waiter.blocked_time - blocked_start)
+        cpu = time.process_time() - cpu_start
+        steps = max(self._step, 1)
+        self.get_logger().info(
+            f"max_sim_time reached: {self._step} steps in {wall:.2f} s wall "
+            f"({self._step / max(wall, 1e-9):.0f} steps/s, sim's own work {1e6 * busy / steps:.0f} us/step, "
+            f"process CPU {1e6 * cpu / steps:.0f} us/step); counters {self.counters()}")
+        self._event("finished", steps=self._step, counters=self.counters())
+
+    def close(self) -> None:
+        self._waiter.close()
+        self.destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SimUav()
+        node.run()
+    except ParameterError as exc:
+        print(f"sim_uav: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ShutdownRequested, ExternalShutdownException):
+        pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise  # a real failure, not a publish racing a shutdown
+    finally:
+        if node is not None:
+            try:
+                node.close()
+            except Exception:  # noqa: BLE001 - best effort at shutdown
+                pass
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
