@@ -11,6 +11,13 @@ fi
 if [ -f "$_SAR_ROOT/ros2_ws/install/local_setup.bash" ]; then
   source "$_SAR_ROOT/ros2_ws/install/local_setup.bash"
 fi
+# Command-line tools (not nodes) on PATH, as `ros2 run <pkg> <tool>` shortcuts.
+for _sar_pkg in sar_mission mission_recorder yolo_detector; do
+  if [ -d "$_SAR_ROOT/ros2_ws/install/$_sar_pkg/lib/$_sar_pkg" ]; then
+    export PATH="$_SAR_ROOT/ros2_ws/install/$_sar_pkg/lib/$_sar_pkg:$PATH"
+  fi
+done
+unset _sar_pkg
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 export MPLCONFIGDIR="${MPLCONFIGDIR:-$_SAR_ROOT/.cache/matplotlib}"
 unset _SAR_ROOT _SAR_VENV

@@ -276,6 +276,10 @@ class McapRecorderNode(Node):
         self.failed = True
 
     # --- shutdown -------------------------------------------------------------
+    def messages_written(self) -> int:
+        """Messages taken from the graph so far (written or waiting for the first /clock)."""
+        return sum(self._writer.message_counts().values()) + len(self._pending)
+
     def close(self) -> None:
         """Write held messages, the summary and the footer; log the counts. Idempotent."""
         if self._closed:
@@ -295,6 +299,10 @@ class McapRecorderNode(Node):
         lines = [f"closed {self.output}: {sum(counts.values())} messages on {len(counts)} topics"]
         lines += [f"  {topic}: {count}" for topic, count in counts.items()]
         self.get_logger().info("\n".join(lines))
+
+
+DRAIN_TIMEOUT_S = 5.0
+DRAIN_QUIET_S = 0.3
 
 
 def main(args: list[str] | None = None) -> int:
@@ -317,6 +325,17 @@ def main(args: list[str] | None = None) -> int:
     try:
         while not stop.is_set() and not node.failed and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        # Messages already delivered to our readers but not yet taken would be lost on
+        # close: keep taking them until the graph has been quiet for a moment.
+        drain_deadline = time.monotonic() + DRAIN_TIMEOUT_S
+        quiet_since, last_total = time.monotonic(), node.messages_written()
+        while not node.failed and rclpy.ok() and time.monotonic() < drain_deadline:
+            executor.spin_once(timeout_sec=0.02)
+            total = node.messages_written()
+            if total != last_total:
+                quiet_since, last_total = time.monotonic(), total
+            elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
+                break
     except ExternalShutdownException:
         pass
     finally:

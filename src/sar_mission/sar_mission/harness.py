@@ -38,6 +38,9 @@ from sar_mission.mission_config import (
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
 
+SETTLE_BEFORE_STOP_S = 2.0
+
+
 @dataclass
 class MissionResult:
     run_dir: Path
@@ -240,7 +243,13 @@ def run_mission(
     finally:
         wall_time = time.monotonic() - wall_start
         sim_time, eta, _, images = monitor.snapshot()
-        exit_codes = stop_all(nodes)
+        # Freeze the graph (simulator first), give DDS a moment to deliver and repair what
+        # the recorder has not taken yet while every publisher is still alive, then stop
+        # the nodes and, last, the recorder.
+        simulator, others = nodes[-1], nodes[:-1]
+        exit_codes = stop_all([simulator])
+        time.sleep(SETTLE_BEFORE_STOP_S)
+        exit_codes.update(stop_all(others))
         exit_codes.update(stop_all([recorder], grace=10.0))
         monitor.close()
     result = MissionResult(run_dir, ok, reason, sim_time, eta, wall_time, exit_codes)

@@ -1,0 +1,14 @@
+# Lawnmower baseline planner (hedac_planner.lawnmower_planner_node). Units: SI (m, s).
+lawnmower_planner:
+  ros__parameters:
+    use_sim_time: true
+    uav_ids: ["uav0"]
+    uav_presets: ["matrice_210_v2"]    # sar_common presets (Table 2), one per UAV id
+    camera_presets: ["zenmuse_x5s"]    # sar_common presets (Table 3), one per UAV id
+    goal_height: 55.0                  # survey height above terrain [m] (Table 4, flight 1)
+    side_overlap: 0.2                  # across-track overlap of adjacent strips
+    line_angle: auto                   # auto (longest axis) or ENU degrees (0 = east, CCW)
+    repeat_pattern: true               # fly the pattern back in reverse when done
+    planning_period: 1.0               # epoch [s sim time]
+    route_horizon: 30.0                # route duration at full speed [s]
+    route_step: 0.5                    # time between route points [s]

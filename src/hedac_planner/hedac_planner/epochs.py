@@ -1,0 +1,81 @@
+"""Planning epochs of the lockstep protocol (docs/ARCHITECTURE.md), shared by both planners.
+
+The simulator publishes every UAV's odometry at each step ``t_k``. A planner replans at
+epoch boundaries only (``t`` a multiple of ``planning_period`` to within ``tolerance``),
+once the odometry stamped ``t`` has arrived from *all* UAVs; controllers answer the
+odometry at ``t`` only when they hold a route of an epoch covering ``t``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Generic, TypeVar
+
+State = TypeVar("State")
+
+
+class EpochGate(Generic[State]):
+    """Collects per-UAV states at epoch boundaries and says when an epoch is complete."""
+
+    def __init__(self, uav_ids: list[str], period: float, tolerance: float = 1e-6) -> None:
+        if not uav_ids:
+            raise ValueError("epoch gate: need at least one UAV id")
+        if len(set(uav_ids)) != len(uav_ids):
+            raise ValueError(f"epoch gate: duplicate UAV ids in {uav_ids}")
+        if not (math.isfinite(period) and period > 0):
+            raise ValueError(f"epoch gate: planning period must be finite and > 0, got {period}")
+        self.uav_ids = list(uav_ids)
+        self.period = float(period)
+        self.tolerance = float(tolerance)
+        self._pending: dict[int, dict[str, State]] = {}
+        self.last_complete: int | None = None  # latest epoch with all states
+        self.last_planned: int | None = None
+        self.states: dict[str, State] = {}  # the states of the latest complete epoch
+
+    def epoch_of(self, t: float) -> int | None:
+        """Epoch index of a boundary time, None if ``t`` is not on a boundary."""
+        k = round(t / self.period)
+        return int(k) if abs(t - k * self.period) <= self.tolerance else None
+
+    def time_of(self, k: int) -> float:
+        return k * self.period
+
+    def offer(self, uav_id: str, t: float, state: State) -> int | None:
+        """Record a UAV's state at time t; the epoch index if that completed an epoch.
+
+        Returns each epoch at most once. Time going back (a restarted simulation)
+        clears what was collected.
+        """
+        if uav_id not in self.uav_ids:
+            return None
+        k = self.epoch_of(t)
+        if k is None:
+            return None
+        if self.last_complete is not None and k < self.last_complete:
+            self.reset()
+        if self.last_complete is not None and k == self.last_complete:
+            self.states[uav_id] = state  # a repeated message of the completed epoch
+            return None
+        bucket = self._pending.setdefault(k, {})
+        bucket[uav_id] = state
+        if len(bucket) < len(self.uav_ids):
+            return None
+        self.states = bucket
+        self.last_complete = k
+        # Older incomplete epochs can never complete usefully now.
+        self._pending = {e: b for e, b in self._pending.items() if e > k}
+        return k
+
+    def reset(self) -> None:
+        self._pending.clear()
+        self.states = {}
+        self.last_complete = None
+        self.last_planned = None
+
+    def unplanned(self) -> int | None:
+        """The latest complete epoch not planned yet (e.g. waiting for the first density)."""
+        if self.last_complete is None or self.last_complete == self.last_planned:
+            return None
+        return self.last_complete
+
+    def mark_planned(self, k: int) -> None:
+        self.last_planned = k

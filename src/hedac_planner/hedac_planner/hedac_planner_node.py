@@ -1,0 +1,175 @@
+"""HEDAC planner node: potential u from the undetected density m (eqs. 5-6), and per UAV
+the reference heading and the route predicted with the turning law.
+
+The planner owns the turning law (see :mod:`hedac_planner.route`): at each epoch it
+publishes, per UAV, the heading = direction of grad u at the UAV, and the ground route
+for the next ``route_horizon`` seconds obtained by stepping the law at the UAV's maximum
+horizontal speed and yaw rate (Table 2 preset). The controllers track that route and
+choose speed and climb along it.
+
+Inputs: ``names.UNDETECTED_DENSITY`` (RasterField m, NaN outside the domain; ``qos.LATEST``,
+so the coverage node must offer a transient-local profile), ``names.SEARCH_AREA``
+(latched: flight area and no-fly zones, which are removed from the domain too) and per
+UAV ``names.ODOMETRY``. The domain is the set of planning cells where m is not NaN (and,
+once the search area is known, whose centre lies in the flight area outside no-fly
+zones). The solver is built when the first m arrives and rebuilt only when the planning
+grid or the domain changes; u is recomputed only when a new m arrived.
+
+Lockstep: the plan for epoch ``t`` (a multiple of ``planning_period``) is made when the
+odometry stamped ``t`` has arrived from every UAV, with the latest m. Before the first m
+the node publishes nothing (logged once) and plans the pending epoch as soon as m comes.
+``names.POTENTIAL`` (RasterField 'potential', revision = epoch, stamp = t) is published at
+each epoch where u was recomputed.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import shapely
+from sar_interfaces.msg import RasterField
+
+from hedac_planner.hedac import DEFAULT_ALPHA, DEFAULT_BETA, METHODS, HedacSolver, Resampler
+from hedac_planner.planner_base import LockstepPlanner, UavState, run
+from hedac_planner.route import predict_route
+from sar_common import names
+from sar_common.geodesy import GeoAnchor
+from sar_common.grid import GridSpec
+from sar_common.ros import qos
+from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, raster_to_msg, seconds_to_time
+from sar_common.ros.params import ParameterError, declare
+
+
+class HedacPlanner(LockstepPlanner):
+    node_name = "hedac_planner"
+    planner_label = "hedac"
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.alpha = declare(self, "alpha", DEFAULT_ALPHA, "HEDAC alpha [m^2]: diffusion length L = sqrt(alpha/beta)", min_value=0.0)
+        self.beta = declare(self, "beta", DEFAULT_BETA, "HEDAC beta [1]: scales u = m/beta smoothed over L", min_value=0.0)
+        self.planning_resolution = declare(
+            self, "planning_resolution", 10.0, "cell size of the planning grid [m]", min_value=0.1, max_value=1000.0
+        )
+        self.solver_method = declare(
+            self, "solver_method", "auto", "HEDAC solver: auto | dct | splu | pcg", choices=list(METHODS)
+        )
+        for name, value in (("alpha", self.alpha), ("beta", self.beta)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(f"parameter '{name}' must be finite and > 0, got {value}")
+        self.get_logger().info(
+            f"HEDAC alpha {self.alpha:g} m^2, beta {self.beta:g}: diffusion length L = "
+            f"{math.sqrt(self.alpha / self.beta):.1f} m; planning cells {self.planning_resolution:g} m; "
+            f"UAVs {', '.join(self.uav_ids)}"
+        )
+        # The latest valid density: grid, values, units, anchor.
+        self._m: tuple[GridSpec, np.ndarray, str, GeoAnchor] | None = None
+        self._m_count = 0        # valid densities received
+        self._m_solved = 0       # the density count that u was computed from
+        self._solver: HedacSolver | None = None
+        self._resampler: Resampler | None = None
+        self._area_mask: tuple[GridSpec, np.ndarray] | None = None
+        self._u: np.ndarray | None = None
+        self._potential_pub = self.create_publisher(RasterField, names.POTENTIAL, qos.LATEST)
+        self.create_subscription(
+            RasterField, names.UNDETECTED_DENSITY, self._on_density, qos.LATEST, event_callbacks=self.qos_events
+        )
+
+    # --- inputs ----------------------------------------------------------------------
+    def _on_density(self, msg: RasterField) -> None:
+        try:
+            grid, m = raster_from_msg(msg)
+            if np.isinf(m).any():
+                raise ValueError("infinite values")
+            anchor = anchor_from_msg(msg.anchor)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring malformed density on {names.UNDETECTED_DENSITY}: {exc}")
+            return
+        self._m = (grid, m, msg.units, anchor)
+        self._m_count += 1
+        self.try_plan()
+
+    def area_changed(self) -> None:
+        self._area_mask = None
+        self._m_solved = -1  # the domain may change: recompute u at the next epoch
+
+    def ready(self) -> bool:
+        return self._m is not None
+
+    def waiting_for(self) -> str:
+        return f"the first undetected density on {names.UNDETECTED_DENSITY}"
+
+    # --- planning --------------------------------------------------------------------
+    def _planning_density(self) -> tuple[GridSpec, np.ndarray]:
+        """m on the planning grid (NaN outside the domain)."""
+        grid, m = self._m[:2]
+        if abs(grid.resolution - self.planning_resolution) <= 1e-9 * self.planning_resolution:
+            return grid, m.astype(np.float64)
+        if self._resampler is None or self._resampler.source != grid:
+            self._resampler = Resampler(grid, grid.resampled(self.planning_resolution))
+        return self._resampler.target, self._resampler(m)
+
+    def _domain_mask(self, grid: GridSpec, m: np.ndarray) -> np.ndarray:
+        mask = np.isfinite(m)
+        if self.area is not None:
+            if self._area_mask is None or self._area_mask[0] != grid:
+                x, y = grid.meshgrid()
+                self._area_mask = (grid, shapely.contains_xy(self.area, x, y))
+            mask &= self._area_mask[1]
+        return mask
+
+    def _update_potential(self) -> bool:
+        """Recompute u if a new m arrived; True when it was recomputed."""
+        if self._m_solved == self._m_count and self._u is not None:
+            return False
+        grid, m = self._planning_density()
+        mask = self._domain_mask(grid, m)
+        solver = self._solver
+        if solver is None or solver.grid != grid or not np.array_equal(solver.mask, mask):
+            solver = HedacSolver(grid, self.alpha, self.beta, mask, method=self.solver_method)
+            self.get_logger().info(
+                f"HEDAC solver ({solver.method}) on {grid.width} x {grid.height} cells of {grid.resolution:g} m, "
+                f"{int(mask.sum())} in the domain"
+            )
+            self._solver = solver
+        self._u = solver.solve(m)
+        self._m_solved = self._m_count
+        return True
+
+    def _inside(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        inside = self._solver.inside(x, y)
+        if self.area is not None:
+            inside &= shapely.contains_xy(self.area, x, y)
+        return inside
+
+    def plan(self, epoch: int, t: float, states: dict[str, UavState]) -> None:
+        if self._update_potential():
+            msg = raster_to_msg(
+                self._solver.grid, self._u, "potential", *self._m[2:],
+                stamp=seconds_to_time(t), revision=epoch,
+            )
+            self._potential_pub.publish(msg)
+        solver, u = self._solver, self._u
+        gradient = solver.gradient_function(u)
+        # Below this the gradient is round-off: keep the heading.
+        min_gradient = 1e-12 * float(np.nanmax(np.abs(u))) / solver.grid.resolution
+        for uav_id, state in states.items():
+            limits = self.limits[uav_id]
+            gx, gy = gradient(state.x, state.y)
+            finite = math.isfinite(gx) and math.isfinite(gy) and math.hypot(gx, gy) > min_gradient
+            heading = math.atan2(gy, gx) if finite else state.yaw
+            route = predict_route(
+                gradient, state.x, state.y, state.yaw,
+                limits.horizontal_speed_max, limits.yaw_rate_max, self.route_step, self.route_steps(),
+                self._inside, min_gradient=min_gradient,
+            )
+            self.publish_reference(uav_id, t, heading, (gx, gy) if finite else (0.0, 0.0), route)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(HedacPlanner, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,224 @@
+"""What the HEDAC and lawnmower planner nodes share: parameters common to both, the
+lockstep on odometry at epoch boundaries, the search-area subscription and the per-UAV
+outputs (reference heading and route). Subclasses implement :meth:`ready` and :meth:`plan`.
+
+Outputs, per UAV and epoch ``t`` (``header.stamp = t``, frame ``map``):
+
+- ``names.REFERENCE_HEADING`` (sar_interfaces/HeadingReference);
+- ``names.REFERENCE_ROUTE`` (nav_msgs/Path): pose 0 is the UAV at ``t``, pose k the point
+  it reaches after ``k * route_step`` seconds at full speed (its stamp is that predicted
+  time), orientation = the heading as a yaw quaternion, z = 0 (the controllers choose
+  the height).
+
+Both are published with ``qos.LATEST`` (reliable, transient local), which matches both
+volatile and transient-local subscribers.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
+from nav_msgs.msg import Odometry, Path
+from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sar_interfaces.msg import HeadingReference, SearchArea
+from shapely.geometry.base import BaseGeometry
+
+from hedac_planner.epochs import EpochGate
+from hedac_planner.lawnmower import search_polygon
+from sar_common import names
+from sar_common.presets import UavLimits, uav_limits
+from sar_common.ros import qos
+from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
+from sar_common.ros.params import ParameterError, declare
+
+
+@dataclass(frozen=True)
+class UavState:
+    """A UAV's planar state at an epoch (map frame)."""
+
+    x: float
+    y: float
+    yaw: float
+
+
+def odometry_state(msg: Odometry) -> UavState:
+    """Position and yaw of an odometry message; ValueError if not finite."""
+    p = msg.pose.pose.position
+    q = msg.pose.pose.orientation
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    if not all(math.isfinite(v) for v in (p.x, p.y, yaw)):
+        raise ValueError(f"non-finite odometry pose ({p.x}, {p.y}, yaw {yaw})")
+    return UavState(float(p.x), float(p.y), float(yaw))
+
+
+def yaw_quaternion(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+
+
+def route_to_path(route: np.ndarray, t: float, step: float) -> Path:
+    """nav_msgs/Path of (N, 3) rows x, y, heading; pose k stamped ``t + k * step``."""
+    path = Path()
+    path.header.frame_id = names.MAP_FRAME
+    path.header.stamp = seconds_to_time(t)
+    for k, (x, y, heading) in enumerate(np.asarray(route, dtype=float)):
+        pose = PoseStamped()
+        pose.header.frame_id = names.MAP_FRAME
+        pose.header.stamp = seconds_to_time(t + k * step)
+        pose.pose = Pose()
+        pose.pose.position.x = float(x)
+        pose.pose.position.y = float(y)
+        pose.pose.orientation = yaw_quaternion(float(heading))
+        path.poses.append(pose)
+    return path
+
+
+class LockstepPlanner(Node):
+    """Base node: lockstep epochs, search area, per-UAV heading and route publishers."""
+
+    node_name = ""
+    planner_label = ""
+
+    def __init__(self) -> None:
+        super().__init__(self.node_name)
+        self.uav_ids = list(declare(self, "uav_ids", ["uav0"], "UAV ids (namespaces) to plan for"))
+        presets = list(declare(self, "uav_presets", ["matrice_210_v2"], "sar_common.presets UAV name per UAV id"))
+        self.planning_period = declare(
+            self, "planning_period", 1.0, "planning epoch [s of sim time]", min_value=1e-3, max_value=3600.0
+        )
+        self.route_horizon = declare(
+            self, "route_horizon", 30.0, "duration of the published route at full speed [s]", min_value=1.0, max_value=3600.0
+        )
+        self.route_step = declare(
+            self, "route_step", 0.5, "time between route points at full speed [s]", min_value=0.01, max_value=10.0
+        )
+        if not self.uav_ids:
+            raise ParameterError("parameter 'uav_ids' is empty")
+        if len(presets) != len(self.uav_ids):
+            raise ParameterError(
+                f"parameter 'uav_presets' has {len(presets)} entries for {len(self.uav_ids)} UAV ids {self.uav_ids}"
+            )
+        try:
+            for uav_id in self.uav_ids:
+                names.uav_namespace(uav_id)
+            self.limits: dict[str, UavLimits] = {u: uav_limits(p) for u, p in zip(self.uav_ids, presets)}
+        except (KeyError, ValueError) as exc:
+            raise ParameterError(str(exc).strip('"')) from exc
+
+        self.gate: EpochGate[UavState] = EpochGate(self.uav_ids, self.planning_period)
+        self.area: BaseGeometry | None = None  # flight area minus no-fly zones
+        self._waiting_logged = False
+        # Subscriptions log an error when a publisher's QoS cannot match (nothing would arrive).
+        self.qos_events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
+        self._heading_pubs = {}
+        self._route_pubs = {}
+        for uav_id in self.uav_ids:
+            self.create_subscription(
+                Odometry, names.uav_topic(uav_id, names.ODOMETRY),
+                lambda msg, u=uav_id: self._on_odometry(u, msg), qos.RELIABLE, event_callbacks=self.qos_events,
+            )
+            self._heading_pubs[uav_id] = self.create_publisher(
+                HeadingReference, names.uav_topic(uav_id, names.REFERENCE_HEADING), qos.LATEST
+            )
+            self._route_pubs[uav_id] = self.create_publisher(Path, names.uav_topic(uav_id, names.REFERENCE_ROUTE), qos.LATEST)
+        self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_search_area, qos.LATCHED, event_callbacks=self.qos_events)
+
+    # --- subclass interface ----------------------------------------------------------
+    def ready(self) -> bool:
+        """Whether the planner has what it needs to plan (logged once while it waits)."""
+        raise NotImplementedError
+
+    def waiting_for(self) -> str:
+        raise NotImplementedError
+
+    def plan(self, epoch: int, t: float, states: dict[str, UavState]) -> None:
+        raise NotImplementedError
+
+    def area_changed(self) -> None:
+        """Hook: the search area (flight area, no-fly zones) changed."""
+
+    # --- callbacks -------------------------------------------------------------------
+    def _on_incompatible_qos(self, info: QoSRequestedIncompatibleQoSInfo) -> None:
+        self.get_logger().error(
+            f"incompatible QoS with a publisher (policy id {info.last_policy_kind}): messages will not arrive"
+        )
+
+    def _on_search_area(self, msg: SearchArea) -> None:
+        try:
+            flight_area = polygon_from_msg(msg.flight_area)
+            no_fly = [polygon_from_msg(z) for z in msg.no_fly_zones]
+            self.area = search_polygon(flight_area, no_fly)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring malformed search area: {exc}")
+            return
+        self.get_logger().info(
+            f"search area: {self.area.area / 1e6:.2f} km^2 flyable, {len(msg.no_fly_zones)} no-fly zone(s)"
+        )
+        self.area_changed()
+        self.try_plan()
+
+    def _on_odometry(self, uav_id: str, msg: Odometry) -> None:
+        try:
+            state = odometry_state(msg)
+        except ValueError as exc:
+            self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
+            return
+        if self.gate.offer(uav_id, time_to_seconds(msg.header.stamp), state) is not None:
+            self.try_plan()
+
+    def try_plan(self) -> None:
+        """Plan the latest complete epoch if it is not planned yet and the inputs are there."""
+        epoch = self.gate.unplanned()
+        if epoch is None:
+            return
+        if not self.ready():
+            if not self._waiting_logged:
+                self.get_logger().info(f"waiting for {self.waiting_for()} before planning")
+                self._waiting_logged = True
+            return
+        self.gate.mark_planned(epoch)
+        try:
+            self.plan(epoch, self.gate.time_of(epoch), dict(self.gate.states))
+        except (ValueError, RuntimeError) as exc:
+            self.get_logger().error(f"planning epoch {epoch} failed: {exc}")
+
+    # --- outputs ---------------------------------------------------------------------
+    def publish_reference(
+        self, uav_id: str, t: float, heading: float, gradient: tuple[float, float], route: np.ndarray
+    ) -> None:
+        ref = HeadingReference()
+        ref.header.frame_id = names.MAP_FRAME
+        ref.header.stamp = seconds_to_time(t)
+        ref.uav_id = uav_id
+        ref.heading = float(heading)
+        ref.gradient = Vector3(x=float(gradient[0]), y=float(gradient[1]), z=0.0)
+        ref.planner = self.planner_label
+        self._heading_pubs[uav_id].publish(ref)
+        self._route_pubs[uav_id].publish(route_to_path(route, t, self.route_step))
+
+    def route_steps(self) -> int:
+        return int(math.ceil(self.route_horizon / self.route_step - 1e-9))
+
+
+def run(node_class: type[LockstepPlanner], args: list[str] | None = None) -> int:
+    """Entry point body: build the node (a bad parameter stops it with exit code 1), spin."""
+    rclpy.init(args=args)
+    try:
+        node = node_class()
+    except (ParameterError, ValueError) as exc:
+        print(f"[{node_class.node_name}] error: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
