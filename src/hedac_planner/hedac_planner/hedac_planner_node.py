@@ -16,19 +16,27 @@ zones). The solver is built when the first m arrives and rebuilt only when the p
 grid or the domain changes; u is recomputed only when a new m arrived.
 
 Lockstep: the plan for epoch ``t`` (a multiple of ``planning_period``) is made when the
-odometry stamped ``t`` has arrived from every UAV, with the latest m. Before the first m
-the node publishes nothing (logged once) and plans the pending epoch as soon as m comes.
+odometry stamped ``t`` has arrived from every UAV and the latest m accounts for every image
+captured up to ``t``: the node counts the UAVs' ``camera/capture`` events (small messages
+the simulator sends a full acknowledgement round trip before the odometry) and waits for
+an m whose ``revision`` (= images the coverage node processed) reaches that count. Without
+this the large m could arrive after the odometry and the plan would depend on DDS timing.
+After ``density_wait_timeout`` wall seconds it plans with the m it has and logs a warning.
+Before the first m the node publishes nothing (logged once).
 ``names.POTENTIAL`` (RasterField 'potential', revision = epoch, stamp = t) is published at
 each epoch where u was recomputed.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import sys
+import time
 
 import numpy as np
 import shapely
-from sar_interfaces.msg import RasterField
+from rclpy.clock import Clock, ClockType
+from sar_interfaces.msg import CameraCapture, RasterField
 
 from hedac_planner.hedac import DEFAULT_ALPHA, DEFAULT_BETA, METHODS, HedacSolver, Resampler
 from hedac_planner.planner_base import LockstepPlanner, UavState, run
@@ -37,7 +45,13 @@ from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import qos
-from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, raster_to_msg, seconds_to_time
+from sar_common.ros.conversions import (
+    anchor_from_msg,
+    raster_from_msg,
+    raster_to_msg,
+    seconds_to_time,
+    time_to_seconds,
+)
 from sar_common.ros.params import ParameterError, declare
 
 
@@ -71,6 +85,21 @@ class HedacPlanner(LockstepPlanner):
         self._resampler: Resampler | None = None
         self._area_mask: tuple[GridSpec, np.ndarray] | None = None
         self._u: np.ndarray | None = None
+        self.density_wait_timeout = declare(
+            self, "density_wait_timeout", 5.0,
+            "wall seconds to wait for an m that includes every capture up to the epoch", min_value=0.0,
+        )
+        self._m_revision = -1
+        self._capture_stamps: list[float] = []  # sorted capture times of all UAVs
+        self._waiting_since: float | None = None
+        self.stale_plans = 0
+        # Wall-clock timer: while waiting for a late m, sim time does not move.
+        self.create_timer(0.25, self._recheck, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        for uav_id in self.uav_ids:
+            self.create_subscription(
+                CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE), self._on_capture, qos.RELIABLE,
+                event_callbacks=self.qos_events,
+            )
         self._potential_pub = self.create_publisher(RasterField, names.POTENTIAL, qos.LATEST)
         self.create_subscription(
             RasterField, names.UNDETECTED_DENSITY, self._on_density, qos.LATEST, event_callbacks=self.qos_events
@@ -88,14 +117,46 @@ class HedacPlanner(LockstepPlanner):
             return
         self._m = (grid, m, msg.units, anchor)
         self._m_count += 1
+        self._m_revision = int(msg.revision)
         self.try_plan()
+
+    def _on_capture(self, msg: CameraCapture) -> None:
+        bisect.insort(self._capture_stamps, time_to_seconds(msg.header.stamp))
+        self.try_plan()
+
+    def _captures_until(self, t: float) -> int:
+        return bisect.bisect_right(self._capture_stamps, t + 1e-9)
 
     def area_changed(self) -> None:
         self._area_mask = None
         self._m_solved = -1  # the domain may change: recompute u at the next epoch
 
     def ready(self) -> bool:
-        return self._m is not None
+        if self._m is None:
+            return False
+        epoch = self.gate.unplanned()
+        needed = self._captures_until(self.gate.time_of(epoch)) if epoch is not None else 0
+        if self._m_revision >= needed:
+            self._waiting_since = None
+            return True
+        now = time.monotonic()
+        if self._waiting_since is None:
+            self._waiting_since = now
+            return False
+        if now - self._waiting_since < self.density_wait_timeout:
+            return False
+        self.stale_plans += 1
+        self.get_logger().warning(
+            f"planning epoch {epoch} with m revision {self._m_revision} although {needed} images were "
+            f"captured: the coverage node is late (stale plans so far: {self.stale_plans})",
+            throttle_duration_sec=10.0,
+        )
+        self._waiting_since = None
+        return True
+
+    def _recheck(self) -> None:
+        if self._waiting_since is not None:
+            self.try_plan()
 
     def waiting_for(self) -> str:
         return f"the first undetected density on {names.UNDETECTED_DENSITY}"

@@ -1,0 +1,41 @@
+# Terrain-aware MPC controller (mpc_controller.mpc_controller_node), one per UAV, run in
+# the UAV's namespace (-r __ns:=/uav0). Units: SI (m, s, m/s); weights are unitless.
+/**/mpc_controller:
+  ros__parameters:
+    use_sim_time: true
+    uav_id: uav0
+    uav_preset: matrice_210_v2        # sar_common presets (Table 2)
+    goal_height: 55.0                 # flight height goal above terrain [m] (Table 4)
+    min_height_above_terrain: 35.0    # hard minimum [m]; effective = max(this, SearchArea's)
+    planning_period: 1.0              # must match the planner's [s sim time]
+    # MPC (paper section 3.2, Table 2: N = 5 steps of 3 s)
+    horizon_steps: 5
+    step_duration: 3.0                # [s]
+    substeps: 6                       # terrain-constraint sub-points per step (every 0.5 s)
+    formulation: qp                   # qp (v_h, v_z decision variables) | nlp (rho, phi; IPOPT)
+    solver: daqp                      # daqp | qpoases | osqp | ipopt (see bench/bench_mpc.py)
+    solve_time_budget: 0.5            # [s] wall time per solve; over it -> brake-and-climb fallback (p95 is ~1-10 ms)
+    # MPC re-solve period [s sim time]; 0 = every sim step (10 Hz). bench/bench_mpc.py: every
+    # step costs ~23 ms CPU per sim second (every 1 s: ~5 ms) for the same clearance and speed;
+    # every step reacts within one step to guard interventions and route changes.
+    replan_period: 0.0
+    terrain_iterations: 2             # re-solves with terrain tangents at the new solution
+    plan_margin: 5.0                  # soft clearance planned above the minimum [m]
+    terrain_slope: 1.0                # slope of the terrain envelope [m/m]
+    weight_height: 1.0
+    weight_speed: 1.0
+    weight_smooth: 0.05
+    weight_margin: 100.0
+    # route following
+    lookahead_distance: 20.0          # cross-track law lookahead, at least [m]
+    lookahead_time: 2.0               # ... and this many seconds at the current speed
+    yaw_gain: 1.0                     # [1/s]
+    corridor_half_width: 10.0         # terrain checked this far either side of the route [m]
+    velocity_reset: 4.0               # [m/s] commanded-vs-measured gap that restarts from the measurement
+    response_time: 0.7                # [s] vehicle velocity lag the MPC start accounts for (sim_uav's tau)
+    ceiling_margin: 2.0               # [m] planned distance below the search area's max_altitude
+    # safety guard (sar_common.safety)
+    guard_horizon: 0.5                # [s] the setpoint is held this long, then braking, in its prediction
+    geofence_margin: 5.0              # [m] inset of the flight-area polygon
+    sim_step: 0.1                     # [s] used until two odometry stamps give the step
+    status_every_n_steps: 1           # controller/status rate (and on every mode change)

@@ -1,0 +1,25 @@
+# Fixed-height, constant-speed controller (mpc_controller.simple_controller_node), one per
+# UAV, run in the UAV's namespace (-r __ns:=/uav0). Units: SI (m, s, m/s).
+/**/simple_controller:
+  ros__parameters:
+    use_sim_time: true
+    uav_id: uav0
+    uav_preset: matrice_210_v2        # sar_common presets (Table 2)
+    goal_height: 55.0                 # flight height above terrain [m]
+    min_height_above_terrain: 35.0    # hard minimum [m]; effective = max(this, SearchArea's)
+    planning_period: 1.0              # must match the planner's [s sim time]
+    cruise_speed: -1.0                # [m/s]; < 0 = the vehicle's maximum
+    height_gain: 0.5                  # [1/s] climb rate per metre of height error
+    terrain_lookahead_time: 10.0      # [s] of route scanned ahead for rises
+    clearance_margin: 5.0             # [m] over the minimum when clearing a rise ahead
+    lookahead_distance: 20.0
+    lookahead_time: 2.0
+    yaw_gain: 1.0
+    corridor_half_width: 10.0
+    velocity_reset: 4.0
+    response_time: 0.7
+    ceiling_margin: 2.0
+    guard_horizon: 0.5
+    geofence_margin: 5.0
+    sim_step: 0.1
+    status_every_n_steps: 1

@@ -1,0 +1,288 @@
+"""The per-step logic of the MPC controller node, without rclpy.
+
+:class:`MpcTrackingController` turns (route, terrain, safety limits, vehicle state)
+into one guarded velocity setpoint per simulation step:
+
+* the MPC (:class:`mpc.TerrainMpc`) is re-solved every ``replan_period`` seconds
+  (0 = every step) from the *commanded* speeds (so that the setpoint sequence stays
+  within the acceleration limits across re-solves; the measured speeds take over when
+  they drift from the commanded ones by more than ``velocity_reset``) and from the
+  measured position advanced by what the vehicle's velocity lag still adds
+  (``response_time``), warm-started from the previous plan;
+* between re-solves the plan's speeds are interpolated (evaluated one step ahead,
+  since the setpoint is held over the coming step). The default re-solves every sim
+  step: bench/bench_mpc.py measured about 1.4 ms per solve (median, DAQP), 23 ms CPU
+  per simulated second, against 5 ms when re-solving every second, with the same
+  clearance and speed; every step reacts at once to guard interventions and new routes;
+* the horizontal direction and yaw rate come from :func:`route_tracking.follow_route`;
+* a failed, infeasible or over-budget solve gives the brake-and-climb fallback plan;
+* every setpoint, the fallback included, goes through :class:`sar_common.safety.SetpointGuard`.
+
+:class:`LockstepGate` holds the lockstep rule of docs/ARCHITECTURE.md: answer the
+odometry at ``t_k`` only with a route whose planning epoch covers ``t_k``.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sar_common.presets import UavLimits
+from sar_common.safety import GuardResult, SafetyLimits, SetpointGuard
+
+from mpc_controller.mpc import MpcConfig, MpcPlan, MpcState, TerrainMpc
+from mpc_controller.route_tracking import Route, Terrain, follow_route, terrain_profile
+
+EPOCH_EPS = 1e-6  # [s] tolerance on stamps (they come as integer nanoseconds)
+
+
+def planning_epoch(t: float, period: float) -> float:
+    """The planning epoch that covers time ``t``: ``floor(t / period) * period``."""
+    if not period > 0:
+        raise ValueError(f"planning period must be positive, got {period}")
+    return math.floor((t + EPOCH_EPS) / period) * period
+
+
+class LockstepGate:
+    """Which odometry may be answered now: the route held must cover its planning epoch.
+
+    ``offer(t, item)`` stores the latest odometry; ``ready()`` returns it (once) when the
+    held route's epoch is at least the odometry's epoch. Older pending odometry is
+    replaced by newer (the simulator only ever waits for the latest step).
+    """
+
+    def __init__(self, planning_period: float) -> None:
+        if not planning_period > 0:
+            raise ValueError(f"planning period must be positive, got {planning_period}")
+        self.period = planning_period
+        self.route_epoch: float | None = None
+        self._pending: tuple[float, object] | None = None
+
+    def set_route_epoch(self, epoch: float) -> None:
+        if self.route_epoch is None or epoch > self.route_epoch - EPOCH_EPS:
+            self.route_epoch = epoch
+
+    def covers(self, t: float) -> bool:
+        return self.route_epoch is not None and self.route_epoch >= planning_epoch(t, self.period) - EPOCH_EPS
+
+    def offer(self, t: float, item: object) -> None:
+        self._pending = (t, item)
+
+    @property
+    def pending_time(self) -> float | None:
+        return None if self._pending is None else self._pending[0]
+
+    def ready(self, extra_condition: bool = True) -> tuple[float, object] | None:
+        if self._pending is None or not extra_condition or not self.covers(self._pending[0]):
+            return None
+        out, self._pending = self._pending, None
+        return out
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    t: float                 # [s] (sim time)
+    position: np.ndarray     # (3,) map ENU [m]
+    velocity: np.ndarray     # (3,) map ENU [m/s]
+    yaw: float               # [rad]
+
+    @property
+    def finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.velocity))
+                    and math.isfinite(self.yaw) and math.isfinite(self.t))
+
+
+@dataclass(frozen=True)
+class Command:
+    velocity: np.ndarray          # (3,) ENU [m/s], finite
+    yaw_rate: float               # [rad/s], finite
+    mode: str                     # mpc | fallback | simple | hover
+    guard: GuardResult | None = None
+    plan: MpcPlan | None = None
+    replanned: bool = False
+    height_above_terrain: float = math.nan
+
+
+@dataclass
+class TrackingSettings:
+    replan_period: float = 0.0        # [s] 0 = re-solve every step
+    lookahead_distance: float = 20.0  # [m] for the cross-track law (at least)
+    lookahead_time: float = 2.0       # [s] lookahead grows with speed
+    yaw_gain: float = 1.0             # [1/s]
+    corridor_half_width: float = 10.0  # [m] terrain sampled this far either side of the route
+    velocity_reset: float = 4.0       # [m/s] commanded vs measured gap that resets the MPC state
+    ceiling_margin: float = 2.0       # [m] the MPC stays this far under the guard's ceiling
+    response_time: float = 0.7        # [s] vehicle velocity lag (first order) the MPC start accounts for
+
+    def __post_init__(self) -> None:
+        if not (self.replan_period >= 0 and self.lookahead_distance > 0 and self.lookahead_time >= 0
+                and self.yaw_gain >= 0 and self.corridor_half_width >= 0 and self.velocity_reset > 0
+                and self.ceiling_margin >= 0 and self.response_time >= 0):
+            raise ValueError(f"invalid tracking settings {self}")
+
+
+@dataclass
+class ControllerStats:
+    steps: int = 0
+    solves: int = 0
+    fallbacks: int = 0
+    hovers: int = 0
+    last_status: str = ""
+    last_solve_time: float = math.nan
+    max_solve_time: float = 0.0
+    statuses: Counter = field(default_factory=Counter)
+
+
+class MpcTrackingController:
+    """MPC + route following + safety guard for one UAV (no ROS)."""
+
+    mode_name = "mpc"
+
+    def __init__(self, uav: UavLimits, config: MpcConfig | None = None, settings: TrackingSettings | None = None,
+                 guard_horizon: float = 0.5) -> None:
+        self.uav = uav
+        self.config = config or MpcConfig()
+        self.settings = settings or TrackingSettings()
+        self.guard_horizon = guard_horizon
+        self.mpc = TerrainMpc(uav, self.config)
+        self.terrain: Terrain | None = None
+        self.route: Route | None = None
+        self.safety = SafetyLimits(self.config.min_height)
+        self.guard: SetpointGuard | None = None
+        self.stats = ControllerStats()
+        self._plan: MpcPlan | None = None
+        self._plan_t = -math.inf
+        self._cmd_vh: float | None = None
+        self._cmd_vz: float | None = None
+        self._force_replan = True
+        self._route_s: float | None = None
+
+    # --- inputs ---------------------------------------------------------------------
+    @property
+    def min_height(self) -> float:
+        return self.safety.min_height_above_terrain
+
+    def set_terrain(self, terrain: Terrain) -> None:
+        self.terrain = terrain
+        self._rebuild_guard()
+
+    def set_safety(self, limits: SafetyLimits) -> None:
+        self.safety = limits
+        self._rebuild_guard()
+
+    def set_route(self, route: Route) -> None:
+        self.route = route
+        self._route_s = None  # a new route starts at the UAV: the first projection is global
+        self._force_replan = True
+
+    @property
+    def plan(self) -> MpcPlan | None:
+        """The plan being flown (the last solve's result)."""
+        return self._plan
+
+    def project(self, state: VehicleState):
+        """The UAV's projection on the route, kept near the previous one (see Route.project)."""
+        assert self.route is not None
+        window = self.uav.horizontal_speed_max * 5.0 + 50.0
+        projection = self.route.project(state.position[:2], self._route_s, window)
+        self._route_s = projection.s
+        return projection
+
+    @property
+    def ready(self) -> bool:
+        return self.terrain is not None and self.route is not None
+
+    def _rebuild_guard(self) -> None:
+        if self.terrain is None:
+            self.guard = None
+            return
+        self.guard = SetpointGuard(self.safety, self.terrain.height, self.uav, self.guard_horizon,
+                                   sample_spacing=min(2.0, 0.5 * self.terrain.resolution))
+        self._force_replan = True
+
+    # --- step -----------------------------------------------------------------------
+    def hover(self, reason: str = "hover") -> Command:
+        """A zero-velocity setpoint (the safe answer to unusable input)."""
+        self.stats.hovers += 1
+        self._cmd_vh = self._cmd_vz = None
+        self._force_replan = True
+        return Command(np.zeros(3), 0.0, "hover")
+
+    def step(self, state: VehicleState, dt: float) -> Command:
+        """The guarded setpoint to hold from ``state.t`` for the next ``dt`` seconds."""
+        if not self.ready:
+            raise RuntimeError("controller needs terrain and a route before step()")
+        self.stats.steps += 1
+        if not state.finite or not (dt > 0 and math.isfinite(dt)):
+            return self.hover()
+        projection = self.project(state)
+        speed_h, speed_z, mode, plan, replanned = self._speeds(state, dt, projection)
+        lookahead = max(self.settings.lookahead_distance, self.settings.lookahead_time * abs(speed_h))
+        route_cmd = follow_route(self.route, state.position[:2], state.yaw, speed_h, self.uav.yaw_rate_max,
+                                 lookahead, self.settings.yaw_gain, projection)
+        velocity = np.array([route_cmd.velocity_xy[0], route_cmd.velocity_xy[1], speed_z])
+        return self._guarded(state, velocity, route_cmd.yaw_rate, mode, plan, replanned)
+
+    def _guarded(self, state: VehicleState, velocity: np.ndarray, yaw_rate: float, mode: str,
+                 plan: MpcPlan | None, replanned: bool) -> Command:
+        assert self.guard is not None and self.terrain is not None
+        result = self.guard.check(state.position, velocity, yaw_rate)
+        out = result.velocity
+        # What was commanded becomes the start of the next plan.
+        self._cmd_vh = float(math.hypot(out[0], out[1]))
+        self._cmd_vz = float(out[2])
+        if result.intervened and any(n not in ("yaw_rate_limit",) for n in result.interventions):
+            self._force_replan = True
+        ground = float(self.terrain.height(state.position[0], state.position[1]))
+        return Command(out, result.yaw_rate, mode, result, plan, replanned, float(state.position[2] - ground))
+
+    def _initial_state(self, state: VehicleState) -> tuple[float, float, float, float]:
+        """(v_h0, v_z0, z0, s0): the MPC starts from the commanded speeds, and from where the
+        vehicle will be once its velocity lag (``response_time``) has caught up with them --
+        with a first-order lag the position still moves by ``tau * (v_measured - v_commanded)``.
+        Horizontal speeds are magnitudes (the velocity acts along the yaw, which follows
+        the route)."""
+        along = float(math.hypot(state.velocity[0], state.velocity[1]))
+        measured_z = float(state.velocity[2])
+        z = float(state.position[2])
+        # Restart from the measurement when the vehicle does not follow the commands (beyond
+        # what its lag explains), but not while braking in the fallback: the lag gap is
+        # then expected and restarting would speed the vehicle up again.
+        in_fallback = self._plan is not None and not self._plan.success
+        if self._cmd_vh is None or self._cmd_vz is None or (not in_fallback and (
+                abs(self._cmd_vh - along) > self.settings.velocity_reset
+                or abs(self._cmd_vz - measured_z) > self.settings.velocity_reset)):
+            return along, measured_z, z, 0.0
+        tau = self.settings.response_time
+        return self._cmd_vh, self._cmd_vz, z + tau * (measured_z - self._cmd_vz), tau * (along - self._cmd_vh)
+
+    def _speeds(self, state: VehicleState, dt: float, projection) -> tuple[float, float, str, MpcPlan | None, bool]:
+        assert self.route is not None and self.terrain is not None
+        due = (self._force_replan or self._plan is None or not self._plan.success
+               or state.t - self._plan_t >= self.settings.replan_period - 1e-9)
+        replanned = False
+        if due:
+            v_h0, v_z0, z0, s0 = self._initial_state(state)
+            behind, ahead = self.mpc.profile_extent()
+            profile = terrain_profile(self.route, projection.s + s0, ahead, self.terrain,
+                                      corridor_half_width=self.settings.corridor_half_width, behind=behind)
+            ceiling = self.safety.max_altitude - self.settings.ceiling_margin
+            warm = self._plan if self._plan is not None and self._plan.success else None
+            plan = self.mpc.solve(MpcState(z0, v_h0, v_z0), profile, ceiling=ceiling,
+                                  min_height=self.min_height, warm=warm, warm_shift=state.t - self._plan_t)
+            self._plan, self._plan_t = plan, state.t
+            self._force_replan = False
+            replanned = True
+            self.stats.solves += 1
+            self.stats.last_status = plan.status
+            self.stats.statuses[plan.status] += 1
+            self.stats.last_solve_time = plan.solve_time
+            self.stats.max_solve_time = max(self.stats.max_solve_time, plan.solve_time)
+            if not plan.success:
+                self.stats.fallbacks += 1
+        plan = self._plan
+        assert plan is not None
+        v_h, v_z = plan.velocity_at(state.t - self._plan_t + dt)
+        return v_h, v_z, ("mpc" if plan.success else "fallback"), plan, replanned

@@ -1,0 +1,308 @@
+"""ROS plumbing shared by the MPC and the simple controller nodes (one UAV each).
+
+The node runs in the UAV's namespace (``--ros-args -r __ns:=/uav0``) and uses relative
+per-UAV names from :mod:`sar_common.names`:
+
+- in: ``odom`` (nav_msgs/Odometry; twist in the body frame, REP-105), ``planner/route``
+  (nav_msgs/Path; header stamp = planning epoch), ``planner/heading``, and the latched
+  global ``/terrain/elevation`` and ``/search/area``;
+- out: ``setpoint/velocity`` (geometry_msgs/TwistStamped, frame ``map``, ENU velocity,
+  ``angular.z`` = yaw rate) stamped exactly with the odometry it answers, and
+  ``controller/status`` (diagnostic_msgs/DiagnosticStatus).
+
+Lockstep (docs/ARCHITECTURE.md): the odometry at ``t_k`` is answered only once the node
+holds a route whose epoch covers ``t_k`` (and the terrain); until then it waits without
+answering. Odometry with NaN is answered at once with a hover setpoint (and logged);
+a setpoint with NaN is never published. Exceptions inside a step are logged and
+answered with a hover, so the node keeps running.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import traceback
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
+
+from sar_common import names
+from sar_common.presets import UavLimits, uav_limits, uav_names
+from sar_common.ros import qos
+from sar_common.ros.conversions import polygon_from_msg, raster_from_msg, time_to_seconds
+from sar_common.ros.params import ParameterError, declare
+from sar_common.safety import INTERVENTIONS, SafetyLimits
+
+from mpc_controller.controller import Command, LockstepGate, TrackingSettings, VehicleState
+from mpc_controller.route_tracking import Route, Terrain
+
+
+def yaw_of(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def odometry_to_state(msg: Odometry) -> VehicleState:
+    """Vehicle state in map ENU; the twist (body frame, REP-105) is rotated by the yaw."""
+    p = msg.pose.pose.position
+    yaw = yaw_of(msg.pose.pose.orientation)
+    lin = msg.twist.twist.linear
+    c, s = math.cos(yaw), math.sin(yaw)
+    velocity = np.array([c * lin.x - s * lin.y, s * lin.x + c * lin.y, lin.z])
+    return VehicleState(time_to_seconds(msg.header.stamp), np.array([p.x, p.y, p.z], dtype=float), velocity, yaw)
+
+
+def path_to_route(msg: Path, fallback_heading: float | None = None) -> Route:
+    """The planner's Path as a Route (headings from the pose orientations)."""
+    if not msg.poses:
+        raise ValueError("empty route")
+    pts = np.array([[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses], dtype=float)
+    headings = np.array([yaw_of(ps.pose.orientation) for ps in msg.poses], dtype=float)
+    if len(pts) == 1 and fallback_heading is not None:
+        headings[0] = fallback_heading
+    return Route(pts, headings)
+
+
+class ControllerNodeBase(Node):
+    """Base node: parameters common to both controllers, subscriptions, lockstep, status."""
+
+    node_name = ""
+
+    def __init__(self) -> None:
+        super().__init__(self.node_name)
+        ns = self.get_namespace().strip("/")
+        uav_id = declare(self, "uav_id", ns or "uav0", "UAV id (the node's namespace)")
+        try:
+            names.uav_namespace(uav_id)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'uav_id': {exc}") from exc
+        if ns and ns != uav_id:
+            self.get_logger().warning(f"uav_id '{uav_id}' differs from the namespace '/{ns}'; topics follow the namespace")
+        self.uav_id = uav_id
+        preset = declare(self, "uav_preset", "matrice_210_v2", "sar_common.presets UAV name (Table 2)",
+                         choices=uav_names())
+        self.uav: UavLimits = uav_limits(preset)
+        self.goal_height = declare(self, "goal_height", 55.0, "flight height goal above terrain [m]",
+                                   min_value=0.0, max_value=1000.0)
+        self.min_height_param = declare(self, "min_height_above_terrain", 35.0,
+                                        "hard minimum height above terrain [m]; the search area's is used if higher",
+                                        min_value=0.0, max_value=1000.0)
+        if self.goal_height < self.min_height_param:
+            raise ParameterError(f"goal_height {self.goal_height} < min_height_above_terrain {self.min_height_param}")
+        self.planning_period = declare(self, "planning_period", 1.0,
+                                       "planner epoch [s sim time]; must match the planner's",
+                                       min_value=1e-3, max_value=3600.0)
+        self.guard_horizon = declare(self, "guard_horizon", 0.5,
+                                     "safety guard: time the setpoint is held before braking in its prediction [s]",
+                                     min_value=0.0, max_value=10.0)
+        self.geofence_margin = declare(self, "geofence_margin", 5.0, "safety guard: geofence inset [m]",
+                                       min_value=0.0, max_value=1000.0)
+        self.default_dt = declare(self, "sim_step", 0.1,
+                                  "sim step [s], used until two odometry stamps give it", min_value=1e-3,
+                                  max_value=10.0)
+        self.status_every = declare(self, "status_every_n_steps", 1, "publish controller/status every N steps",
+                                    min_value=1, max_value=100000)
+        self.settings = TrackingSettings(
+            replan_period=0.0,
+            lookahead_distance=declare(self, "lookahead_distance", 20.0, "cross-track law lookahead, at least [m]",
+                                       min_value=0.1, max_value=1000.0),
+            lookahead_time=declare(self, "lookahead_time", 2.0, "cross-track lookahead per m/s of speed [s]",
+                                   min_value=0.0, max_value=100.0),
+            yaw_gain=declare(self, "yaw_gain", 1.0, "yaw P gain [1/s]", min_value=0.0, max_value=100.0),
+            corridor_half_width=declare(self, "corridor_half_width", 10.0,
+                                        "terrain is checked this far either side of the route [m]",
+                                        min_value=0.0, max_value=500.0),
+            velocity_reset=declare(self, "velocity_reset", 4.0,
+                                   "commanded vs measured speed gap that restarts from the measurement [m/s]",
+                                   min_value=0.01, max_value=100.0),
+            response_time=declare(self, "response_time", 0.7,
+                                  "vehicle velocity lag (first order) the MPC start accounts for [s]",
+                                  min_value=0.0, max_value=10.0),
+            ceiling_margin=declare(self, "ceiling_margin", 2.0, "planned distance under the ceiling [m]",
+                                   min_value=0.0, max_value=1000.0),
+        )
+        self.controller = self.make_controller()
+        self.gate = LockstepGate(self.planning_period)
+        self.heading: float | None = None
+        self._last_t: float | None = None
+        self._dt = self.default_dt
+        self._steps = 0
+        self._nan_odometry = 0
+        self._errors = 0
+        self._last_command: Command | None = None
+        self._waiting_logged_for: float | None = None
+        self._area_received = False
+        self._last_mode = ""
+
+        self.setpoint_pub = self.create_publisher(TwistStamped, names.SETPOINT, qos.RELIABLE)
+        self.status_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_STATUS, qos.RELIABLE)
+        self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
+        self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
+        self.create_subscription(Path, names.REFERENCE_ROUTE, self._on_route, qos.LATEST)
+        self.create_subscription(HeadingReference, names.REFERENCE_HEADING, self._on_heading, qos.LATEST)
+        self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE)
+        self.get_logger().info(
+            f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {self.goal_height:.0f} m, "
+            f"min {self.min_height_param:.0f} m above terrain, planning period {self.planning_period:g} s")
+
+    # --- subclass interface -------------------------------------------------------------
+    def make_controller(self):
+        raise NotImplementedError
+
+    def status_values(self) -> list[tuple[str, str]]:
+        return []
+
+    # --- inputs -------------------------------------------------------------------------
+    def _on_terrain(self, msg: RasterField) -> None:
+        try:
+            grid, values = raster_from_msg(msg)
+            self.controller.set_terrain(Terrain(grid, values))
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring terrain: {exc}")
+            return
+        self.get_logger().info(f"terrain {grid.width} x {grid.height} at {grid.resolution:g} m")
+        self._try_answer()
+
+    def _on_area(self, msg: SearchArea) -> None:
+        try:
+            fence = polygon_from_msg(msg.flight_area)
+            ceiling = float(msg.max_altitude)
+            if not (math.isfinite(ceiling) and ceiling > 0.0):
+                self.get_logger().warning(f"search area max_altitude {ceiling} is not a ceiling: none used")
+                ceiling = math.inf
+            area_min = float(msg.min_height_above_terrain)
+            h_min = max(self.min_height_param, area_min if math.isfinite(area_min) else 0.0)
+            limits = SafetyLimits(h_min, ceiling, fence if len(fence) >= 3 else None, self.geofence_margin)
+            self.controller.set_safety(limits)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring search area: {exc}")
+            return
+        self._area_received = True
+        self.get_logger().info(
+            f"search area: geofence {len(fence)} vertices, ceiling {ceiling:g} m, min height {h_min:g} m")
+
+    def _on_heading(self, msg: HeadingReference) -> None:
+        if math.isfinite(msg.heading):
+            self.heading = float(msg.heading)
+
+    def _on_route(self, msg: Path) -> None:
+        try:
+            route = path_to_route(msg, self.heading)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring route: {exc}")
+            return
+        self.controller.set_route(route)
+        self.gate.set_route_epoch(time_to_seconds(msg.header.stamp))
+        self._try_answer()
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        state = odometry_to_state(msg)
+        if not state.finite:
+            # Nothing to plan with: answer at once with a hover, never with NaN.
+            self._nan_odometry += 1
+            self.get_logger().error(f"non-finite odometry at t={state.t:.3f} s: holding hover "
+                                    f"({self._nan_odometry} so far)", throttle_duration_sec=5.0)
+            self._publish(msg.header.stamp, self.controller.hover("nan_odometry"), state)
+            return
+        self.gate.offer(state.t, (msg.header.stamp, state))
+        self._try_answer()
+
+    # --- answering ----------------------------------------------------------------------
+    def _try_answer(self) -> None:
+        ready = self.gate.ready(self.controller.ready)
+        if ready is None:
+            t = self.gate.pending_time
+            if t is not None and self._waiting_logged_for != t:
+                self._waiting_logged_for = t
+                what = "terrain" if self.controller.terrain is None else "a route covering its epoch"
+                self.get_logger().debug(f"odometry t={t:.3f} s waits for {what}")
+            return
+        _, (stamp, state) = ready
+        if self._last_t is not None and 0.0 < state.t - self._last_t <= 1.0:
+            self._dt = state.t - self._last_t
+        self._last_t = state.t
+        try:
+            command = self.controller.step(state, self._dt)
+        except Exception as exc:  # keep running: answer with hover and say why
+            self._errors += 1
+            self.get_logger().error(f"controller step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
+                                    throttle_duration_sec=5.0)
+            command = self.controller.hover("error")
+        self._publish(stamp, command, state)
+
+    def _publish(self, stamp, command: Command, state: VehicleState) -> None:
+        v = np.asarray(command.velocity, dtype=float)
+        w = float(command.yaw_rate)
+        if not (np.all(np.isfinite(v)) and math.isfinite(w)):  # the last line of defence
+            v, w = np.zeros(3), 0.0
+        msg = TwistStamped()
+        msg.header.stamp = stamp
+        msg.header.frame_id = names.MAP_FRAME
+        msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = float(v[0]), float(v[1]), float(v[2])
+        msg.twist.angular.z = w
+        self.setpoint_pub.publish(msg)
+        self._steps += 1
+        self._last_command = command
+        if self._steps % self.status_every == 0 or command.mode != self._last_mode:
+            self._publish_status(stamp, command, state)
+        self._last_mode = command.mode
+
+    def _publish_status(self, stamp, command: Command, state: VehicleState) -> None:
+        c = self.controller
+        stats = c.stats
+        guard = c.guard
+        level = DiagnosticStatus.OK
+        message = command.mode
+        if command.mode in ("fallback",) or (command.guard is not None and command.guard.intervened):
+            level = DiagnosticStatus.WARN
+        if command.mode == "hover":
+            level = DiagnosticStatus.ERROR
+            message = "hover (no usable odometry or a failed step)"
+        values = [
+            ("stamp", f"{time_to_seconds(stamp):.3f}"),
+            ("mode", command.mode),
+            ("steps", str(self._steps)),
+            ("solves", str(stats.solves)),
+            ("fallbacks", str(stats.fallbacks)),
+            ("hovers", str(stats.hovers)),
+            ("nan_odometry", str(self._nan_odometry)),
+            ("step_errors", str(self._errors)),
+            ("solver_status", stats.last_status),
+            ("solve_time_ms", f"{1e3 * stats.last_solve_time:.3f}" if math.isfinite(stats.last_solve_time) else "nan"),
+            ("max_solve_time_ms", f"{1e3 * stats.max_solve_time:.3f}"),
+            ("guard_interventions", str(guard.total_interventions if guard is not None else 0)),
+            ("guard_checks", str(guard.checks if guard is not None else 0)),
+            ("interventions_now", ",".join(command.guard.interventions) if command.guard is not None else ""),
+            ("height_above_terrain", f"{command.height_above_terrain:.2f}"),
+            ("min_height_above_terrain", f"{c.min_height:.2f}"),
+            ("search_area", "yes" if self._area_received else "no"),
+        ]
+        if guard is not None:
+            values += [(f"guard_{name}", str(guard.counts.get(name, 0))) for name in INTERVENTIONS]
+        values += self.status_values()
+        msg = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
+                               hardware_id=self.uav_id, values=[KeyValue(key=k, value=v) for k, v in values])
+        self.status_pub.publish(msg)
+
+
+def run(node_class: type[ControllerNodeBase], args: list[str] | None = None) -> int:
+    """Entry point body: build the node (a bad parameter stops it with exit code 1), spin."""
+    rclpy.init(args=args)
+    try:
+        node = node_class()
+    except (ParameterError, ValueError) as exc:
+        print(f"[{node_class.node_name}] error: {exc}", file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,298 @@
+"""The setpoint guard: the last check every velocity setpoint passes before it leaves a node.
+
+The guard is deliberately simple and independent of the controller that produced the
+setpoint. It predicts where the vehicle would go if it held the setpoint for
+``horizon_s`` and then braked at its limits, and:
+
+1. **min height** -- if the height above terrain at the current position or anywhere
+   on that predicted path is (or would be) below ``min_height_above_terrain``, the
+   setpoint is replaced by *brake and climb* (zero horizontal velocity, maximum climb
+   rate);
+2. **geofence** -- if the predicted horizontal stop point leaves the flight-area polygon
+   (shrunk by ``margin``), the outward horizontal component is removed; if that is not
+   enough the vehicle brakes; outside the fence it flies back towards it;
+3. **ceiling** -- at or above ``max_altitude`` there is no climb, and a climb that would
+   overshoot the ceiling is slowed down. Terrain clearance wins over the ceiling.
+
+It also clips speeds and yaw rate to the vehicle's limits and replaces NaN input by a
+hover. Every intervention is named in the result and counted in ``counts``.
+Units: metres, seconds, radians; positions and velocities in the ENU ``map`` frame.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import shapely
+from shapely.geometry import Point, Polygon
+
+from sar_common.presets import UavLimits
+
+TerrainHeightFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+# Names of the interventions (keys of SetpointGuard.counts).
+NAN_POSITION = "nan_position"
+NAN_SETPOINT = "nan_setpoint"
+SPEED_LIMIT = "speed_limit"
+VERTICAL_SPEED_LIMIT = "vertical_speed_limit"
+YAW_RATE_LIMIT = "yaw_rate_limit"
+GEOFENCE = "geofence"
+GEOFENCE_BRAKE = "geofence_brake"
+GEOFENCE_RETURN = "geofence_return"
+MIN_HEIGHT = "min_height"
+TERRAIN_UNKNOWN = "terrain_unknown"
+CEILING = "ceiling"
+CEILING_CONFLICT = "ceiling_conflict"
+INTERVENTIONS = (
+    NAN_POSITION, NAN_SETPOINT, SPEED_LIMIT, VERTICAL_SPEED_LIMIT, YAW_RATE_LIMIT,
+    GEOFENCE, GEOFENCE_BRAKE, GEOFENCE_RETURN, MIN_HEIGHT, TERRAIN_UNKNOWN, CEILING,
+    CEILING_CONFLICT,
+)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Hard limits of the flight: terrain clearance, ceiling and horizontal geofence."""
+
+    min_height_above_terrain: float          # [m]
+    max_altitude: float = math.inf           # [m], map z (metres above the anchor)
+    geofence: np.ndarray | None = None       # (N, 2) ENU polygon, or None for no fence
+    margin: float = 0.0                      # [m] the fence is shrunk by this much
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_height_above_terrain) and self.min_height_above_terrain >= 0.0):
+            raise ValueError(f"min_height_above_terrain must be finite and >= 0, got {self.min_height_above_terrain}")
+        if math.isnan(self.max_altitude):
+            raise ValueError("max_altitude must not be NaN (use inf for no ceiling)")
+        if not (math.isfinite(self.margin) and self.margin >= 0.0):
+            raise ValueError(f"geofence margin must be finite and >= 0, got {self.margin}")
+        if self.geofence is not None:
+            fence = np.asarray(self.geofence, dtype=float)
+            if fence.ndim != 2 or fence.shape[1] != 2 or fence.shape[0] < 3:
+                raise ValueError(f"geofence must be an (N>=3, 2) polygon, got shape {fence.shape}")
+            if not np.all(np.isfinite(fence)):
+                raise ValueError("geofence vertices must be finite")
+            object.__setattr__(self, "geofence", fence)
+
+
+@dataclass(frozen=True)
+class GuardResult:
+    velocity: np.ndarray                     # (3,) ENU [m/s], always finite
+    yaw_rate: float                          # [rad/s], always finite
+    interventions: list[str] = field(default_factory=list)
+
+    @property
+    def intervened(self) -> bool:
+        return bool(self.interventions)
+
+
+class SetpointGuard:
+    """Checks and, where needed, replaces velocity setpoints (see module docstring)."""
+
+    def __init__(
+        self,
+        limits: SafetyLimits,
+        terrain_height_fn: TerrainHeightFn,
+        uav_limits: UavLimits,
+        horizon_s: float = 0.5,
+        sample_spacing: float = 2.0,
+    ) -> None:
+        if not (math.isfinite(horizon_s) and horizon_s >= 0.0):
+            raise ValueError(f"guard horizon must be finite and >= 0, got {horizon_s}")
+        if not (math.isfinite(sample_spacing) and sample_spacing > 0.0):
+            raise ValueError(f"guard sample spacing must be positive, got {sample_spacing}")
+        self.limits = limits
+        self.terrain_height_fn = terrain_height_fn
+        self.uav = uav_limits
+        self.horizon_s = float(horizon_s)
+        self.sample_spacing = float(sample_spacing)
+        self.counts: Counter[str] = Counter()
+        self.checks = 0
+        self._fence: Polygon | None = None
+        if limits.geofence is not None:
+            outer = Polygon(limits.geofence)
+            if not outer.is_valid:
+                outer = outer.buffer(0)  # repairs self-touching rings
+            inner = outer.buffer(-limits.margin) if limits.margin > 0 else outer
+            if inner.is_empty:
+                raise ValueError(f"geofence margin {limits.margin} m leaves no flight area")
+            if inner.geom_type != "Polygon":  # keep the largest part of a split fence
+                inner = max(inner.geoms, key=lambda g: g.area)
+            self._fence = inner
+            shapely.prepare(self._fence)
+
+    # --- public -----------------------------------------------------------
+    @property
+    def total_interventions(self) -> int:
+        return int(sum(self.counts.values()))
+
+    def inside_fence(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
+        """Whether points lie inside the (shrunk) geofence; all True without a fence."""
+        if self._fence is None:
+            return np.ones(np.broadcast(np.asarray(x), np.asarray(y)).shape, dtype=bool)
+        return shapely.contains_xy(self._fence, x, y) | shapely.intersects_xy(self._fence.boundary, x, y)
+
+    def check(self, position: np.ndarray, velocity: np.ndarray, yaw_rate: float) -> GuardResult:
+        """A safe version of the setpoint ``velocity`` (3,), ``yaw_rate`` at ``position`` (3,)."""
+        self.checks += 1
+        notes: list[str] = []
+        position = np.asarray(position, dtype=float).reshape(-1)
+        velocity = np.asarray(velocity, dtype=float).reshape(-1)
+        if position.shape != (3,) or velocity.shape != (3,):
+            raise ValueError(f"position and velocity must have 3 components, got {position.shape}, {velocity.shape}")
+        if not np.all(np.isfinite(position)):
+            # Without a position nothing can be checked: hover in place.
+            return self._result(np.zeros(3), 0.0, [NAN_POSITION])
+        yaw_rate = float(yaw_rate)
+        if not (np.all(np.isfinite(velocity)) and math.isfinite(yaw_rate)):
+            notes.append(NAN_SETPOINT)
+            velocity = np.where(np.isfinite(velocity), velocity, 0.0)
+            yaw_rate = yaw_rate if math.isfinite(yaw_rate) else 0.0
+        velocity, yaw_rate = self._clip_to_vehicle(velocity, yaw_rate, notes)
+        velocity = self._geofence(position, velocity, notes)
+        climbing_for_terrain = False
+        clearance_ok, velocity = self._clearance_ok(position, velocity, notes)
+        if not clearance_ok:
+            notes.append(MIN_HEIGHT)
+            velocity = np.array([0.0, 0.0, self.uav.vertical_speed_max])
+            climbing_for_terrain = True
+        velocity = self._ceiling(position, velocity, climbing_for_terrain, notes)
+        return self._result(velocity, yaw_rate, notes)
+
+    # --- parts --------------------------------------------------------------
+    def _result(self, velocity: np.ndarray, yaw_rate: float, notes: list[str]) -> GuardResult:
+        self.counts.update(notes)
+        return GuardResult(np.asarray(velocity, dtype=float).copy(), float(yaw_rate), notes)
+
+    def _clip_to_vehicle(self, velocity: np.ndarray, yaw_rate: float, notes: list[str]) -> tuple[np.ndarray, float]:
+        v = velocity.copy()
+        speed = math.hypot(v[0], v[1])
+        v_max = self.uav.horizontal_speed_max
+        if speed > v_max * (1.0 + 1e-9):
+            v[:2] *= v_max / speed
+            notes.append(SPEED_LIMIT)
+        vz = float(np.clip(v[2], self.uav.vertical_speed_min, self.uav.vertical_speed_max))
+        if vz != v[2]:
+            v[2] = vz
+            notes.append(VERTICAL_SPEED_LIMIT)
+        w_max = self.uav.yaw_rate_max
+        if abs(yaw_rate) > w_max:
+            yaw_rate = math.copysign(w_max, yaw_rate)
+            notes.append(YAW_RATE_LIMIT)
+        return v, yaw_rate
+
+    def _horizontal_reach(self, speed: float) -> float:
+        """Distance flown holding ``speed`` for the horizon, then braking at the limit."""
+        brake = abs(self.uav.horizontal_accel_min)
+        return speed * self.horizon_s + speed * speed / (2.0 * brake)
+
+    def _geofence(self, position: np.ndarray, velocity: np.ndarray, notes: list[str]) -> np.ndarray:
+        if self._fence is None:
+            return velocity
+        v = velocity.copy()
+        p = position[:2]
+        if not bool(self.inside_fence(p[0], p[1])):
+            # Outside already: head for the nearest point of the fence, no faster than asked
+            # (but at least 1 m/s so that a hover outside the fence still returns).
+            nearest = np.asarray(self._fence.exterior.interpolate(self._fence.exterior.project(Point(p))).coords[0])
+            direction = nearest - p
+            norm = float(np.linalg.norm(direction))
+            speed = min(max(math.hypot(v[0], v[1]), 1.0), self.uav.horizontal_speed_max)
+            v[:2] = direction / norm * speed if norm > 1e-9 else 0.0
+            notes.append(GEOFENCE_RETURN)
+            return v
+        speed = math.hypot(v[0], v[1])
+        if speed < 1e-9:
+            return v
+        q = p + v[:2] / speed * self._horizontal_reach(speed)
+        if bool(self.inside_fence(q[0], q[1])):
+            return v
+        # Remove the component along the outward normal at the fence point nearest q.
+        boundary = self._fence.exterior
+        nearest = np.asarray(boundary.interpolate(boundary.project(Point(q))).coords[0])
+        normal = q - nearest
+        n_norm = float(np.linalg.norm(normal))
+        if n_norm > 1e-9:
+            normal /= n_norm
+            outward = float(v[:2] @ normal)
+            if outward > 0.0:
+                v[:2] -= outward * normal
+        notes.append(GEOFENCE)
+        speed = math.hypot(v[0], v[1])
+        if speed > 1e-9:
+            q = p + v[:2] / speed * self._horizontal_reach(speed)
+            if not bool(self.inside_fence(q[0], q[1])):
+                v[:2] = 0.0
+                notes.append(GEOFENCE_BRAKE)
+        return v
+
+    def _predicted_path(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+        """(K, 3) points: hold the setpoint for the horizon, then brake both axes at the limits."""
+        speed = math.hypot(velocity[0], velocity[1])
+        a_h = abs(self.uav.horizontal_accel_min)
+        vz = float(velocity[2])
+        a_z = self.uav.vertical_accel_max if vz < 0 else abs(self.uav.vertical_accel_min)
+        t_stop = max(speed / a_h, abs(vz) / a_z if a_z > 0 else 0.0)
+        t_end = self.horizon_s + t_stop
+        reach = self._horizontal_reach(speed)
+        n = max(2, int(math.ceil(reach / self.sample_spacing)) + 1, int(math.ceil(t_end / 0.25)) + 1)
+        t = np.linspace(0.0, t_end, n)
+        tb = np.clip(t - self.horizon_s, 0.0, None)  # time spent braking
+
+        def travelled(v0: float, decel: float) -> np.ndarray:
+            hold = v0 * np.minimum(t, self.horizon_s)
+            if decel <= 0 or v0 == 0:
+                return hold + v0 * tb
+            tt = np.minimum(tb, abs(v0) / decel)
+            return hold + v0 * tt - math.copysign(0.5 * decel, v0) * tt * tt
+
+        d_h = travelled(speed, a_h)
+        d_z = travelled(vz, a_z)
+        direction = velocity[:2] / speed if speed > 1e-9 else np.zeros(2)
+        pts = np.empty((n, 3))
+        pts[:, :2] = position[:2] + d_h[:, None] * direction
+        pts[:, 2] = position[2] + d_z
+        return pts
+
+    def _clearance_ok(self, position: np.ndarray, velocity: np.ndarray,
+                      notes: list[str]) -> tuple[bool, np.ndarray]:
+        """Whether the predicted path keeps the minimum height, and the velocity to go on with."""
+        pts = self._predicted_path(position, velocity)
+        ground = np.asarray(self.terrain_height_fn(pts[:, 0], pts[:, 1]), dtype=float).reshape(-1)
+        unknown = ~np.isfinite(ground)
+        if np.any(unknown):
+            # Unknown terrain: judge on what is known and allow no descent.
+            notes.append(TERRAIN_UNKNOWN)
+            if velocity[2] < 0.0:
+                velocity = velocity.copy()
+                velocity[2] = 0.0
+            ground = ground[~unknown]
+            pts = pts[~unknown]
+            if ground.size == 0:
+                return True, velocity
+        return bool(np.all(pts[:, 2] - ground >= self.limits.min_height_above_terrain)), velocity
+
+    def _ceiling(self, position: np.ndarray, velocity: np.ndarray, climbing_for_terrain: bool,
+                 notes: list[str]) -> np.ndarray:
+        ceiling = self.limits.max_altitude
+        if not math.isfinite(ceiling) or velocity[2] <= 0.0:
+            return velocity
+        room = ceiling - position[2]
+        decel = abs(self.uav.vertical_accel_min)
+        # Largest climb rate that still stops at the ceiling (hold for the horizon, then brake).
+        allowed = 0.0
+        if room > 0.0:
+            h = self.horizon_s
+            allowed = -decel * h + math.sqrt((decel * h) ** 2 + 2.0 * decel * room)
+        if velocity[2] <= allowed:
+            return velocity
+        if climbing_for_terrain:
+            notes.append(CEILING_CONFLICT)  # terrain clearance wins over the ceiling
+            return velocity
+        v = velocity.copy()
+        v[2] = max(0.0, allowed)
+        notes.append(CEILING)
+        return v

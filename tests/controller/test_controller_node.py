@@ -1,0 +1,210 @@
+"""The controller nodes as separate processes in namespace /uav0, driven by this test: terrain,
+search area, routes and odometry in; setpoints stamped with the odometry stamp out, only
+once a route of the right planning epoch is held (lockstep), hover on NaN odometry."""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path as FsPath
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry, Path
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from sar_interfaces.msg import RasterField, SearchArea
+
+from sar_common import names
+from sar_common.geodesy import PAPER_HOME
+from sar_common.grid import GridSpec
+from sar_common.presets import uav_limits
+from sar_common.ros import qos
+from sar_common.ros.conversions import polygon_to_msg, raster_to_msg, seconds_to_time, time_to_seconds
+
+PKG = FsPath(__file__).resolve().parents[2] / "src" / "mpc_controller"
+NS = "/uav0"
+
+
+def start(module: str, config: str, domain: int, *extra: str) -> subprocess.Popen:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={NS}",
+           "--params-file", str(PKG / "config" / config), *extra]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+
+
+def stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+    return proc.stdout.read() if proc.stdout else ""
+
+
+def odometry(t: float, x: float, z: float, speed: float, nan: bool = False) -> Odometry:
+    msg = Odometry()
+    msg.header.stamp = seconds_to_time(t)
+    msg.header.frame_id = names.MAP_FRAME
+    msg.child_frame_id = "uav0/base_link"
+    msg.pose.pose.position.x = float("nan") if nan else x
+    msg.pose.pose.position.z = z
+    msg.pose.pose.orientation.w = 1.0          # yaw 0: body x = east
+    msg.twist.twist.linear.x = speed            # body frame (REP-105)
+    return msg
+
+
+def route(epoch: float, x0: float) -> Path:
+    path = Path()
+    path.header.stamp = seconds_to_time(epoch)
+    path.header.frame_id = names.MAP_FRAME
+    for k in range(80):
+        ps = PoseStamped()
+        ps.header.frame_id = names.MAP_FRAME
+        ps.header.stamp = seconds_to_time(epoch + 0.5 * k)
+        ps.pose.position.x = x0 + 5.0 * k
+        ps.pose.orientation.w = 1.0
+        path.poses.append(ps)
+    return path
+
+
+class Harness:
+    def __init__(self, domain: int) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("controller_node_test", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        n = self.node
+        self.terrain_pub = n.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
+        self.area_pub = n.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
+        self.route_pub = n.create_publisher(Path, NS + "/" + names.REFERENCE_ROUTE, qos.LATEST)
+        self.odom_pub = n.create_publisher(Odometry, NS + "/" + names.ODOMETRY, qos.RELIABLE)
+        self.setpoints: list[TwistStamped] = []
+        self.statuses: list[DiagnosticStatus] = []
+        n.create_subscription(TwistStamped, NS + "/" + names.SETPOINT, self.setpoints.append, qos.RELIABLE)
+        n.create_subscription(DiagnosticStatus, NS + "/" + names.CONTROLLER_STATUS, self.statuses.append, qos.RELIABLE)
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def setpoint_at(self, t: float) -> TwistStamped | None:
+        for msg in self.setpoints:
+            if abs(time_to_seconds(msg.header.stamp) - t) < 1e-9:
+                return msg
+        return None
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.mark.parametrize("module,config,domain", [
+    ("mpc_controller.mpc_controller_node", "mpc_controller.yaml", 52),
+    ("mpc_controller.simple_controller_node", "simple_controller.yaml", 53),
+])
+def test_node_answers_odometry_in_lockstep(module, config, domain):
+    limits = uav_limits("matrice_210_v2")
+    proc = start(module, config, domain)
+    h = Harness(domain)
+    try:
+        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
+        h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
+        area = SearchArea()
+        area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
+        area.max_altitude = 500.0
+        area.min_height_above_terrain = 40.0
+        h.area_pub.publish(area)
+        assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
+                            h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
+        # Epoch 0: route then odometry -> a setpoint stamped exactly t = 0.
+        h.route_pub.publish(route(0.0, 0.0))
+        h.odom_pub.publish(odometry(0.0, 0.0, 60.0, 5.0))
+        assert h.spin_until(lambda: h.setpoint_at(0.0) is not None, 30.0), stop(proc)
+        sp = h.setpoint_at(0.0)
+        assert sp.header.frame_id == names.MAP_FRAME
+        v = np.array([sp.twist.linear.x, sp.twist.linear.y, sp.twist.linear.z])
+        assert np.all(np.isfinite(v)) and math.isfinite(sp.twist.angular.z)
+        assert 4.0 < v[0] <= limits.horizontal_speed_max and abs(v[1]) < 0.5   # east, along the route
+        assert limits.vertical_speed_min <= v[2] <= limits.vertical_speed_max
+        # A later step of the same epoch is answered at once.
+        h.odom_pub.publish(odometry(0.1, 0.5, 60.0, 5.0))
+        assert h.spin_until(lambda: h.setpoint_at(0.1) is not None, 10.0), stop(proc)
+        # Epoch 1 without its route: no answer (the node waits) ...
+        h.odom_pub.publish(odometry(1.0, 5.0, 60.0, 5.0))
+        h.spin_until(lambda: False, 1.5)
+        assert h.setpoint_at(1.0) is None
+        # ... until the epoch-1 route arrives.
+        h.route_pub.publish(route(1.0, 5.0))
+        assert h.spin_until(lambda: h.setpoint_at(1.0) is not None, 10.0), stop(proc)
+        # NaN odometry: a hover setpoint (never NaN), at once.
+        h.odom_pub.publish(odometry(1.1, 0.0, 60.0, 5.0, nan=True))
+        assert h.spin_until(lambda: h.setpoint_at(1.1) is not None, 10.0), stop(proc)
+        hover = h.setpoint_at(1.1)
+        assert [hover.twist.linear.x, hover.twist.linear.y, hover.twist.linear.z, hover.twist.angular.z] == [0.0] * 4
+        # Status: solver and guard counters, the search area's higher minimum height in force.
+        assert h.spin_until(lambda: any(s.values and dict((kv.key, kv.value) for kv in s.values).get("nan_odometry") == "1"
+                                        for s in h.statuses), 10.0)
+        last = {kv.key: kv.value for kv in h.statuses[-1].values}
+        assert h.statuses[-1].hardware_id == "uav0"
+        assert h.statuses[-1].name.startswith(NS + "/")
+        for key in ("solves", "fallbacks", "guard_interventions", "solve_time_ms", "solver_status", "mode"):
+            assert key in last
+        assert float(last["min_height_above_terrain"]) == pytest.approx(40.0)
+        if module.endswith("mpc_controller_node"):
+            assert int(last["solves"]) >= 3 and last["solver_status"] == "optimal"
+        assert proc.poll() is None, stop(proc)  # still running
+    finally:
+        h.close()
+        output = stop(proc)
+    assert "Traceback" not in output, output
+
+
+def test_node_refuses_a_bad_parameter_and_exits():
+    proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", 54, "-p", "uav_preset:=no_such_uav")
+    try:
+        code = proc.wait(timeout=60)
+    finally:
+        output = stop(proc)
+    assert code == 1
+    assert "uav_preset" in output and "no_such_uav" in output
+
+
+def test_lockstep_gate_waits_for_the_covering_epoch():
+    from mpc_controller.controller import LockstepGate, planning_epoch
+
+    assert planning_epoch(2.0, 1.0) == 2.0 and planning_epoch(2.95, 1.0) == 2.0
+    assert planning_epoch(2.9999999999, 1.0) == 3.0  # stamps within 1 ns of a boundary belong to it
+    gate = LockstepGate(1.0)
+    gate.offer(0.0, "odom0")
+    assert gate.ready() is None                   # no route yet
+    gate.set_route_epoch(0.0)
+    assert gate.ready() == (0.0, "odom0")
+    assert gate.ready() is None                   # answered once
+    gate.offer(1.0, "odom1")
+    assert gate.ready() is None                   # epoch 1 needs the epoch-1 route
+    gate.set_route_epoch(0.0)
+    assert gate.ready() is None
+    gate.set_route_epoch(1.0)
+    assert gate.ready(extra_condition=False) is None  # e.g. no terrain yet
+    assert gate.ready() == (1.0, "odom1")
+    gate.offer(1.1, "a")
+    gate.offer(1.2, "b")                          # the newer odometry replaces the older
+    assert gate.ready() == (1.2, "b")
+    with pytest.raises(ValueError):
+        LockstepGate(0.0)
