@@ -56,3 +56,17 @@ python3-pymavlink-pip:
   debian:
     pip:
       packages: [pymavlink==2.4.50]
+python3-mavsdk-pip:
+  ubuntu:
+    pip:
+      packages: [mavsdk==4.1.0]
+  debian:
+    pip:
+      packages: [mavsdk==4.1.0]
+python3-mavproxy-pip:
+  ubuntu:
+    pip:
+      packages: [mavproxy==1.8.75]
+  debian:
+    pip:
+      packages: [mavproxy==1.8.75]

@@ -26,13 +26,15 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 PY="$VENV/bin/python"
 
-req_hash="$(sha256sum "$ROOT/requirements.txt" | cut -c1-16)"
+req_hash="$(cat "$ROOT/requirements.txt" "$ROOT/requirements-nodeps.txt" | sha256sum | cut -c1-16)"
 stamp="$VENV/.requirements-$req_hash"
 if [ ! -f "$stamp" ]; then
   log "installing pinned dependencies (first run: about a minute)"
   "$PY" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements.txt" 2>&1 \
     | grep -v "is ignored: it is neither a file nor a directory" || true
-  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags" \
+  "$PY" -m pip install --quiet --disable-pip-version-check --no-deps -r "$ROOT/requirements-nodeps.txt" 2>&1 \
+    | grep -v "is ignored: it is neither a file nor a directory" || true
+  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk" \
     || { log "error: dependency install incomplete"; exit 1; }
   # The ROS wheels' exported CMake files name the wheel builder's Python include paths;
   # point them at this Python so CMake accepts them when building our interfaces.

@@ -111,6 +111,7 @@ class LockstepPlanner(Node):
             raise ParameterError(str(exc).strip('"')) from exc
 
         self.gate: EpochGate[UavState] = EpochGate(self.uav_ids, self.planning_period)
+        self._plan_trigger = self.create_guard_condition(self.try_plan)
         self.area: BaseGeometry | None = None  # flight area minus no-fly zones
         self._waiting_logged = False
         # Subscriptions log an error when a publisher's QoS cannot match (nothing would arrive).
@@ -169,7 +170,10 @@ class LockstepPlanner(Node):
             self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
             return
         if self.gate.offer(uav_id, time_to_seconds(msg.header.stamp), state) is not None:
-            self.try_plan()
+            # Plan from the executor's next cycle, not from here: messages that arrived with
+            # this odometry (e.g. a camera capture the planner must account for) are taken
+            # first, whatever order the executor serves the ready subscriptions in.
+            self._plan_trigger.trigger()
 
     def try_plan(self) -> None:
         """Plan the latest complete epoch if it is not planned yet and the inputs are there."""

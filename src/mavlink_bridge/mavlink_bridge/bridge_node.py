@@ -1,0 +1,580 @@
+"""mavlink_bridge: one real (or MAVLink-simulated) aircraft behind the stack's topics.
+
+One node per UAV. It turns the controller's setpoints into MAVLink and the autopilot's
+telemetry into the topics sim_uav publishes, so every other node runs unchanged against
+a real aircraft. The protocol lives in :mod:`mavlink_bridge.protocol`, the frame maths in
+:mod:`mavlink_bridge.frames`, the safety check in :mod:`mavlink_bridge.setpoint_gate`.
+
+Inputs (``/<uav_id>/...`` unless absolute):
+
+- ``setpoint/velocity`` (TwistStamped): ENU velocity, ``angular.z`` yaw rate; frame
+  ``map`` (or empty) or ``<uav>/base_link`` (rotated by the current yaw). Each one goes
+  through the setpoint guard (geofence = SearchArea flight area and ceiling, minimum
+  height above terrain) and is then streamed to the autopilot. Interventions are logged
+  and counted in ``mavlink/status``;
+- ``/search/area`` (SearchArea, latched): anchor of ``map``, geofence, limits;
+- ``/terrain/elevation`` (RasterField, latched): map-frame terrain z.
+
+Outputs: ``odom`` (Odometry: pose in ``map``, twist in ``<uav>/base_link``), ``pose``
+(PoseStamped), ``/tf`` (``map -> <uav>/base_link``), ``gps/fix`` (NavSatFix, AMSL
+altitude), ``battery`` (BatteryState), ``mavlink/status`` (DiagnosticStatus: link, armed,
+mode, control, counters). ``orientation: yaw`` (default) makes ``base_link`` the
+heading-only frame sim_uav uses; ``full`` gives the autopilot's attitude.
+
+Services (``/<uav_id>/mavlink/...``): ``arm`` (SetBool), ``takeoff``, ``land``, ``hold``,
+``return``, ``engage`` (Trigger). With ``auto_engage`` the bridge arms, takes off to
+``takeoff_height`` and enters OFFBOARD by itself once setpoints arrive; after a pilot
+override or a link-loss recovery with policy hold/return it waits for ``engage``.
+
+Link loss: the stream stops ``setpoint_timeout`` after the last ROS setpoint (the
+autopilot's offboard failsafe then acts); a lost autopilot heartbeat is reported and
+handled by ``recovery_policy`` (see the package README for the autopilot parameters).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from sar_interfaces.msg import RasterField, SearchArea
+from sensor_msgs.msg import BatteryState, NavSatFix, NavSatStatus
+from std_srvs.srv import SetBool, Trigger
+
+from mavlink_bridge import frames
+from mavlink_bridge.protocol import (
+    AutopilotSession,
+    Dialect,
+    Mode,
+    SessionConfig,
+    load_signing_key,
+    mavlink,
+)
+from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
+from sar_common import names, presets
+from sar_common.geodesy import GeoAnchor
+from sar_common.ros import qos
+from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, raster_from_msg
+from sar_common.ros.params import ParameterError, declare
+
+try:  # tf2_msgs is part of every ROS install but not of every wheel set
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover
+    TFMessage = None
+
+# TODO(lead): move these per-UAV names into sar_common.names.
+GPS_FIX = "gps/fix"                    # sensor_msgs/NavSatFix
+BATTERY = "battery"                    # sensor_msgs/BatteryState
+MAVLINK_STATUS = "mavlink/status"      # diagnostic_msgs/DiagnosticStatus
+TF = "/tf"                             # tf2_msgs/TFMessage
+SRV_ARM = "mavlink/arm"                # std_srvs/SetBool
+SRV_TAKEOFF = "mavlink/takeoff"        # std_srvs/Trigger
+SRV_LAND = "mavlink/land"
+SRV_HOLD = "mavlink/hold"
+SRV_RETURN = "mavlink/return"
+SRV_ENGAGE = "mavlink/engage"
+
+LOG_FIRST = 5
+LOG_EVERY = 100
+STATE_MAX_AGE = 1.0      # [s] older telemetry is no position for the guard
+
+
+def _should_log(count: int) -> bool:
+    return count <= LOG_FIRST or count % LOG_EVERY == 0
+
+
+class MavlinkBridge(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("mavlink_bridge", **kwargs)
+        self._read_parameters()
+        self._lock = threading.Lock()
+        self._geo: frames.GeoFrame | None = None
+        self._anchor_source = ""
+        self._state: frames.EnuState | None = None
+        self._state_time = -math.inf
+        self._last_publish = -math.inf
+        self._last_setpoint = -math.inf
+        self._launching = False
+        self._last_launch = -math.inf
+        self._counts = {"setpoints_received": 0, "setpoints_forwarded": 0, "setpoints_dropped": 0,
+                        "bad_frame": 0, "launch_failures": 0}
+        self._log_counts: dict[str, int] = {}
+        self._last_status_key = None
+        base = names.uav_frame(self._uav, names.BASE_LINK)
+        self._base_link = base
+
+        topic = lambda rel: names.uav_topic(self._uav, rel)  # noqa: E731
+        self._odom_pub = self.create_publisher(Odometry, topic(names.ODOMETRY), qos.RELIABLE)
+        self._pose_pub = self.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
+        self._fix_pub = self.create_publisher(NavSatFix, topic(GPS_FIX), qos.RELIABLE)
+        self._battery_pub = self.create_publisher(BatteryState, topic(BATTERY), qos.RELIABLE)
+        self._status_pub = self.create_publisher(DiagnosticStatus, topic(MAVLINK_STATUS), qos.RELIABLE)
+        self._tf_pub = None
+        if self._publish_tf and TFMessage is not None:
+            self._tf_pub = self.create_publisher(TFMessage, TF, qos.RELIABLE)
+        self._odom = Odometry()
+        self._odom.header.frame_id = names.MAP_FRAME
+        self._odom.child_frame_id = base
+        self._fix = NavSatFix()
+        self._fix.header.frame_id = base
+        self._fix.status.service = NavSatStatus.SERVICE_GPS
+        self._fix.position_covariance_type = NavSatFix.COVARIANCE_TYPE_UNKNOWN
+
+        self.create_subscription(TwistStamped, topic(names.SETPOINT), self._on_setpoint, qos.RELIABLE)
+        self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
+        self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
+
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(SetBool, topic(SRV_ARM), self._srv_arm, callback_group=services)
+        for name, fn in ((SRV_TAKEOFF, self._srv_takeoff), (SRV_LAND, self._srv_land), (SRV_HOLD, self._srv_hold),
+                         (SRV_RETURN, self._srv_return), (SRV_ENGAGE, self._srv_engage)):
+            self.create_service(Trigger, topic(name), fn, callback_group=services)
+
+        self._session = AutopilotSession.open(self._url, self._config, self._on_session_event, self._baud)
+        self._session.add_message_callback(self._on_mavlink)
+        self._session.start()
+        self.create_timer(self._status_period, self._publish_status)
+        self.get_logger().info(
+            f"{self._uav}: MAVLink {self._url} (dialect {self._config.dialect}, signing "
+            f"{'on' if self._config.signing_key else 'off'}), setpoints {self._config.setpoint_rate} Hz, "
+            f"recovery '{self._config.recovery_policy}', auto_engage {self._auto_engage}")
+
+    # ------------------------------------------------------------------ parameters
+    def _read_parameters(self) -> None:
+        self._uav = declare(self, "uav_id", "uav0", "UAV id (namespace of its topics)")
+        try:
+            names.uav_namespace(self._uav)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'uav_id': {exc}") from None
+        self._url = declare(self, "connection_url", "udpin:0.0.0.0:14540",
+                            "pymavlink URL: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, serial:/dev/X:BAUD")
+        self._baud = declare(self, "baud", 921600, "serial baud rate (URLs without one)", min_value=1200)
+        uav_preset = declare(self, "uav_preset", "matrice_210_v2", "Table 2 limits for the guard",
+                             choices=presets.uav_names())
+        cfg = SessionConfig(
+            source_system=declare(self, "source_system", 1, "our MAVLink system id", min_value=1, max_value=255),
+            source_component=declare(self, "source_component", 191, "our component id (191 onboard computer)",
+                                     min_value=1, max_value=255),
+            heartbeat_type=declare(self, "heartbeat_type", "onboard", "our HEARTBEAT type",
+                                   choices=["onboard", "gcs"]),
+            target_system=declare(self, "target_system", 0, "autopilot system id (0: first heard)",
+                                  min_value=0, max_value=255),
+            target_component=declare(self, "target_component", 1, "autopilot component id (0: first heard)",
+                                     min_value=0, max_value=255),
+            dialect=declare(self, "dialect", "auto", "autopilot dialect", choices=["auto", "px4", "ardupilot"]),
+            heartbeat_period=declare(self, "heartbeat_period", 1.0, "our heartbeat period [s]",
+                                     min_value=0.05, max_value=5.0),
+            heartbeat_timeout=declare(self, "heartbeat_timeout", 3.0, "autopilot lost after [s]",
+                                      min_value=0.2, max_value=60.0),
+            command_timeout=declare(self, "command_timeout", 1.0, "COMMAND_ACK wait per attempt [s]",
+                                    min_value=0.05, max_value=30.0),
+            command_retries=declare(self, "command_retries", 3, "command re-sends", min_value=0, max_value=20),
+            setpoint_rate=declare(self, "setpoint_rate", 20.0, "setpoint stream rate [Hz]",
+                                  min_value=10.0, max_value=100.0),
+            setpoint_timeout=declare(self, "setpoint_timeout", 0.5,
+                                     "stop streaming this long after the last ROS setpoint [s]",
+                                     min_value=0.05, max_value=5.0),
+            offboard_warmup=declare(self, "offboard_warmup", 1.0, "stream before requesting OFFBOARD [s]",
+                                    min_value=0.1, max_value=10.0),
+            ardupilot_refresh=declare(self, "ardupilot_refresh", 1.0, "ArduPilot target re-send period [s]",
+                                      min_value=0.05, max_value=2.9),
+            engage_timeout=declare(self, "engage_timeout", 10.0, "time to get into OFFBOARD [s]",
+                                   min_value=1.0, max_value=120.0),
+            recovery_policy=declare(self, "recovery_policy", "hold", "after the autopilot link comes back",
+                                    choices=["hold", "return", "resume"]),
+            telemetry_rate=declare(self, "telemetry_rate", 20.0, "position/attitude rate requested [Hz]",
+                                   min_value=1.0, max_value=100.0),
+            request_streams=declare(self, "request_streams", True, "SET_MESSAGE_INTERVAL at link-up"),
+        )
+        key_file = declare(self, "signing_key_file", "", "MAVLink 2 signing key file ('' = no signing)")
+        if key_file:
+            try:
+                cfg.signing_key = load_signing_key(key_file)
+            except (OSError, ValueError) as exc:
+                raise ParameterError(f"parameter 'signing_key_file': {exc}") from None
+        try:
+            cfg.validate()
+        except ValueError as exc:
+            raise ParameterError(f"MAVLink parameters: {exc}") from None
+        self._config = cfg
+        margin = declare(self, "geofence_margin", 5.0, "geofence shrunk by [m]", min_value=0.0, max_value=1000.0)
+        horizon = declare(self, "guard_horizon", 0.5, "guard look-ahead holding the setpoint [s]",
+                          min_value=0.0, max_value=10.0)
+        require = declare(self, "require_limits", True,
+                          "forward no setpoint before the search area and terrain are known")
+        self._gate = SetpointGate(presets.uav_limits(uav_preset), margin, horizon, require)
+        self._auto_engage = declare(self, "auto_engage", True, "arm, take off and engage on the first setpoints")
+        self._auto_takeoff = declare(self, "auto_takeoff", True, "take off first when on the ground")
+        self._takeoff_height = declare(self, "takeoff_height", 20.0, "take-off height above home [m]",
+                                       min_value=1.0, max_value=500.0)
+        self._takeoff_timeout = declare(self, "takeoff_timeout", 60.0, "take-off must end within [s]",
+                                        min_value=1.0, max_value=600.0)
+        self._orientation = declare(self, "orientation", "yaw", "base_link: heading only (as sim_uav) or full",
+                                    choices=["yaw", "full"])
+        self._publish_tf = declare(self, "publish_tf", True, "publish map -> <uav>/base_link on /tf")
+        rate = declare(self, "publish_rate", 20.0, "max odom/pose rate [Hz] (0: every position)",
+                       min_value=0.0, max_value=200.0)
+        self._publish_period = 1.0 / rate if rate > 0 else 0.0
+        self._status_period = declare(self, "status_period", 0.5, "mavlink/status period [s]",
+                                      min_value=0.05, max_value=10.0)
+
+    # ------------------------------------------------------------------ inputs
+    def _on_area(self, msg: SearchArea) -> None:
+        try:
+            anchor = anchor_from_msg(msg.anchor)
+            self._gate.set_search_area(polygon_from_msg(msg.flight_area), msg.max_altitude,
+                                       msg.min_height_above_terrain)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring malformed search area: {exc}")
+            return
+        with self._lock:
+            changed = self._geo is None or self._geo.anchor != anchor
+            self._geo = frames.GeoFrame(anchor)
+            self._anchor_source = "search_area"
+        if changed:
+            self.get_logger().info(
+                f"map anchored at the search area ({anchor.latitude:.7f}, {anchor.longitude:.7f}, "
+                f"{anchor.altitude:.2f} m); geofence {len(msg.flight_area.points)} vertices, ceiling "
+                f"{msg.max_altitude} m, h_min {msg.min_height_above_terrain} m")
+
+    def _on_terrain(self, msg: RasterField) -> None:
+        try:
+            grid, values = raster_from_msg(msg)
+            self._gate.set_terrain(grid, values)
+        except ValueError as exc:
+            self.get_logger().error(f"ignoring malformed terrain: {exc}")
+            return
+        self.get_logger().info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m")
+
+    def _fresh_state(self) -> frames.EnuState | None:
+        with self._lock:
+            if self._state is None or time.monotonic() - self._state_time > STATE_MAX_AGE:
+                return None
+            return self._state
+
+    def _on_setpoint(self, msg: TwistStamped) -> None:
+        self._counts["setpoints_received"] += 1
+        lin, yaw_rate = msg.twist.linear, msg.twist.angular.z
+        v = np.array([lin.x, lin.y, lin.z], dtype=float)
+        state = self._fresh_state()
+        frame = msg.header.frame_id
+        if frame == self._base_link:
+            if state is None:
+                self._drop("base_link setpoint without a current heading")
+                return
+            c, s = math.cos(state.yaw), math.sin(state.yaw)
+            v[0], v[1] = c * lin.x - s * lin.y, s * lin.x + c * lin.y
+        elif frame not in ("", names.MAP_FRAME):
+            self._counts["bad_frame"] += 1
+            self._drop(f"setpoint in frame '{frame}' (expected '{names.MAP_FRAME}' or '{self._base_link}')")
+            return
+        position = state.position if state is not None else np.full(3, np.nan)
+        result = self._gate.check(position, v, yaw_rate)
+        if not result.forwarded:
+            self._drop("no search area / terrain yet: not flying without geofence and terrain")
+            return
+        for kind in result.interventions:
+            n = self._gate.counts[kind]
+            if _should_log(n):
+                self.get_logger().warning(
+                    f"guard '{kind}' (#{n}): setpoint {np.round(v, 2).tolist()} / {yaw_rate:.2f} -> "
+                    f"{np.round(result.velocity, 2).tolist()} / {result.yaw_rate:.2f} at "
+                    f"{np.round(position, 1).tolist()}")
+        self._session.set_velocity_target(frames.enu_to_ned(result.velocity),
+                                          frames.yaw_rate_enu_to_ned(result.yaw_rate))
+        self._counts["setpoints_forwarded"] += 1
+        self._last_setpoint = time.monotonic()
+        self._maybe_launch()
+
+    def _drop(self, why: str) -> None:
+        self._counts["setpoints_dropped"] += 1
+        n = self._log_counts[why] = self._log_counts.get(why, 0) + 1
+        if _should_log(n):
+            self.get_logger().warning(f"setpoint dropped (#{n}): {why}")
+
+    # ------------------------------------------------------------------ engagement
+    def _maybe_launch(self) -> None:
+        s = self._session
+        now = time.monotonic()
+        if (not self._auto_engage or self._launching or s.want_control or s.suspended_reason
+                or not s.link_up or now - self._last_launch < 5.0):
+            return
+        self._launching = True
+        self._last_launch = now
+        threading.Thread(target=self._launch, name="mavlink-launch", daemon=True).start()
+
+    def _on_ground(self) -> bool:
+        t = self._session.telemetry()
+        if t.landed_state:
+            return t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+        return t.relative_altitude is not None and t.relative_altitude < 0.5
+
+    def _launch(self) -> None:
+        s = self._session
+        log = self.get_logger()
+        try:
+            t = s.telemetry()
+            if s.dialect is None:
+                return
+            on_ground = self._on_ground()
+            if on_ground and not self._auto_takeoff:
+                log.warning("on the ground and auto_takeoff is false: waiting (call mavlink/takeoff)")
+                return
+            if not t.armed:
+                if s.dialect is Dialect.ARDUPILOT:
+                    s.set_mode(Mode.OFFBOARD)  # ArduPilot arms and takes off in GUIDED
+                result = s.arm()
+                if not result.accepted:
+                    self._counts["launch_failures"] += 1
+                    log.error(f"arming failed: {result.describe()}")
+                    return
+                log.info("armed")
+            if on_ground:
+                if not self._takeoff():
+                    return
+            s.engage()
+            if s.wait_for(lambda: s.in_offboard or bool(s.suspended_reason), self._config.engage_timeout + 1.0):
+                if s.in_offboard:
+                    log.info(f"in {Mode.OFFBOARD.value}: the stack flies {self._uav}")
+            else:
+                self._counts["launch_failures"] += 1
+                log.error("did not get into offboard")
+        finally:
+            self._launching = False
+
+    def _takeoff(self) -> bool:
+        s = self._session
+        h = self._takeoff_height
+        result = s.takeoff(h)
+        if not result.accepted:
+            self._counts["launch_failures"] += 1
+            self.get_logger().error(f"take-off failed: {result.describe()}")
+            return False
+        self.get_logger().info(f"taking off to {h:.1f} m")
+        ok = s.wait_for(lambda: (s.telemetry().relative_altitude or 0.0) >= 0.95 * h, self._takeoff_timeout)
+        if not ok:
+            self._counts["launch_failures"] += 1
+            self.get_logger().error(f"take-off did not reach {0.95 * h:.1f} m in {self._takeoff_timeout} s")
+        return ok
+
+    # ------------------------------------------------------------------ services
+    def _answer(self, response, result, what: str):
+        response.success = bool(result.accepted) if hasattr(result, "accepted") else bool(result)
+        response.message = result.describe() if hasattr(result, "describe") else what
+        return response
+
+    def _srv_arm(self, request, response):
+        return self._answer(response, self._session.arm() if request.data else self._session.disarm(), "arm")
+
+    def _srv_takeoff(self, _request, response):
+        response.success = self._takeoff()
+        response.message = "took off" if response.success else "take-off failed (see log)"
+        return response
+
+    def _srv_land(self, _request, response):
+        return self._answer(response, self._session.land(), "land")
+
+    def _srv_hold(self, _request, response):
+        return self._answer(response, self._session.set_mode(Mode.HOLD), "hold")
+
+    def _srv_return(self, _request, response):
+        return self._answer(response, self._session.return_to_launch(), "return")
+
+    def _srv_engage(self, _request, response):
+        ok = self._session.start_offboard()
+        response.success = ok
+        response.message = "in offboard" if ok else "could not enter offboard (is the stack sending setpoints?)"
+        return response
+
+    # ------------------------------------------------------------------ telemetry out
+    def _on_session_event(self, level: str, text: str) -> None:
+        log = self.get_logger()
+        {"info": log.info, "warn": log.warning, "error": log.error}.get(level, log.info)(text)
+        if level != "info" or "mode" in text:
+            self._publish_status()
+
+    def _on_mavlink(self, msg) -> None:
+        mtype = msg.get_type()
+        if mtype == "GLOBAL_POSITION_INT":
+            self._on_position()
+        elif mtype in ("BATTERY_STATUS", "SYS_STATUS"):
+            self._publish_battery()
+        elif mtype == "HOME_POSITION":
+            with self._lock:
+                if self._geo is None:
+                    t = self._session.telemetry()
+                    self._geo = frames.GeoFrame(GeoAnchor(t.home_latitude, t.home_longitude, t.home_altitude))
+                    self._anchor_source = "home_position"
+                    self.get_logger().warning(
+                        "no search area yet: map anchored at the autopilot's HOME_POSITION until it arrives")
+        elif mtype == "HEARTBEAT":
+            key = (self._session.telemetry().armed, self._session.telemetry().mode)
+            if key != self._last_status_key:
+                self._last_status_key = key
+                self._publish_status()
+
+    def _on_position(self) -> None:
+        with self._lock:
+            geo = self._geo
+        if geo is None:
+            return
+        t = self._session.telemetry()
+        state = frames.enu_state(t, geo)
+        if state is None:
+            return
+        now = time.monotonic()
+        with self._lock:
+            self._state, self._state_time = state, now
+        if self._publish_period and now - self._last_publish < self._publish_period * 0.9:
+            return
+        self._last_publish = now
+        stamp = self.get_clock().now().to_msg()
+        if self._orientation == "yaw":
+            q = frames.quaternion_from_yaw(state.yaw)
+            c, s = math.cos(state.yaw), math.sin(state.yaw)
+            vx, vy, vz = state.velocity
+            twist_lin = (c * vx + s * vy, -s * vx + c * vy, vz)
+            twist_ang = (0.0, 0.0, state.yaw_rate)
+        else:
+            q = state.orientation
+            rot = frames.rotation_from_quaternion(q)
+            twist_lin = tuple(rot.T @ state.velocity)
+            twist_ang = state.body_rates_flu
+        odom = self._odom
+        odom.header.stamp = stamp
+        p = odom.pose.pose
+        p.position.x, p.position.y, p.position.z = (float(c) for c in state.position)
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(c) for c in q)
+        tw = odom.twist.twist
+        tw.linear.x, tw.linear.y, tw.linear.z = (float(c) for c in twist_lin)
+        tw.angular.x, tw.angular.y, tw.angular.z = (float(c) for c in twist_ang)
+        self._odom_pub.publish(odom)
+        pose = PoseStamped()
+        pose.header.frame_id = names.MAP_FRAME
+        pose.header.stamp = stamp
+        pose.pose = p
+        self._pose_pub.publish(pose)
+        if self._tf_pub is not None:
+            tf = TransformStamped()
+            tf.header.frame_id = names.MAP_FRAME
+            tf.header.stamp = stamp
+            tf.child_frame_id = self._base_link
+            tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z = (
+                p.position.x, p.position.y, p.position.z)
+            tf.transform.rotation = p.orientation
+            self._tf_pub.publish(TFMessage(transforms=[tf]))
+        fix = self._fix
+        fix.header.stamp = stamp
+        fix.latitude, fix.longitude, fix.altitude = t.latitude, t.longitude, t.altitude_amsl
+        # Without GPS_RAW_INT the position is the autopilot's estimate: call it a fix.
+        no_fix = t.gps_fix_type is not None and t.gps_fix_type < mavlink.GPS_FIX_TYPE_2D_FIX
+        fix.status.status = NavSatStatus.STATUS_NO_FIX if no_fix else NavSatStatus.STATUS_FIX
+        self._fix_pub.publish(fix)
+
+    def _publish_battery(self) -> None:
+        t = self._session.telemetry()
+        msg = BatteryState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self._base_link
+        nan = float("nan")
+        msg.voltage = float(t.battery_voltage) if t.battery_voltage is not None else nan
+        # BatteryState: current is negative while discharging.
+        msg.current = -float(t.battery_current) if t.battery_current is not None else nan
+        msg.percentage = float(t.battery_remaining) if t.battery_remaining is not None else nan
+        msg.charge = msg.capacity = msg.design_capacity = nan
+        msg.temperature = nan
+        msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+        msg.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
+        msg.present = t.battery_voltage is not None
+        self._battery_pub.publish(msg)
+
+    def status(self) -> DiagnosticStatus:
+        s = self._session
+        t = s.telemetry()
+        msg = DiagnosticStatus()
+        msg.name = f"{self._uav}/mavlink_bridge"
+        msg.hardware_id = f"mavlink:{t.system_id}/{t.component_id}"
+        if not s.link_up:
+            msg.level, msg.message = DiagnosticStatus.ERROR, "no heartbeat from the autopilot"
+        elif s.suspended_reason:
+            msg.level, msg.message = DiagnosticStatus.WARN, f"not in control: {s.suspended_reason}"
+        elif not self._gate.ready:
+            msg.level, msg.message = DiagnosticStatus.WARN, "waiting for the search area and terrain"
+        elif s.in_offboard and s.want_control:
+            msg.level, msg.message = DiagnosticStatus.OK, "in control (offboard)"
+        else:
+            msg.level, msg.message = DiagnosticStatus.OK, f"link up, mode {t.mode.value}"
+        values = {
+            "link": "up" if s.link_up else "down",
+            "dialect": s.dialect.value if s.dialect else "unknown",
+            "armed": str(t.armed).lower(),
+            "mode": t.mode.value,
+            "custom_mode": str(t.custom_mode),
+            "in_control": str(s.want_control and s.in_offboard).lower(),
+            "streaming": str(s.streaming).lower(),
+            "suspended_reason": s.suspended_reason,
+            "heartbeat_age": f"{s.heartbeat_age():.3f}",
+            "anchor_source": self._anchor_source or "none",
+            "limits_ready": str(self._gate.ready).lower(),
+            "guard_interventions": str(self._gate.total_interventions),
+            "signing": "on" if self._config.signing_key else "off",
+        }
+        values.update({k: str(v) for k, v in self._counts.items()})
+        values.update({f"guard_{k}": str(v) for k, v in sorted(self._gate.counts.items()) if k != NO_LIMITS})
+        values.update({k: str(v) for k, v in s.stats.items()})
+        msg.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        return msg
+
+    def _publish_status(self) -> None:
+        try:
+            self._status_pub.publish(self.status())
+        except Exception as exc:  # noqa: BLE001 - publishing during shutdown
+            if rclpy.ok():
+                self.get_logger().error(f"status publish failed: {exc!r}")
+
+    def close(self) -> None:
+        self._session.close()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    executor = None
+    try:
+        node = MavlinkBridge()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except ParameterError as exc:
+        print(f"mavlink_bridge: {exc}", file=sys.stderr)
+        code = 2
+    except (OSError, ValueError) as exc:
+        print(f"mavlink_bridge: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.close()
+                node.destroy_node()
+            except Exception:  # noqa: BLE001 - best effort at shutdown
+                pass
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

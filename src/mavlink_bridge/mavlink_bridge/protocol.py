@@ -1,0 +1,1102 @@
+"""A MAVLink session with one autopilot: the bridge's protocol layer, with no ROS in it.
+
+:class:`AutopilotSession` owns a pymavlink connection (UDP, TCP or serial) and runs
+
+- an I/O thread: receives and decodes every message, keeps :class:`VehicleTelemetry`
+  current, matches COMMAND_ACKs, sends our HEARTBEAT, watches the autopilot's HEARTBEAT
+  (link loss / recovery), and streams the current setpoint;
+- a worker thread for the slow, blocking jobs the I/O thread must not wait on
+  (entering OFFBOARD after the warm-up stream, the recovery policy, stream requests).
+
+Dialects. PX4 and ArduPilot copter differ in what the bridge relies on:
+
+- modes: PX4 packs ``main << 16 | sub << 24`` into ``custom_mode`` (OFFBOARD is main
+  mode 6); ArduPilot copter uses a plain number (GUIDED is 4). :class:`Mode` names the
+  role ("offboard" = the mode in which the bridge flies the aircraft) and the tables
+  below give each dialect's numbers;
+- PX4 accepts OFFBOARD only after it has seen a setpoint stream (> 2 Hz, about 1 s), and
+  leaves OFFBOARD (its failsafe) when the stream stops for COM_OF_LOSS_T: the bridge
+  streams at ``setpoint_rate`` (>= 10 Hz) and enters OFFBOARD after ``offboard_warmup``;
+- ArduPilot accepts GUIDED at any time and drops a velocity target after about 3 s
+  (GUID_TIMEOUT): the bridge re-sends the current target at least every
+  ``ardupilot_refresh`` seconds (and at once whenever it changes);
+- take-off: PX4 flies MAV_CMD_NAV_TAKEOFF in AUTO.TAKEOFF with an AMSL altitude;
+  ArduPilot takes off in GUIDED with an altitude relative to home.
+
+Link loss. The stream stops when the caller's target is older than
+``setpoint_timeout`` (the ROS side went silent): the autopilot's own failsafe then takes
+over. When the autopilot's heartbeat is missing for ``heartbeat_timeout`` the session
+reports it, stops streaming and refuses commands; on recovery it applies
+``recovery_policy``: ``hold`` (command the hold mode and wait for the operator),
+``return`` (command return-to-launch and wait) or ``resume`` (stream again and re-enter
+OFFBOARD). A mode change away from OFFBOARD while the stream was healthy is a pilot (or
+autopilot) override: the session lets go and never fights it.
+
+Signing. With a key the session signs everything it sends and rejects every packet
+that is unsigned or wrongly signed (``allow_unsigned_callback`` always says no).
+"""
+from __future__ import annotations
+
+import math
+import os
+import queue
+import select
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from enum import Enum
+from pathlib import Path
+from typing import Callable
+
+# MAVLink 2 from the first byte: signing needs it, and pymavlink's automatic v1 -> v2
+# switch re-creates its parser and would drop the signing state.
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # imported earlier without MAVLINK20
+    os.environ["MAVLINK20"] = "1"
+    mavutil.set_dialect(mavutil.current_dialect)
+mavlink = mavutil.mavlink
+
+from mavlink_bridge import frames  # noqa: E402
+
+
+class Dialect(str, Enum):
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+class RecoveryPolicy(str, Enum):
+    HOLD = "hold"
+    RETURN = "return"
+    RESUME = "resume"
+
+
+class Mode(str, Enum):
+    """Flight modes by role; each dialect maps them to its own numbers."""
+
+    OFFBOARD = "offboard"    # PX4 OFFBOARD, ArduPilot GUIDED: the bridge flies the aircraft
+    HOLD = "hold"            # PX4 AUTO.LOITER, ArduPilot LOITER
+    RETURN = "return"        # PX4 AUTO.RTL, ArduPilot RTL
+    LAND = "land"            # PX4 AUTO.LAND, ArduPilot LAND
+    TAKEOFF = "takeoff"      # PX4 AUTO.TAKEOFF (ArduPilot takes off in GUIDED)
+    MISSION = "mission"      # PX4 AUTO.MISSION, ArduPilot AUTO
+    POSITION = "position"    # PX4 POSCTL, ArduPilot POSHOLD
+    ALTITUDE = "altitude"    # PX4 ALTCTL, ArduPilot ALT_HOLD
+    MANUAL = "manual"        # PX4 MANUAL, ArduPilot STABILIZE
+    UNKNOWN = "unknown"
+
+
+# PX4 (main mode, sub mode); px4_custom_mode() packs them as PX4's commander does.
+PX4_MODES: dict[Mode, tuple[int, int]] = {
+    Mode.MANUAL: (1, 0),
+    Mode.ALTITUDE: (2, 0),
+    Mode.POSITION: (3, 0),
+    Mode.TAKEOFF: (4, 2),
+    Mode.HOLD: (4, 3),
+    Mode.MISSION: (4, 4),
+    Mode.RETURN: (4, 5),
+    Mode.LAND: (4, 6),
+    Mode.OFFBOARD: (6, 0),
+}
+PX4_MAIN_AUTO = 4
+PX4_MAIN_OFFBOARD = 6
+
+# ArduPilot copter custom modes (ArduCopter mode.h).
+ARDUPILOT_COPTER_MODES: dict[Mode, int] = {
+    Mode.MANUAL: 0,     # STABILIZE
+    Mode.ALTITUDE: 2,   # ALT_HOLD
+    Mode.MISSION: 3,    # AUTO
+    Mode.OFFBOARD: 4,   # GUIDED
+    Mode.HOLD: 5,       # LOITER
+    Mode.RETURN: 6,     # RTL
+    Mode.LAND: 9,       # LAND
+    Mode.POSITION: 16,  # POSHOLD
+}
+
+# ArduPilot drops a GUIDED velocity target after this long without a new one.
+ARDUPILOT_VELOCITY_TIMEOUT = 3.0
+# PX4 needs more than 2 Hz as proof of life of the offboard stream.
+PX4_MIN_STREAM_RATE = 2.0
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
+
+
+def px4_decode_mode(custom_mode: int) -> tuple[int, int]:
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+def mode_from_custom(dialect: Dialect, custom_mode: int) -> Mode:
+    """The role of a HEARTBEAT ``custom_mode`` in a dialect (UNKNOWN if not in the table)."""
+    if dialect is Dialect.PX4:
+        main, sub = px4_decode_mode(custom_mode)
+        for mode, (m, s) in PX4_MODES.items():
+            if m == main and (s == sub or m != PX4_MAIN_AUTO):
+                return mode
+        return Mode.UNKNOWN
+    for mode, number in ARDUPILOT_COPTER_MODES.items():
+        if number == int(custom_mode):
+            return mode
+    return Mode.UNKNOWN
+
+
+def set_mode_params(dialect: Dialect, mode: Mode) -> tuple[float, float, float]:
+    """MAV_CMD_DO_SET_MODE (param1, param2, param3) for a mode role."""
+    custom = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if dialect is Dialect.PX4:
+        if mode not in PX4_MODES:
+            raise ValueError(f"PX4 has no mode for {mode.value}")
+        main, sub = PX4_MODES[mode]
+        return custom, float(main), float(sub)
+    if mode not in ARDUPILOT_COPTER_MODES:
+        raise ValueError(f"ArduPilot copter has no mode for {mode.value} (it takes off in GUIDED)")
+    return custom, float(ARDUPILOT_COPTER_MODES[mode]), 0.0
+
+
+def load_signing_key(path: str | os.PathLike) -> bytes:
+    """A MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits.
+
+    (MAVProxy's ``signing setup <passphrase>`` uses sha256(passphrase): write its hex
+    digest to the file to share a key with it.)
+    """
+    data = Path(path).read_bytes()
+    text = data.strip()
+    try:
+        if len(text) == 64:
+            key = bytes.fromhex(text.decode("ascii"))
+            return key
+    except (UnicodeDecodeError, ValueError):
+        pass
+    if len(data) == 32:
+        return data
+    raise ValueError(
+        f"signing key file {path}: expected 32 raw bytes or 64 hex digits, got {len(data)} bytes"
+    )
+
+
+def open_connection(url: str, source_system: int, source_component: int, baud: int = 57600):
+    """A pymavlink connection from a URL: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT``,
+    ``tcp:HOST:PORT`` (client, reconnecting), ``tcpin:HOST:PORT``, or a serial device
+    ``serial:/dev/ttyACM0:921600`` / ``/dev/ttyUSB0`` (with ``baud``)."""
+    if not isinstance(url, str) or not url:
+        raise ValueError("empty MAVLink connection URL")
+    device = url
+    if url.startswith("serial:"):
+        rest = url[len("serial:"):]
+        if ":" in rest:
+            rest, baud_text = rest.rsplit(":", 1)
+            if not baud_text.isdigit():
+                raise ValueError(f"serial URL {url!r}: baud rate {baud_text!r} is not a number")
+            baud = int(baud_text)
+        device = rest
+    elif not (url.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "COM"))):
+        raise ValueError(
+            f"unsupported MAVLink URL {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, "
+            "tcp:HOST:PORT, tcpin:HOST:PORT or serial:/dev/DEVICE:BAUD"
+        )
+    return mavutil.mavlink_connection(
+        device,
+        baud=baud,
+        source_system=source_system,
+        source_component=source_component,
+        autoreconnect=device.startswith("tcp:"),
+        robust_parsing=True,
+    )
+
+
+@dataclass
+class SessionConfig:
+    source_system: int = 1                 # companion computer on the vehicle's system id
+    source_component: int = 191            # MAV_COMP_ID_ONBOARD_COMPUTER
+    heartbeat_type: str = "onboard"        # onboard (MAV_TYPE_ONBOARD_CONTROLLER) | gcs
+    target_system: int = 0                 # 0: the first autopilot heard
+    target_component: int = 1              # 0: the first autopilot component heard
+    dialect: str = "auto"                  # auto | px4 | ardupilot
+    heartbeat_period: float = 1.0          # [s]
+    heartbeat_timeout: float = 3.0         # [s] autopilot lost after this silence
+    command_timeout: float = 1.0           # [s] per attempt
+    command_retries: int = 3               # extra attempts after the first
+    setpoint_rate: float = 20.0            # [Hz] PX4 stream rate
+    setpoint_timeout: float = 0.5          # [s] target older than this: stop streaming
+    offboard_warmup: float = 1.0           # [s] of stream before asking PX4 for OFFBOARD
+    ardupilot_refresh: float = 1.0         # [s] re-send period of ArduPilot velocity targets
+    engage_timeout: float = 10.0           # [s] to get into OFFBOARD
+    recovery_policy: str = "hold"          # hold | return | resume
+    telemetry_rate: float = 20.0           # [Hz] requested position/attitude rate
+    request_streams: bool = True           # send SET_MESSAGE_INTERVAL at link-up
+    signing_key: bytes | None = None       # 32 bytes; None: no signing
+
+    def validate(self) -> None:
+        def positive(name: str) -> None:
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+
+        for name in (
+            "heartbeat_period", "heartbeat_timeout", "command_timeout", "setpoint_rate",
+            "setpoint_timeout", "offboard_warmup", "ardupilot_refresh", "engage_timeout",
+            "telemetry_rate",
+        ):
+            positive(name)
+        for name in ("source_system", "source_component"):
+            if not 1 <= int(getattr(self, name)) <= 255:
+                raise ValueError(f"{name} must be in 1..255, got {getattr(self, name)}")
+        for name in ("target_system", "target_component"):
+            if not 0 <= int(getattr(self, name)) <= 255:
+                raise ValueError(f"{name} must be in 0..255, got {getattr(self, name)}")
+        if self.command_retries < 0:
+            raise ValueError("command_retries must be >= 0")
+        if self.setpoint_rate < 10.0:
+            raise ValueError(
+                f"setpoint_rate {self.setpoint_rate} Hz: PX4 offboard needs a steady stream, use >= 10 Hz"
+            )
+        if self.heartbeat_timeout <= self.heartbeat_period:
+            raise ValueError("heartbeat_timeout must exceed heartbeat_period")
+        if self.ardupilot_refresh >= ARDUPILOT_VELOCITY_TIMEOUT:
+            raise ValueError(
+                f"ardupilot_refresh {self.ardupilot_refresh} s must be below ArduPilot's "
+                f"{ARDUPILOT_VELOCITY_TIMEOUT} s velocity timeout"
+            )
+        if self.dialect not in ("auto", "px4", "ardupilot"):
+            raise ValueError(f"dialect {self.dialect!r}: use auto, px4 or ardupilot")
+        if self.heartbeat_type not in ("onboard", "gcs"):
+            raise ValueError(f"heartbeat_type {self.heartbeat_type!r}: use onboard or gcs")
+        RecoveryPolicy(self.recovery_policy)
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise ValueError("signing_key must be 32 bytes")
+
+
+@dataclass
+class VehicleTelemetry:
+    """Latest telemetry of the autopilot; ``*_time`` are receipt times (monotonic s)."""
+
+    system_id: int = 0
+    component_id: int = 0
+    autopilot: int = 0
+    vehicle_type: int = 0
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    armed: bool = False
+    mode: Mode = Mode.UNKNOWN
+    heartbeat_time: float | None = None
+    # GLOBAL_POSITION_INT
+    latitude: float | None = None          # [deg]
+    longitude: float | None = None         # [deg]
+    altitude_amsl: float | None = None     # [m]
+    relative_altitude: float | None = None # [m] above home
+    velocity_ned: tuple[float, float, float] | None = None  # [m/s]
+    heading: float | None = None           # NED yaw [rad] (GLOBAL_POSITION_INT.hdg)
+    global_time: float | None = None
+    time_boot_ms: int = 0
+    # LOCAL_POSITION_NED (autopilot's local origin)
+    local_position_ned: tuple[float, float, float] | None = None
+    local_velocity_ned: tuple[float, float, float] | None = None
+    local_time: float | None = None
+    # ATTITUDE (FRD in NED)
+    roll: float | None = None
+    pitch: float | None = None
+    yaw: float | None = None
+    body_rates_frd: tuple[float, float, float] | None = None
+    attitude_time: float | None = None
+    # HOME_POSITION
+    home_latitude: float | None = None
+    home_longitude: float | None = None
+    home_altitude: float | None = None
+    home_time: float | None = None
+    # battery (BATTERY_STATUS, else SYS_STATUS)
+    battery_voltage: float | None = None   # [V]
+    battery_current: float | None = None   # [A]
+    battery_remaining: float | None = None # [0, 1]
+    battery_time: float | None = None
+    # EXTENDED_SYS_STATE, GPS_RAW_INT
+    landed_state: int = 0                  # MAV_LANDED_STATE
+    gps_fix_type: int | None = None        # None: no GPS_RAW_INT received
+    satellites: int = 0
+    last_status_text: str = ""
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    command: int
+    result: int | None          # MAV_RESULT, None: no acknowledgement (or not sent)
+    attempts: int
+    elapsed: float              # [s]
+    reason: str = ""
+
+    @property
+    def accepted(self) -> bool:
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
+
+    def describe(self) -> str:
+        name = mavlink.enums["MAV_CMD"].get(self.command)
+        cmd = name.name if name is not None else str(self.command)
+        if self.result is None:
+            return f"{cmd}: {self.reason or 'no acknowledgement'} after {self.attempts} attempt(s)"
+        res = mavlink.enums["MAV_RESULT"].get(self.result)
+        return f"{cmd}: {res.name if res is not None else self.result} after {self.attempts} attempt(s)"
+
+
+@dataclass
+class _Target:
+    kind: str                   # "velocity" | "global"
+    stamp: float                # monotonic time the caller set it
+    seq: int
+    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rate_ned: float = 0.0
+    lat_e7: int = 0
+    lon_e7: int = 0
+    alt_amsl: float = 0.0
+    yaw_ned: float | None = None
+    mask: int = frames.MASK_VELOCITY_YAW_RATE
+
+
+@dataclass
+class _Pending:
+    command: int
+    event: threading.Event = field(default_factory=threading.Event)
+    result: int | None = None
+
+
+EventCallback = Callable[[str, str], None]       # (level: info|warn|error, text)
+MessageCallback = Callable[[object], None]
+
+
+class AutopilotSession:
+    """One MAVLink link to one autopilot (see the module docstring)."""
+
+    def __init__(
+        self,
+        connection,
+        config: SessionConfig | None = None,
+        on_event: EventCallback | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config or SessionConfig()
+        self.config.validate()
+        self._conn = connection
+        self._clock = clock
+        self._on_event = on_event
+        self._message_callbacks: list[MessageCallback] = []
+        self._lock = threading.RLock()
+        self._send_lock = threading.Lock()
+        self._command_lock = threading.Lock()
+        self._pending: dict[int, _Pending] = {}
+        self._telemetry = VehicleTelemetry()
+        self._target: _Target | None = None
+        self._target_seq = 0
+        self._sent_seq = -1
+        self._stream_since: float | None = None
+        self._last_stream_send = -math.inf
+        self._want_control = False
+        self._engaging = False
+        self._last_engage_try = -math.inf
+        self._offboard_seen = False
+        self._suspended_reason = ""
+        self._link_up = False
+        self._ever_linked = False
+        self._control_at_loss = False
+        self._stream_stopped_at: float | None = None
+        self._dialect: Dialect | None = (
+            None if self.config.dialect == "auto" else Dialect(self.config.dialect)
+        )
+        self._target_ids: tuple[int, int] | None = None
+        if self.config.target_system:
+            self._target_ids = (self.config.target_system, self.config.target_component or 0)
+        self._t0 = clock()
+        self.stats: dict[str, int] = {
+            "heartbeats_rx": 0,
+            "messages_rx": 0,
+            "bad_packets": 0,
+            "unsigned_rejected": 0,
+            "setpoints_sent": 0,
+            "commands_sent": 0,
+            "command_retries": 0,
+            "command_timeouts": 0,
+            "link_losses": 0,
+            "link_recoveries": 0,
+            "stream_stops": 0,
+            "overrides": 0,
+        }
+        self._jobs: queue.Queue = queue.Queue()
+        # Events go out on their own thread: the caller's callback then never runs under
+        # the session's locks nor delays the I/O thread.
+        self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._io_thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
+        self._worker = threading.Thread(target=self._work_loop, name="mavlink-worker", daemon=True)
+        self._event_thread = threading.Thread(target=self._event_loop, name="mavlink-events", daemon=True)
+        if self.config.signing_key is not None:
+            self._conn.setup_signing(
+                self.config.signing_key,
+                sign_outgoing=True,
+                allow_unsigned_callback=self._reject_unsigned,
+            )
+
+    # --- construction, lifetime --------------------------------------------------
+    @classmethod
+    def open(
+        cls,
+        url: str,
+        config: SessionConfig | None = None,
+        on_event: EventCallback | None = None,
+        baud: int = 57600,
+    ) -> "AutopilotSession":
+        config = config or SessionConfig()
+        config.validate()
+        conn = open_connection(url, config.source_system, config.source_component, baud)
+        return cls(conn, config, on_event)
+
+    def start(self) -> "AutopilotSession":
+        self._event_thread.start()
+        self._io_thread.start()
+        self._worker.start()
+        return self
+
+    def close(self) -> None:
+        """Stop the threads and close the connection (idempotent). The stream stops with
+        it: the autopilot's offboard-loss failsafe takes over."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._jobs.put(None)
+        self._events.put(None)
+        for thread in (self._io_thread, self._worker, self._event_thread):
+            if thread.is_alive() and thread is not threading.current_thread():
+                thread.join(timeout=2.0)
+        try:
+            self._conn.close()
+        except (OSError, AttributeError):  # pymavlink's TCP link may have no socket left
+            pass
+
+    def __enter__(self) -> "AutopilotSession":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def add_message_callback(self, callback: MessageCallback) -> None:
+        """``callback(msg)`` for every message from the autopilot, on the I/O thread
+        (keep it short: it delays everything else)."""
+        self._message_callbacks.append(callback)
+
+    # --- state -------------------------------------------------------------------
+    @property
+    def link_up(self) -> bool:
+        return self._link_up
+
+    @property
+    def dialect(self) -> Dialect | None:
+        return self._dialect
+
+    @property
+    def want_control(self) -> bool:
+        return self._want_control
+
+    @property
+    def suspended_reason(self) -> str:
+        """Why the session let go of the aircraft and waits for :meth:`engage` ('' if not)."""
+        return self._suspended_reason
+
+    @property
+    def streaming(self) -> bool:
+        return self._stream_since is not None
+
+    @property
+    def in_offboard(self) -> bool:
+        return self._telemetry.mode is Mode.OFFBOARD
+
+    def telemetry(self) -> VehicleTelemetry:
+        with self._lock:
+            return replace(self._telemetry)
+
+    def heartbeat_age(self) -> float:
+        t = self._telemetry.heartbeat_time
+        return math.inf if t is None else self._clock() - t
+
+    def signing_counters(self) -> dict[str, int]:
+        s = self._conn.mav.signing
+        return {
+            "goodsig": s.goodsig_count, "badsig": s.badsig_count,
+            "rejected": s.reject_count, "unsigned_accepted": s.unsigned_count,
+        }
+
+    def wait_for(self, predicate: Callable[[], bool], timeout: float, poll: float = 0.02) -> bool:
+        deadline = self._clock() + timeout
+        while self._clock() < deadline:
+            if predicate():
+                return True
+            time.sleep(poll)
+        return predicate()
+
+    def wait_for_heartbeat(self, timeout: float) -> bool:
+        return self.wait_for(lambda: self._link_up, timeout)
+
+    # --- commands ----------------------------------------------------------------
+    def command_long(
+        self,
+        command: int,
+        params: tuple[float, ...] | list[float] = (),
+        *,
+        timeout: float | None = None,
+        retries: int | None = None,
+    ) -> CommandResult:
+        """Send COMMAND_LONG and wait for its COMMAND_ACK; resend (confirmation + 1) after
+        each ``timeout`` without one, up to ``retries`` times. IN_PROGRESS acks extend the
+        wait. Refused (result None) while the autopilot's heartbeat is missing."""
+        if threading.current_thread() is self._io_thread:
+            raise RuntimeError("command_long would deadlock on the I/O thread")
+        timeout = self.config.command_timeout if timeout is None else timeout
+        retries = self.config.command_retries if retries is None else retries
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        if len(p) != 7:
+            raise ValueError("COMMAND_LONG takes at most 7 parameters")
+        start = self._clock()
+        with self._command_lock:
+            if not self._link_up or self._target_ids is None:
+                return CommandResult(command, None, 0, 0.0, "no heartbeat from the autopilot")
+            pending = _Pending(command)
+            with self._lock:
+                self._pending[command] = pending
+            try:
+                for attempt in range(retries + 1):
+                    if attempt:
+                        self.stats["command_retries"] += 1
+                    self._send(
+                        lambda mav: mav.command_long_send(
+                            self._target_ids[0], self._target_ids[1], command, attempt, *p
+                        )
+                    )
+                    self.stats["commands_sent"] += 1
+                    deadline = self._clock() + timeout
+                    while True:
+                        remaining = deadline - self._clock()
+                        if remaining <= 0 or not pending.event.wait(remaining):
+                            break
+                        pending.event.clear()
+                        if pending.result is None:  # woken by a link loss
+                            break
+                        if pending.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                            deadline = self._clock() + timeout
+                            continue
+                        return CommandResult(command, pending.result, attempt + 1, self._clock() - start)
+                    if not self._link_up:
+                        break
+                self.stats["command_timeouts"] += 1
+                reason = "no acknowledgement" if self._link_up else "autopilot heartbeat lost"
+                return CommandResult(command, None, attempt + 1, self._clock() - start, reason)
+            finally:
+                with self._lock:
+                    self._pending.pop(command, None)
+
+    def arm(self, force: bool = False) -> CommandResult:
+        return self.command_long(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 21196.0 if force else 0.0)
+        )
+
+    def disarm(self, force: bool = False) -> CommandResult:
+        return self.command_long(
+            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 21196.0 if force else 0.0)
+        )
+
+    def set_mode(self, mode: Mode) -> CommandResult:
+        dialect = self._require_dialect()
+        result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(dialect, mode))
+        if result.accepted and mode is not Mode.OFFBOARD:
+            self._release(f"mode {mode.value} commanded")
+        return result
+
+    def takeoff(self, height: float) -> CommandResult:
+        """Take off to ``height`` metres above home (PX4: AUTO.TAKEOFF with an AMSL
+        altitude; ArduPilot: GUIDED then NAV_TAKEOFF relative to home). Arm first."""
+        if not (math.isfinite(height) and height > 0):
+            raise ValueError(f"take-off height must be positive, got {height}")
+        dialect = self._require_dialect()
+        if dialect is Dialect.ARDUPILOT:
+            if self._telemetry.mode is not Mode.OFFBOARD:
+                result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(dialect, Mode.OFFBOARD))
+                if not result.accepted:
+                    return result
+            return self.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, height))
+        t = self.telemetry()
+        if t.home_altitude is not None:
+            home_alt = t.home_altitude
+        elif t.altitude_amsl is not None and t.relative_altitude is not None:
+            home_alt = t.altitude_amsl - t.relative_altitude
+        else:
+            return CommandResult(mavlink.MAV_CMD_NAV_TAKEOFF, None, 0, 0.0, "home altitude unknown")
+        return self.command_long(
+            mavlink.MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, home_alt + height)
+        )
+
+    def land(self) -> CommandResult:
+        result = self.command_long(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan))
+        if result.accepted:
+            self._release("landing commanded")
+        return result
+
+    def return_to_launch(self) -> CommandResult:
+        return self.set_mode(Mode.RETURN)
+
+    def set_message_interval(self, message_id: int, rate_hz: float) -> CommandResult:
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command_long(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (message_id, interval_us), retries=1
+        )
+
+    def request_message(self, message_id: int) -> CommandResult:
+        return self.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, (message_id,), retries=1)
+
+    # --- setpoints and control ----------------------------------------------------
+    def set_velocity_target(self, velocity_ned, yaw_rate_ned: float = 0.0) -> None:
+        """The velocity (NED, m/s) and yaw rate (rad/s, positive clockwise seen from above)
+        to stream from now on; the stream stops by itself when not refreshed within
+        ``setpoint_timeout``."""
+        v = tuple(float(c) for c in velocity_ned)
+        if len(v) != 3 or not all(math.isfinite(c) for c in v) or not math.isfinite(yaw_rate_ned):
+            raise ValueError(f"velocity target must be 3 finite numbers and a finite yaw rate, got {velocity_ned}, {yaw_rate_ned}")
+        with self._lock:
+            self._target_seq += 1
+            self._target = _Target(
+                "velocity", self._clock(), self._target_seq, velocity_ned=v,
+                yaw_rate_ned=float(yaw_rate_ned), mask=frames.MASK_VELOCITY_YAW_RATE,
+            )
+        self._stream(self._clock())  # send at once: no stream-period latency
+
+    def set_global_position_target(
+        self, lat_e7: int, lon_e7: int, alt_amsl: float,
+        velocity_ned=None, yaw_ned: float | None = None,
+    ) -> None:
+        """A geodetic position target (SET_POSITION_TARGET_GLOBAL_INT, AMSL), optionally
+        with a velocity feed-forward and a yaw."""
+        if not (math.isfinite(alt_amsl) and abs(lat_e7) <= 900_000_000 and abs(lon_e7) <= 1_800_000_000):
+            raise ValueError("global position target out of range")
+        v = (0.0, 0.0, 0.0) if velocity_ned is None else tuple(float(c) for c in velocity_ned)
+        mask = frames.type_mask(position=True, velocity=velocity_ned is not None, yaw=yaw_ned is not None)
+        with self._lock:
+            self._target_seq += 1
+            self._target = _Target(
+                "global", self._clock(), self._target_seq, velocity_ned=v, lat_e7=int(lat_e7),
+                lon_e7=int(lon_e7), alt_amsl=float(alt_amsl), yaw_ned=yaw_ned, mask=mask,
+            )
+        self._stream(self._clock())
+
+    def clear_target(self) -> None:
+        with self._lock:
+            self._target = None
+
+    def engage(self) -> None:
+        """Take control: stream the targets and enter OFFBOARD (GUIDED) once the autopilot
+        will accept it. Clears a suspension; returns at once (see :meth:`start_offboard`)."""
+        with self._lock:
+            self._want_control = True
+            self._suspended_reason = ""
+            self._offboard_seen = False
+        self._schedule_engage(force=True)
+
+    def start_offboard(self, timeout: float | None = None) -> bool:
+        """:meth:`engage` and wait until the autopilot reports OFFBOARD."""
+        self.engage()
+        return self.wait_for(lambda: self.in_offboard, self.config.engage_timeout if timeout is None else timeout)
+
+    def release(self, reason: str = "released") -> None:
+        """Stop streaming and leave the aircraft to the autopilot (no mode command)."""
+        self._release(reason)
+
+    # --- internals: sending --------------------------------------------------------
+    def _send(self, fn: Callable) -> None:
+        with self._send_lock:
+            try:
+                fn(self._conn.mav)
+            except OSError as exc:
+                self._event("warn", f"send failed: {exc}")
+
+    def _boot_ms(self) -> int:
+        return int((self._clock() - self._t0) * 1000.0) & 0xFFFFFFFF
+
+    def _send_heartbeat(self) -> None:
+        mav_type = (
+            mavlink.MAV_TYPE_GCS if self.config.heartbeat_type == "gcs" else mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        )
+        self._send(
+            lambda mav: mav.heartbeat_send(mav_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+        )
+
+    def _send_target(self, target: _Target) -> None:
+        ts, tc = self._target_ids
+        boot = self._boot_ms()
+        if target.kind == "velocity":
+            vx, vy, vz = target.velocity_ned
+            self._send(
+                lambda mav: mav.set_position_target_local_ned_send(
+                    boot, ts, tc, mavlink.MAV_FRAME_LOCAL_NED, target.mask,
+                    0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, target.yaw_rate_ned,
+                )
+            )
+        else:
+            vx, vy, vz = target.velocity_ned
+            yaw = 0.0 if target.yaw_ned is None else target.yaw_ned
+            self._send(
+                lambda mav: mav.set_position_target_global_int_send(
+                    boot, ts, tc, mavlink.MAV_FRAME_GLOBAL_INT, target.mask,
+                    target.lat_e7, target.lon_e7, target.alt_amsl, vx, vy, vz, 0.0, 0.0, 0.0, yaw, 0.0,
+                )
+            )
+        self.stats["setpoints_sent"] += 1
+
+    def _stream(self, now: float) -> None:
+        """Send the current target if the stream is on and it is due."""
+        with self._lock:
+            target = self._target
+            fresh = target is not None and now - target.stamp <= self.config.setpoint_timeout
+            active = fresh and self._want_control and self._link_up and self._target_ids is not None
+            if not active:
+                if self._stream_since is not None:
+                    self._stream_since = None
+                    self._stream_stopped_at = now
+                    if not fresh and self._want_control and self._link_up:
+                        self.stats["stream_stops"] += 1
+                        self._event(
+                            "warn",
+                            f"no setpoint for {self.config.setpoint_timeout:.2f} s: streaming stopped, "
+                            "the autopilot's offboard-loss failsafe takes over",
+                        )
+                return
+            if self._dialect is Dialect.ARDUPILOT:
+                due = target.seq != self._sent_seq or now - self._last_stream_send >= self.config.ardupilot_refresh
+            else:
+                due = target.seq != self._sent_seq or now - self._last_stream_send >= 1.0 / self.config.setpoint_rate
+            if not due:
+                return
+            if self._stream_since is None:
+                self._stream_since = now
+            self._last_stream_send = now
+            self._sent_seq = target.seq
+        self._send_target(target)
+
+    # --- internals: control state ---------------------------------------------------
+    def _release(self, reason: str, suspend: bool = False) -> None:
+        with self._lock:
+            was = self._want_control
+            self._want_control = False
+            self._offboard_seen = False
+            if suspend:
+                self._suspended_reason = reason
+        if was:
+            self._event("info", f"released control: {reason}")
+
+    def _schedule_engage(self, force: bool = False) -> None:
+        now = self._clock()
+        with self._lock:
+            if self._engaging or (not force and now - self._last_engage_try < 1.0):
+                return
+            self._engaging = True
+            self._last_engage_try = now
+        self._jobs.put(self._engage_job)
+
+    def _engage_job(self) -> None:
+        try:
+            deadline = self._clock() + self.config.engage_timeout
+            while self._clock() < deadline and not self._stop.is_set():
+                if not self._want_control:
+                    return
+                if self.in_offboard:
+                    return
+                ready = self._link_up and self._dialect is not None
+                if ready and self._dialect is Dialect.PX4:
+                    since = self._stream_since
+                    ready = since is not None and self._clock() - since >= self.config.offboard_warmup
+                if not ready:
+                    time.sleep(0.05)
+                    continue
+                result = self.command_long(
+                    mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(self._dialect, Mode.OFFBOARD)
+                )
+                if result.accepted:
+                    self.wait_for(lambda: self.in_offboard or not self._want_control, 2.0)
+                    if self.in_offboard:
+                        self._event("info", f"{self._dialect.value}: in {Mode.OFFBOARD.value} mode")
+                        return
+                else:
+                    self._event("warn", f"entering offboard refused: {result.describe()}")
+                    time.sleep(0.2)
+            if self._want_control and not self.in_offboard:
+                self._event("error", f"could not enter offboard within {self.config.engage_timeout:.1f} s")
+        finally:
+            with self._lock:
+                self._engaging = False
+
+    def _on_link_lost(self, now: float) -> None:
+        with self._lock:
+            self._link_up = False
+            self._control_at_loss = self._want_control
+            policy = RecoveryPolicy(self.config.recovery_policy)
+            if self._want_control and policy is not RecoveryPolicy.RESUME:
+                self._want_control = False
+            self.stats["link_losses"] += 1
+        self._stream(now)
+        self._event(
+            "error",
+            f"autopilot heartbeat lost ({self.config.heartbeat_timeout:.1f} s): stopped commanding; "
+            f"recovery policy '{self.config.recovery_policy}'",
+        )
+        # Fail the command waiting for an ack now instead of after all its retries.
+        with self._lock:
+            for pending in self._pending.values():
+                pending.event.set()
+
+    def _on_link_recovered(self) -> None:
+        self.stats["link_recoveries"] += 1
+        policy = RecoveryPolicy(self.config.recovery_policy)
+        if not self._control_at_loss:
+            self._event("info", "autopilot heartbeat back")
+            return
+        self._event("warn", f"autopilot heartbeat back: applying recovery policy '{policy.value}'")
+        if policy is RecoveryPolicy.RESUME:
+            with self._lock:
+                self._offboard_seen = False
+            self._schedule_engage(force=True)
+            return
+        mode = Mode.HOLD if policy is RecoveryPolicy.HOLD else Mode.RETURN
+        with self._lock:
+            self._control_at_loss = False
+            self._suspended_reason = f"link recovered, policy {policy.value}: waiting for the operator"
+
+        def job() -> None:
+            result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(self._dialect, mode))
+            level = "info" if result.accepted else "error"
+            self._event(level, f"recovery: {mode.value} -> {result.describe()}")
+
+        self._jobs.put(job)
+
+    def _request_streams_job(self) -> None:
+        rate = self.config.telemetry_rate
+        for msg_id, hz in (
+            (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate),
+            (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
+            (mavlink.MAVLINK_MSG_ID_ATTITUDE, rate),
+            (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
+            (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+            (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1.0),
+            (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
+        ):
+            result = self.set_message_interval(msg_id, hz)
+            if not result.accepted:
+                self._event("warn", f"stream request {msg_id} @ {hz} Hz: {result.describe()}")
+        self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+
+    def _require_dialect(self) -> Dialect:
+        if self._dialect is None:
+            raise RuntimeError("autopilot dialect unknown: no heartbeat yet (or set dialect explicitly)")
+        return self._dialect
+
+    def _event(self, level: str, text: str) -> None:
+        if self._on_event is not None:
+            self._events.put((level, text))
+
+    def _event_loop(self) -> None:
+        while True:
+            item = self._events.get()
+            if item is None:
+                return
+            try:
+                self._on_event(*item)
+            except Exception:  # a logging callback must never stop the session
+                pass
+
+    def _reject_unsigned(self, _mav, _msg_id: int) -> bool:
+        self.stats["unsigned_rejected"] += 1
+        return False
+
+    # --- internals: threads --------------------------------------------------------
+    def _work_loop(self) -> None:
+        while not self._stop.is_set():
+            job = self._jobs.get()
+            if job is None:
+                return
+            try:
+                job()
+            except Exception as exc:  # keep the worker alive; report
+                self._event("error", f"worker job failed: {exc!r}")
+
+    def _io_loop(self) -> None:
+        next_hb = self._clock()
+        while not self._stop.is_set():
+            now = self._clock()
+            if now >= next_hb:
+                self._send_heartbeat()
+                next_hb = now + self.config.heartbeat_period
+            wait = min(next_hb - now, 0.5 / self.config.setpoint_rate, 0.05)
+            fd = getattr(self._conn, "fd", None)
+            try:
+                if fd is not None and fd >= 0:
+                    select.select([fd], [], [], max(wait, 0.0))
+                else:
+                    time.sleep(max(wait, 0.001))
+            except (OSError, ValueError):
+                time.sleep(max(wait, 0.001))
+            for _ in range(500):
+                try:
+                    msg = self._conn.recv_msg()
+                except (OSError, mavutil.mavlink.MAVError) as exc:
+                    self.stats["bad_packets"] += 1
+                    self._event("warn", f"receive error: {exc}")
+                    break
+                if msg is None:
+                    break
+                self._handle(msg)
+            now = self._clock()
+            if self._link_up and self._telemetry.heartbeat_time is not None:
+                if now - self._telemetry.heartbeat_time > self.config.heartbeat_timeout:
+                    self._on_link_lost(now)
+            self._stream(now)
+            if (
+                self._want_control and self._link_up and not self._engaging and not self._offboard_seen
+                and not self.in_offboard and self._stream_since is not None
+            ):
+                self._schedule_engage()
+
+    def _on_left_offboard(self, new_mode: Mode) -> None:
+        """The autopilot left OFFBOARD while we fly. With the stream running that is a
+        pilot (or autopilot) override: let go and never fight it. With the stream stopped
+        (ROS silent, or the link was down) it is the autopilot's failsafe: resume later if
+        the policy says so, otherwise let go and wait for the operator."""
+        failsafe = self._stream_since is None
+        policy = RecoveryPolicy(self.config.recovery_policy)
+        if failsafe and policy is RecoveryPolicy.RESUME:
+            with self._lock:
+                self._offboard_seen = False
+            self._event("warn", f"autopilot failsafe to {new_mode.value}: will re-enter offboard when the stream resumes")
+            return
+        self.stats["overrides"] += 1
+        reason = (
+            f"autopilot failsafe to {new_mode.value} after the setpoint stream stopped" if failsafe
+            else f"autopilot left offboard for {new_mode.value} while streaming: pilot or autopilot override"
+        )
+        self._release(reason, suspend=True)
+
+    def _handle(self, msg) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.stats["bad_packets"] += 1
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        now = self._clock()
+        if mtype == "HEARTBEAT":
+            self._on_heartbeat(msg, src, now)
+            return
+        if self._target_ids is None or src[0] != self._target_ids[0]:
+            return
+        self.stats["messages_rx"] += 1
+        t = self._telemetry
+        with self._lock:
+            if mtype == "COMMAND_ACK":
+                ts = getattr(msg, "target_system", 0)
+                if ts not in (0, self.config.source_system):
+                    return  # someone else's command
+                pending = self._pending.get(msg.command)
+                if pending is not None:
+                    pending.result = msg.result
+                    pending.event.set()
+            elif mtype == "GLOBAL_POSITION_INT":
+                t.latitude = msg.lat * 1e-7
+                t.longitude = msg.lon * 1e-7
+                t.altitude_amsl = msg.alt * 1e-3
+                t.relative_altitude = msg.relative_alt * 1e-3
+                t.velocity_ned = (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)
+                t.heading = None if msg.hdg == 65535 else math.radians(msg.hdg * 0.01)
+                t.time_boot_ms = msg.time_boot_ms
+                t.global_time = now
+            elif mtype == "LOCAL_POSITION_NED":
+                t.local_position_ned = (msg.x, msg.y, msg.z)
+                t.local_velocity_ned = (msg.vx, msg.vy, msg.vz)
+                t.local_time = now
+            elif mtype == "ATTITUDE":
+                t.roll, t.pitch, t.yaw = msg.roll, msg.pitch, msg.yaw
+                t.body_rates_frd = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+                t.attitude_time = now
+            elif mtype == "HOME_POSITION":
+                t.home_latitude = msg.latitude * 1e-7
+                t.home_longitude = msg.longitude * 1e-7
+                t.home_altitude = msg.altitude * 1e-3
+                t.home_time = now
+            elif mtype == "EXTENDED_SYS_STATE":
+                t.landed_state = msg.landed_state
+            elif mtype == "BATTERY_STATUS":
+                cells = [c for c in msg.voltages if c != 65535]
+                t.battery_voltage = sum(cells) * 1e-3 if cells else None
+                t.battery_current = None if msg.current_battery < 0 else msg.current_battery * 0.01
+                t.battery_remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
+                t.battery_time = now
+            elif mtype == "SYS_STATUS":
+                if t.battery_time is None or now - t.battery_time > 5.0:
+                    t.battery_voltage = None if msg.voltage_battery == 65535 else msg.voltage_battery * 1e-3
+                    t.battery_current = None if msg.current_battery < 0 else msg.current_battery * 0.01
+                    t.battery_remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
+            elif mtype == "GPS_RAW_INT":
+                t.gps_fix_type = msg.fix_type
+                t.satellites = msg.satellites_visible
+            elif mtype == "STATUSTEXT":
+                t.last_status_text = msg.text
+        if mtype == "STATUSTEXT":
+            self._event("info", f"autopilot: {msg.text}")
+        for callback in self._message_callbacks:
+            try:
+                callback(msg)
+            except Exception as exc:
+                self._event("error", f"message callback failed on {mtype}: {exc!r}")
+
+    def _on_heartbeat(self, msg, src: tuple[int, int], now: float) -> None:
+        if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+            return  # ground stations, companions, cameras: not the autopilot
+        if src == (self.config.source_system, self.config.source_component):
+            return
+        with self._lock:
+            if self._target_ids is None or self._target_ids[1] == 0 and src[0] == self._target_ids[0]:
+                self._target_ids = src
+                self._event("info", f"autopilot is system {src[0]} component {src[1]}")
+            if src != self._target_ids:
+                return
+            if self._dialect is None:
+                if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
+                    self._dialect = Dialect.PX4
+                elif msg.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+                    self._dialect = Dialect.ARDUPILOT
+                else:
+                    self._event("error", f"autopilot type {msg.autopilot} is neither PX4 nor ArduPilot: set dialect")
+                    return
+                self._event("info", f"dialect {self._dialect.value}")
+            t = self._telemetry
+            old_mode = t.mode
+            t.system_id, t.component_id = src
+            t.autopilot, t.vehicle_type = msg.autopilot, msg.type
+            t.base_mode, t.custom_mode, t.system_status = msg.base_mode, msg.custom_mode, msg.system_status
+            t.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.mode = mode_from_custom(self._dialect, msg.custom_mode)
+            t.heartbeat_time = now
+            self.stats["heartbeats_rx"] += 1
+            left_offboard = self._want_control and self._offboard_seen and t.mode is not Mode.OFFBOARD
+            if t.mode is Mode.OFFBOARD and self._want_control:
+                self._offboard_seen = True
+            was_up = self._link_up
+            self._link_up = True
+            first = not self._ever_linked
+            self._ever_linked = True
+        if old_mode is not t.mode:
+            self._event("info", f"mode {old_mode.value} -> {t.mode.value}")
+        if left_offboard:
+            self._on_left_offboard(t.mode)
+        if not was_up:
+            if first:
+                self._event("info", "autopilot heartbeat received: link up")
+                if self.config.request_streams:
+                    self._jobs.put(self._request_streams_job)
+            else:
+                self._on_link_recovered()
+        for callback in self._message_callbacks:
+            try:
+                callback(msg)
+            except Exception as exc:
+                self._event("error", f"message callback failed on HEARTBEAT: {exc!r}")
