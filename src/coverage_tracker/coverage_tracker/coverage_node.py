@@ -36,20 +36,15 @@ Restart policy
 from __future__ import annotations
 
 import math
-import signal
-import threading
 import time
 from collections import deque
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus, UavSearchStatus
 
 from sar_common import names
@@ -58,6 +53,7 @@ from sar_common.grid import GridSpec
 from sar_common.presets import CameraSpec, camera_spec
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, raster_to_msg, seconds_to_time, time_to_seconds
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 
 from coverage_tracker.coverage import CheckpointError, CoverageState
@@ -460,31 +456,9 @@ class CoverageNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # Own SIGINT/SIGTERM handling: spin stops, then the final checkpoint is written while
-    # the context (and logging to /rosout) is still valid.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = None
-    code = 0
-    try:
-        node = CoverageNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except ParameterError as exc:
-        rclpy.logging.get_logger("coverage_node").fatal(str(exc))
-        code = 2
-    except ExternalShutdownException:
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # run_node stops spinning on SIGINT/SIGTERM, then close() writes the final checkpoint
+    # while the context (and logging to /rosout) is still valid.
+    return run_node(CoverageNode, "coverage_node", args)
 
 
 if __name__ == "__main__":

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import importlib
 import os
-import signal
 import sys
-import threading
 import time
 from collections import deque
 from functools import partial
@@ -25,11 +23,10 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 
 from mission_recorder.mcap_writer import COMPRESSIONS, RunWriter
@@ -44,6 +41,9 @@ from mission_recorder.selection import (
 )
 
 NODE_NAME = "mcap_recorder"
+# On stop, keep taking delivered messages until the graph is quiet (bounded).
+DRAIN_TIMEOUT_S = 5.0
+DRAIN_QUIET_S = 0.3
 
 
 def offered_from_profile(profile: QoSProfile) -> OfferedQos:
@@ -276,6 +276,18 @@ class McapRecorderNode(Node):
         self.failed = True
 
     # --- shutdown -------------------------------------------------------------
+    def finish(self, executor: Executor) -> None:
+        """Take what is already delivered to our readers before close() (it would be lost)."""
+        deadline = time.monotonic() + DRAIN_TIMEOUT_S
+        quiet_since, last_total = time.monotonic(), self.messages_written()
+        while not self.failed and rclpy.ok() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+            total = self.messages_written()
+            if total != last_total:
+                quiet_since, last_total = time.monotonic(), total
+            elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
+                break
+
     def messages_written(self) -> int:
         """Messages taken from the graph so far (written or waiting for the first /clock)."""
         return sum(self._writer.message_counts().values()) + len(self._pending)
@@ -301,49 +313,8 @@ class McapRecorderNode(Node):
         self.get_logger().info("\n".join(lines))
 
 
-DRAIN_TIMEOUT_S = 5.0
-DRAIN_QUIET_S = 0.3
-
-
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-
-    def request_stop(signum: int, _frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
-    try:
-        node = McapRecorderNode()
-    except (ParameterError, ParameterException, OSError, ValueError) as exc:
-        print(f"{NODE_NAME}: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while not stop.is_set() and not node.failed and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-        # Messages already delivered to our readers but not yet taken would be lost on
-        # close: keep taking them until the graph has been quiet for a moment.
-        drain_deadline = time.monotonic() + DRAIN_TIMEOUT_S
-        quiet_since, last_total = time.monotonic(), node.messages_written()
-        while not node.failed and rclpy.ok() and time.monotonic() < drain_deadline:
-            executor.spin_once(timeout_sec=0.02)
-            total = node.messages_written()
-            if total != last_total:
-                quiet_since, last_total = time.monotonic(), total
-            elif time.monotonic() - quiet_since > DRAIN_QUIET_S:
-                break
-    except ExternalShutdownException:
-        pass
-    finally:
-        node.close()
-        executor.remove_node(node)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 2 if node.failed else 0
+    return run_node(McapRecorderNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -13,18 +13,16 @@ If the DEM or the scenario cannot be used the node logs why and exits with statu
 """
 from __future__ import annotations
 
-import signal
 import sys
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sar_interfaces.msg import RasterField, SearchArea, SearchZone
 from sar_interfaces.srv import GetHeight
 
 from sar_common import names
 from sar_common.ros.conversions import anchor_to_msg, float64_sequence, polygon_to_msg, raster_to_msg
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare
 from sar_common.ros.qos import LATCHED
 from terrain_server.builtin_terrain import DEFAULT_RELIEF
@@ -148,34 +146,8 @@ class TerrainServer(Node):
                  f"serving {names.GET_HEIGHT}")
 
 
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def main(args: list[str] | None = None) -> int:
-    # rclpy's handler shuts the context down and then chains to the previous handler, which
-    # for SIGTERM would kill the process: make it an interrupt, handled like Ctrl-C.
-    signal.signal(signal.SIGTERM, _interrupt)
-    rclpy.init(args=args)
-    try:
-        node = TerrainServer()
-    except KeyboardInterrupt:
-        rclpy.try_shutdown()
-        return 0
-    except Exception as exc:  # noqa: BLE001 - any failure to load is reported, then the process stops
-        stopped = not rclpy.ok()  # SIGTERM while loading: a clean stop, not a failure
-        if not stopped:
-            rclpy.logging.get_logger(NODE_NAME).error(f"cannot start: {exc}")
-        rclpy.try_shutdown()
-        return 0 if stopped else 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TerrainServer, NODE_NAME, args)
 
 
 if __name__ == "__main__":
