@@ -35,6 +35,8 @@ def read_topic(mcap: Path, topic: str) -> list[tuple[int, object]]:
 
     with AnyReader([mcap]) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
+        if not connections:  # an empty filter would mean "every connection"
+            return []
         return [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(connections=connections)]
 
 
@@ -179,3 +181,50 @@ def test_two_uavs_cover_more_than_one(hedac_run, tmp_path) -> None:
     per_uav = {u.uav_id: u for u in last.uavs}
     assert set(per_uav) == {"uav0", "uav1"} and all(u.images > 0 for u in per_uav.values())
     assert last.eta > single.eta * 1.3, f"two UAVs: eta {last.eta:.4f}, one UAV: {single.eta:.4f}"
+
+
+def test_lawnmower_baseline_is_selectable_and_compared(hedac_run, tmp_path) -> None:
+    from sar_mission.report import write_report
+
+    hedac_dir, _, _ = hedac_run
+    result = run_mission(short_config(planner="lawnmower"), tmp_path / "lawnmower", domain_id=98,
+                         progress=False, report=False)
+    assert result.ok, result.reason
+    headings = read_topic(tmp_path / "lawnmower" / "mission.mcap", "/uav0/planner/heading")
+    assert headings and all(m.planner == "lawnmower" for _, m in headings)
+    assert not read_topic(tmp_path / "lawnmower" / "mission.mcap", "/planner/potential")
+    summary = write_report(hedac_dir / "mission.mcap", tmp_path / "compare", {"uav0": "matrice_210_v2"},
+                           compare_with=[tmp_path / "lawnmower" / "mission.mcap"], labels=["hedac", "lawnmower"])
+    assert (tmp_path / "compare" / "eta.png").stat().st_size > 10_000
+    assert [entry["label"] for entry in summary["comparison"]] == ["hedac", "lawnmower"]
+    assert all(entry["final_eta"] > 0 for entry in summary["comparison"])
+
+
+def test_mpc_mission_keeps_every_limit(tmp_path) -> None:
+    result = run_mission(short_config(duration=120.0, controller="mpc"), tmp_path / "mpc", domain_id=99,
+                         progress=False)
+    assert result.ok, result.reason
+    summary = result.summary
+    assert summary["violation_count"] == 0, summary.get("violations")
+    odometry = read_topic(tmp_path / "mpc" / "mission.mcap", "/uav0/odom")
+    statuses = read_topic(tmp_path / "mpc" / "mission.mcap", "/uav0/controller/status")
+    last = {kv.key: kv.value for kv in statuses[-1][1].values}
+    assert int(last["solves"]) > 100 and last["mode"] != "fallback", last
+    (_, elevation), = read_topic(tmp_path / "mpc" / "mission.mcap", "/terrain/elevation")
+    from sar_common.grid import GridSpec
+
+    grid = GridSpec(elevation.origin.x, elevation.origin.y, elevation.resolution, elevation.width, elevation.height)
+    terrain = np.asarray(elevation.data, dtype=float).reshape(grid.shape)
+    xyz = np.array([(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z) for _, m in odometry])
+    height = xyz[:, 2] - grid.sample_bilinear(terrain, xyz[:, 0], xyz[:, 1])
+    climbed = np.argmax(height >= 35.0)
+    assert height[climbed:].min() >= 35.0 - 0.05, "below the minimum height above terrain after take-off"
+    assert np.median(height[climbed:]) == pytest.approx(55.0, abs=10.0)
+
+
+def test_a_refused_parameter_fails_the_mission_with_the_nodes_message(tmp_path) -> None:
+    config = short_config(duration=30.0)
+    config.nodes["planner"] = {"alpha": -1.0}
+    result = run_mission(config, tmp_path / "bad", domain_id=90, progress=False, report=False)
+    assert not result.ok
+    assert "planner" in result.reason and "alpha" in result.reason, result.reason
