@@ -29,12 +29,12 @@ ROSDEP_FILE = ROOT / "docker" / "rosdep.yaml"
 ROS_PACKAGES = {
     "ament_cmake", "ament_index_python", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs",
     "launch", "launch_ros", "nav_msgs", "rclpy", "rosgraph_msgs", "rosidl_default_generators",
-    "rosidl_default_runtime", "sensor_msgs", "std_msgs", "tf2_msgs", "rcl_interfaces", "cv_bridge",
+    "rosidl_default_runtime", "sensor_msgs", "std_msgs", "std_srvs", "tf2_msgs", "rcl_interfaces", "cv_bridge",
 }
 # Keys of rosdistro's rosdep/python.yaml that the stack relies on.
 STANDARD_KEYS = {
     "python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib", "python3-pytest",
-    "python3-shapely", "python3-pyproj", "python3-opencv", "python3-serial", "python3-pil",
+    "python3-shapely", "python3-pyproj", "python3-opencv", "python3-serial", "python3-pil", "python3-tqdm",
 }
 # Third-party import name -> the rosdep keys that provide it.
 IMPORT_KEYS = {
@@ -46,7 +46,7 @@ IMPORT_KEYS = {
     "pymavlink": {"python3-pymavlink-pip"}, "ultralytics": {"python3-ultralytics-pip"},
     "onnxruntime": {"python3-onnxruntime-pip"}, "zstandard": {"python3-zstandard-pip"},
     "PIL": {"python3-pil"}, "serial": {"python3-serial"}, "torch": {"python3-ultralytics-pip", "python3-torch-pip"},
-    "piexif": {"python3-piexif-pip"}, "mavsdk": {"python3-mavsdk-pip"},
+    "piexif": {"python3-piexif-pip"}, "mavsdk": {"python3-mavsdk-pip"}, "tqdm": {"python3-tqdm"},
     "rclpy": {"rclpy"}, "launch": {"launch"}, "launch_ros": {"launch_ros"},
     "ament_index_python": {"ament_index_python", "rclpy"},
 }
@@ -99,7 +99,7 @@ def test_dockerfile_entry_point_and_command_exist() -> None:
 def test_every_rosdep_key_resolves() -> None:
     workspace = set(packages())
     custom = rosdep_definitions()
-    requirements = (ROOT / "requirements.txt").read_text()
+    requirements = (ROOT / "requirements.txt").read_text() + (ROOT / "requirements-nodeps.txt").read_text()
     for key, definition in custom.items():
         pip = definition["ubuntu"]["pip"]["packages"]
         for requirement in pip:
@@ -162,3 +162,25 @@ def test_console_scripts_import(package: str) -> None:
         module_name, function = target.split(":")
         module = importlib.import_module(module_name)
         assert callable(getattr(module, function, None)), f"{package}: {executable} -> {target} is not callable"
+
+
+def test_launch_file_starts_existing_executables() -> None:
+    """The ros2 launch file (runnable only in a real ROS install) names existing executables."""
+    launch = SRC / "sar_mission" / "launch" / "search_mission.launch.py"
+    tree = ast.parse(launch.read_text(), str(launch))
+    nodes = []
+    for call in ast.walk(tree):
+        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "Node":
+            kwargs = {k.arg: k.value for k in call.keywords}
+            if isinstance(kwargs.get("package"), ast.Constant) and isinstance(kwargs.get("executable"), ast.Constant):
+                nodes.append((kwargs["package"].value, kwargs["executable"].value))
+    assert len(nodes) >= 4, "expected the recorder, terrain, coverage and simulator nodes"
+    workspace = packages()
+    for package, executable in nodes:
+        assert executable in console_scripts(workspace[package]), f"launch file starts {package}/{executable}"
+    from sar_mission import mission_config
+
+    for function in ("planner_executable", "controller_executable"):
+        config = mission_config.load_mission(mission_config.default_mission_path())
+        package, executable = getattr(mission_config, function)(config)
+        assert executable in console_scripts(workspace[package])
