@@ -16,6 +16,8 @@
   <exec_depend>sim_uav</exec_depend>
   <exec_depend>mpc_controller</exec_depend>
   <exec_depend>mission_recorder</exec_depend>
+  <exec_depend>yolo_detector</exec_depend>
+  <exec_depend>mavlink_bridge</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-shapely</exec_depend>

@@ -181,7 +181,9 @@ def test_node_refuses_a_bad_parameter_and_exits():
         code = proc.wait(timeout=60)
     finally:
         output = stop(proc)
-    assert code == 1
+    from sar_common.ros.node_main import EXIT_BAD_PARAMETER
+
+    assert code == EXIT_BAD_PARAMETER
     assert "uav_preset" in output and "no_such_uav" in output
 
 
@@ -208,3 +210,66 @@ def test_lockstep_gate_waits_for_the_covering_epoch():
     assert gate.ready() == (1.2, "b")
     with pytest.raises(ValueError):
         LockstepGate(0.0)
+
+
+def test_free_running_gate_answers_every_odometry_with_the_latest_route():
+    from mpc_controller.controller import LockstepGate
+
+    gate = LockstepGate(1.0, lockstep=False)
+    gate.offer(5.3, "odom")
+    assert gate.ready() is None                   # no route at all: nothing to fly
+    gate.set_route_epoch(2.0)                     # an old epoch does not matter when free running
+    assert gate.ready() == (5.3, "odom")
+    gate.offer(17.9, "later")
+    assert gate.ready(extra_condition=False) is None  # e.g. no terrain yet
+    assert gate.ready() == (17.9, "later")
+    assert LockstepGate(1.0).lockstep               # lockstep stays the default
+
+
+def test_free_running_node_answers_odometry_at_once():
+    """lockstep false (wall time, MAVLink bridge): odometry far past the route's epoch is
+    answered at once with the latest route; the lockstep node would wait for its epoch."""
+    domain = 95
+    proc = start("mpc_controller.simple_controller_node", "simple_controller.yaml", domain, "-p", "lockstep:=false",
+                 "-p", "use_sim_time:=false")
+    h = Harness(domain)
+    try:
+        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
+        h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
+        area = SearchArea()
+        area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
+        area.max_altitude = 500.0
+        area.min_height_above_terrain = 40.0
+        h.area_pub.publish(area)
+        assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
+                            h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
+        # No route yet: no answer.
+        h.odom_pub.publish(odometry(1000.0, 0.0, 60.0, 5.0))
+        h.spin_until(lambda: False, 1.0)
+        assert h.setpoint_at(1000.0) is None
+        # A route of epoch 0 answers odometry stamped 1000.3 s, 1007.55 s, ... at once.
+        h.route_pub.publish(route(0.0, 0.0))
+        h.spin_until(lambda: False, 0.5)
+        for t in (1000.3, 1007.55, 1031.0):
+            h.odom_pub.publish(odometry(t, 0.0, 60.0, 5.0))
+            assert h.spin_until(lambda: h.setpoint_at(t) is not None, 10.0), stop(proc)
+            sp = h.setpoint_at(t)
+            assert sp.twist.linear.x > 4.0 and abs(sp.twist.linear.y) < 0.5  # east, along the route
+        # A new route (heading north) is used at once for the next odometry.
+        north = route(3.0, 0.0)
+        for k, ps in enumerate(north.poses):
+            ps.pose.position.x, ps.pose.position.y = 0.0, 5.0 * k
+            ps.pose.orientation.z, ps.pose.orientation.w = math.sin(math.pi / 4), math.cos(math.pi / 4)
+        h.route_pub.publish(north)
+        h.spin_until(lambda: False, 0.5)
+        h.odom_pub.publish(odometry(1031.1, 0.0, 60.0, 5.0))
+        assert h.spin_until(lambda: h.setpoint_at(1031.1) is not None, 10.0), stop(proc)
+        sp = h.setpoint_at(1031.1)
+        before = h.setpoint_at(1031.0)
+        assert abs(before.twist.angular.z) < 0.1 and sp.twist.angular.z > 0.5, f"not turning north: {sp.twist}"
+        assert proc.poll() is None, stop(proc)
+    finally:
+        h.close()
+        output = stop(proc)
+    assert "Traceback" not in output, output
+    assert "free running" in output

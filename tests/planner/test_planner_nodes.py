@@ -289,8 +289,10 @@ def test_hedac_node_refuses_bad_parameters(tmp_path, domain, args, message):
            "--params-file", str(CONFIG / "hedac_planner.yaml"), *args]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60)
-    assert result.returncode != 0
-    assert "[hedac_planner] error:" in result.stderr and message in result.stderr
+    from sar_common.ros.node_main import EXIT_BAD_PARAMETER
+
+    assert result.returncode == EXIT_BAD_PARAMETER
+    assert "[hedac_planner]: bad parameter:" in result.stderr and message in result.stderr
     assert "Traceback" not in result.stderr
 
 
@@ -329,3 +331,54 @@ def test_lawnmower_node_routes_without_potential(driver_factory):
     d.publish_odom("uav1", 1.0, -100.0, -100.0, 0.0)
     d.spin_until(lambda: len(d.routes["uav0"]) > n, 10.0, "lawnmower epoch 1")
     check_route(d.routes["uav0"][-1], 1.0, p.x, p.y, PRESETS[0], horizon=60.0)
+
+
+def test_hedac_node_free_running_plans_on_a_timer(driver_factory):
+    """lockstep false (wall time, MAVLink bridge): epochs come from a timer every
+    planning_period, from the latest odometry of every UAV, whatever its stamp."""
+    d = driver_factory(94)
+    d.start("hedac_planner.hedac_planner_node", CONFIG / "hedac_planner.yaml",
+            "-p", "lockstep:=false", "-p", "planning_period:=0.5")
+    d.wait_for_node()
+    d.publish_area()
+    d.publish_m(density(650.0, 150.0), 0.0, 1)
+    # Only one UAV's odometry (and not on an epoch boundary): no plan.
+    d.publish_odom("uav0", 12.37, 100.0, 100.0, 0.0)
+    d.spin_for(1.5)
+    assert not any(d.routes.values())
+    d.publish_odom("uav1", 12.41, 700.0, 500.0, math.pi)
+    d.spin_until(lambda: all(d.routes[u] for u in UAVS), 10.0, "free-running routes")
+    first = d.routes["uav0"][-1]
+    t_first = time_to_seconds(first.header.stamp)
+    assert abs(t_first - time.time()) < 5.0, "the epoch is the node's (wall) time"
+    check_route(first, t_first, 100.0, 100.0, PRESETS[0])
+    # Routes keep coming on the timer without new odometry ...
+    n = len(d.routes["uav0"])
+    d.spin_for(2.0)
+    assert 2 <= len(d.routes["uav0"]) - n <= 6
+    stamps = [time_to_seconds(p.header.stamp) for p in d.routes["uav0"][n - 1:]]
+    assert np.all(np.diff(stamps) > 0.3)
+    # ... and the next ones start from the latest odometry.
+    d.publish_odom("uav0", 13.01, 130.0, 120.0, 0.0)
+    d.spin_until(lambda: abs(d.routes["uav0"][-1].poses[0].pose.position.x - 130.0) < 1e-6, 5.0,
+                 "a route from the new position")
+    last = d.routes["uav0"][-1]
+    check_route(last, time_to_seconds(last.header.stamp), 130.0, 120.0, PRESETS[0])
+    assert d.proc.poll() is None
+
+
+def test_free_running_epochs_need_every_uav():
+    from hedac_planner.epochs import FreeRunningEpochs
+
+    gate = FreeRunningEpochs(["a", "b"], 1.0)
+    gate.offer("a", 3.3, "a0")
+    assert gate.tick(10.0) is None and gate.unplanned() is None
+    gate.offer("b", 0.7, "b0")
+    gate.offer("c", 0.7, "ignored")
+    assert gate.tick(10.5) == 0 and gate.time_of(0) == 10.5 and gate.states == {"a": "a0", "b": "b0"}
+    assert gate.unplanned() == 0
+    gate.mark_planned(0)
+    gate.offer("a", 4.0, "a1")
+    assert gate.tick(11.5) == 1 and gate.states["a"] == "a1" and gate.unplanned() == 1
+    with pytest.raises(ValueError):
+        FreeRunningEpochs(["a"], 0.0)

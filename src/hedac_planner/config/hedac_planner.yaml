@@ -11,5 +11,6 @@ hedac_planner:
     planning_resolution: 10.0          # planning grid cell [m]; m is resampled onto it
     solver_method: auto                # auto | dct (rectangle) | splu | pcg
     planning_period: 1.0               # epoch [s sim time]
+    lockstep: true                     # plan on the odometry at epoch boundaries; false: on a timer (wall time, MAVLink bridge)
     route_horizon: 30.0                # route duration at full speed [s]
     route_step: 0.5                    # time between route points [s] (spacing v_max * route_step)

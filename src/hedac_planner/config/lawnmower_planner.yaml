@@ -10,5 +10,6 @@ lawnmower_planner:
     line_angle: auto                   # auto (longest axis) or ENU degrees (0 = east, CCW)
     repeat_pattern: true               # fly the pattern back in reverse when done
     planning_period: 1.0               # epoch [s sim time]
+    lockstep: true                     # plan on the odometry at epoch boundaries; false: on a timer (wall time, MAVLink bridge)
     route_horizon: 30.0                # route duration at full speed [s]
     route_step: 0.5                    # time between route points [s]

@@ -4,6 +4,10 @@ The simulator publishes every UAV's odometry at each step ``t_k``. A planner rep
 epoch boundaries only (``t`` a multiple of ``planning_period`` to within ``tolerance``),
 once the odometry stamped ``t`` has arrived from *all* UAVs; controllers answer the
 odometry at ``t`` only when they hold a route of an epoch covering ``t``.
+
+Free running (``lockstep: false``, e.g. a real aircraft behind the MAVLink bridge, on wall
+time): :class:`FreeRunningEpochs` makes an epoch on every planning timer tick, from the
+latest state of every UAV, whatever its stamp.
 """
 from __future__ import annotations
 
@@ -73,6 +77,63 @@ class EpochGate(Generic[State]):
 
     def unplanned(self) -> int | None:
         """The latest complete epoch not planned yet (e.g. waiting for the first density)."""
+        if self.last_complete is None or self.last_complete == self.last_planned:
+            return None
+        return self.last_complete
+
+    def mark_planned(self, k: int) -> None:
+        self.last_planned = k
+
+
+class FreeRunningEpochs(Generic[State]):
+    """Epochs made by a timer from the latest state of each UAV (no lockstep).
+
+    Same interface as :class:`EpochGate` for the planner: :meth:`offer` keeps the latest
+    state per UAV (never completes an epoch by itself); :meth:`tick` at time ``t`` makes
+    the next epoch once every UAV has a state; :meth:`time_of` is the tick time.
+    """
+
+    def __init__(self, uav_ids: list[str], period: float) -> None:
+        if not uav_ids:
+            raise ValueError("free-running epochs: need at least one UAV id")
+        if len(set(uav_ids)) != len(uav_ids):
+            raise ValueError(f"free-running epochs: duplicate UAV ids in {uav_ids}")
+        if not (math.isfinite(period) and period > 0):
+            raise ValueError(f"free-running epochs: planning period must be finite and > 0, got {period}")
+        self.uav_ids = list(uav_ids)
+        self.period = float(period)
+        self._latest: dict[str, State] = {}
+        self._times: dict[int, float] = {}
+        self.last_complete: int | None = None
+        self.last_planned: int | None = None
+        self.states: dict[str, State] = {}
+
+    def offer(self, uav_id: str, t: float, state: State) -> int | None:
+        if uav_id in self.uav_ids:
+            self._latest[uav_id] = state
+        return None
+
+    def tick(self, t: float) -> int | None:
+        """A new epoch at time ``t`` from the latest states; None while a UAV has none."""
+        if not math.isfinite(t) or len(self._latest) < len(self.uav_ids):
+            return None
+        k = 0 if self.last_complete is None else self.last_complete + 1
+        self.states = dict(self._latest)
+        self._times = {k: float(t)}  # only the latest epoch is ever planned
+        self.last_complete = k
+        return k
+
+    def time_of(self, k: int) -> float:
+        return self._times.get(k, k * self.period)
+
+    def reset(self) -> None:
+        self._latest.clear()
+        self._times.clear()
+        self.states = {}
+        self.last_complete = None
+        self.last_planned = None
+
+    def unplanned(self) -> int | None:
         if self.last_complete is None or self.last_complete == self.last_planned:
             return None
         return self.last_complete

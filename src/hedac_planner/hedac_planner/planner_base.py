@@ -10,31 +10,33 @@ Outputs, per UAV and epoch ``t`` (``header.stamp = t``, frame ``map``):
   time), orientation = the heading as a yaw quaternion, z = 0 (the controllers choose
   the height).
 
+With ``lockstep: false`` (free running, e.g. on wall time behind the MAVLink bridge) the
+node plans on a timer every ``planning_period`` of node time with the latest odometry of
+every UAV instead (:class:`hedac_planner.epochs.FreeRunningEpochs`).
+
 Both are published with ``qos.LATEST`` (reliable, transient local), which matches both
 volatile and transient-local subscribers.
 """
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
 from nav_msgs.msg import Odometry, Path
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, SearchArea
 from shapely.geometry.base import BaseGeometry
 
-from hedac_planner.epochs import EpochGate
+from hedac_planner.epochs import EpochGate, FreeRunningEpochs
 from hedac_planner.lawnmower import search_polygon
 from sar_common import names
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 
 
@@ -110,7 +112,15 @@ class LockstepPlanner(Node):
         except (KeyError, ValueError) as exc:
             raise ParameterError(str(exc).strip('"')) from exc
 
-        self.gate: EpochGate[UavState] = EpochGate(self.uav_ids, self.planning_period)
+        self.lockstep = declare(
+            self, "lockstep", True,
+            "plan on the odometry at epoch boundaries (lockstep); false: on a timer with the latest odometry",
+        )
+        if self.lockstep:
+            self.gate: EpochGate[UavState] | FreeRunningEpochs[UavState] = EpochGate(self.uav_ids, self.planning_period)
+        else:
+            self.gate = FreeRunningEpochs(self.uav_ids, self.planning_period)
+            self.create_timer(self.planning_period, self._on_planning_timer)
         self._plan_trigger = self.create_guard_condition(self.try_plan)
         self.area: BaseGeometry | None = None  # flight area minus no-fly zones
         self._waiting_logged = False
@@ -175,6 +185,14 @@ class LockstepPlanner(Node):
             # first, whatever order the executor serves the ready subscriptions in.
             self._plan_trigger.trigger()
 
+    def _on_planning_timer(self) -> None:
+        """Free running: a new epoch now from the latest odometry of every UAV."""
+        t = self.get_clock().now().nanoseconds * 1e-9
+        if self.gate.tick(t) is not None:
+            self.try_plan()
+        elif not self._waiting_logged:
+            self.get_logger().info("waiting for the odometry of every UAV before planning", once=True)
+
     def try_plan(self) -> None:
         """Plan the latest complete epoch if it is not planned yet and the inputs are there."""
         epoch = self.gate.unplanned()
@@ -210,19 +228,5 @@ class LockstepPlanner(Node):
 
 
 def run(node_class: type[LockstepPlanner], args: list[str] | None = None) -> int:
-    """Entry point body: build the node (a bad parameter stops it with exit code 1), spin."""
-    rclpy.init(args=args)
-    try:
-        node = node_class()
-    except (ParameterError, ValueError) as exc:
-        print(f"[{node_class.node_name}] error: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Entry point body shared by the node classes of this package."""
+    return run_node(node_class, node_class.node_name, args)

@@ -36,3 +36,5 @@ mavlink_bridge:
     publish_tf: true
     publish_rate: 20.0                     # max odom/pose rate (0: every GLOBAL_POSITION_INT)
     status_period: 0.5
+    camera_preset: "zenmuse_x5s"           # Table 3 camera: FOV and image size of camera/capture
+    captures_in_flight_only: true          # no camera/capture for images taken on the ground

@@ -15,6 +15,16 @@ Inputs (``/<uav_id>/...`` unless absolute):
 - ``/search/area`` (SearchArea, latched): anchor of ``map``, geofence, limits;
 - ``/terrain/elevation`` (RasterField, latched): map-frame terrain z.
 
+Camera: each CAMERA_IMAGE_CAPTURED of the autopilot's camera trigger (PX4 ``camera_trigger``
++ ``camera_feedback``) becomes a ``camera/capture`` (sar_interfaces/CameraCapture) as
+sim_uav publishes it: stamp = the exposure's UTC time (the receive time if that is not
+plausible), position through the map anchor, the nadir optical frame from the attitude's
+yaw (a gimbal holds the camera nadir), FOV and image size of the ``camera_preset``.
+Sequences are the bridge's own (1, 2, ...) so the coverage node never sees a gap; images the
+autopilot reports but the bridge never heard of are counted (``images_missed``). Captures
+before the search area has anchored the map, and (``captures_in_flight_only``) those taken
+on the ground, are not published.
+
 Outputs: ``odom`` (Odometry: pose in ``map``, twist in ``<uav>/base_link``), ``pose``
 (PoseStamped), ``/tf`` (``map -> <uav>/base_link``), ``gps/fix`` (NavSatFix, AMSL
 altitude), ``battery`` (BatteryState), ``mavlink/status`` (DiagnosticStatus: link, armed,
@@ -43,9 +53,9 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from sar_interfaces.msg import RasterField, SearchArea
+from sar_interfaces.msg import CameraCapture, RasterField, SearchArea
 from sensor_msgs.msg import BatteryState, NavSatFix, NavSatStatus
 from std_srvs.srv import SetBool, Trigger
 
@@ -59,10 +69,12 @@ from mavlink_bridge.protocol import (
     mavlink,
 )
 from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
+from coverage_tracker.sensing import nadir_optical_quaternion
 from sar_common import names, presets
 from sar_common.geodesy import GeoAnchor
 from sar_common.ros import qos
-from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, raster_from_msg
+from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, raster_from_msg, seconds_to_time
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 
 try:  # tf2_msgs is part of every ROS install but not of every wheel set
@@ -85,6 +97,7 @@ SRV_ENGAGE = "mavlink/engage"
 LOG_FIRST = 5
 LOG_EVERY = 100
 STATE_MAX_AGE = 1.0      # [s] older telemetry is no position for the guard
+CAPTURE_CLOCK_TOLERANCE = 10.0  # [s] an exposure time further from our clock is not trusted
 
 
 def _should_log(count: int) -> bool:
@@ -105,7 +118,9 @@ class MavlinkBridge(Node):
         self._launching = False
         self._last_launch = -math.inf
         self._counts = {"setpoints_received": 0, "setpoints_forwarded": 0, "setpoints_dropped": 0,
-                        "bad_frame": 0, "launch_failures": 0}
+                        "bad_frame": 0, "launch_failures": 0, "captures_published": 0,
+                        "captures_dropped": 0, "images_missed": 0}
+        self._last_image_index: int | None = None
         self._log_counts: dict[str, int] = {}
         self._last_status_key = None
         base = names.uav_frame(self._uav, names.BASE_LINK)
@@ -117,6 +132,7 @@ class MavlinkBridge(Node):
         self._fix_pub = self.create_publisher(NavSatFix, topic(GPS_FIX), qos.RELIABLE)
         self._battery_pub = self.create_publisher(BatteryState, topic(BATTERY), qos.RELIABLE)
         self._status_pub = self.create_publisher(DiagnosticStatus, topic(MAVLINK_STATUS), qos.RELIABLE)
+        self._capture_pub = self.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.RELIABLE)
         self._tf_pub = None
         if self._publish_tf and TFMessage is not None:
             self._tf_pub = self.create_publisher(TFMessage, TF, qos.RELIABLE)
@@ -225,6 +241,11 @@ class MavlinkBridge(Node):
         self._publish_period = 1.0 / rate if rate > 0 else 0.0
         self._status_period = declare(self, "status_period", 0.5, "mavlink/status period [s]",
                                       min_value=0.05, max_value=10.0)
+        self._camera = presets.camera_spec(declare(
+            self, "camera_preset", "zenmuse_x5s", "camera (Table 3) whose FOV and image size captures carry",
+            choices=presets.camera_names()))
+        self._captures_in_flight_only = declare(
+            self, "captures_in_flight_only", True, "publish no capture taken on the ground (not a search image)")
 
     # ------------------------------------------------------------------ inputs
     def _on_area(self, msg: SearchArea) -> None:
@@ -405,6 +426,8 @@ class MavlinkBridge(Node):
         mtype = msg.get_type()
         if mtype == "GLOBAL_POSITION_INT":
             self._on_position()
+        elif mtype == "CAMERA_IMAGE_CAPTURED":
+            self._on_image(msg)
         elif mtype in ("BATTERY_STATUS", "SYS_STATUS"):
             self._publish_battery()
         elif mtype == "HOME_POSITION":
@@ -479,6 +502,64 @@ class MavlinkBridge(Node):
         fix.status.status = NavSatStatus.STATUS_NO_FIX if no_fix else NavSatStatus.STATUS_FIX
         self._fix_pub.publish(fix)
 
+    def _drop_capture(self, why: str) -> None:
+        self._counts["captures_dropped"] += 1
+        n = self._log_counts[why] = self._log_counts.get(why, 0) + 1
+        if _should_log(n):
+            self.get_logger().warning(f"capture not published (#{n}): {why}")
+
+    def _on_image(self, msg) -> None:
+        """CAMERA_IMAGE_CAPTURED -> camera/capture."""
+        index = int(msg.image_index)
+        if self._last_image_index is not None and index > self._last_image_index + 1:
+            missed = index - self._last_image_index - 1
+            self._counts["images_missed"] += missed
+            self.get_logger().warning(f"{missed} image(s) before #{index} never reached the bridge: "
+                                      "their coverage is not accounted")
+        if self._last_image_index is not None and index <= self._last_image_index and index != 0:
+            return  # a repeated message
+        self._last_image_index = index
+        with self._lock:
+            geo, source = self._geo, self._anchor_source
+        if geo is None or source != "search_area":
+            self._drop_capture("no search area yet: the capture cannot be placed in map")
+            return
+        if msg.capture_result != 1:
+            self._drop_capture(f"the autopilot reports image {index} failed")
+            return
+        if self._captures_in_flight_only and self._on_ground():
+            self._drop_capture("taken on the ground")
+            return
+        try:
+            position = geo.global_int_to_enu(msg.lat, msg.lon, msg.alt)
+            yaw = frames.yaw_from_mavlink_quaternion(msg.q)
+            if not np.all(np.isfinite(position)):
+                raise ValueError(f"non-finite position {position.tolist()}")
+        except ValueError as exc:
+            self._drop_capture(f"malformed CAMERA_IMAGE_CAPTURED: {exc}")
+            return
+        now = time.time()
+        exposure = msg.time_utc * 1e-6
+        stamp = exposure if abs(exposure - now) <= CAPTURE_CLOCK_TOLERANCE else now
+        if self.get_clock().ros_time_is_active:
+            stamp = self.get_clock().now().nanoseconds * 1e-9  # sim time: no relation to UTC
+        out = CameraCapture()
+        out.header.stamp = seconds_to_time(stamp)
+        out.header.frame_id = names.MAP_FRAME
+        out.uav_id = self._uav
+        out.sequence = self._counts["captures_published"] + 1
+        p = out.camera_pose
+        p.position.x, p.position.y, p.position.z = (float(c) for c in position)
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = nadir_optical_quaternion(yaw)
+        cam = self._camera
+        out.camera_model = cam.name
+        out.horizontal_fov = cam.horizontal_fov
+        out.vertical_fov = cam.vertical_fov
+        out.image_width = cam.image_width
+        out.image_height = cam.image_height
+        self._capture_pub.publish(out)
+        self._counts["captures_published"] += 1
+
     def _publish_battery(self) -> None:
         t = self._session.telemetry()
         msg = BatteryState()
@@ -545,35 +626,8 @@ class MavlinkBridge(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    executor = None
-    try:
-        node = MavlinkBridge()
-        executor = MultiThreadedExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except ParameterError as exc:
-        print(f"mavlink_bridge: {exc}", file=sys.stderr)
-        code = 2
-    except (OSError, ValueError) as exc:
-        print(f"mavlink_bridge: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.close()
-                node.destroy_node()
-            except Exception:  # noqa: BLE001 - best effort at shutdown
-                pass
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    # Three threads: the MAVLink session's callbacks must not wait behind a setpoint check.
+    return run_node(MavlinkBridge, "mavlink_bridge", args, executor_factory=lambda: MultiThreadedExecutor(num_threads=3))
 
 
 if __name__ == "__main__":

@@ -311,3 +311,16 @@ def enu_state(telemetry, geo: GeoFrame) -> EnuState | None:
         orientation = quaternion_from_yaw(yaw)
         body_rates = (0.0, 0.0, 0.0)
     return EnuState(position, velocity, yaw, body_rates[2], orientation, body_rates)
+
+
+# --- camera captures ------------------------------------------------------------
+def yaw_from_mavlink_quaternion(q_wxyz) -> float:
+    """ENU yaw of a MAVLink attitude quaternion (w, x, y, z; FRD body in NED), e.g.
+    CAMERA_IMAGE_CAPTURED.q. ValueError if it is zero or not finite."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(norm) or norm < 1e-6:
+        raise ValueError(f"invalid attitude quaternion {list(q_wxyz)} (zero or not finite)")
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    yaw_ned = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw_ned_to_enu(yaw_ned)

@@ -16,7 +16,11 @@ cases can be tested without a PX4 SITL binary:
 - SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) and SET_POSITION_TARGET_GLOBAL_INT
   (MAV_FRAME_GLOBAL_INT, AMSL) with velocity and/or position type masks and yaw/yaw rate;
 - optional MAVLink 2 signing (unsigned or wrongly signed packets are dropped);
-- link-loss injection for tests (:meth:`VehicleSim.set_link`).
+- link-loss injection for tests (:meth:`VehicleSim.set_link`);
+- a time-based camera trigger as PX4's ``camera_trigger`` + ``camera_feedback`` give it
+  (``TRIG_MODE`` 2 = time based, always on; ``TRIG_INTERVAL`` [ms]): per image a
+  CAMERA_TRIGGER (time, sequence) and a CAMERA_IMAGE_CAPTURED (position AMSL, relative
+  altitude, attitude quaternion NED, image index from 0, UTC time of exposure).
 
 The ground is flat at the home altitude. Kinematics: :func:`sim_uav.kinematics.step`
 with the Table 2 limits of a UAV preset.
@@ -48,7 +52,7 @@ from mavlink_bridge.protocol import (  # noqa: E402
     px4_custom_mode,
 )
 from sar_common.geodesy import PAPER_HOME, GeoAnchor  # noqa: E402
-from sar_common.presets import uav_limits  # noqa: E402
+from sar_common.presets import camera_spec, uav_limits  # noqa: E402
 from sim_uav.kinematics import Setpoint, VehicleState, step, wrap_angle  # noqa: E402
 
 # PX4 main / AUTO sub modes used here.
@@ -69,8 +73,10 @@ DEFAULT_PARAMS: dict[str, float | int] = {
     "RTL_RETURN_ALT": 30.0,    # [m] above home
     "COM_DISARM_LAND": 2.0,    # [s] on the ground before auto-disarm
     "COM_DISARM_PRFLT": 10.0,  # [s] armed without take-off before auto-disarm (<= 0: off)
+    "TRIG_MODE": 0,            # camera trigger: 0 off, 2 time based, always on
+    "TRIG_INTERVAL": 2000.0,   # [ms] between images in time-based mode
 }
-INT_PARAMS = {"COM_OBL_RC_ACT"}
+INT_PARAMS = {"COM_OBL_RC_ACT", "TRIG_MODE"}
 
 
 @dataclass
@@ -155,6 +161,9 @@ class VehicleSim:
             "offboard_failsafes": 0, "unsigned_rejected": 0, "bad_packets": 0, "rx_dropped": 0,
         }
         self.failsafe_log: list[str] = []
+        # camera trigger: images taken so far and the boot time [s] of the next one
+        self.images_taken = 0
+        self._next_trigger: float | None = None
         self.rx_enabled = True
         self.tx_enabled = True
         rate = min(telemetry_rate, physics_rate)
@@ -539,6 +548,7 @@ class VehicleSim:
         n = self.state
         self.accel = ((n.vx - old.vx) / dt, (n.vy - old.vy) / dt, (n.vz - old.vz) / dt)
         self.flight_time += dt
+        self._camera(t)
         on_ground = n.z <= ON_GROUND_Z and n.vz <= 0.05
         if not on_ground:
             self.in_air, self.landed_since = True, None
@@ -552,6 +562,34 @@ class VehicleSim:
             prflt = float(self.params["COM_DISARM_PRFLT"])
             if prflt > 0 and not was_flying and t - max(self.landed_since, self.armed_at) >= prflt and vz <= 0.1:
                 self._disarm("Disarmed: no take-off")
+
+    def _camera(self, t: float) -> None:
+        """Time-based trigger (TRIG_MODE 2): one image every TRIG_INTERVAL while armed."""
+        if int(self.params["TRIG_MODE"]) != 2:
+            self._next_trigger = None
+            return
+        interval = float(self.params["TRIG_INTERVAL"]) * 1e-3
+        if not interval > 0:
+            return
+        boot_t = t - self._t0
+        if self._next_trigger is None:
+            self._next_trigger = boot_t
+        if boot_t + 1e-9 < self._next_trigger:
+            return
+        self._next_trigger += interval * max(1, math.floor((boot_t - self._next_trigger) / interval) + 1)
+        index = self.images_taken
+        self.images_taken += 1
+        s = self.state
+        lat, lon, alt = self.geo.enu_to_geodetic((s.x, s.y, s.z))
+        roll, pitch, yaw = self._attitude()
+        q_ned = _ned_frd_quaternion(roll, pitch, yaw)  # (w, x, y, z), as MAVLink wants it
+        boot_ms = int(boot_t * 1000.0) & 0xFFFFFFFF
+        utc_us = int((time.time() - (self._clock() - t)) * 1e6)
+        for link in self.links:
+            self._send(link, lambda mav: mav.camera_trigger_send(utc_us, index))
+            self._send(link, lambda mav: mav.camera_image_captured_send(
+                boot_ms, utc_us, 0, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                int(round(s.z * 1000)), q_ned, index, 1, b""))
 
     # --- telemetry --------------------------------------------------------------------
     def _send(self, link: _Link, fn) -> None:
@@ -679,6 +717,15 @@ class VehicleSim:
         return volts, amps, remaining
 
 
+def _ned_frd_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
+    """Quaternion (w, x, y, z) of the FRD body in NED from ZYX Euler angles."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+
+
 def _parse_params(items: list[str]) -> dict[str, float]:
     out = {}
     for item in items:
@@ -704,14 +751,21 @@ def main(argv: list[str] | None = None) -> int:
                         help="start airborne, armed, in AUTO.LOITER at this height [m]")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help=f"PX4-style parameter ({', '.join(DEFAULT_PARAMS)})")
+    parser.add_argument("--camera", default=None,
+                        help="camera preset (Table 3): time-based trigger at its capture interval (TRIG_MODE 2)")
     parser.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex digits)")
     parser.add_argument("--duration", type=float, default=0.0, help="exit after this many seconds (0: run)")
     args = parser.parse_args(argv)
     try:
         key = load_signing_key(args.signing_key) if args.signing_key else None
+        params: dict[str, float] = {}
+        if args.camera:
+            interval = camera_spec(args.camera).capture_interval
+            params.update({"TRIG_MODE": 2, "TRIG_INTERVAL": interval * 1000.0})
+        params.update(_parse_params(args.param))
         sim = VehicleSim(
             args.listen or ["udpin:127.0.0.1:14600"], GeoAnchor(*args.home), args.uav, args.system_id, 1,
-            args.rate, args.telemetry_rate, args.tau, args.start_height, _parse_params(args.param), key,
+            args.rate, args.telemetry_rate, args.tau, args.start_height, params, key,
         )
     except (ValueError, KeyError, OSError) as exc:
         print(f"mavlink_vehicle_sim: {exc}", file=sys.stderr)

@@ -8,6 +8,7 @@
     goal_height: 55.0                 # flight height goal above terrain [m] (Table 4)
     min_height_above_terrain: 35.0    # hard minimum [m]; effective = max(this, SearchArea's)
     planning_period: 1.0              # must match the planner's [s sim time]
+    lockstep: true                    # false: answer every odometry at once with the latest route (wall time, MAVLink bridge)
     # MPC (paper section 3.2, Table 2: N = 5 steps of 3 s)
     horizon_steps: 5
     step_duration: 3.0                # [s]

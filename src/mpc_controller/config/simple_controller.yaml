@@ -8,6 +8,7 @@
     goal_height: 55.0                 # flight height above terrain [m]
     min_height_above_terrain: 35.0    # hard minimum [m]; effective = max(this, SearchArea's)
     planning_period: 1.0              # must match the planner's [s sim time]
+    lockstep: true                    # false: answer every odometry at once with the latest route (wall time, MAVLink bridge)
     cruise_speed: -1.0                # [m/s]; < 0 = the vehicle's maximum
     height_gain: 0.5                  # [1/s] climb rate per metre of height error
     terrain_lookahead_time: 10.0      # [s] of route scanned ahead for rises

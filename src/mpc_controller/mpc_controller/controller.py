@@ -51,12 +51,16 @@ class LockstepGate:
     ``offer(t, item)`` stores the latest odometry; ``ready()`` returns it (once) when the
     held route's epoch is at least the odometry's epoch. Older pending odometry is
     replaced by newer (the simulator only ever waits for the latest step).
+
+    With ``lockstep=False`` (free running, wall time) any held route covers every
+    odometry: it is answered at once with the latest route, never waiting for an epoch.
     """
 
-    def __init__(self, planning_period: float) -> None:
+    def __init__(self, planning_period: float, lockstep: bool = True) -> None:
         if not planning_period > 0:
             raise ValueError(f"planning period must be positive, got {planning_period}")
         self.period = planning_period
+        self.lockstep = bool(lockstep)
         self.route_epoch: float | None = None
         self._pending: tuple[float, object] | None = None
 
@@ -65,6 +69,8 @@ class LockstepGate:
             self.route_epoch = epoch
 
     def covers(self, t: float) -> bool:
+        if not self.lockstep:
+            return self.route_epoch is not None
         return self.route_epoch is not None and self.route_epoch >= planning_epoch(t, self.period) - EPOCH_EPS
 
     def offer(self, t: float, item: object) -> None:

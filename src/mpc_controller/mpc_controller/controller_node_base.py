@@ -12,22 +12,21 @@ per-UAV names from :mod:`sar_common.names`:
 
 Lockstep (docs/ARCHITECTURE.md): the odometry at ``t_k`` is answered only once the node
 holds a route whose epoch covers ``t_k`` (and the terrain); until then it waits without
-answering. Odometry with NaN is answered at once with a hover setpoint (and logged);
+answering. With ``lockstep: false`` (free running on wall time, e.g. behind the MAVLink
+bridge) every odometry is answered at once with the latest route (none before the first
+route and the terrain). Odometry with NaN is answered at once with a hover setpoint (and logged);
 a setpoint with NaN is never published. Exceptions inside a step are logged and
 answered with a hover, so the node keeps running.
 """
 from __future__ import annotations
 
 import math
-import sys
 import traceback
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
@@ -35,6 +34,7 @@ from sar_common import names
 from sar_common.presets import UavLimits, uav_limits, uav_names
 from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, raster_from_msg, time_to_seconds
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 from sar_common.safety import INTERVENTIONS, SafetyLimits
 
@@ -96,6 +96,9 @@ class ControllerNodeBase(Node):
         self.planning_period = declare(self, "planning_period", 1.0,
                                        "planner epoch [s sim time]; must match the planner's",
                                        min_value=1e-3, max_value=3600.0)
+        self.lockstep = declare(self, "lockstep", True,
+                                "answer odometry only with a route covering its epoch (lockstep); "
+                                "false: answer every odometry at once with the latest route")
         self.guard_horizon = declare(self, "guard_horizon", 0.5,
                                      "safety guard: time the setpoint is held before braking in its prediction [s]",
                                      min_value=0.0, max_value=10.0)
@@ -126,7 +129,7 @@ class ControllerNodeBase(Node):
                                    min_value=0.0, max_value=1000.0),
         )
         self.controller = self.make_controller()
-        self.gate = LockstepGate(self.planning_period)
+        self.gate = LockstepGate(self.planning_period, self.lockstep)
         self.heading: float | None = None
         self._last_t: float | None = None
         self._dt = self.default_dt
@@ -147,7 +150,8 @@ class ControllerNodeBase(Node):
         self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE)
         self.get_logger().info(
             f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {self.goal_height:.0f} m, "
-            f"min {self.min_height_param:.0f} m above terrain, planning period {self.planning_period:g} s")
+            f"min {self.min_height_param:.0f} m above terrain, planning period {self.planning_period:g} s, "
+            f"{'lockstep' if self.lockstep else 'free running'}")
 
     # --- subclass interface -------------------------------------------------------------
     def make_controller(self):
@@ -290,19 +294,5 @@ class ControllerNodeBase(Node):
 
 
 def run(node_class: type[ControllerNodeBase], args: list[str] | None = None) -> int:
-    """Entry point body: build the node (a bad parameter stops it with exit code 1), spin."""
-    rclpy.init(args=args)
-    try:
-        node = node_class()
-    except (ParameterError, ValueError) as exc:
-        print(f"[{node_class.node_name}] error: {exc}", file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Entry point body shared by the node classes of this package."""
+    return run_node(node_class, node_class.node_name, args)

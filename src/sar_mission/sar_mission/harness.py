@@ -32,6 +32,7 @@ from sar_mission.mission_config import (
     controller_executable,
     default_mission_path,
     load_mission,
+    mavlink_port,
     node_parameters,
     planner_executable,
 )
@@ -39,6 +40,7 @@ from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executab
 
 
 SETTLE_BEFORE_STOP_S = 2.0
+ANCHOR_TIMEOUT_S = 120.0  # [wall s] for the terrain server's search area (MAVLink vehicles' home)
 
 
 @dataclass
@@ -77,7 +79,8 @@ def _write_params(path: Path, params: dict[str, Any]) -> Path:
 
 def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str) -> list[NodeProcess]:
     """The node processes of the mission, recorder first and simulator last (start order)."""
-    implied = node_parameters(config, run_dir, run_id)
+    domain_id = int(env.get("ROS_DOMAIN_ID", "0") or 0)
+    implied = node_parameters(config, run_dir, run_id, domain_id)
     planner_pkg, planner_exe = planner_executable(config)
     controller_pkg, controller_exe = controller_executable(config)
     specs: list[tuple[str, str, str, str, str]] = [
@@ -89,7 +92,14 @@ def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], r
     ]
     for uav in config.uavs:
         specs.append((f"controller_{uav.id}", controller_pkg, controller_exe, controller_exe, "/" + uav.id))
-    specs.append(("sim_uav", "sim_uav", "sim_uav", "sim_uav", ""))
+    if config.camera.detector:  # YOLO on the sim's images; not in lockstep (it counts its own drops)
+        for uav in config.uavs:
+            specs.append((f"detector_{uav.id}", "yolo_detector", "yolo_detector", "yolo_detector", "/" + uav.id))
+    if config.autopilot == "mavlink":
+        for uav in config.uavs:
+            specs.append((f"bridge_{uav.id}", "mavlink_bridge", "mavlink_bridge", "mavlink_bridge", "/" + uav.id))
+    else:
+        specs.append(("sim_uav", "sim_uav", "sim_uav", "sim_uav", ""))
 
     processes = []
     for name, package, executable, config_file, namespace in specs:
@@ -101,22 +111,60 @@ def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], r
         if namespace:
             command += ["-r", f"__ns:={namespace}"]
         processes.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))
+    if config.autopilot == "mavlink":
+        processes += _vehicle_sim_processes(config, run_dir, env, domain_id)
     return processes
 
 
-class MissionMonitor:
-    """A small rclpy node that follows /clock and /search/status for progress and end conditions."""
+VEHICLE_SIM_PREFIX = "vehicle_sim_"
+VEHICLE_SIM_SPACING = 5.0  # [m] east between the UAVs' start points, as sim_uav's start_spacing
 
-    def __init__(self, domain_id: int) -> None:
+
+def _vehicle_sim_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], domain_id: int) -> list[NodeProcess]:
+    """One MAVLink autopilot simulator per UAV (not ROS nodes). Their ``--home`` is added
+    when the search area's anchor is known (:func:`_vehicle_home_args`)."""
+    from sar_common.presets import uav_limits
+
+    out = []
+    for index, uav in enumerate(config.uavs):
+        lim = uav_limits(uav.preset)
+        command = [
+            str(find_executable("mavlink_bridge", "mavlink_vehicle_sim")),
+            "--listen", f"udpin:127.0.0.1:{mavlink_port(domain_id, index)}",
+            "--uav", uav.preset, "--camera", uav.camera, "--system-id", "1",
+            # take off as fast as sim_uav climbs: the eta of both autopilots stays comparable
+            "--param", f"MPC_TKO_SPEED={lim.vertical_speed_max}",
+        ]
+        name = f"{VEHICLE_SIM_PREFIX}{uav.id}"
+        out.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))
+    return out
+
+
+def _vehicle_home_args(anchor: Any, index: int) -> list[str]:
+    """``--home`` of UAV ``index``: the search area's anchor, moved east like sim_uav's starts."""
+    lat, lon, _ = anchor.to_geodetic(index * VEHICLE_SIM_SPACING, 0.0, 0.0)
+    return ["--home", f"{float(lat):.9f}", f"{float(lon):.9f}", f"{anchor.altitude:.3f}"]
+
+
+class MissionMonitor:
+    """A small rclpy node that follows /clock and /search/status for progress and end conditions.
+
+    With ``uav_ids`` (wall-time missions, e.g. the MAVLink autopilot: no /clock) the mission
+    time is the wall time since the first odometry of any of those UAVs. It also keeps the
+    search area's anchor (:meth:`wait_for_anchor`).
+    """
+
+    def __init__(self, domain_id: int, uav_ids: list[str] | None = None) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
-        from sar_interfaces.msg import SearchStatus
+        from nav_msgs.msg import Odometry
+        from sar_interfaces.msg import SearchArea, SearchStatus
 
         from sar_common import names
         from sar_common.ros import qos
-        from sar_common.ros.conversions import time_to_seconds
+        from sar_common.ros.conversions import anchor_from_msg, time_to_seconds
 
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id)
@@ -125,7 +173,11 @@ class MissionMonitor:
         self.eta = 0.0
         self.status_valid = True
         self.images = 0
+        self.anchor = None
+        self._wall_clock = bool(uav_ids)
+        self._first_odometry: float | None = None  # monotonic wall time
         self._lock = threading.Lock()
+        self._anchor_event = threading.Event()
 
         def on_clock(msg: Clock) -> None:
             with self._lock:
@@ -137,7 +189,27 @@ class MissionMonitor:
                 self.status_valid = msg.valid
                 self.images = msg.images_total
 
-        self._node.create_subscription(Clock, names.CLOCK, on_clock, 10)
+        def on_area(msg: SearchArea) -> None:
+            try:
+                anchor = anchor_from_msg(msg.anchor)
+            except ValueError:
+                return
+            with self._lock:
+                self.anchor = anchor
+            self._anchor_event.set()
+
+        def on_odometry(_msg: Odometry) -> None:
+            with self._lock:
+                if self._first_odometry is None:
+                    self._first_odometry = time.monotonic()
+
+        self._node.create_subscription(SearchArea, names.SEARCH_AREA, on_area, qos.LATCHED)
+        if self._wall_clock:
+            for uav_id in uav_ids:
+                self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_odometry,
+                                               qos.RELIABLE)
+        else:
+            self._node.create_subscription(Clock, names.CLOCK, on_clock, 10)
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self._node)
@@ -153,7 +225,15 @@ class MissionMonitor:
 
     def snapshot(self) -> tuple[float, float, bool, int]:
         with self._lock:
+            if self._wall_clock and self._first_odometry is not None:
+                self.sim_time = time.monotonic() - self._first_odometry
             return self.sim_time, self.eta, self.status_valid, self.images
+
+    def wait_for_anchor(self, timeout: float) -> Any:
+        """The search area's anchor (GeoAnchor); None if it did not come within ``timeout`` s."""
+        self._anchor_event.wait(timeout)
+        with self._lock:
+            return self.anchor
 
     def close(self) -> None:
         import rclpy
@@ -199,7 +279,7 @@ def run_mission(
 
     processes = build_processes(config, run_dir, env, run_id)
     recorder, nodes = processes[0], processes[1:]
-    monitor = MissionMonitor(domain_id)
+    monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None)
     wall_start = time.monotonic()
     reason, ok = "", False
     sim_time = eta = 0.0
@@ -207,6 +287,13 @@ def run_mission(
         recorder.start()
         time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
         for process in nodes:
+            if process.name.startswith(VEHICLE_SIM_PREFIX):
+                # The MAVLink vehicle's home is the search area's anchor (terrain server, started before).
+                anchor = monitor.wait_for_anchor(ANCHOR_TIMEOUT_S)
+                if anchor is None:
+                    raise RuntimeError(f"no {process.name} start: no search area within {ANCHOR_TIMEOUT_S:.0f} s")
+                index = config.uav_ids.index(process.name[len(VEHICLE_SIM_PREFIX):])
+                process.command += _vehicle_home_args(anchor, index)
             process.start()
         last_progress = 0.0
         last_advance_wall, last_sim_time = time.monotonic(), 0.0
@@ -223,7 +310,9 @@ def run_mission(
                 reason = "the coverage bookkeeping reported an invalid state (see logs/coverage_node.log)"
                 break
             if sim_time >= end_time - 1e-6:
-                ok, reason = True, f"simulated time reached {end_time:.0f} s"
+                clock = "mission time (wall clock since the first odometry)" if config.autopilot == "mavlink" \
+                    else "simulated time"
+                ok, reason = True, f"{clock} reached {end_time:.0f} s"
                 break
             if eta >= config.end_eta_target:
                 ok, reason = True, f"eta reached the target {config.end_eta_target}"
@@ -246,8 +335,9 @@ def run_mission(
         # Freeze the graph (simulator first), give DDS a moment to deliver and repair what
         # the recorder has not taken yet while every publisher is still alive, then stop
         # the nodes and, last, the recorder.
-        simulator, others = nodes[-1], nodes[:-1]
-        exit_codes = stop_all([simulator])
+        simulators = [p for p in nodes if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))]
+        others = [p for p in nodes if p not in simulators]
+        exit_codes = stop_all(simulators)
         time.sleep(SETTLE_BEFORE_STOP_S)
         exit_codes.update(stop_all(others))
         exit_codes.update(stop_all([recorder], grace=10.0))
@@ -295,6 +385,8 @@ def _apply_cli_overrides(config: MissionConfig, args: argparse.Namespace) -> Mis
         config.end_sim_time = args.duration
     if args.eta_target:
         config.end_eta_target = args.eta_target
+    if args.autopilot:
+        config.autopilot = args.autopilot
     if args.seed is not None:
         config.seed = args.seed
         config.terrain["seed"] = args.seed
@@ -307,7 +399,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<name>-<time>)")
     parser.add_argument("--planner", choices=["hedac", "lawnmower"], default=None)
     parser.add_argument("--controller", choices=["mpc", "simple"], default=None)
-    parser.add_argument("--duration", type=float, default=None, help="end after this simulated time [s]")
+    parser.add_argument("--autopilot", choices=["sim", "mavlink"], default=None,
+                        help="sim: sim_uav (lockstep, simulated time); mavlink: a MAVLink vehicle simulator "
+                             "behind mavlink_bridge per UAV (UDP loopback, wall time)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="end after this simulated time [s] (wall time with --autopilot mavlink)")
     parser.add_argument("--eta-target", type=float, default=None, help="end once eta reaches this")
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--compare", action="store_true", help="fly HEDAC and the lawnmower and compare eta(t)")

@@ -18,6 +18,13 @@ from sar_common import presets
 
 PLANNERS = ("hedac", "lawnmower")
 CONTROLLERS = ("mpc", "simple")
+# sim: sim_uav flies every UAV in lockstep on simulated time. mavlink: per UAV a PX4-like
+# MAVLink autopilot simulator (mavlink_vehicle_sim) behind a mavlink_bridge, over UDP on
+# loopback, every node on wall time (use_sim_time false, planner/controllers free running).
+AUTOPILOTS = ("sim", "mavlink")
+MAVLINK_PORT_BASE = 14700        # UDP ports MAVLINK_PORT_BASE .. + MAVLINK_PORT_SPAN - 1
+MAVLINK_PORT_SPAN = 300
+MAVLINK_MAX_UAVS = 10            # ports per run
 
 
 class MissionConfigError(ValueError):
@@ -31,6 +38,38 @@ class UavConfig:
     camera: str
     goal_height: float
     min_height_above_terrain: float
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """``mission.camera``: simulated images (sim_uav) and the YOLO detector in the loop."""
+
+    images: bool = False        # sim_uav renders camera/image_raw at each capture
+    downscale: float = 8.0      # rendered resolution = preset's / downscale (GSD x downscale)
+    detector: bool = False      # one yolo_detector per UAV (implies images)
+
+
+def _camera(entry: Any, where: str) -> CameraConfig:
+    """Validate ``mission.camera`` (absent: no images, no detector)."""
+    if entry is None:
+        return CameraConfig()
+    if not isinstance(entry, dict):
+        raise MissionConfigError(f"{where}: mission.camera must be a mapping like "
+                                 f"{{images: false, downscale: 8, detector: false}}, got {entry!r}")
+    unknown = sorted(set(entry) - {"images", "downscale", "detector"})
+    if unknown:
+        raise MissionConfigError(f"{where}: mission.camera: unknown key(s) {unknown}; known: images, downscale, detector")
+    flags = {}
+    for key in ("images", "detector"):
+        value = entry.get(key, False)
+        if not isinstance(value, bool):
+            raise MissionConfigError(f"{where}: mission.camera.{key} must be true or false, got {value!r}")
+        flags[key] = value
+    downscale = _positive(entry.get("downscale", 8.0), f"{where}: mission.camera.downscale")
+    if not 1.0 <= downscale <= 256.0:
+        raise MissionConfigError(f"{where}: mission.camera.downscale must be in [1, 256] "
+                                 f"(1 = the camera's full resolution), got {downscale}")
+    return CameraConfig(images=flags["images"] or flags["detector"], downscale=downscale, detector=flags["detector"])
 
 
 @dataclass
@@ -48,6 +87,8 @@ class MissionConfig:
     terrain: dict[str, Any]
     nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
     source: str = ""
+    autopilot: str = "sim"
+    camera: CameraConfig = field(default_factory=CameraConfig)
 
     @property
     def uav_ids(self) -> list[str]:
@@ -67,6 +108,7 @@ class MissionConfig:
                 "seed": self.seed,
                 "planner": self.planner,
                 "controller": self.controller,
+                "autopilot": self.autopilot,
                 "dt": self.dt,
                 "planning_period": self.planning_period,
                 "end": {
@@ -75,6 +117,7 @@ class MissionConfig:
                     "endurance": self.end_endurance,
                 },
                 "uavs": [u.__dict__.copy() for u in self.uavs],
+                "camera": dict(self.camera.__dict__),
             },
             "terrain": dict(self.terrain),
             "nodes": copy.deepcopy(self.nodes),
@@ -104,6 +147,11 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     planner = mission.get("planner", "hedac")
     if planner not in PLANNERS:
         raise MissionConfigError(f"{where}: mission.planner must be one of {PLANNERS}, got {planner!r}")
+    autopilot = mission.get("autopilot", "sim")
+    if autopilot not in AUTOPILOTS:
+        raise MissionConfigError(
+            f"{where}: mission.autopilot must be one of {AUTOPILOTS} (sim: sim_uav; mavlink: the MAVLink "
+            f"vehicle simulator behind mavlink_bridge), got {autopilot!r}")
     controller = mission.get("controller", "mpc")
     if controller not in CONTROLLERS:
         raise MissionConfigError(f"{where}: mission.controller must be one of {CONTROLLERS}, got {controller!r}")
@@ -139,6 +187,14 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     ids = [u.id for u in uavs]
     if len(set(ids)) != len(ids):
         raise MissionConfigError(f"{where}: duplicate UAV ids in {ids}")
+    if autopilot == "mavlink" and len(uavs) > MAVLINK_MAX_UAVS:
+        raise MissionConfigError(
+            f"{where}: mission.autopilot mavlink flies at most {MAVLINK_MAX_UAVS} UAVs (one UDP port each), "
+            f"got {len(uavs)}")
+    camera = _camera(mission.get("camera"), where)
+    if camera.images and autopilot != "sim":
+        raise MissionConfigError(f"{where}: mission.camera images/detector need mission.autopilot sim "
+                                 f"(sim_uav renders the images), got autopilot {autopilot!r}")
     nodes = data.get("nodes", {}) or {}
     if not isinstance(nodes, dict):
         raise MissionConfigError(f"{where}: 'nodes' must map node names to parameter overrides")
@@ -156,6 +212,8 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
         terrain=dict(data.get("terrain", {}) or {}),
         nodes={str(k): dict(v or {}) for k, v in nodes.items()},
         source=source,
+        autopilot=autopilot,
+        camera=camera,
     )
 
 
@@ -192,7 +250,9 @@ def controller_executable(config: MissionConfig) -> tuple[str, str]:
     return ("mpc_controller", "mpc_controller") if config.controller == "mpc" else ("mpc_controller", "simple_controller")
 
 
-def node_parameters(config: MissionConfig, run_dir: Path, run_id: str) -> dict[str, dict[str, Any]]:
+def node_parameters(
+    config: MissionConfig, run_dir: Path, run_id: str, domain_id: int = 0
+) -> dict[str, dict[str, Any]]:
     """Parameters the mission implies, per process name (before package defaults are merged)."""
     ids = config.uav_ids
     uav_presets = [u.preset for u in config.uavs]
@@ -242,7 +302,56 @@ def node_parameters(config: MissionConfig, run_dir: Path, run_id: str) -> dict[s
             "min_height_above_terrain": uav.min_height_above_terrain,
             "planning_period": config.planning_period,
         }
+    if "sim_uav" in params:
+        _camera_parameters(config, params)
+    if config.autopilot == "mavlink":
+        _mavlink_parameters(config, params, domain_id)
     return params
+
+
+def _camera_parameters(config: MissionConfig, params: dict[str, dict[str, Any]]) -> None:
+    """People seeded by the mission; images and one detector per UAV as mission.camera says."""
+    sim = params["sim_uav"]
+    sim["people_seed"] = config.seed
+    if not config.camera.images:
+        return
+    sim["publish_images"] = True
+    sim["image_downscale"] = float(config.camera.downscale)
+    if config.camera.detector:
+        # The first images must not go out before the detectors (slow to load) listen.
+        sim["wait_for_image_subscriber"] = "yolo_detector"
+        for uav in config.uavs:
+            params[f"detector_{uav.id}"] = {
+                "use_sim_time": True,
+                "uav_id": uav.id,
+                "publish_debug_image": False,  # the recorder subscribes to everything
+            }
+
+
+def mavlink_port(domain_id: int, index: int) -> int:
+    """UDP port of UAV ``index``'s MAVLink link in the run on ROS domain ``domain_id``:
+    distinct per UAV and per domain id (domains 30 apart share ports; runs on the same
+    domain never overlap anyway)."""
+    if not 0 <= index < MAVLINK_MAX_UAVS:
+        raise MissionConfigError(f"the mavlink autopilot supports at most {MAVLINK_MAX_UAVS} UAVs per run")
+    return MAVLINK_PORT_BASE + (MAVLINK_MAX_UAVS * int(domain_id)) % MAVLINK_PORT_SPAN + index
+
+
+def _mavlink_parameters(config: MissionConfig, params: dict[str, dict[str, Any]], domain_id: int) -> None:
+    """Wall time for everyone, free-running planner and controllers, a bridge per UAV."""
+    params.pop("sim_uav", None)
+    for entry in params.values():
+        entry["use_sim_time"] = False
+    params["planner"]["lockstep"] = False
+    for index, uav in enumerate(config.uavs):
+        params[f"controller_{uav.id}"]["lockstep"] = False
+        params[f"bridge_{uav.id}"] = {
+            "use_sim_time": False,
+            "uav_id": uav.id,
+            "uav_preset": uav.preset,
+            "camera_preset": uav.camera,
+            "connection_url": f"udpout:127.0.0.1:{mavlink_port(domain_id, index)}",
+        }
 
 
 def merge_overrides(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:

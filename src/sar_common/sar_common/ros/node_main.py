@@ -17,7 +17,7 @@ from typing import Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -28,7 +28,12 @@ EXIT_FAILED = 1
 EXIT_BAD_PARAMETER = 2
 
 
-def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
+def run_node(
+    factory: Callable[[], Node],
+    name: str,
+    args: list[str] | None = None,
+    executor_factory: Callable[[], Executor] = SingleThreadedExecutor,
+) -> int:
     """Build the node with ``factory`` and spin it; returns the process exit code."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
@@ -48,7 +53,7 @@ def run_node(factory: Callable[[], Node], name: str, args: list[str] | None = No
                 return EXIT_OK  # asked to stop while starting: not a failure
             logger.fatal(f"cannot start: {exc}")
             return EXIT_FAILED
-        executor = SingleThreadedExecutor()
+        executor = executor_factory()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok() and not getattr(node, "failed", False):
             executor.spin_once(timeout_sec=0.1)

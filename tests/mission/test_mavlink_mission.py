@@ -1,0 +1,144 @@
+"""A whole mission with the MAVLink bridge in the loop, against the direct simulation.
+
+``mission.autopilot: mavlink``: per UAV a PX4-like MAVLink autopilot simulator
+(``mavlink_vehicle_sim``, camera trigger at the camera's capture interval) over UDP on
+loopback and a ``mavlink_bridge`` instead of sim_uav, every node on wall time with the
+planner and controller free running. The same config flown by sim_uav (lockstep, simulated
+time) gives the reference: eta must grow the same way at the same mission time (time since
+the first odometry). Everything is read back from the recorded MCAPs with rosbags.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from sar_common.grid import GridSpec
+from sar_mission.harness import run_mission
+from sar_mission.mission_config import MissionConfig, MissionConfigError, default_mission_path, load_mission, parse_mission
+
+MISSION_S = 60.0             # mission time of both runs [s] (wall time for the MAVLink run)
+MAVLINK_DOMAIN, SIM_DOMAIN = 94, 95
+ETA_AT_END = 0.012           # stated lower bound of eta after 60 s of one M210 at 55 m (measured: 0.023
+                             # over MAVLink, 0.025 direct)
+ETA_FACTOR = 1.5             # eta(MAVLink) / eta(direct sim) at the same mission time within [1/F, F]
+                             # (measured 0.88-0.94 at 40-60 s: the bridge's take-off costs a few seconds)
+COMPARE_AT = (40.0, 50.0, MISSION_S - 2.0)   # mission times compared [s] (after the climb to 55 m)
+HEIGHT_TOLERANCE = 1.0       # [m] below min_height_above_terrain, once reached, counts as a violation
+BRIDGE_TOPICS = {"/uav0/gps/fix", "/uav0/battery", "/uav0/mavlink/status", "/uav0/camera/capture",
+                 "/uav0/odom", "/uav0/pose", "/uav0/setpoint/velocity", "/tf"}
+
+
+def mission_config(autopilot: str) -> MissionConfig:
+    config = load_mission(default_mission_path())
+    config.autopilot = autopilot
+    config.controller = "simple"
+    config.planner = "hedac"
+    config.end_sim_time = MISSION_S
+    config.end_eta_target = 1.0
+    return config
+
+
+def read_topic(mcap: Path, topic: str) -> list[tuple[int, object]]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([mcap]) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        return [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(connections=connections)]
+
+
+def topics(mcap: Path) -> set[str]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([mcap]) as reader:
+        return {c.topic for c in reader.connections}
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def eta_series(mcap: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(mission time since the first odometry, eta) of every /search/status, in recording order."""
+    t0 = stamp(read_topic(mcap, "/uav0/odom")[0][1])
+    statuses = [m for _, m in read_topic(mcap, "/search/status")]
+    return np.array([stamp(m) - t0 for m in statuses]), np.array([m.eta for m in statuses])
+
+
+def eta_at(times: np.ndarray, etas: np.ndarray, t: float) -> float:
+    before = etas[times <= t + 1e-9]
+    return float(before.max()) if before.size else 0.0
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("mavlink_mission")
+    mavlink = run_mission(mission_config("mavlink"), base / "mavlink", domain_id=MAVLINK_DOMAIN, progress=False)
+    assert mavlink.ok, mavlink.reason
+    direct = run_mission(mission_config("sim"), base / "sim", domain_id=SIM_DOMAIN, progress=False, report=False)
+    assert direct.ok, direct.reason
+    return mavlink, direct
+
+
+def test_config_autopilot_is_validated():
+    data = mission_config("sim").to_dict()
+    assert parse_mission(data).autopilot == "sim"
+    data["mission"]["autopilot"] = "mavlink"
+    assert parse_mission(data).autopilot == "mavlink"
+    data["mission"]["autopilot"] = "px4"
+    with pytest.raises(MissionConfigError, match="mission.autopilot must be one of"):
+        parse_mission(data)
+    del data["mission"]["autopilot"]
+    assert parse_mission(data).autopilot == "sim"
+
+
+def test_mcap_holds_the_bridge_topics_and_no_simulated_clock(runs):
+    mavlink, _ = runs
+    mcap = mavlink.run_dir / "mission.mcap"
+    recorded = topics(mcap)
+    assert BRIDGE_TOPICS <= recorded, f"missing: {sorted(BRIDGE_TOPICS - recorded)}"
+    assert "/clock" not in recorded  # sim_uav did not run
+    status = {kv.key: kv.value for kv in read_topic(mcap, "/uav0/mavlink/status")[-1][1].values}
+    assert status["link"] == "up" and status["in_control"] == "true" and status["mode"] == "offboard"
+    assert int(status["captures_published"]) >= 20 and status["images_missed"] == "0"
+    # Captures come from the autopilot's trigger at the camera's 2 s interval, on wall time.
+    stamps = np.array([stamp(m) for _, m in read_topic(mcap, "/uav0/camera/capture")])
+    assert np.diff(stamps) == pytest.approx(2.0, abs=0.05)
+
+
+def test_eta_grows_like_the_direct_simulation(runs):
+    mavlink, direct = runs
+    t_mav, eta_mav = eta_series(mavlink.run_dir / "mission.mcap")
+    t_sim, eta_sim = eta_series(direct.run_dir / "mission.mcap")
+    assert len(eta_mav) > 20
+    assert np.all(np.diff(eta_mav) >= -1e-12), "eta decreased"
+    assert eta_mav[-1] > ETA_AT_END
+    assert t_mav[-1] >= MISSION_S - 3.0   # the run covered the mission time
+    for t in COMPARE_AT:
+        a, b = eta_at(t_mav, eta_mav, t), eta_at(t_sim, eta_sim, t)
+        assert b > 0 and 1.0 / ETA_FACTOR <= a / b <= ETA_FACTOR, (
+            f"at t = {t:.0f} s eta over MAVLink {a:.5f}, direct simulation {b:.5f}")
+
+
+def test_uav_stays_above_the_min_height_and_inside_the_flight_area(runs):
+    mavlink, _ = runs
+    mcap = mavlink.run_dir / "mission.mcap"
+    (_, area), = read_topic(mcap, "/search/area")
+    polygon = Polygon([(p.x, p.y) for p in area.flight_area.points]).buffer(1.0)
+    (_, terrain), = read_topic(mcap, "/terrain/elevation")[-1:]
+    grid = GridSpec(terrain.origin.x, terrain.origin.y, terrain.resolution, int(terrain.width), int(terrain.height))
+    elevation = np.asarray(terrain.data, dtype=np.float32).reshape(grid.shape)
+    odometry = np.array([(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z)
+                         for _, m in read_topic(mcap, "/uav0/odom")])
+    assert len(odometry) > MISSION_S * 10  # about 20 Hz from the bridge
+    outside = [tuple(p[:2]) for p in odometry if not polygon.contains(Point(p[0], p[1]))]
+    assert not outside, f"{len(outside)} poses outside the flight area, e.g. {outside[:3]}"
+    height = odometry[:, 2] - grid.sample_bilinear(elevation, odometry[:, 0], odometry[:, 1])
+    h_min = max(area.min_height_above_terrain, mission_config("mavlink").uavs[0].min_height_above_terrain)
+    reached = np.flatnonzero(height >= h_min)
+    assert reached.size, f"never climbed to {h_min} m above terrain (max {height.max():.1f} m)"
+    after = height[reached[0]:]
+    assert after.min() >= h_min - HEIGHT_TOLERANCE, f"down to {after.min():.2f} m above terrain"
+    assert np.abs(np.diff(odometry[:, :2], axis=0)).max() < 5.0  # no jumps in the bridge's map frame
