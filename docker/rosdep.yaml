@@ -70,3 +70,17 @@ python3-mavproxy-pip:
   debian:
     pip:
       packages: [mavproxy==1.8.75]
+python3-ultralytics-pip:
+  ubuntu:
+    pip:
+      packages: [ultralytics==8.4.190]
+  debian:
+    pip:
+      packages: [ultralytics==8.4.190]
+python3-onnxruntime-pip:
+  ubuntu:
+    pip:
+      packages: [onnxruntime==1.32.0]
+  debian:
+    pip:
+      packages: [onnxruntime==1.32.0]

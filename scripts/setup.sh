@@ -34,7 +34,12 @@ if [ ! -f "$stamp" ]; then
     | grep -v "is ignored: it is neither a file nor a directory" || true
   "$PY" -m pip install --quiet --disable-pip-version-check --no-deps -r "$ROOT/requirements-nodeps.txt" 2>&1 \
     | grep -v "is ignored: it is neither a file nor a directory" || true
-  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk" \
+  # ultralytics pulls in opencv-python (the GUI build), which installs the same cv2 package
+  # over the headless one: put the headless build back.
+  "$PY" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps \
+    "$(grep -E '^opencv-python-headless==' "$ROOT/requirements.txt")" 2>&1 \
+    | grep -v "is ignored: it is neither a file nor a directory" || true
+  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk, cv2, ultralytics, onnxruntime" \
     || { log "error: dependency install incomplete"; exit 1; }
   # The ROS wheels' exported CMake files name the wheel builder's Python include paths;
   # point them at this Python so CMake accepts them when building our interfaces.

@@ -156,6 +156,17 @@ class Harness:
         self.terrain_pub.publish(raster_to_msg(grid, elev, "elevation", "m", PAPER_HOME, revision=1))
         self.prior_pub.publish(raster_to_msg(grid, prior, "prior", "1/m^2", PAPER_HOME, revision=1))
 
+    def publish_until_status(self, uav: str, msg, images_total: int, timeout=20.0) -> SearchStatus:
+        """Publish a capture until its status arrives: a just-restarted node's reader may not
+        be matched yet when the first copy goes out, and the node ignores repeated sequences."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.capture_pubs[uav].publish(msg)
+            self.spin_for(1.0)
+            if any(s.images_total == images_total for s in self.status):
+                break
+        return self.status_with(images_total, timeout=1.0)
+
     def status_with(self, images_total: int, timeout=15.0) -> SearchStatus:
         self.spin_until(lambda: any(s.images_total == images_total for s in self.status), timeout,
                         f"status with images_total == {images_total}")
@@ -286,8 +297,7 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     assert CoverageState.load(ckpt).counters.images_total == 2
     h.status.clear()
     h.start_node(run_id="r2", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
-    h.capture_pubs["uav0"].publish(caps[2])
-    status = h.status_with(3)
+    status = h.publish_until_status("uav0", caps[2], 3)
     assert status.valid, h.log_text()
     assert status.uavs[0].images == 3
     assert status.eta == pytest.approx(_expected(grid, elev, prior, caps[:3]).eta(), abs=1e-9)
@@ -299,16 +309,14 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     h.status.clear()
     h.start_node(wait_status=True, run_id="r2", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
     assert h.status[-1].images_total == 2 and h.status[-1].valid  # resumed, not yet aware of the loss
-    h.capture_pubs["uav0"].publish(caps[3])
-    status = h.status_with(3)
+    status = h.publish_until_status("uav0", caps[3], 3)
     assert not status.valid
     assert "jumped from 2 to 4" in h.log_text()
     h.stop_node()
     # A different run id must not pick up this mission's checkpoint.
     h.status.clear()
     h.start_node(wait_status=True, run_id="r3", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
-    h.capture_pubs["uav0"].publish(_capture("uav0", 1, (-60, 0, 70), 0.0, 2.0))
-    status = h.status_with(1)
+    status = h.publish_until_status("uav0", _capture("uav0", 1, (-60, 0, 70), 0.0, 2.0), 1)
     assert status.valid and status.run_id == "r3"
     assert status.eta == pytest.approx(_expected(grid, elev, prior, caps[:1]).eta(), abs=1e-9)
     h.stop_node()

@@ -1,21 +1,12 @@
-"""Shared set-up of the MAVLink tests: the package runs from source (it is not built into
-the workspace yet), in this process and in every child process."""
+"""Shared set-up of the MAVLink tests: MAVLink 2 framing in this process and its children."""
 from __future__ import annotations
 
 import os
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
-PKG_SRC = Path(__file__).resolve().parents[2] / "src" / "mavlink_bridge"
-if str(PKG_SRC) not in sys.path:
-    sys.path.insert(0, str(PKG_SRC))
-_pp = os.environ.get("PYTHONPATH", "")
-if str(PKG_SRC) not in _pp.split(os.pathsep):
-    os.environ["PYTHONPATH"] = str(PKG_SRC) + (os.pathsep + _pp if _pp else "")
 os.environ.setdefault("MAVLINK20", "1")
 
 from mavlink_bridge.protocol import AutopilotSession, SessionConfig  # noqa: E402

@@ -25,7 +25,7 @@ ETA_AT_END = 0.012           # stated lower bound of eta after 60 s of one M210 
                              # over MAVLink, 0.025 direct)
 ETA_FACTOR = 1.5             # eta(MAVLink) / eta(direct sim) at the same mission time within [1/F, F]
                              # (measured 0.88-0.94 at 40-60 s: the bridge's take-off costs a few seconds)
-COMPARE_AT = (40.0, 50.0, MISSION_S - 2.0)   # mission times compared [s] (after the climb to 55 m)
+COMPARE_AT_SINCE_CLIMB = (25.0, 35.0)  # [s] after reaching SEARCH_HEIGHT, plus the common end
 HEIGHT_TOLERANCE = 1.0       # [m] below min_height_above_terrain, once reached, counts as a violation
 BRIDGE_TOPICS = {"/uav0/gps/fix", "/uav0/battery", "/uav0/mavlink/status", "/uav0/camera/capture",
                  "/uav0/odom", "/uav0/pose", "/uav0/setpoint/velocity", "/tf"}
@@ -60,9 +60,20 @@ def stamp(msg) -> float:
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
-def eta_series(mcap: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(mission time since the first odometry, eta) of every /search/status, in recording order."""
-    t0 = stamp(read_topic(mcap, "/uav0/odom")[0][1])
+SEARCH_HEIGHT = 35.0  # [m] above the home point: the climb is over, the search has begun
+
+
+def eta_series(mcap: Path, since_climb: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(mission time since the first odometry, eta) of every /search/status, in recording order.
+
+    With ``since_climb`` the time counts from the first pose at SEARCH_HEIGHT instead, so a
+    start-up delay (the bridge's link-up, arming and OFFBOARD warm-up on wall time) does not
+    count against the comparison of how eta grows.
+    """
+    odometry = [m for _, m in read_topic(mcap, "/uav0/odom")]
+    if since_climb:
+        odometry = [m for m in odometry if m.pose.pose.position.z >= SEARCH_HEIGHT] or odometry
+    t0 = stamp(odometry[0])
     statuses = [m for _, m in read_topic(mcap, "/search/status")]
     return np.array([stamp(m) - t0 for m in statuses]), np.array([m.eta for m in statuses])
 
@@ -116,7 +127,10 @@ def test_eta_grows_like_the_direct_simulation(runs):
     assert np.all(np.diff(eta_mav) >= -1e-12), "eta decreased"
     assert eta_mav[-1] > ETA_AT_END
     assert t_mav[-1] >= MISSION_S - 3.0   # the run covered the mission time
-    for t in COMPARE_AT:
+    t_mav, eta_mav = eta_series(mavlink.run_dir / "mission.mcap", since_climb=True)
+    t_sim, eta_sim = eta_series(direct.run_dir / "mission.mcap", since_climb=True)
+    end = min(t_mav[-1], t_sim[-1])
+    for t in COMPARE_AT_SINCE_CLIMB + (end - 1.0,):
         a, b = eta_at(t_mav, eta_mav, t), eta_at(t_sim, eta_sim, t)
         assert b > 0 and 1.0 / ETA_FACTOR <= a / b <= ETA_FACTOR, (
             f"at t = {t:.0f} s eta over MAVLink {a:.5f}, direct simulation {b:.5f}")

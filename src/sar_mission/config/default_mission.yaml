@@ -12,6 +12,10 @@ mission:
     sim_time: 1500.0        # [s]; the paper's flight 1 lasted about 23 min
     eta_target: 0.95        # stop early once eta reaches this
     endurance: true         # stop when a UAV reaches its preset's endurance
+  camera:                   # simulated camera images and the YOLO detector in the loop
+    images: false           # sim_uav renders camera/image_raw at each capture
+    downscale: 8            # rendered resolution = camera's / downscale (X5S: 660 x 371, GSD x 8)
+    detector: false         # one yolo_detector per UAV (implies images); report adds figure14.png
   uavs:
     - id: uav0
       preset: matrice_210_v2

@@ -51,6 +51,11 @@ def _nodes(context, *args, **kwargs):
             Node(package=controller_pkg, executable=controller_exe, name=controller_exe, namespace=uav.id,
                  parameters=_default_params(controller_pkg, controller_exe) + [implied[f"controller_{uav.id}"]])
         )
+        if config.camera.detector:
+            actions.append(
+                Node(package="yolo_detector", executable="yolo_detector", name="yolo_detector", namespace=uav.id,
+                     parameters=_default_params("yolo_detector", "yolo_detector") + [implied[f"detector_{uav.id}"]])
+            )
     actions.append(
         Node(package="sim_uav", executable="sim_uav", name="sim_uav",
              parameters=_default_params("sim_uav", "sim_uav") + [implied["sim_uav"]])

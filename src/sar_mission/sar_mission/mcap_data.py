@@ -8,6 +8,7 @@ recorded at the same log time.
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -399,4 +400,94 @@ def _status_series(msgs: list[Any]) -> StatusSeries | None:
         valid=np.array([bool(m.valid) for m in msgs], dtype=bool),
         run_id=str(msgs[-1].run_id),
         uavs=uavs,
+    )
+
+
+# --------------------------------------------------------------------------- detections (Figure 14)
+DETECTIONS_TYPE = "sar_interfaces/msg/DetectionArray"
+CAPTURE_TYPE = "sar_interfaces/msg/CameraCapture"
+POSE_ARRAY_TYPE = "geometry_msgs/msg/PoseArray"
+
+
+@dataclass
+class Capture:
+    """One recorded camera capture: where the camera was and what it covered."""
+    uav: str
+    t: float                     # [s] sim time (header stamp)
+    position: np.ndarray         # (3,) ENU optical-frame origin
+    quaternion: np.ndarray       # (4,) x, y, z, w of the optical frame in map
+    horizontal_fov: float        # [rad]
+    vertical_fov: float
+
+
+@dataclass
+class DetectionData:
+    """The YOLO detections of every UAV and the people's ground truth of one run."""
+    det_t: np.ndarray            # (m,) image stamp of each detection [s]
+    det_uav: list[str]           # (m,)
+    det_position: np.ndarray     # (m, 3) ENU ground position; NaN rows: not georeferenced
+    det_score: np.ndarray        # (m,)
+    images: dict[str, int]       # DetectionArray messages (images processed) per UAV
+    truth_t: np.ndarray          # (k,) stamps of the ground-truth samples [s]
+    truth: list[np.ndarray]      # k arrays (n, 3) of people positions
+    captures: list[Capture] = field(default_factory=list)
+
+    @property
+    def people(self) -> int:
+        return len(self.truth[-1]) if self.truth else 0
+
+
+def load_detections(mcap_path: str | Path) -> DetectionData | None:
+    """``/<uav>/detections``, ``/evaluation/people`` and the captures of a run's MCAP; None
+    when the recording holds no DetectionArray message at all."""
+    path = Path(mcap_path)
+    with AnyReader([path]) as reader:
+        _ensure_types(reader)
+        det_conns, other = [], []
+        for c in reader.connections:
+            match = _UAV_TOPIC.match(c.topic)
+            if match and match.group(2) == names.DETECTIONS and c.msgtype == DETECTIONS_TYPE:
+                det_conns.append(c)
+            elif c.topic == names.PEOPLE_GROUND_TRUTH and c.msgtype == POSE_ARRAY_TYPE:
+                other.append(c)
+            elif match and match.group(2) == names.CAMERA_CAPTURE and c.msgtype == CAPTURE_TYPE:
+                other.append(c)
+        if not det_conns or sum(int(c.msgcount) for c in det_conns) == 0:
+            return None
+        missing = sorted({c.msgtype for c in det_conns + other} - set(reader.typestore.fielddefs))
+        if missing:
+            raise ValueError(f"{path}: no schema for {', '.join(missing)}")
+        rows: list[tuple[float, str, float, float, float, float]] = []
+        images: dict[str, int] = {}
+        truth: dict[float, np.ndarray] = {}
+        captures: list[Capture] = []
+        seen_images: set[tuple[str, float]] = set()
+        for conn, _, raw in reader.messages(connections=det_conns + other):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.msgtype == DETECTIONS_TYPE:
+                uav = str(msg.uav_id) or _UAV_TOPIC.match(conn.topic).group(1)
+                t = _stamp(msg.header)
+                if (uav, t) in seen_images:  # the same image delivered twice (a repaired sample)
+                    continue
+                seen_images.add((uav, t))
+                images[uav] = images.get(uav, 0) + 1
+                for d in msg.detections:
+                    p = d.ground_position
+                    valid = bool(d.ground_valid) and all(math.isfinite(v) for v in (p.x, p.y, p.z))
+                    rows.append((t, uav, p.x if valid else math.nan, p.y if valid else math.nan,
+                                 p.z if valid else math.nan, float(d.score)))
+            elif conn.msgtype == POSE_ARRAY_TYPE:
+                truth[_stamp(msg.header)] = np.array(
+                    [[q.position.x, q.position.y, q.position.z] for q in msg.poses], dtype=float).reshape(-1, 3)
+            else:
+                p, o = msg.camera_pose.position, msg.camera_pose.orientation
+                captures.append(Capture(str(msg.uav_id) or _UAV_TOPIC.match(conn.topic).group(1), _stamp(msg.header),
+                                        np.array([p.x, p.y, p.z]), np.array([o.x, o.y, o.z, o.w]),
+                                        float(msg.horizontal_fov), float(msg.vertical_fov)))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    arr = np.array([[r[0], r[2], r[3], r[4], r[5]] for r in rows], dtype=float).reshape(-1, 5)
+    truth_t = np.array(sorted(truth), dtype=float)
+    return DetectionData(
+        det_t=arr[:, 0], det_uav=[r[1] for r in rows], det_position=arr[:, 1:4], det_score=arr[:, 4],
+        images=images, truth_t=truth_t, truth=[truth[t] for t in truth_t], captures=captures,
     )

@@ -286,6 +286,7 @@ def node_parameters(
             "dt": config.dt,
             "seed": config.seed,
             "lockstep": True,
+            "wait_for_recorder": "mcap_recorder",
             "max_sim_time": config.end_time() + 1.0,
         },
         "mcap_recorder": {

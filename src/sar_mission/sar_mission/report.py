@@ -34,6 +34,12 @@ summary.json layout (units in the key names; null where a quantity is unavailabl
     tolerances: the margins applied before a value counts as a violation
     comparison: [{label, mcap, final_eta, time_to_0_5_s, time_to_0_8_s}]   (with compare_with)
     notes:      strings (missing presets, topics absent from the recording)
+    detection:  (only when the MCAP holds /<uav>/detections) match_radius_m, people, people_in_view,
+                images, detections_total, detections_georeferenced, detections_matched, tp, fp, fn,
+                fn_in_view, precision, recall, recall_in_view, final_detected_fraction,
+                first_detections [{person, t_s, uav, x_m, y_m, distance_m, score}],
+                detected_fraction {t_s, fraction}, final_eta, eta_at_first_detections;
+                plotted in figure14.png (see :func:`detection_evaluation`)
 """
 from __future__ import annotations
 
@@ -55,7 +61,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from sar_common.presets import UavLimits, uav_limits
-from sar_mission.mcap_data import AreaData, Raster, RunData, Track, load_run
+from sar_mission.mcap_data import AreaData, DetectionData, Raster, RunData, Track, load_run
 
 DPI = 110
 ETA_LEVELS = (0.5, 0.8)
@@ -675,6 +681,9 @@ def write_report(
     goal_heights = dict(goal_heights or {})
     min_heights = dict(min_heights or {})
     summary = summarize(run, limits, wall_time_s, goal_heights, min_heights)
+    detection = detection_report(mcap_path, run, out)
+    if detection is not None:
+        summary["detection"] = detection
 
     others = [Path(p) for p in (compare_with or [])]
     if labels is not None and len(labels) != 1 + len(others):
@@ -830,3 +839,159 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+# --------------------------------------------------------------------------- detections (Figure 14)
+DETECTION_MATCH_RADIUS_M = 3.0  # a detection is a person when its ground point is this close (horizontally)
+
+
+def truth_at(data: DetectionData, t: float) -> np.ndarray:
+    """(n, 3) people positions at ``t``: linear between the bracketing ground-truth samples
+    (the sim re-publishes them while people walk), held before the first and after the last."""
+    k = int(np.searchsorted(data.truth_t, t, side="right"))
+    if k == 0:
+        return data.truth[0]
+    if k >= len(data.truth_t):
+        return data.truth[-1]
+    a, b = data.truth[k - 1], data.truth[k]
+    if a.shape != b.shape:
+        return a
+    w = (t - data.truth_t[k - 1]) / (data.truth_t[k] - data.truth_t[k - 1])
+    return a + w * (b - a)
+
+
+def _in_view(data: DetectionData) -> np.ndarray:
+    """People inside the FOV of at least one recorded capture (pinhole, terrain occlusion ignored)."""
+    from coverage_tracker.sensing import rotation_from_quaternion
+
+    seen = np.zeros(data.people, dtype=bool)
+    for cap in data.captures:
+        pts = truth_at(data, cap.t)
+        if len(pts) != data.people:
+            continue
+        local = (pts - cap.position) @ rotation_from_quaternion(cap.quaternion)
+        z = local[:, 2]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            inside = (z > 0) & (np.abs(local[:, 0] / z) <= math.tan(cap.horizontal_fov / 2)) \
+                & (np.abs(local[:, 1] / z) <= math.tan(cap.vertical_fov / 2))
+        seen |= inside
+    return seen
+
+
+def detection_evaluation(data: DetectionData, status_t: np.ndarray | None = None,
+                         status_eta: np.ndarray | None = None, t0: float = 0.0,
+                         radius: float = DETECTION_MATCH_RADIUS_M) -> dict:
+    """Figure 14's numbers: each person's first detection, the detected fraction over time,
+    precision, recall and the confusion counts.
+
+    A georeferenced detection matches the nearest person (ground truth at the image's
+    stamp) within ``radius`` metres horizontally. People = every ground-truth pose (the
+    zone people and the operators at home). Counts: ``tp`` people detected at least once,
+    ``fn`` people never detected, ``fp`` detections matching nobody; precision = matched
+    detections / georeferenced detections, recall = tp / people. Times are from ``t0``.
+    """
+    if not (math.isfinite(radius) and radius > 0):
+        raise ValueError(f"match radius must be positive, got {radius}")
+    n = data.people
+    valid = np.isfinite(data.det_position).all(axis=1)
+    matched_person = np.full(len(data.det_t), -1, dtype=int)
+    match_distance = np.full(len(data.det_t), np.nan)
+    if n:
+        for i in np.nonzero(valid)[0]:
+            pts = truth_at(data, float(data.det_t[i]))
+            d = np.hypot(pts[:, 0] - data.det_position[i, 0], pts[:, 1] - data.det_position[i, 1])
+            j = int(np.argmin(d))
+            if d[j] <= radius:
+                matched_person[i], match_distance[i] = j, float(d[j])
+    first: dict[int, int] = {}
+    for i in np.argsort(data.det_t, kind="stable"):
+        j = int(matched_person[i])
+        if j >= 0 and j not in first:
+            first[j] = int(i)
+    firsts = sorted(({"person": j, "t_s": float(data.det_t[i] - t0), "uav": data.det_uav[i],
+                      "x_m": float(data.det_position[i, 0]), "y_m": float(data.det_position[i, 1]),
+                      "distance_m": float(match_distance[i]), "score": float(data.det_score[i])}
+                     for j, i in first.items()), key=lambda r: (r["t_s"], r["person"]))
+    matched = int((matched_person >= 0).sum())
+    georef = int(valid.sum())
+    seen = _in_view(data) if n else np.zeros(0, dtype=bool)
+    detected = np.zeros(n, dtype=bool)
+    detected[list(first)] = True
+    times = np.array([f["t_s"] for f in firsts])
+    fraction = (np.arange(1, len(times) + 1) / n) if n else np.zeros(0)
+    out = {
+        "match_radius_m": radius,
+        "people": n,
+        "people_in_view": int(seen.sum()),
+        "images": dict(data.images),
+        "detections_total": int(len(data.det_t)),
+        "detections_georeferenced": georef,
+        "detections_matched": matched,
+        "tp": int(detected.sum()),
+        "fp": georef - matched,
+        "fn": int(n - detected.sum()),
+        "fn_in_view": int((seen & ~detected).sum()),
+        "precision": matched / georef if georef else None,
+        "recall": float(detected.sum()) / n if n else None,
+        "recall_in_view": float((seen & detected).sum()) / int(seen.sum()) if seen.sum() else None,
+        "final_detected_fraction": float(detected.sum()) / n if n else None,
+        "first_detections": firsts,
+        "detected_fraction": {"t_s": times.tolist(), "fraction": fraction.tolist()},
+    }
+    if status_t is not None and status_eta is not None and len(status_t):
+        st = np.asarray(status_t, dtype=float) - t0
+        eta = np.asarray(status_eta, dtype=float)
+        out["final_eta"] = float(eta[-1])
+        out["eta_at_first_detections"] = [float(np.interp(t, st, eta)) for t in times]
+    return _finite(out)
+
+
+def plot_figure14(evaluation: dict, status_t: np.ndarray | None, status_eta: np.ndarray | None, t0: float,
+                  t_end: float, path: Path) -> None:
+    """Figure 14: predicted eta(t) and the fraction of people detected, on the same axes."""
+    fig = Figure(figsize=(8, 4.8), dpi=DPI, layout="constrained")
+    ax = fig.add_subplot()
+    if status_t is not None and len(status_t):
+        ax.plot(np.asarray(status_t) - t0, status_eta, "-", color="tab:blue", lw=1.8,
+                label="predicted \u03b7(t) (eq. 4)")
+    times = np.asarray(evaluation["detected_fraction"]["t_s"], dtype=float)
+    frac = np.asarray(evaluation["detected_fraction"]["fraction"], dtype=float)
+    span = max(float(t_end - t0), float(times.max()) if times.size else 0.0)
+    ax.step(np.concatenate(([0.0], times, [span])), np.concatenate(([0.0], frac, [frac[-1] if frac.size else 0.0])),
+            where="post", color="tab:red", lw=1.8,
+            label=f"people detected by YOLO ({evaluation['tp']} of {evaluation['people']})")
+    if times.size:
+        ax.plot(times, frac, "o", color="tab:red", ms=5, label="first detection of a person")
+    precision = evaluation.get("precision")
+    ax.set_title(f"Figure 14: \u03b7(t) and detected fraction (match within {evaluation['match_radius_m']:g} m; "
+                 f"precision {precision:.2f})" if precision is not None else
+                 f"Figure 14: \u03b7(t) and detected fraction (match within {evaluation['match_radius_m']:g} m)",
+                 fontsize=10)
+    ax.set_xlabel("mission time [s]")
+    ax.set_ylabel("\u03b7 / fraction of people detected [-]")
+    top = max(0.05, float(np.nanmax(np.asarray(status_eta, dtype=float))) if status_eta is not None and len(status_eta)
+              else 0.0, float(frac.max()) if frac.size else 0.0)
+    ax.set_ylim(0.0, min(1.02, 1.15 * top))
+    ax.set_xlim(0.0, span if span > 0 else 1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=9)
+    fig.savefig(path)
+
+
+def detection_report(mcap_path: Path, run: RunData, out: Path,
+                     radius: float = DETECTION_MATCH_RADIUS_M) -> dict | None:
+    """``summary["detection"]`` and figure14.png when the MCAP holds detections (else None)."""
+    from sar_common.names import PEOPLE_GROUND_TRUTH
+    from sar_mission.mcap_data import load_detections
+
+    data = load_detections(mcap_path)
+    if data is None:
+        return None
+    st = run.status
+    if not data.truth:
+        return {"note": f"detections recorded but no {PEOPLE_GROUND_TRUTH} ground truth: nothing to match",
+                "images": dict(data.images), "detections_total": int(len(data.det_t))}
+    evaluation = detection_evaluation(data, st.t if st else None, st.eta if st else None, run.t_start, radius)
+    plot_figure14(evaluation, st.t if st else None, st.eta if st else None, run.t_start, run.t_end,
+                  out / "figure14.png")
+    return evaluation

@@ -21,3 +21,11 @@ sim_uav:
     wait_for_coverage_ack: true          # wait for /search/status to count each capture
     setpoint_decay_time: 1.0             # decay to hover of a setpoint not renewed in time [s]; 0 = hover at once
     publish_tf: true                     # /tf and /tf_static (needs tf2_msgs)
+    publish_images: false                # render camera/image_raw + camera_info at each capture
+    image_downscale: 8.0                 # rendered resolution = preset's / this (same FOV): X5S 5280x2970 -> 660x371
+    people_total: 78                     # people in the zones, in proportion to their expected people (Table 5)
+    people_operators: 2                  # operators standing at the home point
+    people_seed: 0                       # people placement and ground texture
+    people_walk_speed: 0.0               # largest walking speed [m/s]; 0 = everyone still
+    ground_truth_period: 5.0             # [s sim] between /evaluation/people updates while people walk
+    wait_for_image_subscriber: ""        # node name (e.g. yolo_detector) to wait for on the images before step 1

@@ -32,11 +32,25 @@ Setpoints (``setpoint/velocity``, TwistStamped): linear = ENU velocity with
 ``header.frame_id`` ``map`` (or empty); ``<uav>/base_link`` is accepted too and rotated
 by the current yaw. ``angular.z`` = yaw rate. NaN/inf setpoints fly hover and are counted.
 
+Camera images (``publish_images``, off by default): at each capture the camera's view is
+rendered (:mod:`sim_uav.camera_render`, resolution divided by ``image_downscale``, same
+FOV so the GSD is ``downscale`` times the preset's) and ``camera/image_raw``
+(sensor_msgs/Image, rgb8) and ``camera/camera_info`` are published with the capture's
+stamp, before its ``camera/capture``. The render runs inside the step, so the lockstep
+simply takes longer; with images off nothing is rendered.
+
+People (:mod:`sim_uav.people`, seeded by ``people_seed``): placed once ``/search/area``
+arrives, uniformly in its zones in proportion to their expected people, plus operators at
+home; their ground truth is published on ``/evaluation/people`` (PoseArray, latched, map
+frame, z on the terrain) and again every ``ground_truth_period`` while they walk. It is
+for evaluation only: nothing in the search reads it.
+
 The dynamics never read the wall clock: with ``lockstep`` a given seed and sequence of
 setpoints give bit-identical trajectories.
 """
 from __future__ import annotations
 
+import array
 import json
 import math
 import sys
@@ -46,7 +60,7 @@ from dataclasses import replace
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -54,14 +68,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from rosgraph_msgs.msg import Clock
-from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus
+from sar_interfaces.msg import CameraCapture, RasterField, SearchArea, SearchStatus
+from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
 from sar_common import names, presets
 from sar_common.ros import qos
-from sar_common.ros.conversions import raster_from_msg
+from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
 from sar_common.ros.params import ParameterError, declare
 from sim_uav import frames
+from sim_uav import people as people_model
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
 from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
 
@@ -122,6 +138,7 @@ class _Vehicle:
         self.answered_wall = 0.0
         self.captures_sent = 0
         self.images_acked = 0
+        self.images_rendered = 0
         self.next_capture = 1             # index j of the next capture at j * interval
         # counters
         self.setpoint_timeouts = 0
@@ -134,6 +151,8 @@ class _Vehicle:
         self.odom_pub = None
         self.pose_pub = None
         self.capture_pub = None
+        self.image_pub = None
+        self.info_pub = None
         self.setpoint_sub = None
         self.odom_msg = Odometry()
         self.pose_msg = PoseStamped()
@@ -142,6 +161,7 @@ class _Vehicle:
     def counters(self) -> dict:
         return {
             "captures": self.captures_sent,
+            "images_rendered": self.images_rendered,
             "images_acked": self.images_acked,
             "setpoint_timeouts": self.setpoint_timeouts,
             "ack_timeouts": self.ack_timeouts,
@@ -150,6 +170,27 @@ class _Vehicle:
             "future_setpoints": self.future_setpoints,
             "bad_frame_setpoints": self.bad_frame_setpoints,
         }
+
+
+def camera_info(spec: presets.CameraSpec, frame_id: str) -> CameraInfo:
+    """CameraInfo of an ideal pinhole ``spec`` (the rendered, possibly downscaled camera).
+
+    ROS (OpenCV) pixel coordinates put pixel centres on integers, so the centred principal
+    point is at ``((w - 1) / 2, (h - 1) / 2)``; ``fx = (w / 2) / tan(hfov / 2)``.
+    """
+    w, h = int(spec.image_width), int(spec.image_height)
+    fx = (w / 2.0) / math.tan(spec.horizontal_fov / 2.0)
+    fy = (h / 2.0) / math.tan(spec.vertical_fov / 2.0)
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    info = CameraInfo()
+    info.header.frame_id = frame_id
+    info.width, info.height = w, h
+    info.distortion_model = "plumb_bob"
+    info.d = [0.0] * 5
+    info.k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+    info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    info.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return info
 
 
 class SimUav(Node):
@@ -183,15 +224,25 @@ class SimUav(Node):
                 self._tf_static_pub = self.create_publisher(TFMessage, "/tf_static", qos.LATCHED)
 
         self._status_sub = self.create_subscription(SearchStatus, names.SEARCH_STATUS, self._on_status, qos.RELIABLE)
+        self._people: list = []
+        self._people_placed = False
+        self._walking = False
+        self._gt_next_ns = 0
+        self._gt_pub = self.create_publisher(PoseArray, names.PEOPLE_GROUND_TRUTH, qos.LATCHED)
         subs = [
             self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED),
             self._status_sub,
+            self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED),
         ]
         for v in self._vehicles:
             v.odom_pub = self.create_publisher(Odometry, names.uav_topic(v.uav_id, names.ODOMETRY), qos.RELIABLE)
             v.pose_pub = self.create_publisher(PoseStamped, names.uav_topic(v.uav_id, names.POSE), qos.RELIABLE)
             v.capture_pub = self.create_publisher(
                 CameraCapture, names.uav_topic(v.uav_id, names.CAMERA_CAPTURE), qos.RELIABLE)
+            if self._images:
+                v.image_pub = self.create_publisher(Image, names.uav_topic(v.uav_id, names.CAMERA_IMAGE), qos.RELIABLE)
+                v.info_pub = self.create_publisher(
+                    CameraInfo, names.uav_topic(v.uav_id, names.CAMERA_INFO), qos.RELIABLE)
             v.setpoint_sub = self.create_subscription(
                 TwistStamped, names.uav_topic(v.uav_id, names.SETPOINT),
                 lambda msg, vehicle=v: self._on_setpoint(vehicle, msg), qos.RELIABLE)
@@ -271,6 +322,31 @@ class SimUav(Node):
                               "time constant of the decay to hover of a setpoint not renewed in time [s]",
                               min_value=0.0, max_value=1e3)
         self._publish_tf = declare(self, "publish_tf", True, "publish /tf and /tf_static")
+        self._images = declare(self, "publish_images", False,
+                               "render and publish camera/image_raw + camera_info at each capture")
+        self._downscale = declare(self, "image_downscale", 8.0,
+                                  "rendered resolution = camera preset's / this (same FOV, GSD x this)",
+                                  min_value=1.0, max_value=256.0)
+        self._people_total = declare(self, "people_total", people_model.DEFAULT_TOTAL,
+                                     "people spread over the zones in proportion to their expected people",
+                                     min_value=0, max_value=100_000)
+        self._operators = declare(self, "people_operators", people_model.DEFAULT_OPERATORS,
+                                  "operators standing at the home point", min_value=0, max_value=100)
+        self._people_seed = declare(self, "people_seed", 0, "seed of the people placement and the ground texture",
+                                    min_value=0)
+        self._walk_speed = declare(self, "people_walk_speed", 0.0,
+                                   "largest walking speed of the people [m/s] (0: still)",
+                                   min_value=0.0, max_value=3.0)
+        self._image_reader = declare(self, "wait_for_image_subscriber", "",
+                                     "before the first step, wait (startup_timeout) for a node of this name "
+                                     "to subscribe to every UAV's images ('' = do not wait)")
+        self._recorder = declare(self, "wait_for_recorder", "",
+                                 "before the first step, wait (startup_timeout) for a node of this name to "
+                                 "subscribe to the clock and every UAV's odometry, pose and captures, so that "
+                                 "a recording starts with step 0 ('' = do not wait)")
+        self._gt_period = declare(self, "ground_truth_period", 5.0,
+                                  "sim seconds between ground-truth updates while people walk",
+                                  min_value=0.1, max_value=3600.0)
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
 
@@ -306,6 +382,71 @@ class SimUav(Node):
         self._block_max = self._terrain_block_max(values)
         self.get_logger().info(
             f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
+
+    def _on_area(self, msg: SearchArea) -> None:
+        """Place the people in the zones (once; a re-sent area does not move them)."""
+        if self._people_placed:
+            return
+        try:
+            zones = [people_model.ZoneSpec(z.name, polygon_from_msg(z.polygon), float(z.people)) for z in msg.zones]
+            placed = people_model.place_people(zones, self._people_total, self._operators, self._people_seed,
+                                               self._walk_speed)
+        except ValueError as exc:
+            self.get_logger().error(f"cannot place people in {names.SEARCH_AREA}: {exc}; no people simulated")
+            return
+        self._people, self._people_placed = placed, True
+        self._walking = people_model.any_walking(placed)
+        counts = {}
+        for p in placed:
+            counts[p.zone] = counts.get(p.zone, 0) + 1
+        self.get_logger().info(f"{len(placed)} people placed (seed {self._people_seed}): {counts}")
+        if self._terrain is not None:
+            self._publish_ground_truth()
+
+    def _publish_ground_truth(self) -> None:
+        """All people at the current sim time, z on the terrain (NaN where there is none)."""
+        msg = PoseArray()
+        msg.header.stamp = _ns_to_time(self._now_ns)
+        msg.header.frame_id = names.MAP_FRAME
+        t = self._now_ns / NS
+        for x, y in people_model.positions(self._people, t):
+            pose = Pose()
+            pose.position.x, pose.position.y = float(x), float(y)
+            z = self._ground(float(x), float(y)) if self._terrain is not None else math.nan
+            pose.position.z = z if math.isfinite(z) else math.nan
+            pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        self._gt_pub.publish(msg)
+        self._gt_next_ns = self._now_ns + int(round(self._gt_period * NS))
+
+    def _publish_image(self, v: _Vehicle, t_ns: int, position: tuple[float, float, float], q) -> None:
+        """Render the capture's view and publish Image and CameraInfo stamped ``t_ns``."""
+        from sim_uav.camera_render import render_image
+
+        grid, values = self._terrain
+        stamp = _ns_to_time(t_ns)
+        try:
+            result = render_image(grid, values, position, v.camera, orientation=q, people=self._people,
+                                  time=t_ns / NS, seed=self._people_seed, downscale=self._downscale)
+        except ValueError as exc:
+            self.get_logger().error(f"{v.uav_id}: image at t={t_ns / NS:.3f} s not rendered: {exc}")
+            return
+        image = np.ascontiguousarray(result.image, dtype=np.uint8)
+        h, w = image.shape[:2]
+        img = Image()
+        img.header.stamp = stamp
+        img.header.frame_id = v.camera_frame
+        img.height, img.width = h, w
+        img.encoding = "rgb8"
+        img.step = 3 * w
+        data = array.array("B")
+        data.frombytes(image.tobytes())
+        img.data = data
+        info = camera_info(result.spec, v.camera_frame)
+        info.header.stamp = stamp
+        v.image_pub.publish(img)
+        v.info_pub.publish(info)
+        v.images_rendered += 1
 
     def _on_status(self, msg: SearchStatus) -> None:
         for entry in msg.uavs:
@@ -411,6 +552,15 @@ class SimUav(Node):
                 last_log = time.monotonic()
                 self.get_logger().info(f"still waiting for {names.TERRAIN_ELEVATION} (latched RasterField)")
 
+    def _wait_for_area(self) -> None:
+        """Images need the people, hence the zones: wait for /search/area (bounded)."""
+        deadline = time.monotonic() + self._startup_timeout
+        while not self._people_placed and time.monotonic() < deadline:
+            self._waiter.spin_once(min(0.5, max(deadline - time.monotonic(), 0.0)))
+        if not self._people_placed:
+            self.get_logger().warning(f"no usable {names.SEARCH_AREA} within {self._startup_timeout} s: "
+                                      "images show no people until it arrives")
+
     def _initialise_vehicles(self) -> None:
         for v in self._vehicles:
             x, y = v.offset
@@ -451,6 +601,15 @@ class SimUav(Node):
                        if v.setpoint_sub.get_publisher_count() == 0 or v.odom_pub.get_subscription_count() == 0]
             if self._wait_ack and self._status_sub.get_publisher_count() == 0:
                 missing.append(f"coverage node ({names.SEARCH_STATUS} publisher)")
+            if self._images and self._image_reader:
+                missing += [f"{self._image_reader} of {v.uav_id}" for v in self._vehicles
+                            if not any(i.node_name == self._image_reader
+                                       for i in self.get_subscriptions_info_by_topic(v.image_pub.topic_name))]
+            if self._recorder:
+                recorded = [self._clock_pub] + [p for v in self._vehicles for p in (v.odom_pub, v.pose_pub, v.capture_pub)]
+                missing += [f"{self._recorder} on {p.topic_name}" for p in recorded
+                            if not any(i.node_name == self._recorder
+                                       for i in self.get_subscriptions_info_by_topic(p.topic_name))]
             if not missing:
                 settle = time.monotonic() + DISCOVERY_SETTLE
                 while time.monotonic() < settle:
@@ -488,6 +647,8 @@ class SimUav(Node):
                 p.position.x, p.position.y, p.position.z = s.x, s.y, s.z
                 q = frames.camera_optical_orientation(s.yaw)
                 p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
+                if self._images:  # the image goes out before its capture event
+                    self._publish_image(v, t_ns, (s.x, s.y, s.z), q)
                 msg.camera_model = v.camera.name
                 msg.horizontal_fov = v.camera.horizontal_fov
                 msg.vertical_fov = v.camera.vertical_fov
@@ -597,6 +758,10 @@ class SimUav(Node):
         self._wait_for_terrain()
         self._initialise_vehicles()
         self._publish_static_tf()
+        if self._images:
+            self._wait_for_area()
+        if self._people_placed:
+            self._publish_ground_truth()
         self._wait_for_peers()
         self._event("started", uav_ids=[v.uav_id for v in self._vehicles], dt=self._dt_ns / NS,
                     lockstep=self._lockstep)
@@ -617,6 +782,8 @@ class SimUav(Node):
             self._now_ns = self._step * self._dt_ns
             self._advance()
             due = self._publish_captures()
+            if self._walking and self._now_ns >= self._gt_next_ns:
+                self._publish_ground_truth()
             if due and self._wait_ack:
                 self._wait_for_acks(due)
             self._publish_state()

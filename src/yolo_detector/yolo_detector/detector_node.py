@@ -1,0 +1,287 @@
+"""yolo_detector node: tiled YOLO person detection on a UAV's camera images, georeferenced.
+
+Run inside the UAV's namespace (``--ros-args -r __ns:=/uav0``). Inputs: ``camera/image_raw``
+(sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8 or mono8), ``camera/capture``
+(sar_interfaces/CameraCapture: pose and FOV at exposure, matched to the image by stamp)
+and ``/terrain/elevation`` (latched DEM with the geodetic anchor); ``camera/camera_info``
+is used only to cross-check the image size. Outputs: ``detections``
+(sar_interfaces/DetectionArray: pixel boxes, scores, and the ground position where the ray
+through the box centre meets the DEM, in ENU and WGS84) and ``detections/image``
+(annotated debug image, if ``publish_debug_image``).
+
+Keeping up: images go into a bounded queue (``queue_size``) served by one worker thread.
+When the detector is slower than the camera the oldest waiting image is dropped, counted
+and logged (``dropped``); nothing else is ever skipped silently. Images that cannot be
+decoded (wrong encoding, size mismatch, empty) are logged and counted as ``rejected``;
+the node keeps running. An image without a matching capture (within
+``capture_wait`` wall seconds) or before the terrain arrives is still detected, published
+with ``ground_valid = false`` for every detection, and counted as ``ungeoreferenced``.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from collections import OrderedDict, deque
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import CameraInfo, Image
+from sar_interfaces.msg import CameraCapture, Detection, DetectionArray, RasterField
+
+from sar_common import names
+from sar_common.ros import qos
+from sar_common.ros.conversions import anchor_from_msg, raster_from_msg
+from sar_common.ros.params import ParameterError, declare
+
+from yolo_detector import offline_env  # noqa: F401 - before ultralytics
+from yolo_detector.detector import BACKENDS, DetectorError, PersonDetector, draw_detections
+from coverage_tracker.camera_geometry import boxes_to_ground, enu_to_geodetic, nadir_gsd_cm
+
+_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
+_CAPTURES_KEPT = 200
+
+
+def image_from_msg(msg: Image) -> np.ndarray:
+    """RGB uint8 ``(H, W, 3)`` array of an Image message; ValueError with the reason otherwise."""
+    enc = msg.encoding.lower()
+    if enc not in _CHANNELS:
+        raise ValueError(f"unsupported encoding {msg.encoding!r} (use one of {', '.join(_CHANNELS)})")
+    h, w, ch = int(msg.height), int(msg.width), _CHANNELS[enc]
+    if h == 0 or w == 0:
+        raise ValueError(f"empty image ({w} x {h})")
+    if msg.step < w * ch:
+        raise ValueError(f"step {msg.step} < width * channels = {w * ch}")
+    data = np.frombuffer(msg.data, dtype=np.uint8)
+    if data.size != msg.step * h:
+        raise ValueError(f"data has {data.size} bytes, expected step * height = {msg.step * h}")
+    arr = data.reshape(h, msg.step)[:, : w * ch].reshape(h, w, ch)
+    if enc == "mono8":
+        return np.repeat(arr, 3, axis=2)
+    if enc.startswith("bgr"):
+        arr = arr[..., 2::-1]
+    return np.ascontiguousarray(arr[..., :3])
+
+
+def image_to_msg(image: np.ndarray, header) -> Image:
+    msg = Image()
+    msg.header = header
+    msg.height, msg.width = int(image.shape[0]), int(image.shape[1])
+    msg.encoding = "rgb8"
+    msg.step = msg.width * 3
+    msg.data = np.ascontiguousarray(image, dtype=np.uint8).tobytes()
+    return msg
+
+
+def _stamp_ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class DetectorNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("yolo_detector", **kwargs)
+        self.uav_id = declare(self, "uav_id", "uav0", "UAV id written into DetectionArray.uav_id")
+        model_path = declare(self, "model_path", "", "YOLO model (.pt or .onnx); empty = the shipped person_yolov8n")
+        backend = declare(self, "backend", "ultralytics", "inference backend", choices=list(BACKENDS))
+        conf = declare(self, "confidence", 0.5, "detection confidence threshold", min_value=0.0, max_value=1.0)
+        iou = declare(self, "iou", 0.5, "NMS / merge IoU threshold", min_value=0.0, max_value=1.0)
+        batch = declare(self, "batch_size", 8, "tiles per inference batch", min_value=1, max_value=256)
+        tile = declare(self, "tile_size", 512, "tile edge [px]", min_value=32, max_value=4096)
+        overlap = declare(self, "min_overlap", 100, "least overlap of neighbouring tiles [px]", min_value=0, max_value=2048)
+        threads = declare(self, "threads", 0, "CPU threads for inference (0 = all cores)", min_value=0, max_value=256)
+        self.queue_size = declare(self, "queue_size", 2, "images waiting for the detector before the oldest is dropped",
+                                  min_value=1, max_value=100)
+        self.capture_wait = declare(self, "capture_wait", 1.0, "wall seconds to wait for an image's capture message",
+                                    min_value=0.0, max_value=60.0)
+        self.publish_debug = declare(self, "publish_debug_image", True, "publish the annotated image")
+        self.stats_period = declare(self, "stats_period", 10.0, "wall seconds between statistics log lines",
+                                    min_value=0.5, max_value=3600.0)
+        if overlap >= tile:
+            raise ParameterError(f"parameter 'min_overlap' ({overlap}) must be smaller than 'tile_size' ({tile})")
+        try:
+            self.detector = PersonDetector(model_path or None, backend=backend, confidence=conf, iou=iou,
+                                           batch=batch, tile=tile, min_overlap=overlap, threads=threads or None)
+        except DetectorError as exc:
+            raise ParameterError(str(exc)) from exc
+        self.get_logger().info(f"model {self.detector.model_path} ({backend}), confidence {conf}, "
+                               f"tiles {tile} px with >= {overlap} px overlap, batch {batch}")
+        self.counts = {"received": 0, "processed": 0, "dropped": 0, "rejected": 0, "ungeoreferenced": 0}
+        self._lock = threading.Condition()
+        self._queue: deque = deque()
+        self._captures: OrderedDict[int, CameraCapture] = OrderedDict()
+        self._terrain = None  # (grid, elevation, anchor)
+        self._info_size = None
+        self._stop = threading.Event()
+        self.pub = self.create_publisher(DetectionArray, names.DETECTIONS, qos.RELIABLE)
+        self.pub_image = self.create_publisher(Image, names.DETECTIONS_IMAGE, qos.RELIABLE)
+        self.create_subscription(Image, names.CAMERA_IMAGE, self._on_image, qos.RELIABLE)
+        self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_info, qos.RELIABLE)
+        self.create_subscription(CameraCapture, names.CAMERA_CAPTURE, self._on_capture, qos.RELIABLE)
+        self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
+        self.create_timer(float(self.stats_period), self._log_stats)
+        self._worker = threading.Thread(target=self._run, name="yolo_worker", daemon=True)
+        self._worker.start()
+
+    # ------------------------------------------------------------------ inputs
+    def _on_terrain(self, msg: RasterField) -> None:
+        try:
+            grid, elevation = raster_from_msg(msg)
+            anchor = anchor_from_msg(msg.anchor)
+        except ValueError as exc:
+            self.get_logger().error(f"terrain message rejected: {exc}")
+            return
+        with self._lock:
+            self._terrain = (grid, elevation.astype(float), anchor)
+        self.get_logger().info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m")
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        self._info_size = (int(msg.width), int(msg.height))
+
+    def _on_capture(self, msg: CameraCapture) -> None:
+        with self._lock:
+            self._captures[_stamp_ns(msg.header.stamp)] = msg
+            while len(self._captures) > _CAPTURES_KEPT:
+                self._captures.popitem(last=False)
+            self._lock.notify_all()
+
+    def _on_image(self, msg: Image) -> None:
+        with self._lock:
+            self.counts["received"] += 1
+            if len(self._queue) >= self.queue_size:
+                old = self._queue.popleft()
+                self.counts["dropped"] += 1
+                self.get_logger().warning(
+                    f"detector cannot keep up: dropped image stamped {old.header.stamp.sec}.{old.header.stamp.nanosec:09d} "
+                    f"({self.counts['dropped']} dropped of {self.counts['received']})",
+                    throttle_duration_sec=5.0)
+            self._queue.append(msg)
+            self._lock.notify_all()
+
+    # ------------------------------------------------------------------ worker
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                if not self._queue:
+                    self._lock.wait(timeout=0.2)
+                    continue
+                msg = self._queue.popleft()
+            try:
+                self._process(msg)
+            except Exception as exc:  # noqa: BLE001 - one bad image must not stop the node
+                with self._lock:
+                    self.counts["rejected"] += 1
+                self.get_logger().error(f"image stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} "
+                                        f"rejected: {exc}")
+
+    def _capture_for(self, stamp) -> CameraCapture | None:
+        key = _stamp_ns(stamp)
+        deadline = time.monotonic() + float(self.capture_wait)
+        with self._lock:
+            while key not in self._captures and time.monotonic() < deadline and not self._stop.is_set():
+                self._lock.wait(timeout=max(0.0, min(0.05, deadline - time.monotonic())))
+            return self._captures.get(key)
+
+    def _process(self, msg: Image) -> None:
+        image = image_from_msg(msg)
+        det = self.detector.detect(image)
+        capture = self._capture_for(msg.header.stamp)
+        with self._lock:
+            terrain = self._terrain
+        out = DetectionArray()
+        out.header = msg.header
+        out.uav_id = self.uav_id
+        out.image_width, out.image_height = image.shape[1], image.shape[0]
+        pts = np.full((len(det), 3), np.nan)
+        valid = np.zeros(len(det), dtype=bool)
+        lla = np.full((len(det), 3), np.nan)
+        georef = capture is not None and terrain is not None
+        if capture is not None:
+            out.image_sequence = int(capture.sequence)
+            out.camera_pose = capture.camera_pose
+        if georef:
+            from coverage_tracker.sensing import camera_spec_from, rotation_from_quaternion
+
+            grid, elevation, anchor = terrain
+            spec = camera_spec_from(capture.horizontal_fov, capture.vertical_fov, image.shape[1], image.shape[0])
+            p, o = capture.camera_pose.position, capture.camera_pose.orientation
+            cam = np.array([p.x, p.y, p.z])
+            rot = rotation_from_quaternion([o.x, o.y, o.z, o.w])
+            ground_z = float(grid.sample_bilinear(elevation, cam[0], cam[1])) if grid.contains(cam[0], cam[1]) else float("nan")
+            out.gsd = float(nadir_gsd_cm(spec, cam[2] - ground_z)) if math.isfinite(ground_z) else float("nan")
+            if len(det):
+                pts, valid = boxes_to_ground(det.boxes, spec, cam, rot, grid, elevation)
+                if valid.any():
+                    lla[valid] = enu_to_geodetic(anchor, pts[valid])
+        else:
+            out.gsd = float("nan")
+            with self._lock:
+                self.counts["ungeoreferenced"] += 1
+            why = "no capture message with its stamp" if capture is None else "no terrain yet"
+            self.get_logger().warning(f"image {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} not georeferenced: "
+                                      f"{why}", throttle_duration_sec=5.0)
+        for k in range(len(det)):
+            d = Detection()
+            d.x_min, d.y_min, d.x_max, d.y_max = (float(v) for v in det.boxes[k])
+            d.score = float(det.scores[k])
+            d.class_id = int(det.classes[k])
+            d.class_name = det.class_name(det.classes[k])
+            d.ground_valid = bool(valid[k])
+            if valid[k]:
+                d.ground_position.x, d.ground_position.y, d.ground_position.z = (float(v) for v in pts[k])
+                d.latitude, d.longitude, d.altitude = (float(v) for v in lla[k])
+            else:
+                d.ground_position.x = d.ground_position.y = d.ground_position.z = float("nan")
+                d.latitude = d.longitude = d.altitude = float("nan")
+            out.detections.append(d)
+        self.pub.publish(out)
+        if self.publish_debug and self.pub_image.get_subscription_count() > 0:
+            self.pub_image.publish(image_to_msg(draw_detections(image, det), msg.header))
+        with self._lock:
+            self.counts["processed"] += 1
+        self.get_logger().debug(f"{len(det)} detections in {det.seconds:.2f} s ({det.tiles} tiles)")
+
+    def _log_stats(self) -> None:
+        with self._lock:
+            c = dict(self.counts)
+        self.get_logger().info("images: " + ", ".join(f"{k} {v}" for k, v in c.items()))
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._lock:
+            self._lock.notify_all()
+        self._worker.join(timeout=5.0)
+        self._log_stats()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node = None
+    code = 0
+    try:
+        node = DetectorNode()
+        executor = MultiThreadedExecutor(num_threads=2)
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ParameterError as exc:
+        rclpy.logging.get_logger("yolo_detector").fatal(str(exc))
+        code = 2
+    except ExternalShutdownException:
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,67 @@
+"""The shipped model: same boxes on both backends, stated recall on held-out rendered scenes."""
+import numpy as np
+import pytest
+
+from yolo_detector.dataset import render_sample
+from yolo_detector.detector import DetectorError, PersonDetector, default_model_path, validate_image
+from yolo_detector.evaluate import match
+
+# Recall the shipped model is stated to reach on rendered scenes it was not trained on
+# (see models/README.md; the measured per-GSD table is models/recall_measured.csv).
+STATED_RECALL = 0.30
+HELD_OUT_SEED = 4242  # training used seed 0 (train/val), the recall table seed 7 (test)
+
+
+@pytest.fixture(scope="module")
+def held_out():
+    return [render_sample(HELD_OUT_SEED, "test", i, gsd_range=(0.5, 6.5)) for i in range(14)]
+
+
+def test_shipped_model_exists_and_backends_agree(held_out):
+    pt = default_model_path()
+    assert pt.is_file() and pt.stat().st_size < 8_000_000 and pt.with_suffix(".onnx").is_file()
+    a = PersonDetector(pt, backend="ultralytics", confidence=0.25)
+    b = PersonDetector(pt, backend="onnxruntime", confidence=0.25)
+    assert a.names.get(0) == "person" and b.names.get(0) == "person"
+    image = np.concatenate([np.concatenate([held_out[0][0], held_out[1][0]], axis=1),
+                            np.concatenate([held_out[2][0], held_out[3][0]], axis=1)], axis=0)  # 1024 x 1024
+    da, db = a.detect(image), b.detect(image)
+    assert da.tiles == db.tiles == 9
+    assert len(da) == len(db) and len(da) > 0
+    order_a, order_b = np.argsort(da.boxes[:, 0]), np.argsort(db.boxes[:, 0])
+    np.testing.assert_allclose(da.boxes[order_a], db.boxes[order_b], atol=1.0)
+    np.testing.assert_allclose(da.scores[order_a], db.scores[order_b], atol=0.02)
+
+
+def test_stated_recall_on_held_out_scenes(held_out):
+    det = PersonDetector(backend="onnxruntime", confidence=0.5)
+    people = hits = fps = 0
+    for image, boxes, gsd, _ in held_out:
+        d = det.detect(image)
+        h, fp = match(boxes, d.boxes, d.scores, 0.5)
+        people += len(boxes)
+        hits += h
+        fps += fp
+    assert people >= 40
+    recall = hits / people
+    precision = hits / max(hits + fps, 1)
+    assert recall >= STATED_RECALL, (hits, people)
+    assert precision >= 0.5, (hits, fps)
+
+
+def test_clear_errors():
+    with pytest.raises(DetectorError, match="not found"):
+        PersonDetector("/nonexistent/model.pt")
+    with pytest.raises(DetectorError, match="backend"):
+        PersonDetector(backend="tensorrt")
+    with pytest.raises(DetectorError, match="confidence"):
+        PersonDetector(confidence=1.5)
+    with pytest.raises(DetectorError, match="empty"):
+        validate_image(np.zeros((0, 10, 3), np.uint8))
+    with pytest.raises(DetectorError, match="RGB"):
+        validate_image(np.zeros((10, 10, 5), np.uint8))
+    with pytest.raises(DetectorError, match="uint8"):
+        validate_image(np.full((10, 10, 3), 7.0))
+    with pytest.raises(DetectorError, match="numpy"):
+        validate_image(b"jpeg bytes")
+    assert validate_image(np.zeros((10, 12), np.uint8)).shape == (10, 12, 3)
