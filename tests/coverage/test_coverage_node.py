@@ -27,7 +27,7 @@ from coverage_tracker.coverage import CoverageState
 from coverage_tracker.recall import RecallTable
 
 PARAMS = Path(__file__).resolve().parents[2] / "src" / "coverage_tracker" / "config" / "coverage_node.yaml"
-TABLE = RecallTable.load()
+TABLE = RecallTable.load()  # the node's default table
 
 
 def _scenario():

@@ -4,7 +4,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coverage_tracker.recall import RecallTable, RecallTableError, default_table_path
+from coverage_tracker.recall import RecallTable, RecallTableError, default_table_path, paper_table_path
 
 PAPER_TABLE_1 = [
     (0.5, 1.0, 0.95), (1.0, 1.5, 0.977), (1.5, 2.0, 0.956), (2.0, 2.5, 0.953),
@@ -13,9 +13,15 @@ PAPER_TABLE_1 = [
 ]
 
 
-def test_coverage_default_table_is_paper_table_1():
-    table = RecallTable.load()
-    assert Path(default_table_path()).name == "recall_paper_table1.csv"
+def test_coverage_default_table_is_the_measured_one_and_table_1_is_kept():
+    measured = RecallTable.load()
+    assert Path(default_table_path()).name == "recall_measured_yolov8n.csv"
+    # The measured table covers the paper's GSD range in the same 0.5 cm/px bins.
+    np.testing.assert_array_equal(measured.gsd_min_cm, [r[0] for r in PAPER_TABLE_1])
+    np.testing.assert_array_equal(measured.gsd_max_cm, [r[1] for r in PAPER_TABLE_1])
+    assert np.all((measured.recall >= 0) & (measured.recall <= 1))
+    table = RecallTable.load(paper_table_path())
+    assert Path(paper_table_path()).name == "recall_paper_table1.csv"
     np.testing.assert_array_equal(table.gsd_min_cm, [r[0] for r in PAPER_TABLE_1])
     np.testing.assert_array_equal(table.gsd_max_cm, [r[1] for r in PAPER_TABLE_1])
     np.testing.assert_array_equal(table.recall, [r[2] for r in PAPER_TABLE_1])
@@ -25,7 +31,7 @@ def test_coverage_default_table_is_paper_table_1():
 
 
 def test_coverage_recall_edges():
-    table = RecallTable.load("")
+    table = RecallTable.load(paper_table_path())
     got = table.recall_at(np.array([0.01, 0.5, 0.999, 1.0, 3.0, 6.4999, 6.5, 6.5001, 50.0, np.nan]))
     np.testing.assert_array_equal(got, [0.95, 0.95, 0.95, 0.977, 0.881, 0.142, 0.142, 0.0, 0.0, 0.0])
     assert table.recall_at(2.2).shape == ()

@@ -8,9 +8,9 @@ from sar_common.grid import GridSpec
 from sar_common.presets import camera_spec
 
 from coverage_tracker import sensing
-from coverage_tracker.recall import RecallTable
+from coverage_tracker.recall import RecallTable, paper_table_path
 
-TABLE = RecallTable.load()
+TABLE = RecallTable.load(paper_table_path())
 X5S = camera_spec("zenmuse_x5s")
 
 

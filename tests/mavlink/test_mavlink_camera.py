@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import FAST, HOST, wait_until
+from mavlink_testlib import FAST, HOST, wait_until
 
 from mavlink_bridge import frames
 from mavlink_bridge.vehicle_sim import _ned_frd_quaternion

@@ -6,7 +6,7 @@ import math
 import time
 
 import pytest
-from conftest import HOST, Streamer, engaged, wait_until
+from mavlink_testlib import HOST, Streamer, engaged, wait_until
 from pymavlink import mavutil
 
 from mavlink_bridge.protocol import mavlink

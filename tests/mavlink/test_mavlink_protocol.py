@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from conftest import FAST, HOST, Streamer, engaged, wait_until
+from mavlink_testlib import FAST, HOST, Streamer, engaged, wait_until
 from pymavlink import mavutil
 
 from mavlink_bridge import frames

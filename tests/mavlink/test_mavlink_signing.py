@@ -4,7 +4,7 @@ import hashlib
 import os
 
 import pytest
-from conftest import HOST, wait_until
+from mavlink_testlib import HOST, wait_until
 from pymavlink import mavutil
 
 from mavlink_bridge.protocol import load_signing_key, mavlink

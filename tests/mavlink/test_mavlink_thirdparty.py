@@ -10,7 +10,7 @@ import sys
 import threading
 
 import pytest
-from conftest import HOST, wait_until
+from mavlink_testlib import HOST, wait_until
 
 from mavlink_bridge.protocol import Mode
 

@@ -6,7 +6,7 @@ import socket
 import threading
 
 import pytest
-from conftest import HOST
+from mavlink_testlib import HOST
 
 from mavlink_bridge.protocol import open_connection
 from mavlink_bridge.vehicle_sim import VehicleSim

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import (
+from report_testlib import (
     BAD, DT, LINE_SPEED, MIN_HEIGHT, NOMINAL, PLANE, RADIUS, STATUS_PERIOD, WALL_PER_SIM, WOBBLE_PERIOD,
     Z_CIRCLE,
 )

@@ -7,7 +7,7 @@ from yolo_detector.detector import DetectorError, PersonDetector, default_model_
 from yolo_detector.evaluate import match
 
 # Recall the shipped model is stated to reach on rendered scenes it was not trained on
-# (see models/README.md; the measured per-GSD table is models/recall_measured.csv).
+# (see models/README.md; the measured per-GSD table is src/coverage_tracker/config/recall_measured_yolov8n.csv).
 STATED_RECALL = 0.30
 HELD_OUT_SEED = 4242  # training used seed 0 (train/val), the recall table seed 7 (test)
 

@@ -3,7 +3,7 @@ coverage_node:
   ros__parameters:
     use_sim_time: true
     uav_ids: ['uav0']
-    recall_table: ''            # '' = config/recall_paper_table1.csv (the paper's Table 1)
+    recall_table: ''            # '' = config/recall_measured_yolov8n.csv (the project's detector); the paper's Table 1 is config/recall_paper_table1.csv
     publish_period: 5.0         # coverage field c; m and the status go out after every image
     run_id: ''                  # '' = a new id from the wall clock (never resumes a checkpoint)
     checkpoint_path: ''         # e.g. /tmp/sar_coverage.npz; '' = no checkpoints

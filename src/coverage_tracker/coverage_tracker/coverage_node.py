@@ -78,7 +78,8 @@ class CoverageNode(Node):
                 names.uav_namespace(uav_id)
             except ValueError as exc:
                 raise ParameterError(f"parameter 'uav_ids': {exc}") from None
-        recall_path = declare(self, "recall_table", "", "recall-per-GSD CSV file ('' = the paper's Table 1)")
+        recall_path = declare(self, "recall_table", "", "recall-per-GSD CSV file ('' = measured on the project's detector; "
+                              "config/recall_paper_table1.csv is the paper's Table 1)")
         self._publish_period = declare(
             self, "publish_period", 5.0, "sim seconds between coverage (c) publications (0 = every image)",
             min_value=0.0, max_value=3600.0,

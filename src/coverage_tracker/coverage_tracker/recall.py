@@ -24,7 +24,10 @@ import numpy as np
 
 REQUIRED_COLUMNS = ("gsd_min_cm", "gsd_max_cm", "recall")
 _PACKAGE = "coverage_tracker"
-PAPER_TABLE_NAME = "recall_paper_table1.csv"
+PAPER_TABLE_NAME = "recall_paper_table1.csv"  # the paper's Table 1, kept as the reference
+# Measured by evaluate_detector on the project's own model (yolo_detector/models) over
+# rendered scenes it was not trained on: the default, since it is the detector that flies.
+MEASURED_TABLE_NAME = "recall_measured_yolov8n.csv"
 _EDGE_TOL = 1e-9  # [cm] tolerance when checking that bins are contiguous
 
 
@@ -45,16 +48,24 @@ def _config_dirs() -> list[Path]:
     return dirs
 
 
-def default_table_path() -> Path:
-    """Path of the default recall table (the paper's Table 1)."""
+def _config_file(name: str) -> Path:
     for directory in _config_dirs():
-        candidate = directory / PAPER_TABLE_NAME
+        candidate = directory / name
         if candidate.is_file():
             return candidate
     raise FileNotFoundError(
-        f"default recall table {PAPER_TABLE_NAME} not found in any of: "
-        + ", ".join(str(d) for d in _config_dirs())
+        f"recall table {name} not found in any of: " + ", ".join(str(d) for d in _config_dirs())
     )
+
+
+def default_table_path() -> Path:
+    """Path of the default recall table: the one measured on the project's own detector."""
+    return _config_file(MEASURED_TABLE_NAME)
+
+
+def paper_table_path() -> Path:
+    """Path of the paper's Table 1 (the reference the measured table is compared with)."""
+    return _config_file(PAPER_TABLE_NAME)
 
 
 @dataclass(frozen=True)
@@ -156,7 +167,7 @@ class RecallTable:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "RecallTable":
-        """Load a table; ``None`` or ``''`` loads the default (the paper's Table 1)."""
+        """Load a table; ``None`` or ``''`` loads the default (measured on the project's detector)."""
         p = default_table_path() if path is None or str(path) == "" else Path(path)
         try:
             text = p.read_text(encoding="utf-8")
