@@ -62,6 +62,9 @@ src_hash="$(cd "$ROOT" && find src ros2_ws/vendor -type f -not -path '*/__pycach
 build_stamp="$WS/install/.sar-build-$src_hash"
 if [ ! -f "$build_stamp" ]; then
   log "building ros2_ws with colcon"
+  # --symlink-install leaves links to files that were since removed or renamed: drop them,
+  # or setuptools refuses to copy the data files they stand for.
+  [ -d "$WS/build" ] && find "$WS/build" -xtype l -delete
   export AMENT_PREFIX_PATH="$VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
   export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   export PATH="$VENV/bin:$PATH"
