@@ -178,3 +178,35 @@ def test_bad_limits_are_refused(kwargs):
 def test_margin_larger_than_the_fence_is_refused():
     with pytest.raises(ValueError, match="no flight area"):
         guard(fence=np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]]), margin=20.0)
+
+
+NO_FLY = np.array([[400.0, 400.0], [600.0, 400.0], [600.0, 600.0], [400.0, 600.0]])
+
+
+def no_fly_guard(margin: float = 0.0) -> SetpointGuard:
+    return SetpointGuard(SafetyLimits(35.0, math.inf, SQUARE, margin, (NO_FLY,)), flat, UAV, 0.5)
+
+
+def test_no_fly_zone_is_a_hole_in_the_geofence():
+    g = no_fly_guard()
+    assert not g.inside_fence(500.0, 500.0) and g.inside_fence(300.0, 500.0)
+    # Flying east at the zone's west edge: the eastward component goes, the northward stays.
+    r = g.check(np.array([395.0, 500.0, 60.0]), np.array([6.0, 6.0, 0.0]), 0.0)
+    assert GEOFENCE in r.interventions
+    assert abs(r.velocity[0]) < 1e-9 and r.velocity[1] == pytest.approx(6.0)
+    # Flying away from it is untouched.
+    assert no_fly_guard().check(np.array([395.0, 500.0, 60.0]), np.array([-6.0, 0.0, 0.0]), 0.0).interventions == []
+
+
+def test_inside_a_no_fly_zone_flies_out_by_the_nearest_edge():
+    r = no_fly_guard().check(np.array([590.0, 500.0, 60.0]), np.array([-3.0, 0.0, 0.0]), 0.0)
+    assert GEOFENCE_RETURN in r.interventions
+    assert r.velocity[0] > 0.0 and abs(r.velocity[1]) < 1e-9  # east edge is 10 m away
+
+
+def test_no_fly_margin_grows_the_zone_and_zones_need_a_fence():
+    assert not no_fly_guard(margin=20.0).inside_fence(385.0, 500.0)
+    with pytest.raises(ValueError, match="need a geofence"):
+        SafetyLimits(35.0, math.inf, None, 0.0, (NO_FLY,))
+    with pytest.raises(ValueError, match="no-fly zone"):
+        SafetyLimits(35.0, math.inf, SQUARE, 0.0, (np.array([[0.0, 0.0], [1.0, 1.0]]),))

@@ -252,7 +252,8 @@ class MavlinkBridge(Node):
         try:
             anchor = anchor_from_msg(msg.anchor)
             self._gate.set_search_area(polygon_from_msg(msg.flight_area), msg.max_altitude,
-                                       msg.min_height_above_terrain)
+                                       msg.min_height_above_terrain,
+                                       tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones))
         except ValueError as exc:
             self.get_logger().error(f"ignoring malformed search area: {exc}")
             return

@@ -62,14 +62,17 @@ class SetpointGate:
     def total_interventions(self) -> int:
         return int(sum(v for k, v in self.counts.items() if k != NO_LIMITS))
 
-    def set_search_area(self, flight_area: np.ndarray, max_altitude: float, min_height_above_terrain: float) -> None:
-        """Geofence polygon (N, 2) ENU, ceiling (map z; <= 0 or inf: none), min height [m]."""
+    def set_search_area(
+        self, flight_area: np.ndarray, max_altitude: float, min_height_above_terrain: float,
+        no_fly_zones: tuple[np.ndarray, ...] = (),
+    ) -> None:
+        """Geofence polygon (N, 2) ENU, ceiling (map z; <= 0 or inf: none), min height [m], no-fly polygons."""
         fence = np.asarray(flight_area, dtype=float).reshape(-1, 2)
         ceiling = float(max_altitude) if math.isfinite(max_altitude) and max_altitude > 0 else math.inf
         # SafetyLimits validates (>= 3 finite vertices, h_min >= 0); errors go to the caller.
         limits = SafetyLimits(
             min_height_above_terrain=float(min_height_above_terrain), max_altitude=ceiling,
-            geofence=fence, margin=self.margin,
+            geofence=fence, margin=self.margin, no_fly_zones=tuple(no_fly_zones),
         )
         guard = SetpointGuard(limits, self.terrain_height, self.uav_limits, horizon_s=self.horizon_s)
         self._area = (fence, ceiling, float(min_height_above_terrain))

@@ -180,7 +180,8 @@ class ControllerNodeBase(Node):
                 ceiling = math.inf
             area_min = float(msg.min_height_above_terrain)
             h_min = max(self.min_height_param, area_min if math.isfinite(area_min) else 0.0)
-            limits = SafetyLimits(h_min, ceiling, fence if len(fence) >= 3 else None, self.geofence_margin)
+            no_fly = tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones)
+            limits = SafetyLimits(h_min, ceiling, fence if len(fence) >= 3 else None, self.geofence_margin, no_fly)
             self.controller.set_safety(limits)
         except ValueError as exc:
             self.get_logger().error(f"ignoring search area: {exc}")

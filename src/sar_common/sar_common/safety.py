@@ -27,6 +27,7 @@ from typing import Callable
 
 import numpy as np
 import shapely
+import shapely.ops
 from shapely.geometry import Point, Polygon
 
 from sar_common.presets import UavLimits
@@ -61,6 +62,7 @@ class SafetyLimits:
     max_altitude: float = math.inf           # [m], map z (metres above the anchor)
     geofence: np.ndarray | None = None       # (N, 2) ENU polygon, or None for no fence
     margin: float = 0.0                      # [m] the fence is shrunk by this much
+    no_fly_zones: tuple[np.ndarray, ...] = ()  # (N, 2) ENU polygons inside the fence, grown by margin
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.min_height_above_terrain) and self.min_height_above_terrain >= 0.0):
@@ -76,6 +78,15 @@ class SafetyLimits:
             if not np.all(np.isfinite(fence)):
                 raise ValueError("geofence vertices must be finite")
             object.__setattr__(self, "geofence", fence)
+        zones = []
+        for zone in self.no_fly_zones:
+            zone = np.asarray(zone, dtype=float)
+            if zone.ndim != 2 or zone.shape[1] != 2 or zone.shape[0] < 3 or not np.all(np.isfinite(zone)):
+                raise ValueError(f"no-fly zone must be a finite (N>=3, 2) polygon, got shape {zone.shape}")
+            zones.append(zone)
+        if zones and self.geofence is None:
+            raise ValueError("no-fly zones need a geofence (the flight area) around them")
+        object.__setattr__(self, "no_fly_zones", tuple(zones))
 
 
 @dataclass(frozen=True)
@@ -117,6 +128,9 @@ class SetpointGuard:
             if not outer.is_valid:
                 outer = outer.buffer(0)  # repairs self-touching rings
             inner = outer.buffer(-limits.margin) if limits.margin > 0 else outer
+            for zone in limits.no_fly_zones:  # holes in the allowed area
+                hole = Polygon(zone)
+                inner = inner.difference(hole.buffer(limits.margin) if limits.margin > 0 else hole)
             if inner.is_empty:
                 raise ValueError(f"geofence margin {limits.margin} m leaves no flight area")
             if inner.geom_type != "Polygon":  # keep the largest part of a split fence
@@ -197,7 +211,7 @@ class SetpointGuard:
         if not bool(self.inside_fence(p[0], p[1])):
             # Outside already: head for the nearest point of the fence, no faster than asked
             # (but at least 1 m/s so that a hover outside the fence still returns).
-            nearest = np.asarray(self._fence.exterior.interpolate(self._fence.exterior.project(Point(p))).coords[0])
+            nearest = self._nearest_boundary_point(p)
             direction = nearest - p
             norm = float(np.linalg.norm(direction))
             speed = min(max(math.hypot(v[0], v[1]), 1.0), self.uav.horizontal_speed_max)
@@ -211,8 +225,7 @@ class SetpointGuard:
         if bool(self.inside_fence(q[0], q[1])):
             return v
         # Remove the component along the outward normal at the fence point nearest q.
-        boundary = self._fence.exterior
-        nearest = np.asarray(boundary.interpolate(boundary.project(Point(q))).coords[0])
+        nearest = self._nearest_boundary_point(q)
         normal = q - nearest
         n_norm = float(np.linalg.norm(normal))
         if n_norm > 1e-9:
@@ -228,6 +241,11 @@ class SetpointGuard:
                 v[:2] = 0.0
                 notes.append(GEOFENCE_BRAKE)
         return v
+
+    def _nearest_boundary_point(self, xy: np.ndarray) -> np.ndarray:
+        """Nearest point of the allowed area's boundary: the fence or a no-fly zone's edge."""
+        point = shapely.ops.nearest_points(self._fence.boundary, Point(float(xy[0]), float(xy[1])))[0]
+        return np.array([point.x, point.y])
 
     def _predicted_path(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
         """(K, 3) points: hold the setpoint for the horizon, then brake both axes at the limits."""
