@@ -141,28 +141,25 @@ class ControllerStats:
     statuses: Counter = field(default_factory=Counter)
 
 
-class MpcTrackingController:
-    """MPC + route following + safety guard for one UAV (no ROS)."""
+class RouteController:
+    """What every route-following controller shares: terrain, route, guard, hover (no ROS).
 
-    mode_name = "mpc"
+    Subclasses choose speed and climb in ``step``; every setpoint goes through
+    :meth:`_apply_guard`, so nothing leaves the controller unchecked.
+    """
 
-    def __init__(self, uav: UavLimits, config: MpcConfig | None = None, settings: TrackingSettings | None = None,
-                 guard_horizon: float = 0.5) -> None:
+    def __init__(self, uav: UavLimits, min_height: float, settings: TrackingSettings | None,
+                 guard_horizon: float) -> None:
         self.uav = uav
-        self.config = config or MpcConfig()
         self.settings = settings or TrackingSettings()
         self.guard_horizon = guard_horizon
-        self.mpc = TerrainMpc(uav, self.config)
         self.terrain: Terrain | None = None
         self.route: Route | None = None
-        self.safety = SafetyLimits(self.config.min_height)
+        self.safety = SafetyLimits(min_height)
         self.guard: SetpointGuard | None = None
         self.stats = ControllerStats()
-        self._plan: MpcPlan | None = None
-        self._plan_t = -math.inf
-        self._cmd_vh: float | None = None
+        self._cmd_vh: float | None = None  # the last commanded speeds: rate limits hold across steps
         self._cmd_vz: float | None = None
-        self._force_replan = True
         self._route_s: float | None = None
 
     # --- inputs ---------------------------------------------------------------------
@@ -181,20 +178,7 @@ class MpcTrackingController:
     def set_route(self, route: Route) -> None:
         self.route = route
         self._route_s = None  # a new route starts at the UAV: the first projection is global
-        self._force_replan = True
-
-    @property
-    def plan(self) -> MpcPlan | None:
-        """The plan being flown (the last solve's result)."""
-        return self._plan
-
-    def project(self, state: VehicleState):
-        """The UAV's projection on the route, kept near the previous one (see Route.project)."""
-        assert self.route is not None
-        window = self.uav.horizontal_speed_max * 5.0 + 50.0
-        projection = self.route.project(state.position[:2], self._route_s, window)
-        self._route_s = projection.s
-        return projection
+        self._inputs_changed()
 
     @property
     def ready(self) -> bool:
@@ -206,15 +190,58 @@ class MpcTrackingController:
             return
         self.guard = SetpointGuard(self.safety, self.terrain.height, self.uav, self.guard_horizon,
                                    sample_spacing=min(2.0, 0.5 * self.terrain.resolution))
-        self._force_replan = True
+        self._inputs_changed()
 
-    # --- step -----------------------------------------------------------------------
+    def _inputs_changed(self) -> None:
+        """Hook: the route or the limits changed."""
+
+    def project(self, state: VehicleState):
+        """The UAV's projection on the route, kept near the previous one (see Route.project)."""
+        assert self.route is not None
+        window = self.uav.horizontal_speed_max * 5.0 + 50.0
+        projection = self.route.project(state.position[:2], self._route_s, window)
+        self._route_s = projection.s
+        return projection
+
+    # --- outputs --------------------------------------------------------------------
     def hover(self, reason: str = "hover") -> Command:
         """A zero-velocity setpoint (the safe answer to unusable input)."""
         self.stats.hovers += 1
         self._cmd_vh = self._cmd_vz = None
-        self._force_replan = True
+        self._inputs_changed()
         return Command(np.zeros(3), 0.0, "hover")
+
+    def _apply_guard(self, state: VehicleState, velocity: np.ndarray, yaw_rate: float):
+        """(guard result, height above terrain); the guarded speeds become the commanded ones."""
+        assert self.guard is not None and self.terrain is not None
+        result = self.guard.check(state.position, velocity, yaw_rate)
+        self._cmd_vh = float(math.hypot(result.velocity[0], result.velocity[1]))
+        self._cmd_vz = float(result.velocity[2])
+        ground = float(self.terrain.height(state.position[0], state.position[1]))
+        return result, float(state.position[2] - ground)
+
+
+class MpcTrackingController(RouteController):
+    """MPC + route following + safety guard for one UAV (no ROS)."""
+
+    mode_name = "mpc"
+
+    def __init__(self, uav: UavLimits, config: MpcConfig | None = None, settings: TrackingSettings | None = None,
+                 guard_horizon: float = 0.5) -> None:
+        self.config = config or MpcConfig()
+        self._force_replan = True
+        super().__init__(uav, self.config.min_height, settings, guard_horizon)
+        self.mpc = TerrainMpc(uav, self.config)
+        self._plan: MpcPlan | None = None
+        self._plan_t = -math.inf
+
+    def _inputs_changed(self) -> None:
+        self._force_replan = True
+
+    @property
+    def plan(self) -> MpcPlan | None:
+        """The plan being flown (the last solve's result)."""
+        return self._plan
 
     def step(self, state: VehicleState, dt: float) -> Command:
         """The guarded setpoint to hold from ``state.t`` for the next ``dt`` seconds."""
@@ -233,16 +260,11 @@ class MpcTrackingController:
 
     def _guarded(self, state: VehicleState, velocity: np.ndarray, yaw_rate: float, mode: str,
                  plan: MpcPlan | None, replanned: bool) -> Command:
-        assert self.guard is not None and self.terrain is not None
-        result = self.guard.check(state.position, velocity, yaw_rate)
-        out = result.velocity
-        # What was commanded becomes the start of the next plan.
-        self._cmd_vh = float(math.hypot(out[0], out[1]))
-        self._cmd_vz = float(out[2])
+        # What was commanded (after the guard) becomes the start of the next plan.
+        result, height = self._apply_guard(state, velocity, yaw_rate)
         if result.intervened and any(n not in ("yaw_rate_limit",) for n in result.interventions):
             self._force_replan = True
-        ground = float(self.terrain.height(state.position[0], state.position[1]))
-        return Command(out, result.yaw_rate, mode, result, plan, replanned, float(state.position[2] - ground))
+        return Command(result.velocity, result.yaw_rate, mode, result, plan, replanned, height)
 
     def _initial_state(self, state: VehicleState) -> tuple[float, float, float, float]:
         """(v_h0, v_z0, z0, s0): the MPC starts from the commanded speeds, and from where the

@@ -19,10 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from sar_common.presets import UavLimits
-from sar_common.safety import SafetyLimits, SetpointGuard
 
-from mpc_controller.controller import Command, ControllerStats, TrackingSettings, VehicleState
-from mpc_controller.route_tracking import Route, Terrain, follow_route, terrain_profile
+from mpc_controller.controller import Command, RouteController, TrackingSettings, VehicleState
+from mpc_controller.route_tracking import follow_route, terrain_profile
 
 
 @dataclass(frozen=True)
@@ -42,57 +41,17 @@ class SimpleConfig:
             raise ValueError(f"cruise_speed must be finite and >= 0, got {self.cruise_speed}")
 
 
-class SimpleController:
+class SimpleController(RouteController):
     """Fixed height above terrain, constant speed, along the route; guarded (no ROS)."""
 
     mode_name = "simple"
 
     def __init__(self, uav: UavLimits, config: SimpleConfig | None = None, settings: TrackingSettings | None = None,
                  guard_horizon: float = 0.5) -> None:
-        self.uav = uav
         self.config = config or SimpleConfig()
-        self.settings = settings or TrackingSettings()
-        self.guard_horizon = guard_horizon
-        self.terrain: Terrain | None = None
-        self.route: Route | None = None
-        self.safety = SafetyLimits(self.config.min_height)
-        self.guard: SetpointGuard | None = None
-        self.stats = ControllerStats()
-        self._cmd_vh: float | None = None
-        self._cmd_vz: float | None = None
-        self._route_s: float | None = None
+        super().__init__(uav, self.config.min_height, settings, guard_horizon)
         cruise = uav.horizontal_speed_max if self.config.cruise_speed is None else self.config.cruise_speed
         self.cruise_speed = float(np.clip(cruise, uav.horizontal_speed_min, uav.horizontal_speed_max))
-
-    @property
-    def min_height(self) -> float:
-        return self.safety.min_height_above_terrain
-
-    def set_terrain(self, terrain: Terrain) -> None:
-        self.terrain = terrain
-        self._rebuild_guard()
-
-    def set_safety(self, limits: SafetyLimits) -> None:
-        self.safety = limits
-        self._rebuild_guard()
-
-    def set_route(self, route: Route) -> None:
-        self.route = route
-        self._route_s: float | None = None
-
-    @property
-    def ready(self) -> bool:
-        return self.terrain is not None and self.route is not None
-
-    def _rebuild_guard(self) -> None:
-        if self.terrain is not None:
-            self.guard = SetpointGuard(self.safety, self.terrain.height, self.uav, self.guard_horizon,
-                                       sample_spacing=min(2.0, 0.5 * self.terrain.resolution))
-
-    def hover(self, reason: str = "hover") -> Command:
-        self.stats.hovers += 1
-        self._cmd_vh = self._cmd_vz = None
-        return Command(np.zeros(3), 0.0, "hover")
 
     def step(self, state: VehicleState, dt: float) -> Command:
         if not self.ready:
@@ -112,8 +71,7 @@ class SimpleController:
         z = float(state.position[2])
         ground = float(self.terrain.height(state.position[0], state.position[1]))
         target = ground + max(c.goal_height, self.min_height)
-        projection = self.route.project(state.position[:2], self._route_s, uav.horizontal_speed_max * 5.0 + 50.0)
-        self._route_s = projection.s
+        projection = self.project(state)
         ahead = max(c.lookahead_time * max(v_h, 1.0), 1.0)
         profile = terrain_profile(self.route, projection.s, ahead, self.terrain,
                                   corridor_half_width=self.settings.corridor_half_width)
@@ -127,7 +85,5 @@ class SimpleController:
         route_cmd = follow_route(self.route, state.position[:2], state.yaw, v_h, uav.yaw_rate_max, lookahead,
                                  self.settings.yaw_gain, projection)
         velocity = np.array([route_cmd.velocity_xy[0], route_cmd.velocity_xy[1], v_z])
-        result = self.guard.check(state.position, velocity, route_cmd.yaw_rate)
-        self._cmd_vh = float(math.hypot(result.velocity[0], result.velocity[1]))
-        self._cmd_vz = float(result.velocity[2])
-        return Command(result.velocity, result.yaw_rate, "simple", result, None, False, z - ground)
+        result, height = self._apply_guard(state, velocity, route_cmd.yaw_rate)
+        return Command(result.velocity, result.yaw_rate, "simple", result, None, False, height)
