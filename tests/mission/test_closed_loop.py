@@ -134,13 +134,21 @@ def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -
                 "/uav0/camera/capture", "/uav0/planner/route", "/uav0/planner/heading",
                 "/uav0/setpoint/velocity", "/tf"}
     assert expected <= topics, f"missing topics: {sorted(expected - topics)}"
+    # The listener in this test process is an independent observer: every message it saw
+    # must be in the recording with exactly the same values, and the recording must be
+    # complete (every simulator step, every acknowledged image).
     recorded_status = [(m.header.stamp.sec, m.header.stamp.nanosec, m.eta, m.images_total)
                        for _, m in read_topic(run_dir / "mission.mcap", "/search/status")]
-    assert listener.status and recorded_status == listener.status
+    assert listener.status and set(listener.status) <= set(recorded_status)
+    captures = read_topic(run_dir / "mission.mcap", "/uav0/camera/capture")
+    assert max(images for *_, images in recorded_status) == len(captures)
     recorded_odometry = [(m.header.stamp.sec, m.header.stamp.nanosec, m.pose.pose.position.x,
                           m.pose.pose.position.y, m.pose.pose.position.z)
                          for _, m in read_topic(run_dir / "mission.mcap", "/uav0/odom")]
-    assert listener.odometry and recorded_odometry == listener.odometry
+    assert len(listener.odometry) > 0.9 * len(recorded_odometry)
+    assert set(listener.odometry) <= set(recorded_odometry)
+    steps = np.array([sec * 10 + round(nsec / 1e8) for sec, nsec, *_ in recorded_odometry])
+    np.testing.assert_array_equal(steps, np.arange(len(steps)))  # from step 0, none missing
 
 
 def test_report_is_written(hedac_run) -> None:

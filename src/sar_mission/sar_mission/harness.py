@@ -70,6 +70,11 @@ def _package_defaults(package: str, node_file: str) -> dict[str, Any]:
     return {}
 
 
+def fastdds_profile_path() -> Path:
+    """The Fast DDS profile of a mission (config/fastdds_profile.xml: large SHM segments, fast heartbeats)."""
+    return default_mission_path().parent / "fastdds_profile.xml"
+
+
 def _write_params(path: Path, params: dict[str, Any]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", encoding="utf-8") as handle:
@@ -273,6 +278,8 @@ def run_mission(
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
+    if not (env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile_path())
     env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))
     run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     end_time = config.end_time()
