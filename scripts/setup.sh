@@ -29,7 +29,7 @@ PY="$VENV/bin/python"
 req_hash="$(cat "$ROOT/requirements.txt" "$ROOT/requirements-nodeps.txt" | sha256sum | cut -c1-16)"
 stamp="$VENV/.requirements-$req_hash"
 if [ ! -f "$stamp" ]; then
-  log "installing pinned dependencies (first run: about a minute)"
+  log "installing pinned dependencies (first run: a few minutes)"
   "$PY" -m pip install --quiet --disable-pip-version-check -r "$ROOT/requirements.txt" 2>&1 \
     | grep -v "is ignored: it is neither a file nor a directory" || true
   "$PY" -m pip install --quiet --disable-pip-version-check --no-deps -r "$ROOT/requirements-nodeps.txt" 2>&1 \
