@@ -139,7 +139,10 @@ def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -
     # complete (every simulator step, every acknowledged image).
     recorded_status = [(m.header.stamp.sec, m.header.stamp.nanosec, m.eta, m.images_total)
                        for _, m in read_topic(run_dir / "mission.mcap", "/search/status")]
-    assert listener.status and set(listener.status) <= set(recorded_status)
+    # (the coverage node's status before the simulation starts, images 0, may precede the
+    # recorder's subscription: sim_uav waits for the recorder only before step 0)
+    mission_status = [s for s in listener.status if s[3] > 0]
+    assert mission_status and set(mission_status) <= set(recorded_status)
     captures = read_topic(run_dir / "mission.mcap", "/uav0/camera/capture")
     assert max(images for *_, images in recorded_status) == len(captures)
     recorded_odometry = [(m.header.stamp.sec, m.header.stamp.nanosec, m.pose.pose.position.x,

@@ -59,6 +59,7 @@ from dataclasses import replace
 
 import numpy as np
 import rclpy
+from rclpy.duration import Duration
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
@@ -92,6 +93,7 @@ LOG_EVERY = 100
 # After the controllers matched, let discovery finish in the other direction too
 # (their setpoint writers matching our readers) so the first setpoint is not lost.
 DISCOVERY_SETTLE = 0.5   # [wall s]
+CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknowledge the last samples
 # Ground contact is only sampled when a vehicle is near the highest terrain of its
 # neighbourhood (blocks of TERRAIN_BLOCK cells): sampling every step costs more than a step.
 TERRAIN_BLOCK = 8
@@ -809,6 +811,14 @@ class SimUav(Node):
         self._event("finished", steps=self._step, counters=self.counters())
 
     def close(self) -> None:
+        # A reliable sample still in flight (a large image just before the end) is lost for
+        # good once its writer is gone: wait, bounded, until every reader acknowledged it.
+        if rclpy.ok():
+            deadline = time.monotonic() + CLOSE_ACK_TIMEOUT_S
+            for publisher in self.publishers:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or not publisher.wait_for_all_acked(Duration(seconds=remaining)):
+                    break
         self._waiter.close()
         self.destroy_node()
 
