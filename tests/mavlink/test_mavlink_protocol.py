@@ -7,7 +7,7 @@ import threading
 import time
 
 import pytest
-from mavlink_testlib import FAST, HOST, Streamer, engaged, wait_until
+from mavlink_testlib import FAST, HOST, home_known, Streamer, engaged, wait_until
 from pymavlink import mavutil
 
 from mavlink_bridge import frames
@@ -23,6 +23,7 @@ def test_arm_with_ack_and_takeoff(sim_factory, session_factory):
     assert result.accepted and result.attempts == 1, result.describe()
     assert sim.armed
     assert wait_until(lambda: s.telemetry().armed, 1.0)
+    assert wait_until(lambda: home_known(s), 3.0)  # take-off is refused until home is known
     # disarm in the air is refused; take-off to 3 m above home then AUTO.LOITER
     result = s.takeoff(3.0)
     assert result.accepted, result.describe()

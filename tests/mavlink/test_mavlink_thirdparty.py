@@ -10,7 +10,7 @@ import sys
 import threading
 
 import pytest
-from mavlink_testlib import HOST, wait_until
+from mavlink_testlib import HOST, home_known, wait_until
 
 from mavlink_bridge.protocol import Mode
 
@@ -83,6 +83,7 @@ def test_mavproxy_routes_bridge_and_simulator(tmp_path, sim_factory, session_fac
                             command_timeout=0.5, setpoint_timeout=0.3, recovery_policy="hold")
         assert s.wait_for_heartbeat(15.0), (tmp_path / "mavproxy1.log").read_text()
         assert s.arm().accepted and sim.armed
+        assert wait_until(lambda: home_known(s), 3.0)  # take-off is refused until home is known
         assert s.takeoff(4.0).accepted
         assert wait_until(lambda: (s.telemetry().relative_altitude or 0) > 3.8, 8.0)
         stop = threading.Event()
