@@ -17,7 +17,23 @@ from typing import Generic, TypeVar
 State = TypeVar("State")
 
 
-class EpochGate(Generic[State]):
+class _PlannedEpochs:
+    """Which complete epoch is still to be planned: shared by both kinds of epoch source."""
+
+    last_complete: int | None = None
+    last_planned: int | None = None
+
+    def unplanned(self) -> int | None:
+        """The latest complete epoch not planned yet (e.g. waiting for the first density)."""
+        if self.last_complete is None or self.last_complete == self.last_planned:
+            return None
+        return self.last_complete
+
+    def mark_planned(self, k: int) -> None:
+        self.last_planned = k
+
+
+class EpochGate(_PlannedEpochs, Generic[State]):
     """Collects per-UAV states at epoch boundaries and says when an epoch is complete."""
 
     def __init__(self, uav_ids: list[str], period: float, tolerance: float = 1e-6) -> None:
@@ -75,17 +91,9 @@ class EpochGate(Generic[State]):
         self.last_complete = None
         self.last_planned = None
 
-    def unplanned(self) -> int | None:
-        """The latest complete epoch not planned yet (e.g. waiting for the first density)."""
-        if self.last_complete is None or self.last_complete == self.last_planned:
-            return None
-        return self.last_complete
-
-    def mark_planned(self, k: int) -> None:
-        self.last_planned = k
 
 
-class FreeRunningEpochs(Generic[State]):
+class FreeRunningEpochs(_PlannedEpochs, Generic[State]):
     """Epochs made by a timer from the latest state of each UAV (no lockstep).
 
     Same interface as :class:`EpochGate` for the planner: :meth:`offer` keeps the latest
@@ -133,10 +141,3 @@ class FreeRunningEpochs(Generic[State]):
         self.last_complete = None
         self.last_planned = None
 
-    def unplanned(self) -> int | None:
-        if self.last_complete is None or self.last_complete == self.last_planned:
-            return None
-        return self.last_complete
-
-    def mark_planned(self, k: int) -> None:
-        self.last_planned = k
