@@ -30,6 +30,12 @@ def short_config(duration: float = SHORT_MISSION_S, controller: str = "simple", 
     return config
 
 
+def summary_losses(run_dir: Path) -> dict | None:
+    from sar_mission.mcap_data import recording_losses
+
+    return recording_losses(run_dir / "mission.mcap")
+
+
 def read_topic(mcap: Path, topic: str) -> list[tuple[int, object]]:
     from rosbags.highlevel import AnyReader
 
@@ -139,8 +145,8 @@ def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -
     # complete (every simulator step, every acknowledged image).
     recorded_status = [(m.header.stamp.sec, m.header.stamp.nanosec, m.eta, m.images_total)
                        for _, m in read_topic(run_dir / "mission.mcap", "/search/status")]
-    # (the coverage node's status before the simulation starts, images 0, may precede the
-    # recorder's subscription: sim_uav waits for the recorder only before step 0)
+    # (a status before the first image may precede the recorder's subscription; the harness
+    # starts the simulation only once the recorder subscribes to every topic)
     mission_status = [s for s in listener.status if s[3] > 0]
     assert mission_status and set(mission_status) <= set(recorded_status)
     captures = read_topic(run_dir / "mission.mcap", "/uav0/camera/capture")
@@ -152,6 +158,8 @@ def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -
     assert set(listener.odometry) <= set(recorded_odometry)
     steps = np.array([sec * 10 + round(nsec / 1e8) for sec, nsec, *_ in recorded_odometry])
     np.testing.assert_array_equal(steps, np.arange(len(steps)))  # from step 0, none missing
+    # and the recorder, counting publisher sequence gaps itself, reports nothing lost
+    assert summary_losses(run_dir) == {"total": 0}
 
 
 def test_report_is_written(hedac_run) -> None:

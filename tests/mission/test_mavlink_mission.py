@@ -16,6 +16,7 @@ import pytest
 from shapely.geometry import Point, Polygon
 
 from sar_common.grid import GridSpec
+from sar_common.presets import uav_limits
 from sar_mission.harness import run_mission
 from sar_mission.mission_config import MissionConfig, MissionConfigError, default_mission_path, load_mission, parse_mission
 
@@ -27,6 +28,7 @@ ETA_FACTOR = 1.5             # eta(MAVLink) / eta(direct sim) at the same missio
                              # (measured 0.88-0.94 at 40-60 s: the bridge's take-off costs a few seconds)
 COMPARE_AT_SINCE_CLIMB = (25.0, 35.0)  # [s] after reaching SEARCH_HEIGHT, plus the common end
 HEIGHT_TOLERANCE = 1.0       # [m] below min_height_above_terrain, once reached, counts as a violation
+JUMP_SLACK_M = 3.0           # [m] allowed beyond top speed x stamp interval between two odometry samples
 BRIDGE_TOPICS = {"/uav0/gps/fix", "/uav0/battery", "/uav0/mavlink/status", "/uav0/camera/capture",
                  "/uav0/odom", "/uav0/pose", "/uav0/setpoint/velocity", "/tf"}
 
@@ -144,8 +146,10 @@ def test_uav_stays_above_the_min_height_and_inside_the_flight_area(runs):
     (_, terrain), = read_topic(mcap, "/terrain/elevation")[-1:]
     grid = GridSpec(terrain.origin.x, terrain.origin.y, terrain.resolution, int(terrain.width), int(terrain.height))
     elevation = np.asarray(terrain.data, dtype=np.float32).reshape(grid.shape)
+    samples = read_topic(mcap, "/uav0/odom")
     odometry = np.array([(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z)
-                         for _, m in read_topic(mcap, "/uav0/odom")])
+                         for _, m in samples])
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in samples])
     assert len(odometry) > MISSION_S * 10  # about 20 Hz from the bridge
     outside = [tuple(p[:2]) for p in odometry if not polygon.contains(Point(p[0], p[1]))]
     assert not outside, f"{len(outside)} poses outside the flight area, e.g. {outside[:3]}"
@@ -155,4 +159,13 @@ def test_uav_stays_above_the_min_height_and_inside_the_flight_area(runs):
     assert reached.size, f"never climbed to {h_min} m above terrain (max {height.max():.1f} m)"
     after = height[reached[0]:]
     assert after.min() >= h_min - HEIGHT_TOLERANCE, f"down to {after.min():.2f} m above terrain"
-    assert np.abs(np.diff(odometry[:, :2], axis=0)).max() < 5.0  # no jumps in the bridge's map frame
+    # No jumps in the bridge's map frame: between two samples the UAV moves no farther than
+    # its top speed allows in the time between their stamps (the bridge's receive times, so
+    # a telemetry gap under load is allowed for; the slack covers the receive jitter). A
+    # frame error (NED for ENU, a wrong origin) jumps by tens or hundreds of metres.
+    v_max = uav_limits(mission_config("mavlink").uavs[0].preset).horizontal_speed_max
+    step = np.hypot(*np.diff(odometry[:, :2], axis=0).T)
+    allowed = 1.5 * v_max * np.diff(stamps) + JUMP_SLACK_M
+    worst = int(np.argmax(step - allowed))
+    assert step[worst] <= allowed[worst], (
+        f"jump of {step[worst]:.1f} m in {np.diff(stamps)[worst]:.3f} s at t = {stamps[worst]:.2f} s")

@@ -301,3 +301,55 @@ def test_recorder_refuses_bad_parameters(tmp_path: Path) -> None:
         assert rc != 0 and message in text, (params, rc, text)
     assert (tmp_path / "exists.mcap").read_bytes() == b"keep me"
     assert not (tmp_path / "a.mcap").exists()
+
+
+def test_recorder_counts_the_messages_it_falls_behind_on(tmp_path: Path) -> None:
+    """A recorder frozen (SIGSTOP) while a topic runs on loses what overflows its queue,
+    and says exactly how many: recorded + reported lost == published."""
+    from mcap.reader import make_reader
+    from mission_recorder.recorder_node import LOSSES_METADATA_NAME
+    from rclpy.serialization import deserialize_message
+    from sar_common.ros.qos import RELIABLE
+    from std_msgs.msg import String
+
+    out, log = tmp_path / "run.mcap", tmp_path / "recorder.log"
+    session = RosSession(64)
+    proc = None
+    published = 0
+    try:
+        pub = session.node.create_publisher(String, "/loss/chatter", RELIABLE)
+        proc = start_recorder(out, 64, log, params={"qos_depth": "20"})
+        session.wait_for_subscribers([pub], timeout=15.0, proc=proc, log_path=log)
+        session.spin_for(0.5)
+        for _ in range(10):
+            pub.publish(String(data=f"message {published}"))
+            published += 1
+            session.spin_for(0.02)
+        session.spin_for(0.5)
+        proc.send_signal(signal.SIGSTOP)
+        try:
+            for _ in range(400):  # far more than the recorder's depth (20) and the writer's (50)
+                pub.publish(String(data=f"message {published}"))
+                published += 1
+            session.spin_for(0.5)
+        finally:
+            proc.send_signal(signal.SIGCONT)
+        session.spin_for(1.5)
+        rc = stop_process(proc, signal.SIGINT)
+        proc = None
+    finally:
+        kill_quietly(proc)
+        session.close()
+    text = read_log(log)
+    assert rc == 0, text
+    with open(out, "rb") as handle:
+        reader = make_reader(handle)
+        recorded = [deserialize_message(m.data, String).data for _, c, m in reader.iter_messages()
+                    if c.topic == "/loss/chatter"]
+        handle.seek(0)
+        losses = {r.name: r.metadata for r in make_reader(handle).iter_metadata()}[LOSSES_METADATA_NAME]
+    lost = int(losses.get("/loss/chatter", "0"))
+    assert 0 < lost < published and int(losses["total"]) == lost, (losses, text)
+    assert len(recorded) + lost == published, (len(recorded), lost, published)
+    assert recorded[0] == "message 0" and recorded[-1] == f"message {published - 1}"
+    assert "lost" in text and "the recorder fell behind" in text, text

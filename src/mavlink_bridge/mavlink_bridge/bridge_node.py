@@ -72,6 +72,7 @@ from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
 from coverage_tracker.sensing import nadir_optical_quaternion
 from sar_common import names, presets
 from sar_common.geodesy import GeoAnchor
+from sar_common.rate_limit import TokenBucket
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, raster_from_msg, seconds_to_time
 from sar_common.ros.node_main import run_node
@@ -113,7 +114,6 @@ class MavlinkBridge(Node):
         self._anchor_source = ""
         self._state: frames.EnuState | None = None
         self._state_time = -math.inf
-        self._last_publish = -math.inf
         self._last_setpoint = -math.inf
         self._launching = False
         self._last_launch = -math.inf
@@ -238,7 +238,9 @@ class MavlinkBridge(Node):
         self._publish_tf = declare(self, "publish_tf", True, "publish map -> <uav>/base_link on /tf")
         rate = declare(self, "publish_rate", 20.0, "max odom/pose rate [Hz] (0: every position)",
                        min_value=0.0, max_value=200.0)
-        self._publish_period = 1.0 / rate if rate > 0 else 0.0
+        # a token bucket, not "one period since the last": telemetry at about this rate
+        # arrives with jitter, and the latter would pass only every other sample
+        self._publish_limit = TokenBucket(rate) if rate > 0 else None
         self._status_period = declare(self, "status_period", 0.5, "mavlink/status period [s]",
                                       min_value=0.05, max_value=10.0)
         self._camera = presets.camera_spec(declare(
@@ -457,9 +459,8 @@ class MavlinkBridge(Node):
         now = time.monotonic()
         with self._lock:
             self._state, self._state_time = state, now
-        if self._publish_period and now - self._last_publish < self._publish_period * 0.9:
+        if self._publish_limit is not None and not self._publish_limit.allow(now):
             return
-        self._last_publish = now
         stamp = self.get_clock().now().to_msg()
         if self._orientation == "yaw":
             q = frames.quaternion_from_yaw(state.yaw)

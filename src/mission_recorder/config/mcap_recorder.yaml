@@ -9,5 +9,5 @@ mcap_recorder:
     discovery_period: 0.5                # wall s between topic discovery polls
     chunk_size: 1048576                  # bytes (uncompressed) per MCAP chunk
     compression: "zstd"                  # zstd | lz4 | none
-    qos_depth: 100                       # keep-last depth of each recording subscription
+    qos_depth: 2000                      # keep-last depth of each recording subscription (lag it absorbs)
     pre_clock_buffer_mb: 64.0            # held until the first /clock under use_sim_time

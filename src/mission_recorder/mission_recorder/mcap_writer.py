@@ -158,6 +158,11 @@ class RunWriter:
         )
         return channel_id
 
+    def add_metadata(self, name: str, entries: dict[str, str]) -> None:
+        """Write one named metadata record (string keys and values)."""
+        self._check_open()
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in entries.items()})
+
     # --- data -----------------------------------------------------------------
     def write(self, topic: str, cdr: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one message (raw CDR) to a registered topic."""

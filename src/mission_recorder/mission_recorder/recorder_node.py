@@ -7,9 +7,11 @@ all offer it, so latched state published before the recorder started is caught).
 Messages are stamped on receipt with the node clock: simulated time under
 ``use_sim_time`` (messages that arrive before the first ``/clock`` are held and
 stamped with the first simulated time), otherwise system time; ``publish_time`` is
-the same receive stamp. Every ``flush_period`` (wall time) the open chunk is written
-and fsynced. SIGINT, SIGTERM and rclpy shutdown close the file cleanly; after SIGKILL
-run ``mcap_recover`` on it. The MCAP logic is in :mod:`mission_recorder.mcap_writer`.
+the same receive stamp. Samples the recorder missed (it fell behind by more than
+``qos_depth``) are counted from the publishers' sequence numbers, logged, and written as
+the metadata record ``recording_losses`` when the file closes. Every ``flush_period``
+(wall time) the open chunk is written and fsynced. SIGINT, SIGTERM and rclpy shutdown
+close the file cleanly; after SIGKILL run ``mcap_recover`` on it. The MCAP logic is in :mod:`mission_recorder.mcap_writer`.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 
+from mission_recorder.losses import SequenceGapCounter
 from mission_recorder.mcap_writer import COMPRESSIONS, RunWriter
 from mission_recorder.schemas import SchemaNotFoundError, split_type_name
 from mission_recorder.selection import (
@@ -44,6 +47,8 @@ NODE_NAME = "mcap_recorder"
 # On stop, keep taking delivered messages until the graph is quiet (bounded).
 DRAIN_TIMEOUT_S = 5.0
 DRAIN_QUIET_S = 0.3
+# Metadata record with the count of missed samples per topic (and in all, "total").
+LOSSES_METADATA_NAME = "recording_losses"
 
 
 def offered_from_profile(profile: QoSProfile) -> OfferedQos:
@@ -101,7 +106,8 @@ class McapRecorderNode(Node):
         )
         compression = declare(self, "compression", "zstd", "chunk compression", choices=sorted(COMPRESSIONS))
         self._depth = declare(
-            self, "qos_depth", 100, "keep-last depth of each recording subscription", min_value=1, max_value=100000
+            self, "qos_depth", 2000, "keep-last depth of each recording subscription (samples the recorder may "
+            "fall behind by before it loses any)", min_value=1, max_value=100000,
         )
         buffer_mb = declare(
             self, "pre_clock_buffer_mb", 64.0, "MB of messages held until the first /clock under use_sim_time",
@@ -127,6 +133,7 @@ class McapRecorderNode(Node):
         self._recording: dict[str, tuple[Any, RequestedQos]] = {}
         self._ignored: dict[str, str] = {}
         self._warned: set[tuple[str, str]] = set()
+        self._gaps = SequenceGapCounter()
         self._pending: deque[tuple[str, bytes]] = deque()
         self._pending_bytes = 0
         self._pending_limit = int(buffer_mb * 1e6)
@@ -217,9 +224,17 @@ class McapRecorderNode(Node):
             return None
         return now
 
-    def _on_message(self, topic: str, data: bytes) -> None:
+    def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         if self._closed:
             return
+        single = self._recording[topic][0].get_publisher_count() == 1
+        skipped = self._gaps.observe(topic, info.get("publication_sequence_number"), single)
+        if skipped:
+            self.get_logger().warning(
+                f"{topic}: {skipped} message(s) lost before this one ({self._gaps.total()} on all topics so far): "
+                "the recorder fell behind; raise qos_depth or give it more CPU",
+                throttle_duration_sec=5.0,
+            )
         stamp = self._log_time()
         if stamp is None:
             self._hold(topic, data)
@@ -303,14 +318,19 @@ class McapRecorderNode(Node):
                 if stamp is None:
                     self.get_logger().warning(f"no /clock ever arrived: {len(self._pending)} messages stamped 0")
                 self._drain(stamp or 0)
+            lost = self._gaps.lost()
+            self._writer.add_metadata(LOSSES_METADATA_NAME, {"total": self._gaps.total(), **lost})
             self._writer.close()
         except OSError as exc:
             self.get_logger().error(f"could not close {self.output} cleanly ({exc}); run mcap_recover on it")
             return
         counts = self._writer.message_counts()
         lines = [f"closed {self.output}: {sum(counts.values())} messages on {len(counts)} topics"]
-        lines += [f"  {topic}: {count}" for topic, count in counts.items()]
+        lines += [f"  {topic}: {count}" + (f" ({lost[topic]} lost)" if topic in lost else "")
+                  for topic, count in counts.items()]
         self.get_logger().info("\n".join(lines))
+        if lost:
+            self.get_logger().error(f"{self._gaps.total()} messages were lost by the recorder: {lost}")
 
 
 def main(args: list[str] | None = None) -> int:

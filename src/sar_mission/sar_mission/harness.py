@@ -22,7 +22,7 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import yaml
 
@@ -41,6 +41,8 @@ from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executab
 
 SETTLE_BEFORE_STOP_S = 2.0
 ANCHOR_TIMEOUT_S = 120.0  # [wall s] for the terrain server's search area (MAVLink vehicles' home)
+RECORDER_NODE = "mcap_recorder"
+RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the recorder to subscribe to them
 
 
 @dataclass
@@ -240,6 +242,32 @@ class MissionMonitor:
         with self._lock:
             return self.anchor
 
+    def wait_for_recorder(self, node_count: int, records: Callable[[str], bool], timeout: float) -> list[str]:
+        """Wait until ``node_count`` nodes besides this one are up and the recorder subscribes
+        to every topic they publish that ``records`` selects: what the simulation publishes
+        from its first step on is then recorded. Returns what is still missing at ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = self._unrecorded(node_count, records)
+            if not missing or time.monotonic() >= deadline:
+                return missing
+            time.sleep(0.1)
+
+    def _unrecorded(self, node_count: int, records: Callable[[str], bool]) -> list[str]:
+        node = self._node
+        up = [n for n, _ in node.get_node_names_and_namespaces() if n != node.get_name()]
+        if len(up) < node_count:
+            return [f"{node_count - len(up)} of {node_count} nodes"]
+        missing = []
+        for topic, _ in node.get_topic_names_and_types():
+            if not records(topic):
+                continue
+            if not any(i.node_name != node.get_name() for i in node.get_publishers_info_by_topic(topic)):
+                continue
+            if not any(i.node_name == RECORDER_NODE for i in node.get_subscriptions_info_by_topic(topic)):
+                missing.append(topic)
+        return missing
+
     def close(self) -> None:
         import rclpy
 
@@ -249,6 +277,15 @@ class MissionMonitor:
         finally:
             rclpy.shutdown(context=self._context)
         self._thread.join(timeout=2.0)
+
+
+def recorder_topic_filter(run_dir: Path) -> Callable[[str], bool]:
+    """The recorder's include/exclude filter, from the parameters the harness wrote for it."""
+    from mission_recorder.selection import TopicFilter
+
+    with open(run_dir / "params" / f"{RECORDER_NODE}.yaml", encoding="utf-8") as handle:
+        params = yaml.safe_load(handle)["/**"]["ros__parameters"]
+    return TopicFilter(params.get("topics_include") or [], params.get("topics_exclude") or [])
 
 
 def _progress_line(sim_time: float, end_time: float, eta: float, images: int, wall: float) -> str:
@@ -286,6 +323,8 @@ def run_mission(
 
     processes = build_processes(config, run_dir, env, run_id)
     recorder, nodes = processes[0], processes[1:]
+    simulator_names = {p.name for p in nodes
+                       if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))}
     monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None)
     wall_start = time.monotonic()
     reason, ok = "", False
@@ -293,7 +332,17 @@ def run_mission(
     try:
         recorder.start()
         time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
+        waited_for_recorder = False
         for process in nodes:
+            if not waited_for_recorder and process.name in simulator_names:
+                # The simulation starts the mission: before it, the recorder must hear every node.
+                waited_for_recorder = True
+                missing = monitor.wait_for_recorder(
+                    nodes.index(process) + 1, recorder_topic_filter(run_dir), RECORDER_READY_TIMEOUT_S)
+                if missing:
+                    print(f"[mission] warning: starting the simulation although the recorder is not yet "
+                          f"subscribed to {', '.join(missing)} (their first messages may be missing)",
+                          file=sys.stderr, flush=True)
             if process.name.startswith(VEHICLE_SIM_PREFIX):
                 # The MAVLink vehicle's home is the search area's anchor (terrain server, started before).
                 anchor = monitor.wait_for_anchor(ANCHOR_TIMEOUT_S)
@@ -342,7 +391,7 @@ def run_mission(
         # Freeze the graph (simulator first), give DDS a moment to deliver and repair what
         # the recorder has not taken yet while every publisher is still alive, then stop
         # the nodes and, last, the recorder.
-        simulators = [p for p in nodes if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))]
+        simulators = [p for p in nodes if p.name in simulator_names]
         others = [p for p in nodes if p not in simulators]
         exit_codes = stop_all(simulators)
         time.sleep(SETTLE_BEFORE_STOP_S)
@@ -361,6 +410,10 @@ def run_mission(
             result.summary = write_report(
                 mcap_path, run_dir, {u.id: u.preset for u in config.uavs}, wall_time_s=wall_time
             )
+            losses = result.summary.get("recording_losses") or {}
+            if losses.get("total"):
+                print(f"[mission] warning: the recorder lost {losses['total']} messages ({losses}); "
+                      "see logs/mcap_recorder.log", file=sys.stderr, flush=True)
         except Exception as exc:
             result.ok = False
             result.reason += f"; report failed: {exc!r}"

@@ -366,6 +366,18 @@ def _read(reader: AnyReader, path: Path) -> RunData:
     )
 
 
+def recording_losses(mcap_path: str | Path) -> dict[str, int] | None:
+    """Messages the recorder reports it missed, per topic and ``"total"`` (its metadata
+    record ``recording_losses``); None for a file without that record (another recorder)."""
+    from mcap.reader import make_reader
+
+    with open(mcap_path, "rb") as handle:
+        for record in make_reader(handle).iter_metadata():
+            if record.name == "recording_losses":
+                return {topic: int(count) for topic, count in record.metadata.items()}
+    return None
+
+
 def _maybe(msg: Any, convert) -> Any:
     return None if msg is None else convert(msg)
 
