@@ -243,6 +243,8 @@ def test_images_and_info_before_each_capture(tmp_path):
         assert info.k[0] == pytest.approx((img.width / 2) / math.tan(cap.horizontal_fov / 2))
         assert info.k[4] == pytest.approx((img.height / 2) / math.tan(cap.vertical_fov / 2))
         assert cap.horizontal_fov == pytest.approx(spec.horizontal_fov)
+        # the capture reports the image actually taken: the coverage model's GSD is the detector's
+        assert (cap.image_width, cap.image_height) == (img.width, img.height)
         pixels = np.frombuffer(img.data, np.uint8)
         assert pixels.std() > 5.0  # a textured ground, not a blank frame
     # ground truth: latched, every person, on the terrain, in the zones or at home

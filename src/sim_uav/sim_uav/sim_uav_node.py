@@ -36,7 +36,8 @@ Camera images (``publish_images``, off by default): at each capture the camera's
 rendered (:mod:`sim_uav.camera_render`, resolution divided by ``image_downscale``, same
 FOV so the GSD is ``downscale`` times the preset's) and ``camera/image_raw``
 (sensor_msgs/Image, rgb8) and ``camera/camera_info`` are published with the capture's
-stamp, before its ``camera/capture``. The render runs inside the step, so the lockstep
+stamp, before its ``camera/capture`` (which then gives the rendered resolution, so the
+coverage model assumes the GSD the detector sees). The render runs inside the step, so the lockstep
 simply takes longer; with images off nothing is rendered.
 
 People (:mod:`sim_uav.people`, seeded by ``people_seed``): placed once ``/search/area``
@@ -80,6 +81,7 @@ from sar_common.ros.params import ParameterError, declare
 from sim_uav import frames
 from sim_uav import people as people_model
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
+from sim_uav.camera_render import scaled_spec
 from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
@@ -654,8 +656,11 @@ class SimUav(Node):
                 msg.camera_model = v.camera.name
                 msg.horizontal_fov = v.camera.horizontal_fov
                 msg.vertical_fov = v.camera.vertical_fov
-                msg.image_width = v.camera.image_width
-                msg.image_height = v.camera.image_height
+                # the resolution of the image actually taken: with rendered images that is the
+                # downscaled one, so the coverage model's GSD is the one the detector sees
+                taken = scaled_spec(v.camera, self._downscale) if self._images else v.camera
+                msg.image_width = taken.image_width
+                msg.image_height = taken.image_height
                 v.capture_pub.publish(msg)
                 if v not in due:
                     due.append(v)
