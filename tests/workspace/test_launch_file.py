@@ -1,0 +1,106 @@
+"""The ros2 launch file's graph, built with stand-ins for launch/launch_ros (not installed here).
+
+The stand-ins only record what the file asks for; what is checked is the file's own logic:
+which nodes it starts for each autopilot and with which parameters (package defaults, then
+what the mission implies, then the mission's own overrides).
+"""
+from __future__ import annotations
+
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+LAUNCH_FILE = REPO / "src" / "sar_mission" / "launch" / "search_mission.launch.py"
+
+
+class _Recorded:
+    def __init__(self, *args, **kwargs) -> None:
+        self.args, self.kwargs = args, kwargs
+
+
+class _LaunchConfiguration:
+    values: dict[str, str] = {}
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def perform(self, _context) -> str:
+        return self.values[self.name]
+
+
+@pytest.fixture
+def launch_module(monkeypatch):
+    stubs = {
+        "launch": types.ModuleType("launch"),
+        "launch.actions": types.ModuleType("launch.actions"),
+        "launch.substitutions": types.ModuleType("launch.substitutions"),
+        "launch_ros": types.ModuleType("launch_ros"),
+        "launch_ros.actions": types.ModuleType("launch_ros.actions"),
+    }
+    stubs["launch"].LaunchDescription = _Recorded
+    stubs["launch.actions"].DeclareLaunchArgument = _Recorded
+    stubs["launch.actions"].OpaqueFunction = _Recorded
+    stubs["launch.substitutions"].LaunchConfiguration = _LaunchConfiguration
+    stubs["launch_ros.actions"].Node = _Recorded
+    for name, module in stubs.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    spec = importlib.util.spec_from_file_location("search_mission_launch", LAUNCH_FILE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _graph(module, mission: Path, run_dir: Path) -> dict[tuple[str, str], dict]:
+    _LaunchConfiguration.values = {"mission": str(mission), "run_dir": str(run_dir)}
+    description = module.generate_launch_description()
+    (opaque,) = [a for a in description.args[0] if a.kwargs.get("function")]
+    graph = {}
+    for node in opaque.kwargs["function"](None):
+        kw = node.kwargs
+        merged: dict = {}
+        for entry in kw["parameters"]:
+            if isinstance(entry, str):  # a package's default YAML file
+                document = yaml.safe_load(Path(entry).read_text())
+                (key,) = [k for k in document if k.split("/")[-1] == kw["name"]]  # "name" or "/**/name"
+                merged.update(document[key]["ros__parameters"])
+            else:
+                merged.update(entry)
+        graph[(kw.get("namespace", ""), kw["executable"])] = merged
+    return graph
+
+
+def _mission(tmp_path: Path, autopilot: str, nodes: dict) -> Path:
+    from sar_mission.mission_config import default_mission_path
+
+    data = yaml.safe_load(default_mission_path().read_text())
+    data["mission"]["autopilot"] = autopilot
+    data["nodes"] = nodes
+    path = tmp_path / f"{autopilot}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_simulated_graph_with_mission_overrides(launch_module, tmp_path: Path) -> None:
+    mission = _mission(tmp_path, "sim", {"coverage_node": {"status_period": 3.0}})
+    graph = _graph(launch_module, mission, tmp_path / "run")
+    executables = {exe for _, exe in graph}
+    assert {"mcap_recorder", "terrain_server", "coverage_node", "sim_uav"} <= executables
+    assert "mavlink_bridge" not in executables
+    assert graph[("", "coverage_node")]["status_period"] == 3.0  # the mission's override wins
+    assert graph[("", "coverage_node")]["use_sim_time"] is True  # on the simulator's /clock
+    assert graph[("", "mcap_recorder")]["output"].startswith(str((tmp_path / "run").resolve()))
+
+
+def test_mavlink_graph_has_a_bridge_per_uav_and_no_simulator(launch_module, tmp_path: Path) -> None:
+    url = "serial:/dev/ttyUSB0:921600"
+    mission = _mission(tmp_path, "mavlink", {"bridge_uav0": {"connection_url": url}})
+    graph = _graph(launch_module, mission, tmp_path / "run")
+    assert ("", "sim_uav") not in graph
+    bridge = graph[("uav0", "mavlink_bridge")]
+    assert bridge["connection_url"] == url and bridge["uav_id"] == "uav0"
+    assert all(params.get("use_sim_time") is False for params in graph.values())
