@@ -49,6 +49,8 @@ def launch_module(monkeypatch):
     stubs["launch_ros.actions"].Node = _Recorded
     for name, module in stubs.items():
         monkeypatch.setitem(sys.modules, name, module)
+    # no __pycache__ beside the launch file: colcon installs that folder's files
+    monkeypatch.setattr(sys, "dont_write_bytecode", True)
     spec = importlib.util.spec_from_file_location("search_mission_launch", LAUNCH_FILE)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
