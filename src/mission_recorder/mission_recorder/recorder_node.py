@@ -25,6 +25,7 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -47,6 +48,8 @@ NODE_NAME = "mcap_recorder"
 # On stop, keep taking delivered messages until the graph is quiet (bounded).
 DRAIN_TIMEOUT_S = 5.0
 DRAIN_QUIET_S = 0.3
+# Messages taken from one topic per executor callback, beyond the first (others get their turn).
+BATCH_LIMIT = 64
 # Metadata record with the count of missed samples per topic (and in all, "total").
 LOSSES_METADATA_NAME = "recording_losses"
 
@@ -190,8 +193,11 @@ class McapRecorderNode(Node):
             return
         for warning in request.warnings:
             self.get_logger().warning(warning)
+        # No default QoS-event handlers: _check_new_publishers already reports incompatible
+        # publishers, and each handler is one more entity in every executor wait.
         subscription = self.create_subscription(
-            msg_class, topic, partial(self._on_message, topic), subscription_profile(request), raw=True
+            msg_class, topic, partial(self._on_message, topic), subscription_profile(request), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
         )
         self._recording[topic] = (subscription, request)
         self.get_logger().info(
@@ -227,7 +233,19 @@ class McapRecorderNode(Node):
     def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         if self._closed:
             return
-        single = self._recording[topic][0].get_publisher_count() == 1
+        subscription = self._recording[topic][0]
+        self._record(topic, subscription, data, info)
+        # Take what else is queued on this topic now: one executor cycle per message costs
+        # more than the message itself, and a backlog is exactly when that matters.
+        for _ in range(BATCH_LIMIT):
+            with subscription.handle:
+                taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is None:
+                break
+            self._record(topic, subscription, taken[0], taken[1])
+
+    def _record(self, topic: str, subscription: Any, data: bytes, info: dict[str, Any]) -> None:
+        single = subscription.get_publisher_count() == 1
         skipped = self._gaps.observe(topic, info.get("publication_sequence_number"), single)
         if skipped:
             self.get_logger().warning(
