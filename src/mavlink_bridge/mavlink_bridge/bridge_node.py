@@ -29,7 +29,9 @@ Outputs: ``odom`` (Odometry: pose in ``map``, twist in ``<uav>/base_link``), ``p
 (PoseStamped), ``/tf`` (``map -> <uav>/base_link``), ``gps/fix`` (NavSatFix, AMSL
 altitude), ``battery`` (BatteryState), ``mavlink/status`` (DiagnosticStatus: link, armed,
 mode, control, counters). ``orientation: yaw`` (default) makes ``base_link`` the
-heading-only frame sim_uav uses; ``full`` gives the autopilot's attitude.
+heading-only frame sim_uav uses; ``full`` gives the autopilot's attitude. Their stamp is
+when the autopilot took the position (its ``time_boot_ms`` mapped to the local clock,
+:mod:`mavlink_bridge.clock_sync`), so link delay and reader stalls do not bunch them.
 
 Services (``/<uav_id>/mavlink/...``): ``arm`` (SetBool), ``takeoff``, ``land``, ``hold``,
 ``return``, ``engage`` (Trigger). With ``auto_engage`` the bridge arms, takes off to
@@ -53,6 +55,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.duration import Duration
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sar_interfaces.msg import CameraCapture, RasterField, SearchArea
@@ -60,6 +63,7 @@ from sensor_msgs.msg import BatteryState, NavSatFix, NavSatStatus
 from std_srvs.srv import SetBool, Trigger
 
 from mavlink_bridge import frames
+from mavlink_bridge.clock_sync import BootClockSync
 from mavlink_bridge.protocol import (
     AutopilotSession,
     Dialect,
@@ -241,6 +245,8 @@ class MavlinkBridge(Node):
         # a token bucket, not "one period since the last": telemetry at about this rate
         # arrives with jitter, and the latter would pass only every other sample
         self._publish_limit = TokenBucket(rate) if rate > 0 else None
+        self._clock_sync = BootClockSync()
+        self._last_taken = -math.inf
         self._status_period = declare(self, "status_period", 0.5, "mavlink/status period [s]",
                                       min_value=0.05, max_value=10.0)
         self._camera = presets.camera_spec(declare(
@@ -459,9 +465,16 @@ class MavlinkBridge(Node):
         now = time.monotonic()
         with self._lock:
             self._state, self._state_time = state, now
-        if self._publish_limit is not None and not self._publish_limit.allow(now):
+        # stamped when the autopilot took the sample (its time_boot_ms), not on receipt
+        received = t.global_time if t.global_time is not None else now
+        taken = self._clock_sync.sample_time(t.time_boot_ms * 1e-3, received)
+        if taken <= self._last_taken:
+            return  # the same sample again (or an older one): odometry stamps only go forward
+        if self._publish_limit is not None and not self._publish_limit.allow(taken):
             return
-        stamp = self.get_clock().now().to_msg()
+        self._last_taken = taken
+        age = max(0.0, now - taken)
+        stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
         if self._orientation == "yaw":
             q = frames.quaternion_from_yaw(state.yaw)
             c, s = math.cos(state.yaw), math.sin(state.yaw)

@@ -11,7 +11,8 @@ the same receive stamp. Samples the recorder missed (it fell behind by more than
 ``qos_depth``) are counted from the publishers' sequence numbers, logged, and written as
 the metadata record ``recording_losses`` when the file closes. Every ``flush_period``
 (wall time) the open chunk is written and fsynced. SIGINT, SIGTERM and rclpy shutdown
-close the file cleanly; after SIGKILL run ``mcap_recover`` on it. The MCAP logic is in :mod:`mission_recorder.mcap_writer`.
+close the file cleanly; after SIGKILL run ``mcap_recover`` on it. The MCAP logic is in
+:mod:`mission_recorder.mcap_writer`.
 """
 from __future__ import annotations
 
