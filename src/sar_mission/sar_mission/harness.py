@@ -242,14 +242,16 @@ class MissionMonitor:
         with self._lock:
             return self.anchor
 
-    def wait_for_recorder(self, node_count: int, records: Callable[[str], bool], timeout: float) -> list[str]:
+    def wait_for_recorder(self, node_count: int, records: Callable[[str], bool], timeout: float,
+                          give_up: Callable[[], bool] = lambda: False) -> list[str]:
         """Wait until ``node_count`` nodes besides this one are up and the recorder subscribes
         to every topic they publish that ``records`` selects: what the simulation publishes
-        from its first step on is then recorded. Returns what is still missing at ``timeout``."""
+        from its first step on is then recorded. Returns what is still missing at ``timeout``
+        or when ``give_up()`` says so (a node exited)."""
         deadline = time.monotonic() + timeout
         while True:
             missing = self._unrecorded(node_count, records)
-            if not missing or time.monotonic() >= deadline:
+            if not missing or time.monotonic() >= deadline or give_up():
                 return missing
             time.sleep(0.1)
 
@@ -337,8 +339,12 @@ def run_mission(
             if not waited_for_recorder and process.name in simulator_names:
                 # The simulation starts the mission: before it, the recorder must hear every node.
                 waited_for_recorder = True
+                started = [recorder] + nodes[:nodes.index(process)]
                 missing = monitor.wait_for_recorder(
-                    nodes.index(process) + 1, recorder_topic_filter(run_dir), RECORDER_READY_TIMEOUT_S)
+                    len(started), recorder_topic_filter(run_dir), RECORDER_READY_TIMEOUT_S,
+                    give_up=lambda: any(not p.running() for p in started))
+                if any(not p.running() for p in started):
+                    break  # a node failed at start: the loop below reports it, no simulation
                 if missing:
                     print(f"[mission] warning: starting the simulation although the recorder is not yet "
                           f"subscribed to {', '.join(missing)} (their first messages may be missing)",
