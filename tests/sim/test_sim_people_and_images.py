@@ -135,30 +135,6 @@ def test_camera_info_intrinsics():
 
 
 # --------------------------------------------------------------------------- the node over DDS
-class InfoWaiter(SubscriptionWaiter):
-    """SubscriptionWaiter that also hands each callback the writer's source timestamp."""
-
-    def spin_once(self, timeout: float) -> int:
-        ws = self._wait_set
-        ws.clear_entities()
-        for sub in self._subs:
-            ws.add_subscription(sub.handle)
-        ws.wait(max(0, int(timeout * 1e9)))
-        ready = ws.get_ready_entities("subscription")
-        taken = 0
-        for sub in self._subs:
-            if sub.handle.pointer not in ready:
-                continue
-            while True:
-                got = sub.handle.take_message(sub.msg_type, sub.raw)
-                if got is None:
-                    break
-                taken += 1
-                self.source_ns = int(got[1]["source_timestamp"])
-                sub.callback(got[0])
-        return taken
-
-
 class Recorder(Peer):
     """The echo peer, plus a SearchArea publisher and an image/info/ground-truth recorder that
     notes the publish time (source timestamp) of each image, info and capture."""
@@ -189,11 +165,11 @@ class Recorder(Peer):
             self.create_subscription(PoseArray, names.PEOPLE_GROUND_TRUTH, self.truth.append, qos.LATCHED),
         ]
         self.waiter.close()
-        self.waiter = InfoWaiter(self, subs)
+        self.waiter = SubscriptionWaiter(self, subs)
 
     def _noting(self, kind: str, inner):
         def callback(msg):
-            self.published[(kind, stamp_ns(msg.header.stamp))] = self.waiter.source_ns
+            self.published[(kind, stamp_ns(msg.header.stamp))] = int(self.waiter.last_info["source_timestamp"])
             inner(msg)
         return callback
 

@@ -25,9 +25,9 @@ from sar_mission.mission_config import (
     controller_executable,
     default_mission_path,
     load_mission,
-    merge_overrides,
     node_parameters,
     planner_executable,
+    process_parameters,
 )
 
 
@@ -46,8 +46,7 @@ def _nodes(context, *args, **kwargs):
 
     def parameters(package: str, node_file: str, process: str) -> list:
         # package defaults < what the mission implies < the mission's own overrides
-        return _default_params(package, node_file) + [merge_overrides(implied[process],
-                                                                      config.nodes.get(process, {}))]
+        return _default_params(package, node_file) + [process_parameters(config, implied, process)]
 
     controller_pkg, controller_exe = controller_executable(config)
     actions = [

@@ -35,6 +35,7 @@ from sar_mission.mission_config import (
     mavlink_port,
     node_parameters,
     planner_executable,
+    process_parameters,
 )
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
@@ -111,8 +112,7 @@ def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], r
     processes = []
     for name, package, executable, config_file, namespace in specs:
         params = _package_defaults(package, config_file)
-        params.update(implied.get(name, {}))
-        params.update(config.nodes.get(name, {}))
+        params.update(process_parameters(config, implied, name))
         params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
         command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
         if namespace:

@@ -359,3 +359,9 @@ def merge_overrides(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str
     merged = dict(base)
     merged.update(overrides)
     return merged
+
+
+def process_parameters(config: MissionConfig, implied: dict[str, dict[str, Any]], process: str) -> dict[str, Any]:
+    """One process's parameters above its package defaults: what the mission implies
+    (:func:`node_parameters`), then the mission's own ``nodes:`` entry for it."""
+    return merge_overrides(implied.get(process, {}), config.nodes.get(process, {}))

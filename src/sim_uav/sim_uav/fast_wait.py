@@ -32,6 +32,7 @@ class SubscriptionWaiter:
         self._sigint = SignalHandlerGuardCondition(context=self._context)
         self._wait_set = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0, self._context.handle)
         self.blocked_time = 0.0  # wall seconds spent blocked in waits (for overhead figures)
+        self.last_info: dict = {}  # rclpy message info of the message being dispatched
 
     def spin_once(self, timeout: float) -> int:
         """Wait up to ``timeout`` seconds for messages; dispatch all queued ones; return how many."""
@@ -58,6 +59,7 @@ class SubscriptionWaiter:
                     if info is None:
                         break
                     taken += 1
+                    self.last_info = info[1]
                     sub.callback(info[0])
         return taken
 
