@@ -510,11 +510,11 @@ def main(argv: list[str] | None = None) -> int:
         summary = result.summary
         print(f"[mission] output: {result.run_dir}")
         if summary:
-            final_eta = summary.get("final_eta")
-            final_eta = result.eta if final_eta is None else final_eta
-            print(f"[mission] final eta {final_eta:.4f}, "
-                  f"time to eta 0.5: {summary.get('time_to_eta_0.5')} s, "
-                  f"real-time factor {summary.get('real_time_factor')}")
+            from sar_mission.report import summary_line
+
+            rtf = summary.get("real_time_factor")
+            print(f"[mission] {summary_line(summary)}, real-time factor "
+                  + ("n/a" if rtf is None else f"{rtf:.1f}x"))
     return 0 if all(r.ok for r in results) else 1
 
 

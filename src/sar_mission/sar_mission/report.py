@@ -645,6 +645,16 @@ def _label(path: Path) -> str:
     return path.parent.name if path.stem in _GENERIC_STEMS and path.parent.name else path.stem
 
 
+def summary_line(summary: dict) -> str:
+    """The summary's headline figures in one line (n/a where a level was not reached)."""
+    def fmt(value: float | None, unit: str = "") -> str:
+        return "n/a" if value is None else f"{value:.3f}{unit}"
+
+    return (f"final eta {fmt(summary.get('final_eta'))}, t(eta=0.5) {fmt(summary.get('time_to_eta_0.5'), ' s')}, "
+            f"t(eta=0.8) {fmt(summary.get('time_to_eta_0.8'), ' s')}, "
+            f"{summary.get('violation_count', 0)} limit violation(s)")
+
+
 def write_report(
     mcap_path: str | Path,
     out_dir: str | Path,
@@ -826,12 +836,7 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError, KeyError) as err:
         print(f"mission_report: error: {err}", file=sys.stderr)
         return 2
-    def fmt(value: float | None, unit: str = "") -> str:
-        return "n/a" if value is None else f"{value:.3f}{unit}"
-
-    print(f"mission_report: {out / 'summary.json'}: final eta {fmt(summary['final_eta'])}, "
-          f"t(eta=0.5) {fmt(summary['time_to_eta_0.5'], ' s')}, t(eta=0.8) {fmt(summary['time_to_eta_0.8'], ' s')}, "
-          f"{summary['violation_count']} limit violation(s)")
+    print(f"mission_report: {out / 'summary.json'}: {summary_line(summary)}")
     for v in summary["violations"]:
         print(f"  violation: {v['uav']} {v['quantity']} {v['value']} beyond {v['bound']} limit {v['limit']}"
               f" (worst at t = {v['time_s']} s, first at t = {v['first_time_s']} s)", file=sys.stderr)
