@@ -167,7 +167,10 @@ def test_node_answers_odometry_in_lockstep(module, config, domain):
             assert key in last
         assert float(last["min_height_above_terrain"]) == pytest.approx(40.0)
         if module.endswith("mpc_controller_node"):
-            assert int(last["solves"]) >= 3 and last["solver_status"] == "optimal"
+            # solved at t = 0 (first) and again at t = 1.0 (replan_period 1 s); t = 0.1 flies the plan
+            assert int(last["solves"]) == 2 and last["solver_status"] == "optimal"
+            assert set(dict(kv.split(":") for kv in last["replans"].split(","))) == {"first", "period"}
+            assert float(last["solve_time_mean_ms"]) > 0 and float(last["solve_cpu_mean_ms"]) > 0
         assert proc.poll() is None, stop(proc)  # still running
     finally:
         h.close()

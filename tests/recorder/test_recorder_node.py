@@ -308,6 +308,7 @@ def test_recorder_counts_the_messages_it_falls_behind_on(tmp_path: Path) -> None
     and says exactly how many: recorded + reported lost == published."""
     from mcap.reader import make_reader
     from mission_recorder.recorder_node import LOSSES_METADATA_NAME
+    from rclpy.duration import Duration
     from rclpy.serialization import deserialize_message
     from sar_common.ros.qos import RELIABLE
     from std_msgs.msg import String
@@ -334,7 +335,15 @@ def test_recorder_counts_the_messages_it_falls_behind_on(tmp_path: Path) -> None
             session.spin_for(0.5)
         finally:
             proc.send_signal(signal.SIGCONT)
-        session.spin_for(1.5)
+        # A condition, not a pause: the samples that did not reach the frozen reader are
+        # repaired only at the writer's next heartbeat (3 s with Fast DDS's defaults), so a
+        # fixed wait that is long enough on one machine stops the recorder before the
+        # repair on a slower one; the 396 samples it never got then leave no gap behind
+        # the last one it has, and look like no loss at all. Once the recorder has
+        # acknowledged every sample (or been told it is gone), its last one is the last
+        # published and every loss is a visible gap.
+        assert pub.wait_for_all_acked(Duration(seconds=60.0)), "the recorder never caught up"
+        session.spin_for(0.2)
         rc = stop_process(proc, signal.SIGINT)
         proc = None
     finally:

@@ -63,6 +63,8 @@ about 0.1 s and solves in 1-3 ms.
 """
 from __future__ import annotations
 
+import math
+
 from typing import Callable
 
 import numpy as np
@@ -286,10 +288,18 @@ class HedacSolver:
     def gradient(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(du/dx, du/dy) at every cell centre [units of u per m]; NaN outside the domain."""
         u = self._check_u(u)
-        rows, cols = np.nonzero(self.mask)
-        gx = np.full(self.grid.shape, np.nan)
-        gy = np.full(self.grid.shape, np.nan)
-        gx[rows, cols], gy[rows, cols] = self._gradient_cells(u, rows, cols)
+        mask = self.mask
+        # The same central differences and ghost rule as _gradient_cells, with whole-array
+        # slices instead of index arrays (every epoch needs the whole field).
+        east, west, north, south = u.copy(), u.copy(), u.copy(), u.copy()
+        east[:, :-1] = np.where(mask[:, 1:], u[:, 1:], u[:, :-1])
+        west[:, 1:] = np.where(mask[:, :-1], u[:, :-1], u[:, 1:])
+        north[:-1, :] = np.where(mask[1:, :], u[1:, :], u[:-1, :])
+        south[1:, :] = np.where(mask[:-1, :], u[:-1, :], u[1:, :])
+        two_h = 2.0 * self.grid.resolution
+        with np.errstate(invalid="ignore"):
+            gx = np.where(mask, (east - west) / two_h, np.nan)
+            gy = np.where(mask, (north - south) / two_h, np.nan)
         return gx, gy
 
     def gradient_at(self, u: np.ndarray, x: np.ndarray | float, y: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
@@ -335,17 +345,50 @@ class HedacSolver:
 
     def inside(self, x: np.ndarray | float, y: np.ndarray | float) -> np.ndarray:
         """Whether points lie on the grid in a domain cell (the cell containing them)."""
+        if isinstance(x, float) and isinstance(y, float):
+            return self._inside_point(x, y)  # the route asks point by point: no numpy overhead
         rows, cols = self.grid.cell_index(x, y)
         return self.grid.contains(x, y) & self.mask[rows, cols]
+
+    def _inside_point(self, x: float, y: float) -> bool:
+        """:meth:`inside` of one point, with the same arithmetic as GridSpec.cell_index."""
+        grid = self.grid
+        x_min, x_max, y_min, y_max = grid.extent
+        if not (x_min <= x <= x_max and y_min <= y <= y_max):
+            return False
+        row = min(max(math.floor((y - grid.origin_y) / grid.resolution - 0.5 + 0.5), 0), grid.height - 1)
+        col = min(max(math.floor((x - grid.origin_x) / grid.resolution - 0.5 + 0.5), 0), grid.width - 1)
+        return bool(self.mask[row, col])
 
     def gradient_function(self, u: np.ndarray) -> Callable[[float, float], tuple[float, float]]:
         """``(x, y) -> (du/dx, du/dy)`` for :func:`hedac_planner.route.predict_route`: the
         same values as :meth:`gradient_at`, from the gradient field computed once."""
         gx_field, gy_field = self.gradient(u)
+        # The route steps one point at a time: the same arithmetic as _bilinear on Python
+        # floats and nested lists costs a few microseconds a call instead of hundreds.
+        gx_rows, gy_rows, mask_rows = gx_field.tolist(), gy_field.tolist(), self.mask.tolist()
+        height, width = self.grid.shape
+        x0, y0, res = self.grid.origin_x, self.grid.origin_y, self.grid.resolution
+        floor = math.floor
 
         def fn(x: float, y: float) -> tuple[float, float]:
-            gx, gy = self._bilinear(x, y, lambda rows, cols: (gx_field[rows, cols], gy_field[rows, cols]))
-            return float(gx), float(gy)
+            row = min(max((float(y) - y0) / res - 0.5, 0.0), height - 1.0)
+            col = min(max((float(x) - x0) / res - 0.5, 0.0), width - 1.0)
+            r0, c0 = floor(row), floor(col)
+            fr, fc = row - r0, col - c0
+            r1, c1 = min(r0 + 1, height - 1), min(c0 + 1, width - 1)
+            weight_sum = sum_x = sum_y = 0.0
+            for r, c, w in ((r0, c0, (1 - fr) * (1 - fc)), (r0, c1, (1 - fr) * fc),
+                            (r1, c0, fr * (1 - fc)), (r1, c1, fr * fc)):
+                if not mask_rows[r][c]:
+                    w = 0.0
+                weight_sum += w
+                if w > 0:
+                    sum_x += w * gx_rows[r][c]
+                    sum_y += w * gy_rows[r][c]
+            if weight_sum > 0:
+                return sum_x / weight_sum, sum_y / weight_sum
+            return math.nan, math.nan
 
         return fn
 

@@ -23,8 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
 from nav_msgs.msg import Odometry, Path
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, SearchArea
@@ -121,7 +123,9 @@ class LockstepPlanner(Node):
         else:
             self.gate = FreeRunningEpochs(self.uav_ids, self.planning_period)
             self.create_timer(self.planning_period, self._on_planning_timer)
-        self._plan_trigger = self.create_guard_condition(self.try_plan)
+        # A one-shot timer, not a guard condition: rclpy's EventsExecutor has no guard conditions.
+        self._plan_trigger = self.create_timer(0.0, self._on_plan_trigger, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._plan_trigger.cancel()
         self.area: BaseGeometry | None = None  # flight area minus no-fly zones
         self._waiting_logged = False
         # Subscriptions log an error when a publisher's QoS cannot match (nothing would arrive).
@@ -164,6 +168,7 @@ class LockstepPlanner(Node):
             flight_area = polygon_from_msg(msg.flight_area)
             no_fly = [polygon_from_msg(z) for z in msg.no_fly_zones]
             self.area = search_polygon(flight_area, no_fly)
+            shapely.prepare(self.area)  # the route tests its points one by one
         except ValueError as exc:
             self.get_logger().error(f"ignoring malformed search area: {exc}")
             return
@@ -183,7 +188,11 @@ class LockstepPlanner(Node):
             # Plan from the executor's next cycle, not from here: messages that arrived with
             # this odometry (e.g. a camera capture the planner must account for) are taken
             # first, whatever order the executor serves the ready subscriptions in.
-            self._plan_trigger.trigger()
+            self._plan_trigger.reset()
+
+    def _on_plan_trigger(self) -> None:
+        self._plan_trigger.cancel()
+        self.try_plan()
 
     def _on_planning_timer(self) -> None:
         """Free running: a new epoch now from the latest odometry of every UAV."""

@@ -30,7 +30,7 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sar_common.ros.node_main import run_node
+from sar_common.ros.node_main import run_node, with_message_info
 from sar_common.ros.params import ParameterError, declare
 
 from mission_recorder.losses import SequenceGapCounter
@@ -143,6 +143,7 @@ class McapRecorderNode(Node):
         self._pending_limit = int(buffer_mb * 1e6)
         self._last_log_time = 0
         self._closed = False
+        self._batching: bool | None = None
         self.failed = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.context.on_shutdown(self.close)
@@ -197,7 +198,7 @@ class McapRecorderNode(Node):
         # No default QoS-event handlers: _check_new_publishers already reports incompatible
         # publishers, and each handler is one more entity in every executor wait.
         subscription = self.create_subscription(
-            msg_class, topic, partial(self._on_message, topic), subscription_profile(request), raw=True,
+            msg_class, topic, with_message_info(partial(self._on_message, topic)), subscription_profile(request), raw=True,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
         )
         self._recording[topic] = (subscription, request)
@@ -236,14 +237,25 @@ class McapRecorderNode(Node):
             return
         subscription = self._recording[topic][0]
         self._record(topic, subscription, data, info)
-        # Take what else is queued on this topic now: one executor cycle per message costs
-        # more than the message itself, and a backlog is exactly when that matters.
+        if not self._take_batches():
+            return
+        # Take what else is queued on this topic now: one wait-set executor cycle per message
+        # costs more than the message itself, and a backlog is exactly when that matters.
         for _ in range(BATCH_LIMIT):
             with subscription.handle:
                 taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
             if taken is None:
                 break
             self._record(topic, subscription, taken[0], taken[1])
+
+    def _take_batches(self) -> bool:
+        """Whether a callback takes the rest of its topic's queue itself: with a wait-set
+        executor (rclpy's Python executors) yes; the C++ EventsExecutor dispatches every
+        message event itself at little cost, and a message taken behind its back leaves it
+        an event with nothing to take."""
+        if self._batching is None:
+            self._batching = isinstance(self.executor, Executor)
+        return self._batching
 
     def _record(self, topic: str, subscription: Any, data: bytes, info: dict[str, Any]) -> None:
         single = subscription.get_publisher_count() == 1

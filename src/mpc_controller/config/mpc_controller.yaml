@@ -16,10 +16,14 @@
     formulation: qp                   # qp (v_h, v_z decision variables) | nlp (rho, phi; IPOPT)
     solver: daqp                      # daqp | qpoases | osqp | ipopt (see bench/bench_mpc.py)
     solve_time_budget: 0.5            # [s] wall time per solve; over it -> brake-and-climb fallback (p95 is ~1-10 ms)
-    # MPC re-solve period [s sim time]; 0 = every sim step (10 Hz). bench/bench_mpc.py: every
-    # step costs ~23 ms CPU per sim second (every 1 s: ~5 ms) for the same clearance and speed;
-    # every step reacts within one step to guard interventions and route changes.
-    replan_period: 0.0
+    # MPC re-solve period [s sim time]; 0 = every sim step (10 Hz). A re-solve is also due at
+    # once on a guard intervention, a route that leaves the old one by more than
+    # route_change_tolerance, or the vehicle leaving the tube below. The choice of 1 s and its
+    # measurements (eta, violations, fallbacks; default and steep terrain): README.md.
+    replan_period: 1.0
+    tube_height: 3.0                  # [m] measured height off the plan's -> re-solve
+    tube_speed: 2.5                   # [m/s] measured horizontal speed off the plan's -> re-solve
+    route_change_tolerance: 5.0       # [m] a new route this close to the old one keeps the plan (0: never)
     terrain_iterations: 2             # re-solves with terrain tangents at the new solution
     plan_margin: 5.0                  # soft clearance planned above the minimum [m]
     terrain_slope: 1.0                # slope of the terrain envelope [m/m]
@@ -39,4 +43,4 @@
     guard_horizon: 0.5                # [s] the setpoint is held this long, then braking, in its prediction
     geofence_margin: 5.0              # [m] inset of the flight-area polygon
     sim_step: 0.1                     # [s] used until two odometry stamps give the step
-    status_every_n_steps: 1           # controller/status rate (and on every mode change)
+    status_every_n_steps: 10          # controller/status every N steps (and on every mode change)

@@ -20,7 +20,10 @@
     velocity_reset: 4.0
     response_time: 0.7
     ceiling_margin: 2.0
+    tube_height: 3.0                  # (used by the MPC only)
+    tube_speed: 2.5
+    route_change_tolerance: 5.0
     guard_horizon: 0.5
     geofence_margin: 5.0
     sim_step: 0.1
-    status_every_n_steps: 1
+    status_every_n_steps: 10          # controller/status every N steps (and on every mode change)

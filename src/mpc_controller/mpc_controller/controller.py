@@ -10,10 +10,12 @@ into one guarded velocity setpoint per simulation step:
   measured position advanced by what the vehicle's velocity lag still adds
   (``response_time``), warm-started from the previous plan;
 * between re-solves the plan's speeds are interpolated (evaluated one step ahead,
-  since the setpoint is held over the coming step). The default re-solves every sim
-  step: bench/bench_mpc.py measured about 1.4 ms per solve (median, DAQP), 23 ms CPU
-  per simulated second, against 5 ms when re-solving every second, with the same
-  clearance and speed; every step reacts at once to guard interventions and new routes;
+  since the setpoint is held over the coming step). A re-solve is also due at once when
+  the inputs change: a guard intervention, new terrain or limits, a new route that leaves
+  the old one by more than ``route_change_tolerance`` within the MPC's reach, or the
+  vehicle leaving the plan's tube (height off the planned height by more than
+  ``tube_height``, or horizontal speed off the planned one by more than ``tube_speed``).
+  The default period and its measurements: the package README;
 * the horizontal direction and yaw rate come from :func:`route_tracking.follow_route`;
 * a failed, infeasible or over-budget solve gives the brake-and-climb fallback plan;
 * every setpoint, the fallback included, goes through :class:`sar_common.safety.SetpointGuard`.
@@ -24,6 +26,7 @@ odometry at ``t_k`` only with a route whose planning epoch covers ``t_k``.
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -33,7 +36,7 @@ from sar_common.presets import UavLimits
 from sar_common.safety import GuardResult, SafetyLimits, SetpointGuard
 
 from mpc_controller.mpc import MpcConfig, MpcPlan, MpcState, TerrainMpc
-from mpc_controller.route_tracking import Route, Terrain, follow_route, terrain_profile
+from mpc_controller.route_tracking import Route, Terrain, follow_route, route_deviation, terrain_profile
 
 EPOCH_EPS = 1e-6  # [s] tolerance on stamps (they come as integer nanoseconds)
 
@@ -121,11 +124,16 @@ class TrackingSettings:
     velocity_reset: float = 4.0       # [m/s] commanded vs measured gap that resets the MPC state
     ceiling_margin: float = 2.0       # [m] the MPC stays this far under the guard's ceiling
     response_time: float = 0.7        # [s] vehicle velocity lag (first order) the MPC start accounts for
+    # Re-solve before the period is over when the plan no longer describes the flight:
+    tube_height: float = 3.0          # [m] measured height off the plan's
+    tube_speed: float = 2.5           # [m/s] measured horizontal speed off the plan's
+    route_change_tolerance: float = 5.0  # [m] a new route this close to the old one (within the MPC's reach) keeps the plan
 
     def __post_init__(self) -> None:
         if not (self.replan_period >= 0 and self.lookahead_distance > 0 and self.lookahead_time >= 0
                 and self.yaw_gain >= 0 and self.corridor_half_width >= 0 and self.velocity_reset > 0
-                and self.ceiling_margin >= 0 and self.response_time >= 0):
+                and self.ceiling_margin >= 0 and self.response_time >= 0 and self.tube_height > 0
+                and self.tube_speed > 0 and self.route_change_tolerance >= 0):
             raise ValueError(f"invalid tracking settings {self}")
 
 
@@ -139,6 +147,17 @@ class ControllerStats:
     last_solve_time: float = math.nan
     max_solve_time: float = 0.0
     statuses: Counter = field(default_factory=Counter)
+    solve_times: list[float] = field(default_factory=list)      # [s] wall, every solve
+    solve_cpu_times: list[float] = field(default_factory=list)  # [s] this thread's CPU, every solve
+    replans: Counter = field(default_factory=Counter)            # why each solve was due
+
+    def solve_time_summary(self) -> dict[str, float]:
+        """Mean, p95 and max of the solves so far [ms], wall and CPU (empty before the first)."""
+        if not self.solve_times:
+            return {}
+        wall, cpu = np.asarray(self.solve_times) * 1e3, np.asarray(self.solve_cpu_times) * 1e3
+        return {"solve_time_mean_ms": float(wall.mean()), "solve_time_p95_ms": float(np.percentile(wall, 95)),
+                "solve_cpu_mean_ms": float(cpu.mean()), "solve_cpu_p95_ms": float(np.percentile(cpu, 95))}
 
 
 class RouteController:
@@ -238,6 +257,26 @@ class MpcTrackingController(RouteController):
     def _inputs_changed(self) -> None:
         self._force_replan = True
 
+    def set_route(self, route: Route) -> None:
+        """A new route re-solves only when it leaves the old one within the MPC's reach: the
+        planner republishes its route every epoch, mostly the same path from a new start."""
+        previous, forced = self.route, self._force_replan
+        super().set_route(route)
+        tolerance = self.settings.route_change_tolerance
+        if previous is not None and self._plan is not None and self._plan.success and tolerance > 0:
+            reach = self.mpc.profile_extent()[1]
+            self._force_replan = forced or route_deviation(previous, route, reach) > tolerance
+
+    def _outside_tube(self, state: VehicleState) -> bool:
+        """Whether the vehicle has left the plan (height or horizontal speed off by more than the tube)."""
+        plan = self._plan
+        elapsed = state.t - self._plan_t
+        planned_z = float(np.interp(elapsed, plan.t, plan.z))
+        planned_vh = float(np.interp(elapsed, plan.t, plan.v_h))
+        along = math.hypot(state.velocity[0], state.velocity[1])
+        return (abs(state.position[2] - planned_z) > self.settings.tube_height
+                or abs(along - planned_vh) > self.settings.tube_speed)
+
     @property
     def plan(self) -> MpcPlan | None:
         """The plan being flown (the last solve's result)."""
@@ -288,8 +327,18 @@ class MpcTrackingController(RouteController):
 
     def _speeds(self, state: VehicleState, dt: float, projection) -> tuple[float, float, str, MpcPlan | None, bool]:
         assert self.route is not None and self.terrain is not None
-        due = (self._force_replan or self._plan is None or not self._plan.success
-               or state.t - self._plan_t >= self.settings.replan_period - 1e-9)
+        if self._plan is None:
+            due = "first"
+        elif self._force_replan:
+            due = "inputs"
+        elif not self._plan.success:
+            due = "fallback"
+        elif state.t - self._plan_t >= self.settings.replan_period - 1e-9:
+            due = "period"
+        elif self._outside_tube(state):
+            due = "tube"
+        else:
+            due = ""
         replanned = False
         if due:
             v_h0, v_z0, z0, s0 = self._initial_state(state)
@@ -298,8 +347,12 @@ class MpcTrackingController(RouteController):
                                       corridor_half_width=self.settings.corridor_half_width, behind=behind)
             ceiling = self.safety.max_altitude - self.settings.ceiling_margin
             warm = self._plan if self._plan is not None and self._plan.success else None
+            cpu_start = time.thread_time()
             plan = self.mpc.solve(MpcState(z0, v_h0, v_z0), profile, ceiling=ceiling,
                                   min_height=self.min_height, warm=warm, warm_shift=state.t - self._plan_t)
+            self.stats.solve_cpu_times.append(time.thread_time() - cpu_start)
+            self.stats.solve_times.append(plan.solve_time)
+            self.stats.replans[due] += 1
             self._plan, self._plan_t = plan, state.t
             self._force_replan = False
             replanned = True

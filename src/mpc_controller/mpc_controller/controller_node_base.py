@@ -21,6 +21,7 @@ answered with a hover, so the node keeps running.
 from __future__ import annotations
 
 import math
+import time
 import traceback
 
 import numpy as np
@@ -107,7 +108,8 @@ class ControllerNodeBase(Node):
         self.default_dt = declare(self, "sim_step", 0.1,
                                   "sim step [s], used until two odometry stamps give it", min_value=1e-3,
                                   max_value=10.0)
-        self.status_every = declare(self, "status_every_n_steps", 1, "publish controller/status every N steps",
+        self.status_every = declare(self, "status_every_n_steps", 10,
+                                    "publish controller/status every N steps (and on every mode change)",
                                     min_value=1, max_value=100000)
         self.settings = TrackingSettings(
             replan_period=0.0,
@@ -127,6 +129,16 @@ class ControllerNodeBase(Node):
                                   min_value=0.0, max_value=10.0),
             ceiling_margin=declare(self, "ceiling_margin", 2.0, "planned distance under the ceiling [m]",
                                    min_value=0.0, max_value=1000.0),
+            tube_height=declare(self, "tube_height", 3.0,
+                                "re-solve at once when the height is off the plan by more than this [m]",
+                                min_value=0.01, max_value=1000.0),
+            tube_speed=declare(self, "tube_speed", 2.5,
+                               "re-solve at once when the horizontal speed is off the plan by more than this [m/s]",
+                               min_value=0.01, max_value=100.0),
+            route_change_tolerance=declare(
+                self, "route_change_tolerance", 5.0,
+                "a new route within this distance of the old one (over the MPC's reach) keeps the plan [m]; "
+                "0: every new route re-solves", min_value=0.0, max_value=1000.0),
         )
         self.controller = self.make_controller()
         self.gate = LockstepGate(self.planning_period, self.lockstep)
@@ -134,6 +146,7 @@ class ControllerNodeBase(Node):
         self._last_t: float | None = None
         self._dt = self.default_dt
         self._steps = 0
+        self._step_time = 0.0  # [s] wall time in controller steps (for the cost breakdown)
         self._nan_odometry = 0
         self._errors = 0
         self._last_command: Command | None = None
@@ -230,6 +243,7 @@ class ControllerNodeBase(Node):
         if self._last_t is not None and 0.0 < state.t - self._last_t <= 1.0:
             self._dt = state.t - self._last_t
         self._last_t = state.t
+        started = time.perf_counter()
         try:
             command = self.controller.step(state, self._dt)
         except Exception as exc:  # keep running: answer with hover and say why
@@ -237,6 +251,7 @@ class ControllerNodeBase(Node):
             self.get_logger().error(f"controller step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
                                     throttle_duration_sec=5.0)
             command = self.controller.hover("error")
+        self._step_time += time.perf_counter() - started
         self._publish(stamp, command, state)
 
     def _publish(self, stamp, command: Command, state: VehicleState) -> None:
@@ -279,6 +294,9 @@ class ControllerNodeBase(Node):
             ("solver_status", stats.last_status),
             ("solve_time_ms", f"{1e3 * stats.last_solve_time:.3f}" if math.isfinite(stats.last_solve_time) else "nan"),
             ("max_solve_time_ms", f"{1e3 * stats.max_solve_time:.3f}"),
+            *((key, f"{value:.3f}") for key, value in stats.solve_time_summary().items()),
+            ("step_time_mean_ms", f"{1e3 * self._step_time / max(self._steps, 1):.3f}"),
+            ("replans", ",".join(f"{why}:{n}" for why, n in sorted(stats.replans.items()))),
             ("guard_interventions", str(guard.total_interventions if guard is not None else 0)),
             ("guard_checks", str(guard.checks if guard is not None else 0)),
             ("interventions_now", ",".join(command.guard.interventions) if command.guard is not None else ""),

@@ -61,8 +61,9 @@ class MpcControllerNode(ControllerNodeBase):
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
         settings = replace(self.settings, replan_period=declare(
-            self, "replan_period", 0.0, "MPC re-solve period [s of sim time]; 0 = every sim step",
-            min_value=0.0, max_value=60.0))
+            self, "replan_period", 1.0,
+            "MPC re-solve period [s of sim time]; 0 = every sim step (route changes and leaving the tube "
+            "re-solve at once)", min_value=0.0, max_value=60.0))
         self.get_logger().info(f"MPC: N={config.horizon_steps} x T={config.step_duration:g} s, "
                                f"{config.formulation}/{config.solver}, budget {config.solve_time_budget * 1e3:.0f} ms")
         return MpcTrackingController(self.uav, config, settings, self.guard_horizon)

@@ -360,6 +360,21 @@ def terrain_profile(route: Route, s_start: float, length: float, terrain: Terrai
                           spacing)
 
 
+def route_deviation(old: Route, new: Route, reach: float) -> float:
+    """Largest distance [m] from the first ``reach`` metres of ``new`` (its vertices, and
+    the point at ``reach``) to the polyline of ``old``."""
+    take = new.s <= reach
+    points = new.points[take]
+    if new.length > reach:
+        points = np.vstack([points, new.point_at(reach)])
+    a, seg = old.points[:-1], old._seg
+    seg_len2 = np.maximum(old._seg_len ** 2, 1e-12)
+    rel = points[:, None, :] - a[None, :, :]
+    u = np.clip((rel * seg[None, :, :]).sum(axis=2) / seg_len2[None, :], 0.0, 1.0)
+    closest = a[None, :, :] + u[:, :, None] * seg[None, :, :]
+    return float(np.sqrt(((points[:, None, :] - closest) ** 2).sum(axis=2)).min(axis=1).max())
+
+
 @dataclass(frozen=True)
 class RouteCommand:
     velocity_xy: np.ndarray   # (2,) ENU [m/s]

@@ -56,6 +56,41 @@ class MissionResult:
     wall_time: float
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     summary: dict[str, Any] = field(default_factory=dict)
+    # CPU milliseconds per simulated second of each process, from the first simulated step
+    # to the end (start-up excluded), and the simulated seconds that window spans.
+    cpu_ms_per_sim_s: dict[str, float] = field(default_factory=dict)
+    cpu_window_sim_s: float = 0.0
+
+
+class CpuMeter:
+    """CPU time of each process over a window of simulated time (start-up excluded)."""
+
+    def __init__(self) -> None:
+        self._start: tuple[float, dict[str, float]] | None = None
+        self._end: tuple[float, dict[str, float]] | None = None
+
+    @staticmethod
+    def _sample(processes: list[NodeProcess]) -> dict[str, float]:
+        return {p.name: cpu for p in processes if (cpu := p.cpu_seconds()) is not None}
+
+    @property
+    def started(self) -> bool:
+        return self._start is not None
+
+    def start(self, sim_time: float, processes: list[NodeProcess]) -> None:
+        self._start = (sim_time, self._sample(processes))
+
+    def stop(self, sim_time: float, processes: list[NodeProcess]) -> None:
+        if self._start is not None and self._end is None:
+            self._end = (sim_time, self._sample(processes))
+
+    def per_sim_second(self) -> tuple[dict[str, float], float]:
+        """({process: CPU ms per simulated s}, window in simulated s)."""
+        if self._start is None or self._end is None or self._end[0] <= self._start[0]:
+            return {}, 0.0
+        window = self._end[0] - self._start[0]
+        return ({name: 1e3 * (cpu - self._start[1][name]) / window
+                 for name, cpu in self._end[1].items() if name in self._start[1]}, window)
 
 
 def _package_defaults(package: str, node_file: str) -> dict[str, Any]:
@@ -329,6 +364,7 @@ def run_mission(
                        if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))}
     monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None)
     wall_start = time.monotonic()
+    cpu_meter = CpuMeter()
     reason, ok = "", False
     sim_time = eta = 0.0
     try:
@@ -362,6 +398,8 @@ def run_mission(
         while True:
             time.sleep(0.1)
             sim_time, eta, valid, images = monitor.snapshot()
+            if sim_time > 0.0 and not cpu_meter.started:
+                cpu_meter.start(sim_time, processes)
             now = time.monotonic()
             failed = [p for p in processes if not p.running()]
             if failed:
@@ -394,6 +432,7 @@ def run_mission(
     finally:
         wall_time = time.monotonic() - wall_start
         sim_time, eta, _, images = monitor.snapshot()
+        cpu_meter.stop(sim_time, processes)
         # Freeze the graph (simulator first), give DDS a moment to deliver and repair what
         # the recorder has not taken yet while every publisher is still alive, then stop
         # the nodes and, last, the recorder.
@@ -405,6 +444,7 @@ def run_mission(
         exit_codes.update(stop_all([recorder], grace=10.0))
         monitor.close()
     result = MissionResult(run_dir, ok, reason, sim_time, eta, wall_time, exit_codes)
+    result.cpu_ms_per_sim_s, result.cpu_window_sim_s = cpu_meter.per_sim_second()
     if progress:
         print(_progress_line(sim_time, end_time, eta, images, wall_time), flush=True)
         print(f"[mission] {'finished' if ok else 'FAILED'}: {reason}", flush=True)
@@ -435,6 +475,8 @@ def run_mission(
                 "exit_codes": exit_codes,
                 "domain_id": domain_id,
                 "run_id": run_id,
+                "cpu_ms_per_sim_s": result.cpu_ms_per_sim_s,
+                "cpu_window_sim_s": result.cpu_window_sim_s,
             },
             handle,
             indent=2,

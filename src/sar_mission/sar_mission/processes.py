@@ -93,12 +93,37 @@ class NodeProcess:
             self._log = None
         return self.returncode
 
+    def cpu_seconds(self) -> float | None:
+        """CPU time (user + system) of every live process in the node's process group: the
+        wheels' bootstrap may re-execute Python as a child, and a node may fork helpers."""
+        if not self.running():
+            return None
+        return process_group_cpu_seconds(self.popen.pid)
+
     def log_tail(self, lines: int = 15) -> str:
         try:
             text = self.log_path.read_text(errors="replace").splitlines()
         except OSError:
             return ""
         return "\n".join(text[-lines:])
+
+
+def process_group_cpu_seconds(pgid: int) -> float:
+    """User + system CPU seconds of the live processes of group ``pgid`` (Linux /proc)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="ascii", errors="replace") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # exited meanwhile
+        # after the command: state ppid pgrp session ... utime (index 11) stime (12)
+        if int(fields[2]) == pgid:
+            total += int(fields[11]) + int(fields[12])
+    return total / ticks
 
 
 def stop_all(processes: list[NodeProcess], grace: float = 5.0) -> dict[str, int | None]:

@@ -237,7 +237,19 @@ def _controller_summary(run: RunData, uav: str) -> dict | None:
             out[key] = int(series.values[key][np.isfinite(series.values[key])][-1])
     if "solver_status" in series.last:
         out["solver_status"] = series.last["solver_status"]
-    if "solve_time_ms" in series.values:
+    if "solve_time_mean_ms" in series.values:
+        # the controller's own statistics over every solve (status is published every N steps)
+        last = {key: series.values[key][np.isfinite(series.values[key])] for key in
+                ("solve_time_mean_ms", "solve_time_p95_ms", "max_solve_time_ms", "solve_cpu_mean_ms", "solve_cpu_p95_ms")
+                if key in series.values}
+        if all(v.size for v in last.values()):
+            out["solve_time_ms"] = {"mean": float(last["solve_time_mean_ms"][-1]),
+                                    "p95": float(last["solve_time_p95_ms"][-1]),
+                                    "max": float(last["max_solve_time_ms"][-1])}
+            if "solve_cpu_mean_ms" in last:
+                out["solve_cpu_ms"] = {"mean": float(last["solve_cpu_mean_ms"][-1]),
+                                       "p95": float(last["solve_cpu_p95_ms"][-1])}
+    elif "solve_time_ms" in series.values:
         st = series.values["solve_time_ms"]
         st = st[np.isfinite(st)]
         if st.size:

@@ -8,12 +8,21 @@ One behaviour for the whole graph, which the harness relies on:
 - a parameter the node refuses (out of range, wrong type) is logged as FATAL, exit code 2;
 - any other failure to start (a DEM that cannot be read, ...) is logged as FATAL, exit 1;
 - a node may set ``failed = True`` to stop itself with exit code 1.
+
+Executor: rclpy's C++ ``EventsExecutor`` by default: it dispatches each message from the
+middleware's listener without rebuilding a wait set in Python, which cost the
+SingleThreadedExecutor most of a lockstep step (bench/bench_mission.py measures both).
+It supports subscriptions, timers, services and clients, not guard conditions (use a
+one-shot timer instead). ``SAR_EXECUTOR=single`` selects the SingleThreadedExecutor for
+the whole graph, e.g. to compare the two; a node may pass its own ``executor_factory``.
 """
 from __future__ import annotations
 
+import inspect
+import os
 import signal
 import threading
-from typing import Callable
+from typing import Any, Callable
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -23,16 +32,49 @@ from rclpy.signals import SignalHandlerOptions
 
 from sar_common.ros.params import ParameterError
 
+EXECUTOR_ENV = "SAR_EXECUTOR"
+EXECUTORS = ("events", "single")
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_PARAMETER = 2
+
+
+def default_executor() -> Executor:
+    """The graph's executor: ``EventsExecutor`` unless ``SAR_EXECUTOR=single``."""
+    choice = os.environ.get(EXECUTOR_ENV, "events").strip().lower() or "events"
+    if choice not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={choice!r}: expected one of {', '.join(EXECUTORS)}")
+    if choice == "single":
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
+def with_message_info(callback: Callable[[Any, dict], None]) -> Callable[..., None]:
+    """A subscription callback that gets ``(message, message_info)`` under every executor.
+
+    rclpy 7.1's EventsExecutor calls a two-argument callback with one ``(message, info)``
+    tuple, the Python executors with two arguments: this wrapper accepts both, and shows
+    rclpy a two-argument signature so that the info is delivered at all.
+    """
+    def dispatch(*args: Any) -> None:
+        message, info = args if len(args) == 2 else args[0]
+        callback(message, info)
+
+    dispatch.__signature__ = inspect.Signature([
+        inspect.Parameter("message", inspect.Parameter.POSITIONAL_ONLY),
+        inspect.Parameter("info", inspect.Parameter.POSITIONAL_ONLY),
+    ])
+    return dispatch
 
 
 def run_node(
     factory: Callable[[], Node],
     name: str,
     args: list[str] | None = None,
-    executor_factory: Callable[[], Executor] = SingleThreadedExecutor,
+    executor_factory: Callable[[], Executor] = default_executor,
 ) -> int:
     """Build the node with ``factory`` and spin it; returns the process exit code."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -53,7 +95,11 @@ def run_node(
                 return EXIT_OK  # asked to stop while starting: not a failure
             logger.fatal(f"cannot start: {exc}")
             return EXIT_FAILED
-        executor = executor_factory()
+        try:
+            executor = executor_factory()
+        except ValueError as exc:
+            logger.fatal(f"cannot start: {exc}")
+            return EXIT_FAILED
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok() and not getattr(node, "failed", False):
             executor.spin_once(timeout_sec=0.1)

@@ -1,0 +1,45 @@
+"""The planner's per-point fast paths give exactly what the vectorised code gives."""
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from hedac_planner.hedac import HedacSolver
+from sar_common.grid import GridSpec
+
+
+def _solver_and_u() -> tuple[HedacSolver, np.ndarray]:
+    grid = GridSpec(-1000.0, -1000.0, 10.0, 120, 100)
+    x, y = grid.meshgrid()
+    area = Polygon([(-950, -950), (150, -900), (120, -60), (-900, -80), (-950, -500)])
+    area = area.difference(Polygon([(-400, -400), (-300, -400), (-300, -300)]))  # a hole: ghost cells inside
+    mask = shapely.contains_xy(area, x, y)
+    m = np.where(mask, np.random.default_rng(1).random(grid.shape), np.nan)
+    solver = HedacSolver(grid, 10.0, 1e-3, mask)
+    return solver, solver.solve(m)
+
+
+def test_gradient_field_equals_the_cellwise_differences() -> None:
+    solver, u = _solver_and_u()
+    gx, gy = solver.gradient(u)
+    rows, cols = np.nonzero(solver.mask)
+    cell_gx, cell_gy = solver._gradient_cells(u, rows, cols)
+    assert np.array_equal(gx[rows, cols], cell_gx) and np.array_equal(gy[rows, cols], cell_gy)
+    assert np.isnan(gx[~solver.mask]).all() and np.isnan(gy[~solver.mask]).all()
+
+
+def test_point_gradient_and_inside_equal_the_vectorised_ones() -> None:
+    solver, u = _solver_and_u()
+    rng = np.random.default_rng(2)
+    # on the grid, off it (clamped), on cell edges and centres
+    px = np.concatenate([rng.uniform(-1100, 300, 2000), -1000 + 10 * np.arange(40), [-1000.0, 200.0]])
+    py = np.concatenate([rng.uniform(-1100, 100, 2000), -995 + 10 * np.arange(40), [-1000.0, 0.0]])
+    fn = solver.gradient_function(u)
+    vx, vy = solver.gradient_at(u, px, py)
+    point = np.array([fn(float(a), float(b)) for a, b in zip(px, py)])
+    assert np.array_equal(vx, point[:, 0], equal_nan=True) and np.array_equal(vy, point[:, 1], equal_nan=True)
+    assert np.isfinite(point).any() and np.isnan(point).any()  # both cases exercised
+    inside = solver.inside(px, py)
+    assert np.array_equal(inside, [solver.inside(float(a), float(b)) for a, b in zip(px, py)])
+    assert inside.any() and not inside.all()
