@@ -23,6 +23,15 @@ mavlink_bridge:
     recovery_policy: "hold"                # after an autopilot link loss: hold | return | resume
     telemetry_rate: 20.0                   # requested GLOBAL_POSITION_INT / ATTITUDE rate
     request_streams: true
+    offboard_attempts: 5                   # OFFBOARD requests before giving up (status ERROR, no re-arm)
+    offboard_backoff: 0.5                  # wait after the first refusal [s], doubling ...
+    offboard_backoff_max: 4.0              # ... up to this (all within engage_timeout)
+    position_timeout: 1.0                  # position older than this, heartbeat fine: stale
+    home_request_period: 2.0               # re-request HOME_POSITION until it arrives
+    timesync_period: 1.0                   # TIMESYNC requests (0: none; the autopilot's are answered)
+    gcs_url: ""                            # forward the autopilot to a GCS, e.g. "udpout:127.0.0.1:14550"
+    autopilot_fence: true                  # upload flight area + ceiling as the autopilot's geofence
+    max_failsafe_delay: 5.0                # pre-arm: COM_OF_LOSS_T / GUID_TIMEOUT must not exceed this
     signing_key_file: ""                   # MAVLink 2 signing key (32 bytes or 64 hex digits); "" = off
     uav_preset: "matrice_210_v2"           # Table 2 limits for the guard
     geofence_margin: 5.0                   # flight area shrunk by this much

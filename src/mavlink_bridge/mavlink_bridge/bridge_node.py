@@ -41,6 +41,15 @@ override or a link-loss recovery with policy hold/return it waits for ``engage``
 Link loss: the stream stops ``setpoint_timeout`` after the last ROS setpoint (the
 autopilot's offboard failsafe then acts); a lost autopilot heartbeat is reported and
 handled by ``recovery_policy`` (see the package README for the autopilot parameters).
+
+Before arming by itself the bridge runs the pre-arm checks of
+:mod:`mavlink_bridge.preflight` (home known, GPS, geofence loaded in the guard and in the
+autopilot, the autopilot's failsafe parameters read back) and refuses with their reasons
+in the log and in ``mavlink/status``. With ``autopilot_fence`` it uploads the flight area,
+no-fly zones and ceiling as the autopilot's own geofence (:mod:`mavlink_bridge.fence`) and
+reads them back. When the autopilot keeps refusing OFFBOARD the session gives up after
+``offboard_attempts`` (status ERROR with the autopilot's answer) and the bridge does not
+arm or engage again by itself until the ``engage`` service is called.
 """
 from __future__ import annotations
 
@@ -62,7 +71,7 @@ from sar_interfaces.msg import CameraCapture, RasterField, SearchArea
 from sensor_msgs.msg import BatteryState, NavSatFix, NavSatStatus
 from std_srvs.srv import SetBool, Trigger
 
-from mavlink_bridge import frames
+from mavlink_bridge import fence, frames, preflight
 from mavlink_bridge.clock_sync import BootClockSync
 from mavlink_bridge.protocol import (
     AutopilotSession,
@@ -127,6 +136,15 @@ class MavlinkBridge(Node):
         self._last_image_index: int | None = None
         self._log_counts: dict[str, int] = {}
         self._last_status_key = None
+        self._prearm_reasons: list[str] = []
+        self._prearm_logged: list[str] = []
+        self._counts["prearm_refusals"] = 0
+        # autopilot geofence: the area it was made from, its state, the last attempt
+        self._fence_area = None            # (anchor, flight_area, no_fly_zones, max_altitude)
+        self._fence_key = None             # the area the autopilot's fence matches
+        self._fence_state = "disabled" if not self._autopilot_fence else "waiting for the search area"
+        self._fence_busy = False
+        self._fence_last_try = -math.inf
         base = names.uav_frame(self._uav, names.BASE_LINK)
         self._base_link = base
 
@@ -213,6 +231,20 @@ class MavlinkBridge(Node):
             telemetry_rate=declare(self, "telemetry_rate", 20.0, "position/attitude rate requested [Hz]",
                                    min_value=1.0, max_value=100.0),
             request_streams=declare(self, "request_streams", True, "SET_MESSAGE_INTERVAL at link-up"),
+            offboard_attempts=declare(self, "offboard_attempts", 5, "OFFBOARD requests before giving up",
+                                      min_value=1, max_value=50),
+            offboard_backoff=declare(self, "offboard_backoff", 0.5, "wait after the first OFFBOARD refusal [s]",
+                                     min_value=0.05, max_value=30.0),
+            offboard_backoff_max=declare(self, "offboard_backoff_max", 4.0, "longest wait between requests [s]",
+                                         min_value=0.05, max_value=60.0),
+            position_timeout=declare(self, "position_timeout", 1.0,
+                                     "position older than this while heartbeats continue: stale [s]",
+                                     min_value=0.1, max_value=30.0),
+            home_request_period=declare(self, "home_request_period", 2.0,
+                                        "re-request HOME_POSITION until it arrives [s]", min_value=0.2, max_value=60.0),
+            timesync_period=declare(self, "timesync_period", 1.0, "TIMESYNC request period [s] (0: none)",
+                                    min_value=0.0, max_value=60.0),
+            gcs_url=declare(self, "gcs_url", "", "second MAVLink endpoint forwarding the autopilot to a GCS ('' = none)"),
         )
         key_file = declare(self, "signing_key_file", "", "MAVLink 2 signing key file ('' = no signing)")
         if key_file:
@@ -232,6 +264,14 @@ class MavlinkBridge(Node):
                           "forward no setpoint before the search area and terrain are known")
         self._gate = SetpointGate(presets.uav_limits(uav_preset), margin, horizon, require)
         self._auto_engage = declare(self, "auto_engage", True, "arm, take off and engage on the first setpoints")
+        self._autopilot_fence = declare(self, "autopilot_fence", True,
+                                        "upload the flight area and ceiling as the autopilot's geofence")
+        self._preflight_limits = preflight.PreflightLimits(
+            max_failsafe_delay=declare(self, "max_failsafe_delay", 5.0,
+                                       "longest autopilot offboard/guided loss timeout accepted before arming [s]",
+                                       min_value=0.1, max_value=60.0),
+            ardupilot_refresh=cfg.ardupilot_refresh, source_system=cfg.source_system,
+            require_autopilot_fence=self._autopilot_fence)
         self._auto_takeoff = declare(self, "auto_takeoff", True, "take off first when on the ground")
         self._takeoff_height = declare(self, "takeoff_height", 20.0, "take-off height above home [m]",
                                        min_value=1.0, max_value=500.0)
@@ -269,6 +309,8 @@ class MavlinkBridge(Node):
             changed = self._geo is None or self._geo.anchor != anchor
             self._geo = frames.GeoFrame(anchor)
             self._anchor_source = "search_area"
+            self._fence_area = (anchor, polygon_from_msg(msg.flight_area),
+                                tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones), float(msg.max_altitude))
         if changed:
             self.get_logger().info(
                 f"map anchored at the search area ({anchor.latitude:.7f}, {anchor.longitude:.7f}, "
@@ -335,8 +377,8 @@ class MavlinkBridge(Node):
         s = self._session
         now = time.monotonic()
         if (not self._auto_engage or self._launching or s.want_control or s.suspended_reason
-                or not s.link_up or now - self._last_launch < 5.0):
-            return
+                or s.control_error or not s.link_up or now - self._last_launch < 5.0):
+            return  # after a give-up (control_error) only the operator's engage starts again
         self._launching = True
         self._last_launch = now
         threading.Thread(target=self._launch, name="mavlink-launch", daemon=True).start()
@@ -359,6 +401,8 @@ class MavlinkBridge(Node):
                 log.warning("on the ground and auto_takeoff is false: waiting (call mavlink/takeoff)")
                 return
             if not t.armed:
+                if not self._preflight_ok():
+                    return
                 if s.dialect is Dialect.ARDUPILOT:
                     s.set_mode(Mode.OFFBOARD)  # ArduPilot arms and takes off in GUIDED
                 result = s.arm()
@@ -379,6 +423,88 @@ class MavlinkBridge(Node):
                 log.error("did not get into offboard")
         finally:
             self._launching = False
+
+    def _preflight_ok(self) -> bool:
+        """Run the pre-arm checks (reads the failsafe parameters); log and keep the reasons."""
+        s = self._session
+        t = s.telemetry()
+        dialect = s.dialect.value if s.dialect else "unknown"
+        names_ = preflight.params_to_read(dialect, self._autopilot_fence) if s.dialect else ()
+        params = s.read_params(names_) if names_ else {}
+        reasons = preflight.check(preflight.PreflightInputs(
+            dialect=dialect, home_known=s.home_known, gps_fix_type=t.gps_fix_type, satellites=t.satellites,
+            sensors=t.sensors, guard_ready=self._gate.ready, autopilot_fence=self._fence_state,
+            params=params), self._preflight_limits)
+        self._prearm_reasons = reasons
+        if not reasons:
+            if self._prearm_logged:
+                self.get_logger().info("pre-arm checks pass")
+            self._prearm_logged = []
+            return True
+        self._counts["prearm_refusals"] += 1
+        if reasons != self._prearm_logged:  # log each new set of reasons once
+            self._prearm_logged = reasons
+            self.get_logger().warning("not arming, pre-arm checks fail: " + "; ".join(reasons))
+        self._publish_status()
+        return False
+
+    # ------------------------------------------------------------------ autopilot geofence
+    def _maybe_fence(self) -> None:
+        """Start a fence upload when the area changed or the last one failed (5 s apart)."""
+        if not self._autopilot_fence or self._fence_busy:
+            return
+        with self._lock:
+            area = self._fence_area
+        s = self._session
+        if area is None or not s.link_up or s.dialect is None:
+            return
+        if not s.home_known:
+            self._fence_state = "waiting for HOME_POSITION (the ceiling is relative to home)"
+            return
+        key = (area[0], area[1].tobytes(), tuple(z.tobytes() for z in area[2]), area[3])
+        if key == self._fence_key:
+            return
+        now = time.monotonic()
+        if now - self._fence_last_try < 5.0:
+            return
+        self._fence_busy = True
+        self._fence_last_try = now
+        threading.Thread(target=self._upload_fence, args=(area, key), name="mavlink-fence", daemon=True).start()
+
+    def _upload_fence(self, area, key) -> None:
+        s = self._session
+        log = self.get_logger()
+        try:
+            anchor, flight_area, zones, max_altitude = area
+            geo = frames.GeoFrame(anchor)
+
+            def latlon(poly):
+                return [geo.enu_to_global_int((float(x), float(y), 0.0))[:2] for x, y in poly]
+
+            items = fence.fence_items(latlon(flight_area), [latlon(z) for z in zones])
+            self._fence_state = "uploading"
+            s.upload_fence(items)
+            diff = fence.compare(items, s.download_fence())
+            if diff:
+                raise fence.FenceError("read back differs: " + "; ".join(diff[:3]))
+            ceiling = fence.ceiling_above_home(anchor.altitude, max_altitude, s.telemetry().home_altitude)
+            if ceiling is not None:
+                name = "GF_MAX_VER_DIST" if s.dialect is Dialect.PX4 else "FENCE_ALT_MAX"
+                got = s.set_param(name, ceiling)
+                if got is None or abs(got - ceiling) > 0.01:
+                    raise fence.FenceError(f"ceiling {name} = {ceiling:.2f} m: the autopilot reports {got}")
+                if s.dialect is Dialect.ARDUPILOT and s.set_param("FENCE_ENABLE", 1, integer=True) != 1:
+                    raise fence.FenceError("FENCE_ENABLE = 1 not confirmed")
+            self._fence_key = key
+            self._fence_state = "verified"
+            log.info(f"autopilot geofence verified: {len(items)} vertices, ceiling "
+                     f"{'none' if ceiling is None else f'{ceiling:.1f} m above home'}")
+        except (fence.FenceError, ValueError) as exc:
+            self._fence_state = f"failed: {exc}"
+            log.error(f"autopilot geofence upload failed (retried in 5 s): {exc}")
+        finally:
+            self._fence_busy = False
+            self._publish_status()
 
     def _takeoff(self) -> bool:
         s = self._session
@@ -426,9 +552,16 @@ class MavlinkBridge(Node):
 
     # ------------------------------------------------------------------ telemetry out
     def _on_session_event(self, level: str, text: str) -> None:
+        # One call site per severity: rclpy refuses a call site whose severity changes
+        # ("Logger severity cannot be changed between calls").
         log = self.get_logger()
-        {"info": log.info, "warn": log.warning, "error": log.error}.get(level, log.info)(text)
-        if level != "info" or "mode" in text:
+        if level == "error":
+            log.error(text)
+        elif level == "warn":
+            log.warning(text)
+        else:
+            log.info(text)
+        if level != "info" or "mode" in text or "back" in text:
             self._publish_status()
 
     def _on_mavlink(self, msg) -> None:
@@ -598,16 +731,29 @@ class MavlinkBridge(Node):
         msg = DiagnosticStatus()
         msg.name = f"{self._uav}/mavlink_bridge"
         msg.hardware_id = f"mavlink:{t.system_id}/{t.component_id}"
+        stale = s.link_up and s.position_stale
         if not s.link_up:
             msg.level, msg.message = DiagnosticStatus.ERROR, "no heartbeat from the autopilot"
+        elif s.control_error:
+            msg.level, msg.message = DiagnosticStatus.ERROR, s.control_error
+        elif stale:
+            # heartbeat fine, position frozen: flying blind (ERROR) or not yet flying (WARN)
+            msg.level = DiagnosticStatus.ERROR if s.want_control else DiagnosticStatus.WARN
+            msg.message = f"position telemetry stale ({s.position_age():.1f} s) while the heartbeat continues"
+        elif s.engage_note:
+            msg.level, msg.message = DiagnosticStatus.WARN, f"entering offboard: {s.engage_note}"
         elif s.suspended_reason:
             msg.level, msg.message = DiagnosticStatus.WARN, f"not in control: {s.suspended_reason}"
         elif not self._gate.ready:
             msg.level, msg.message = DiagnosticStatus.WARN, "waiting for the search area and terrain"
         elif s.in_offboard and s.want_control:
             msg.level, msg.message = DiagnosticStatus.OK, "in control (offboard)"
+        elif self._prearm_reasons and not t.armed:
+            msg.level = DiagnosticStatus.WARN
+            msg.message = "pre-arm checks fail: " + "; ".join(self._prearm_reasons)
         else:
             msg.level, msg.message = DiagnosticStatus.OK, f"link up, mode {t.mode.value}"
+        ts = s.timesync
         values = {
             "link": "up" if s.link_up else "down",
             "dialect": s.dialect.value if s.dialect else "unknown",
@@ -622,7 +768,19 @@ class MavlinkBridge(Node):
             "limits_ready": str(self._gate.ready).lower(),
             "guard_interventions": str(self._gate.total_interventions),
             "signing": "on" if self._config.signing_key else "off",
+            "control_error": s.control_error,
+            "prearm": "; ".join(self._prearm_reasons) if self._prearm_reasons else "ok",
+            "home_known": str(s.home_known).lower(),
+            "autopilot_fence": self._fence_state,
+            "position_stale": str(bool(stale)).lower(),
+            "position_age": f"{s.position_age():.3f}",
+            "timesync_rtt_ms": "" if ts.rtt_ms is None else f"{ts.rtt_ms:.2f}",
+            "timesync_offset_s": "" if ts.offset_s is None else f"{ts.offset_s:.6f}",
+            "gcs": self._config.gcs_url or "none",
         }
+        sig = s.signing_counters()  # pymavlink's own: badsig = packets whose signature failed
+        values.update({"goodsig": str(sig["goodsig"]), "badsig": str(sig["badsig"]),
+                       "signing_rejected": str(sig["rejected"])})
         values.update({k: str(v) for k, v in self._counts.items()})
         values.update({f"guard_{k}": str(v) for k, v in sorted(self._gate.counts.items()) if k != NO_LIMITS})
         values.update({k: str(v) for k, v in s.stats.items()})
@@ -630,6 +788,7 @@ class MavlinkBridge(Node):
         return msg
 
     def _publish_status(self) -> None:
+        self._maybe_fence()
         try:
             self._status_pub.publish(self.status())
         except Exception as exc:  # noqa: BLE001 - publishing during shutdown

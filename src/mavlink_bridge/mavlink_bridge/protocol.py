@@ -32,8 +32,29 @@ reports it, stops streaming and refuses commands; on recovery it applies
 OFFBOARD). A mode change away from OFFBOARD while the stream was healthy is a pilot (or
 autopilot) override: the session lets go and never fights it.
 
+OFFBOARD refused: each refusal is retried after a back-off (``offboard_attempts``,
+``offboard_backoff`` doubling up to ``offboard_backoff_max``, all within
+``engage_timeout``); then the session gives up: it lets go, reports the autopilot's last
+answer as :attr:`AutopilotSession.control_error` and does not engage again until
+:meth:`AutopilotSession.engage` is called (:mod:`mavlink_bridge.offboard_policy`).
+
+Telemetry health: HOME_POSITION is requested until it arrives (each failed request is
+reported); a position older than ``position_timeout`` while the heartbeat continues is
+reported as stale (:mod:`mavlink_bridge.link_health`); TIMESYNC requests go out every
+``timesync_period`` and the autopilot's are answered.
+
+Parameters and fence: :meth:`AutopilotSession.read_params` (PARAM_REQUEST_READ, PX4's
+bytewise integers decoded), :meth:`AutopilotSession.set_param`, and the fence transfer
+(:meth:`AutopilotSession.upload_fence`, :meth:`AutopilotSession.download_fence`,
+:mod:`mavlink_bridge.fence`).
+
+GCS beside the bridge: with ``gcs_url`` every packet from the autopilot is forwarded
+unchanged to a second MAVLink endpoint (QGroundControl, MAVProxy), and every packet from
+there to the autopilot, except those addressed to the bridge itself.
+
 Signing. With a key the session signs everything it sends and rejects every packet
-that is unsigned or wrongly signed (``allow_unsigned_callback`` always says no).
+that is unsigned or wrongly signed (``allow_unsigned_callback`` always says no); the two
+are counted apart (``unsigned_rejected``, ``badsig_rejected``) and reported.
 """
 from __future__ import annotations
 
@@ -41,6 +62,8 @@ import math
 import os
 import queue
 import select
+import struct
+import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -58,7 +81,10 @@ if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # imported earlier without M
     mavutil.set_dialect(mavutil.current_dialect)
 mavlink = mavutil.mavlink
 
+from mavlink_bridge import fence as fence_mod  # noqa: E402
 from mavlink_bridge import frames  # noqa: E402
+from mavlink_bridge.link_health import StalenessMonitor, TimeSync  # noqa: E402
+from mavlink_bridge.offboard_policy import OffboardAttempts, RetryPolicy  # noqa: E402
 
 
 class Dialect(str, Enum):
@@ -118,6 +144,15 @@ ARDUPILOT_COPTER_MODES: dict[Mode, int] = {
 ARDUPILOT_VELOCITY_TIMEOUT = 3.0
 # PX4 needs more than 2 Hz as proof of life of the offboard stream.
 PX4_MIN_STREAM_RATE = 2.0
+# MAV_PARAM_TYPE values that hold integers (PX4 sends them bytewise in the float field).
+INT_PARAM_TYPES = {1, 2, 3, 4, 5, 6}
+LOG_FIRST = 5
+LOG_EVERY = 100
+
+
+def should_log(count: int) -> bool:
+    """Log the first few of a repeated event, then every LOG_EVERY-th."""
+    return count <= LOG_FIRST or count % LOG_EVERY == 0
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:
@@ -176,10 +211,8 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     )
 
 
-def open_connection(url: str, source_system: int, source_component: int, baud: int = 57600):
-    """A pymavlink connection from a URL: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT``,
-    ``tcp:HOST:PORT`` (client, reconnecting), ``tcpin:HOST:PORT``, or a serial device
-    ``serial:/dev/ttyACM0:921600`` / ``/dev/ttyUSB0`` (with ``baud``)."""
+def check_url(url: str, baud: int = 57600) -> tuple[str, int]:
+    """(pymavlink device, baud) of a connection URL; ValueError with the accepted forms."""
     if not isinstance(url, str) or not url:
         raise ValueError("empty MAVLink connection URL")
     device = url
@@ -196,6 +229,14 @@ def open_connection(url: str, source_system: int, source_component: int, baud: i
             f"unsupported MAVLink URL {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, "
             "tcp:HOST:PORT, tcpin:HOST:PORT or serial:/dev/DEVICE:BAUD"
         )
+    return device, baud
+
+
+def open_connection(url: str, source_system: int, source_component: int, baud: int = 57600):
+    """A pymavlink connection from a URL: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT``,
+    ``tcp:HOST:PORT`` (client, reconnecting), ``tcpin:HOST:PORT``, or a serial device
+    ``serial:/dev/ttyACM0:921600`` / ``/dev/ttyUSB0`` (with ``baud``)."""
+    device, baud = check_url(url, baud)
     return mavutil.mavlink_connection(
         device,
         baud=baud,
@@ -227,6 +268,13 @@ class SessionConfig:
     telemetry_rate: float = 20.0           # [Hz] requested position/attitude rate
     request_streams: bool = True           # send SET_MESSAGE_INTERVAL at link-up
     signing_key: bytes | None = None       # 32 bytes; None: no signing
+    offboard_attempts: int = 5             # OFFBOARD requests before giving up
+    offboard_backoff: float = 0.5          # [s] wait after the first refusal, doubling ...
+    offboard_backoff_max: float = 4.0      # [s] ... up to this
+    position_timeout: float = 1.0          # [s] position older than this (heartbeat fine): stale
+    home_request_period: float = 2.0       # [s] re-request HOME_POSITION until it arrives
+    timesync_period: float = 1.0           # [s] TIMESYNC requests (0: none sent; requests answered)
+    gcs_url: str = ""                      # second MAVLink endpoint for a GCS ('' = none)
 
     def validate(self) -> None:
         def positive(name: str) -> None:
@@ -237,9 +285,13 @@ class SessionConfig:
         for name in (
             "heartbeat_period", "heartbeat_timeout", "command_timeout", "setpoint_rate",
             "setpoint_timeout", "offboard_warmup", "ardupilot_refresh", "engage_timeout",
-            "telemetry_rate",
+            "telemetry_rate", "offboard_backoff", "offboard_backoff_max", "position_timeout",
+            "home_request_period",
         ):
             positive(name)
+        if not (math.isfinite(self.timesync_period) and self.timesync_period >= 0):
+            raise ValueError(f"timesync_period must be >= 0, got {self.timesync_period!r}")
+        self.retry_policy().validate()
         for name in ("source_system", "source_component"):
             if not 1 <= int(getattr(self, name)) <= 255:
                 raise ValueError(f"{name} must be in 1..255, got {getattr(self, name)}")
@@ -266,6 +318,12 @@ class SessionConfig:
         RecoveryPolicy(self.recovery_policy)
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise ValueError("signing_key must be 32 bytes")
+        if self.gcs_url:
+            check_url(self.gcs_url)
+
+    def retry_policy(self) -> RetryPolicy:
+        return RetryPolicy(int(self.offboard_attempts), float(self.offboard_backoff), 2.0,
+                           float(self.offboard_backoff_max), float(self.engage_timeout))
 
 
 @dataclass
@@ -315,6 +373,8 @@ class VehicleTelemetry:
     landed_state: int = 0                  # MAV_LANDED_STATE
     gps_fix_type: int | None = None        # None: no GPS_RAW_INT received
     satellites: int = 0
+    # SYS_STATUS onboard_control_sensors (present, enabled, health); None: none received
+    sensors: tuple[int, int, int] | None = None
     last_status_text: str = ""
 
 
@@ -399,6 +459,24 @@ class AutopilotSession:
         self._ever_linked = False
         self._control_at_loss = False
         self._stream_stopped_at: float | None = None
+        self._link_up_since: float | None = None
+        self._attempts = OffboardAttempts(self.config.retry_policy())
+        self._control_error = ""
+        self._engage_note = ""
+        self._staleness = StalenessMonitor(self.config.position_timeout)
+        self._timesync = TimeSync()
+        self._next_timesync = -math.inf
+        self._next_home_request = -math.inf
+        self._home_failures = 0
+        self._params: dict[str, float] = {}
+        self._param_cond = threading.Condition()
+        self._mission_rx: queue.Queue = queue.Queue()
+        self._mission_lock = threading.Lock()
+        self._badsig_seen = 0
+        self._gcs = None
+        if self.config.gcs_url:
+            self._gcs = open_connection(self.config.gcs_url, self.config.source_system,
+                                        self.config.source_component)
         self._dialect: Dialect | None = (
             None if self.config.dialect == "auto" else Dialect(self.config.dialect)
         )
@@ -419,6 +497,13 @@ class AutopilotSession:
             "link_recoveries": 0,
             "stream_stops": 0,
             "overrides": 0,
+            "badsig_rejected": 0,
+            "offboard_refusals": 0,
+            "offboard_give_ups": 0,
+            "home_request_failures": 0,
+            "position_stale": 0,
+            "gcs_to_autopilot": 0,
+            "autopilot_to_gcs": 0,
         }
         self._jobs: queue.Queue = queue.Queue()
         # Events go out on their own thread: the caller's callback then never runs under
@@ -466,10 +551,12 @@ class AutopilotSession:
         for thread in (self._io_thread, self._worker, self._event_thread):
             if thread.is_alive() and thread is not threading.current_thread():
                 thread.join(timeout=2.0)
-        try:
-            self._conn.close()
-        except (OSError, AttributeError):  # pymavlink's TCP link may have no socket left
-            pass
+        for conn in (self._conn, self._gcs):
+            try:
+                if conn is not None:
+                    conn.close()
+            except (OSError, AttributeError):  # pymavlink's TCP link may have no socket left
+                pass
 
     def __enter__(self) -> "AutopilotSession":
         return self.start()
@@ -508,6 +595,33 @@ class AutopilotSession:
     def in_offboard(self) -> bool:
         return self._telemetry.mode is Mode.OFFBOARD
 
+    @property
+    def control_error(self) -> str:
+        """Why the session gave up taking control ('' if it did not): set when the autopilot
+        kept refusing OFFBOARD; cleared only by :meth:`engage`."""
+        return self._control_error
+
+    @property
+    def engage_note(self) -> str:
+        """What the engagement is waiting for ('' when not engaging or engaged)."""
+        return self._engage_note if self._want_control and not self.in_offboard else ""
+
+    @property
+    def home_known(self) -> bool:
+        return self._telemetry.home_time is not None
+
+    @property
+    def position_stale(self) -> bool:
+        return self._staleness.stale
+
+    def position_age(self) -> float:
+        """Seconds since the last GLOBAL_POSITION_INT (since link-up if none yet)."""
+        return self._staleness.age(self._clock(), self._telemetry.global_time, self._link_up_since)
+
+    @property
+    def timesync(self) -> TimeSync:
+        return self._timesync
+
     def telemetry(self) -> VehicleTelemetry:
         with self._lock:
             return replace(self._telemetry)
@@ -517,6 +631,8 @@ class AutopilotSession:
         return math.inf if t is None else self._clock() - t
 
     def signing_counters(self) -> dict[str, int]:
+        """pymavlink's signing counters: good and bad signatures, packets rejected (unsigned
+        or badly signed), unsigned accepted (always 0: the session accepts none)."""
         s = self._conn.mav.signing
         return {
             "goodsig": s.goodsig_count, "badsig": s.badsig_count,
@@ -621,14 +737,13 @@ class AutopilotSession:
                     return result
             return self.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, height))
         t = self.telemetry()
-        if t.home_altitude is not None:
-            home_alt = t.home_altitude
-        elif t.altitude_amsl is not None and t.relative_altitude is not None:
-            home_alt = t.altitude_amsl - t.relative_altitude
-        else:
-            return CommandResult(mavlink.MAV_CMD_NAV_TAKEOFF, None, 0, 0.0, "home altitude unknown")
+        if t.home_altitude is None:
+            # No guess from the current position: an aircraft not standing on its home point
+            # would climb to the wrong altitude.
+            return CommandResult(mavlink.MAV_CMD_NAV_TAKEOFF, None, 0, 0.0,
+                                 "home altitude unknown (no HOME_POSITION yet)")
         return self.command_long(
-            mavlink.MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, home_alt + height)
+            mavlink.MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, t.home_altitude + height)
         )
 
     def land(self) -> CommandResult:
@@ -648,6 +763,87 @@ class AutopilotSession:
 
     def request_message(self, message_id: int) -> CommandResult:
         return self.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, (message_id,), retries=1)
+
+    # --- parameters ------------------------------------------------------------------
+    def read_params(self, names, timeout: float | None = None, retries: int | None = None) -> dict[str, float | None]:
+        """Read parameters with PARAM_REQUEST_READ; None for those not answered. Values
+        are fresh: earlier answers are dropped first."""
+        timeout = self.config.command_timeout if timeout is None else timeout
+        retries = self.config.command_retries if retries is None else retries
+        names = [str(n) for n in names]
+        for name in names:
+            if not 0 < len(name) <= 16:
+                raise ValueError(f"parameter name {name!r}: 1 to 16 characters")
+        with self._param_cond:
+            for name in names:
+                self._params.pop(name, None)
+        for _ in range(retries + 1):
+            missing = [n for n in names if n not in self._params]
+            if not missing or not self._link_up or self._target_ids is None:
+                break
+            for name in missing:
+                self._send(lambda mav, n=name: mav.param_request_read_send(
+                    self._target_ids[0], self._target_ids[1], n.encode(), -1))
+            deadline = self._clock() + timeout
+            with self._param_cond:
+                while any(n not in self._params for n in names):
+                    remaining = deadline - self._clock()
+                    if remaining <= 0:
+                        break
+                    self._param_cond.wait(remaining)
+        with self._param_cond:
+            return {n: self._params.get(n) for n in names}
+
+    def set_param(self, name: str, value: float, integer: bool = False) -> float | None:
+        """PARAM_SET and wait for the autopilot's PARAM_VALUE; the value it reports (None:
+        no answer). Integers go bytewise to PX4, as a plain float to ArduPilot."""
+        ptype = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
+        wire = float(value)
+        if integer and self._dialect is Dialect.PX4:
+            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        for _ in range(self.config.command_retries + 1):
+            if not self._link_up or self._target_ids is None:
+                return None
+            with self._param_cond:
+                self._params.pop(name, None)
+            self._send(lambda mav: mav.param_set_send(self._target_ids[0], self._target_ids[1],
+                                                      name.encode(), wire, ptype))
+            deadline = self._clock() + self.config.command_timeout
+            with self._param_cond:
+                while name not in self._params and self._clock() < deadline:
+                    self._param_cond.wait(max(0.0, deadline - self._clock()))
+                if name in self._params:
+                    return self._params[name]
+        return None
+
+    def _on_param_value(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        value = float(msg.param_value)
+        if int(msg.param_type) in INT_PARAM_TYPES and self._dialect is Dialect.PX4:
+            value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+        with self._param_cond:
+            self._params[name] = value
+            self._param_cond.notify_all()
+
+    # --- the autopilot's fence ------------------------------------------------------
+    def upload_fence(self, items, timeout: float | None = None) -> None:
+        """Upload fence items (MAV_MISSION_TYPE_FENCE); FenceError on failure."""
+        with self._mission_lock:
+            fence_mod.upload(self._mission_link(), items, timeout or self.config.command_timeout,
+                             self.config.command_retries, self._clock)
+
+    def download_fence(self, timeout: float | None = None) -> list:
+        with self._mission_lock:
+            return fence_mod.download(self._mission_link(), timeout or self.config.command_timeout,
+                                      self.config.command_retries, self._clock)
+
+    def _mission_link(self) -> "_MissionLink":
+        if not self._link_up or self._target_ids is None:
+            raise fence_mod.FenceError("no heartbeat from the autopilot")
+        while not self._mission_rx.empty():  # answers to an earlier, abandoned transfer
+            self._mission_rx.get_nowait()
+        return _MissionLink(self)
 
     # --- setpoints and control ----------------------------------------------------
     def set_velocity_target(self, velocity_ned, yaw_rate_ned: float = 0.0) -> None:
@@ -694,6 +890,9 @@ class AutopilotSession:
             self._want_control = True
             self._suspended_reason = ""
             self._offboard_seen = False
+            self._control_error = ""
+            self._engage_note = ""
+            self._attempts = OffboardAttempts(self.config.retry_policy())
         self._schedule_engage(force=True)
 
     def start_offboard(self, timeout: float | None = None) -> bool:
@@ -790,43 +989,75 @@ class AutopilotSession:
     def _schedule_engage(self, force: bool = False) -> None:
         now = self._clock()
         with self._lock:
-            if self._engaging or (not force and now - self._last_engage_try < 1.0):
+            if self._engaging or self._control_error or (not force and now - self._last_engage_try < 1.0):
                 return
             self._engaging = True
             self._last_engage_try = now
         self._jobs.put(self._engage_job)
 
     def _engage_job(self) -> None:
+        """Ask for OFFBOARD once the autopilot can accept it; on a refusal wait as the retry
+        policy says, and give up when it says so (see offboard_policy)."""
         try:
-            deadline = self._clock() + self.config.engage_timeout
-            while self._clock() < deadline and not self._stop.is_set():
-                if not self._want_control:
+            attempts = self._attempts
+            waited_since = self._clock()
+            while not self._stop.is_set():
+                if not self._want_control or self.in_offboard:
                     return
-                if self.in_offboard:
+                now = self._clock()
+                if attempts.expired(now):
+                    self._give_up(attempts)
                     return
                 ready = self._link_up and self._dialect is not None
                 if ready and self._dialect is Dialect.PX4:
                     since = self._stream_since
-                    ready = since is not None and self._clock() - since >= self.config.offboard_warmup
+                    ready = since is not None and now - since >= self.config.offboard_warmup
                 if not ready:
+                    if now - waited_since > self.config.engage_timeout:
+                        return  # no stream (or no link): the I/O loop schedules us again
+                    self._engage_note = "waiting for the setpoint stream"
                     time.sleep(0.05)
                     continue
+                attempts.started(now)
                 result = self.command_long(
                     mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(self._dialect, Mode.OFFBOARD)
                 )
                 if result.accepted:
                     self.wait_for(lambda: self.in_offboard or not self._want_control, 2.0)
                     if self.in_offboard:
+                        self._engage_note = ""
+                        self._attempts = OffboardAttempts(self.config.retry_policy())
                         self._event("info", f"{self._dialect.value}: in {Mode.OFFBOARD.value} mode")
                         return
+                    if not self._want_control:
+                        return
+                    answer = f"{result.describe()}, but the mode did not change"
                 else:
-                    self._event("warn", f"entering offboard refused: {result.describe()}")
-                    time.sleep(0.2)
-            if self._want_control and not self.in_offboard:
-                self._event("error", f"could not enter offboard within {self.config.engage_timeout:.1f} s")
+                    answer = result.describe()
+                self.stats["offboard_refusals"] += 1
+                wait = attempts.refused(self._clock(), answer)
+                if wait is None:
+                    self._give_up(attempts)
+                    return
+                self._engage_note = (f"offboard refused {attempts.refusals} time(s) ({answer}); "
+                                     f"next request in {wait:.1f} s")
+                self._event("warn", f"entering offboard refused ({attempts.refusals} of at most "
+                                    f"{attempts.policy.max_attempts}): {answer}; retrying in {wait:.1f} s")
+                if self._stop.wait(wait):
+                    return
+                waited_since = self._clock()
         finally:
             with self._lock:
                 self._engaging = False
+
+    def _give_up(self, attempts: OffboardAttempts) -> None:
+        reason = f"gave up entering offboard: {attempts.verdict()}"
+        with self._lock:
+            self._control_error = reason
+            self._engage_note = ""
+        self.stats["offboard_give_ups"] += 1
+        self._release(reason, suspend=True)
+        self._event("error", f"{reason}; not engaging again until the operator calls engage")
 
     def _on_link_lost(self, now: float) -> None:
         with self._lock:
@@ -857,6 +1088,7 @@ class AutopilotSession:
         if policy is RecoveryPolicy.RESUME:
             with self._lock:
                 self._offboard_seen = False
+                self._attempts = OffboardAttempts(self.config.retry_policy())
             self._schedule_engage(force=True)
             return
         mode = Mode.HOLD if policy is RecoveryPolicy.HOLD else Mode.RETURN
@@ -880,12 +1112,25 @@ class AutopilotSession:
             (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
             (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
             (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1.0),
+            (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
             (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
         ):
             result = self.set_message_interval(msg_id, hz)
             if not result.accepted:
                 self._event("warn", f"stream request {msg_id} @ {hz} Hz: {result.describe()}")
-        self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+
+    def _request_home_job(self) -> None:
+        """Ask for HOME_POSITION; a refusal is reported, not ignored: without home the
+        bridge does not arm (the I/O loop asks again every home_request_period)."""
+        if self._telemetry.home_time is not None:
+            return
+        result = self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        if not result.accepted and self._telemetry.home_time is None and self._link_up:
+            self._home_failures += 1
+            self.stats["home_request_failures"] += 1
+            if should_log(self._home_failures):
+                self._event("warn", f"HOME_POSITION request (#{self._home_failures}): {result.describe()}; "
+                                    "home unknown, not arming until the autopilot sends it")
 
     def _require_dialect(self) -> Dialect:
         if self._dialect is None:
@@ -903,11 +1148,28 @@ class AutopilotSession:
                 return
             try:
                 self._on_event(*item)
-            except Exception:  # a logging callback must never stop the session
-                pass
+            except Exception as exc:  # a logging callback must never stop the session ...
+                # ... nor lose the event silently (the bridge once lost every warning so)
+                print(f"mavlink session: event callback failed on ({item[0]}) {item[1]!r}: {exc!r}",
+                      file=sys.stderr, flush=True)
 
-    def _reject_unsigned(self, _mav, _msg_id: int) -> bool:
-        self.stats["unsigned_rejected"] += 1
+    def _reject_unsigned(self, mav, msg_id: int) -> bool:
+        """pymavlink calls this for every packet whose signature did not verify: unsigned
+        ones and (after counting them in badsig_count) wrongly signed ones. Count and
+        report them apart: a wrong key is a configuration error or an attack."""
+        bad = mav.signing.badsig_count
+        if bad > self._badsig_seen:
+            self._badsig_seen = bad
+            self.stats["badsig_rejected"] += 1
+            n = self.stats["badsig_rejected"]
+            if should_log(n):
+                self._event("warn", f"rejected a packet with a wrong signature (message {msg_id}, #{n}): "
+                                    "the sender has another key, or the packet is forged")
+        else:
+            self.stats["unsigned_rejected"] += 1
+            n = self.stats["unsigned_rejected"]
+            if should_log(n):
+                self._event("warn", f"rejected an unsigned packet (message {msg_id}, #{n}): signing is on")
         return False
 
     # --- internals: threads --------------------------------------------------------
@@ -929,10 +1191,11 @@ class AutopilotSession:
                 self._send_heartbeat()
                 next_hb = now + self.config.heartbeat_period
             wait = min(next_hb - now, 0.5 / self.config.setpoint_rate, 0.05)
-            fd = getattr(self._conn, "fd", None)
+            fds = [fd for fd in (getattr(c, "fd", None) for c in (self._conn, self._gcs) if c is not None)
+                   if fd is not None and fd >= 0]
             try:
-                if fd is not None and fd >= 0:
-                    select.select([fd], [], [], max(wait, 0.0))
+                if fds:
+                    select.select(fds, [], [], max(wait, 0.0))
                 else:
                     time.sleep(max(wait, 0.001))
             except (OSError, ValueError):
@@ -946,17 +1209,72 @@ class AutopilotSession:
                     break
                 if msg is None:
                     break
+                if self._gcs is not None and msg.get_type() != "BAD_DATA":
+                    self._to_gcs(msg)
                 self._handle(msg)
+            if self._gcs is not None:
+                self._from_gcs()
             now = self._clock()
             if self._link_up and self._telemetry.heartbeat_time is not None:
                 if now - self._telemetry.heartbeat_time > self.config.heartbeat_timeout:
                     self._on_link_lost(now)
+            self._check_telemetry(now)
             self._stream(now)
             if (
                 self._want_control and self._link_up and not self._engaging and not self._offboard_seen
                 and not self.in_offboard and self._stream_since is not None
             ):
                 self._schedule_engage()
+
+    def _check_telemetry(self, now: float) -> None:
+        """Stale position, HOME_POSITION requests, TIMESYNC: on the I/O thread, once a loop."""
+        change = self._staleness.update(now, self._telemetry.global_time,
+                                        self._link_up_since if self._link_up else None)
+        if change == "stale":
+            self.stats["position_stale"] += 1
+            self._event("warn", f"position telemetry stale: no GLOBAL_POSITION_INT for "
+                                f"{self.config.position_timeout:.1f} s while the heartbeat continues")
+        elif change == "fresh":
+            self._event("info", "position telemetry back")
+        if not self._link_up or self._target_ids is None:
+            return
+        if (self.config.request_streams and self._telemetry.home_time is None
+                and now >= self._next_home_request):
+            self._next_home_request = now + self.config.home_request_period
+            self._jobs.put(self._request_home_job)
+        if self.config.timesync_period > 0 and now >= self._next_timesync:
+            self._next_timesync = now + self.config.timesync_period
+            ts1 = self._timesync.request(int(now * 1e9))
+            self._send(lambda mav: mav.timesync_send(0, ts1))
+
+    def _to_gcs(self, msg) -> None:
+        try:
+            self._gcs.write(bytes(msg.get_msgbuf()))
+            self.stats["autopilot_to_gcs"] += 1
+        except OSError:
+            pass
+
+    def _from_gcs(self) -> None:
+        """Forward the GCS's packets to the autopilot unchanged (not those addressed to us)."""
+        me = (self.config.source_system, self.config.source_component)
+        for _ in range(500):
+            try:
+                msg = self._gcs.recv_msg()
+            except (OSError, mavutil.mavlink.MAVError):
+                break
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                continue
+            target = (getattr(msg, "target_system", None), getattr(msg, "target_component", None))
+            if target == me:
+                continue
+            with self._send_lock:
+                try:
+                    self._conn.write(bytes(msg.get_msgbuf()))
+                    self.stats["gcs_to_autopilot"] += 1
+                except OSError:
+                    pass
 
     def _on_left_offboard(self, new_mode: Mode) -> None:
         """The autopilot left OFFBOARD while we fly. With the stream running that is a
@@ -980,7 +1298,8 @@ class AutopilotSession:
     def _handle(self, msg) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            self.stats["bad_packets"] += 1
+            if "signature" not in str(getattr(msg, "reason", "")).lower():  # counted in _reject_unsigned
+                self.stats["bad_packets"] += 1
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         now = self._clock()
@@ -1035,6 +1354,8 @@ class AutopilotSession:
                     t.battery_voltage = None if msg.voltage_battery == 65535 else msg.voltage_battery * 1e-3
                     t.battery_current = None if msg.current_battery < 0 else msg.current_battery * 0.01
                     t.battery_remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
+                t.sensors = (msg.onboard_control_sensors_present, msg.onboard_control_sensors_enabled,
+                             msg.onboard_control_sensors_health)
             elif mtype == "GPS_RAW_INT":
                 t.gps_fix_type = msg.fix_type
                 t.satellites = msg.satellites_visible
@@ -1042,6 +1363,17 @@ class AutopilotSession:
                 t.last_status_text = msg.text
         if mtype == "STATUSTEXT":
             self._event("info", f"autopilot: {msg.text}")
+        elif mtype == "PARAM_VALUE":
+            self._on_param_value(msg)
+        elif mtype == "TIMESYNC":
+            reply = self._timesync.on_timesync(int(msg.tc1), int(msg.ts1), int(now * 1e9))
+            if reply is not None:
+                self._send(lambda mav: mav.timesync_send(*reply))
+        elif mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT",
+                       "MISSION_ITEM_INT"):
+            if (getattr(msg, "mission_type", 0) == fence_mod.MISSION_TYPE
+                    and getattr(msg, "target_system", 0) in (0, self.config.source_system)):
+                self._mission_rx.put(msg)
         for callback in self._message_callbacks:
             try:
                 callback(msg)
@@ -1082,6 +1414,8 @@ class AutopilotSession:
                 self._offboard_seen = True
             was_up = self._link_up
             self._link_up = True
+            if not was_up:
+                self._link_up_since = now
             first = not self._ever_linked
             self._ever_linked = True
         if old_mode is not t.mode:
@@ -1100,3 +1434,37 @@ class AutopilotSession:
                 callback(msg)
             except Exception as exc:
                 self._event("error", f"message callback failed on HEARTBEAT: {exc!r}")
+
+
+class _MissionLink:
+    """The session as a fence_mod.MissionLink: fence-type mission messages to and from
+    the autopilot (the I/O thread queues the answers)."""
+
+    def __init__(self, session: AutopilotSession) -> None:
+        self._s = session
+        self._ts, self._tc = session._target_ids
+
+    def send_count(self, count: int) -> None:
+        self._s._send(lambda mav: mav.mission_count_send(self._ts, self._tc, count, fence_mod.MISSION_TYPE))
+
+    def send_item(self, seq: int, item: fence_mod.FenceItem) -> None:
+        self._s._send(lambda mav: mav.mission_item_int_send(
+            self._ts, self._tc, seq, fence_mod.FRAME, item.command, 0, 1, float(item.vertex_count),
+            float(item.group), 0.0, 0.0, item.lat_e7, item.lon_e7, 0.0, fence_mod.MISSION_TYPE))
+
+    def send_request_list(self) -> None:
+        self._s._send(lambda mav: mav.mission_request_list_send(self._ts, self._tc, fence_mod.MISSION_TYPE))
+
+    def send_request(self, seq: int) -> None:
+        self._s._send(lambda mav: mav.mission_request_int_send(self._ts, self._tc, seq, fence_mod.MISSION_TYPE))
+
+    def send_ack(self, result: int) -> None:
+        self._s._send(lambda mav: mav.mission_ack_send(self._ts, self._tc, result, fence_mod.MISSION_TYPE))
+
+    def receive(self, timeout: float):
+        if not self._s.link_up:
+            return None
+        try:
+            return self._s._mission_rx.get(timeout=max(0.0, timeout))
+        except queue.Empty:
+            return None

@@ -10,9 +10,20 @@ cases can be tested without a PX4 SITL binary:
   REQUEST_MESSAGE honoured; AUTOPILOT_VERSION; a small PARAM protocol;
 - COMMAND_LONG / COMMAND_INT with COMMAND_ACK: arm/disarm, take-off (AUTO.TAKEOFF,
   AMSL altitude), land, return, DO_SET_MODE;
-- OFFBOARD accepted only after a steady setpoint stream (every gap < 1 / 2 Hz, for at
-  least ``OFFBOARD_WARMUP`` = 1 s); in OFFBOARD, a stream gap of COM_OF_LOSS_T triggers the
-  offboard-loss failsafe COM_OBL_RC_ACT (0-2, 5: hold, 3: return, 4: land);
+- OFFBOARD (and arming in OFFBOARD) accepted once a setpoint arrived within COM_OF_LOSS_T,
+  as PX4 does: MAVSDK sends one setpoint, then ``offboard.start()``, then streams; in
+  OFFBOARD, a stream gap of COM_OF_LOSS_T triggers the offboard-loss failsafe
+  COM_OBL_RC_ACT (0-2, 5: hold, 3: return, 4: land);
+- SYS_STATUS with the pre-arm check bit (MAVSDK's ``is_armable``), GPS healthy;
+- TIMESYNC requests answered (tc1 = boot time [ns]);
+- a geofence over the mission protocol (MAV_MISSION_TYPE_FENCE: polygon inclusion and
+  exclusion vertices, upload and download) and the ceiling ``GF_MAX_VER_DIST`` [m above
+  home, 0: none]; a breach while flying triggers ``GF_ACTION`` (1 warning, 2 hold,
+  3 return, 4/5 land);
+- routing between its links as PX4's MAVLink forwarding does: a packet received on one
+  link that is not addressed to the simulator alone goes out unchanged on the others;
+- positions (GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE) stamped with the time of
+  the physics step they come from, not the time they are sent;
 - SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) and SET_POSITION_TARGET_GLOBAL_INT
   (MAV_FRAME_GLOBAL_INT, AMSL) with velocity and/or position type masks and yaw/yaw rate;
 - optional MAVLink 2 signing (unsigned or wrongly signed packets are dropped);
@@ -41,7 +52,7 @@ import time
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")
-from mavlink_bridge import frames  # noqa: E402
+from mavlink_bridge import fence, frames  # noqa: E402
 from mavlink_bridge.protocol import (  # noqa: E402
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
@@ -58,7 +69,6 @@ from sim_uav.kinematics import Setpoint, VehicleState, step, wrap_angle  # noqa:
 # PX4 main / AUTO sub modes used here.
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL = 1, 2, 3
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
-OFFBOARD_WARMUP = 1.0          # [s] of steady stream PX4 wants before OFFBOARD
 GRAVITY = 9.81
 ON_GROUND_Z = 0.05             # [m] above the ground: landed
 
@@ -75,8 +85,10 @@ DEFAULT_PARAMS: dict[str, float | int] = {
     "COM_DISARM_PRFLT": 10.0,  # [s] armed without take-off before auto-disarm (<= 0: off)
     "TRIG_MODE": 0,            # camera trigger: 0 off, 2 time based, always on
     "TRIG_INTERVAL": 2000.0,   # [ms] between images in time-based mode
+    "GF_ACTION": 2,            # geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land
+    "GF_MAX_VER_DIST": 0.0,    # [m] ceiling above home (0: none)
 }
-INT_PARAMS = {"COM_OBL_RC_ACT", "TRIG_MODE"}
+INT_PARAMS = {"COM_OBL_RC_ACT", "TRIG_MODE", "GF_ACTION"}
 
 
 @dataclass
@@ -159,6 +171,7 @@ class VehicleSim:
         self.counters = {
             "setpoints": 0, "setpoints_invalid": 0, "commands": 0, "offboard_rejected": 0,
             "offboard_failsafes": 0, "unsigned_rejected": 0, "bad_packets": 0, "rx_dropped": 0,
+            "forwarded": 0, "fence_breaches": 0, "timesync_answered": 0,
         }
         self.failsafe_log: list[str] = []
         # camera trigger: images taken so far and the boot time [s] of the next one
@@ -166,6 +179,13 @@ class VehicleSim:
         self._next_trigger: float | None = None
         self.rx_enabled = True
         self.tx_enabled = True
+        self.state_time = clock()            # the clock time the state describes
+        # geofence: items as uploaded, inclusion / exclusion polygons in ENU, breach state
+        self.fence_items: list[fence.FenceItem] = []
+        self.fence_inclusions: list[list[tuple[float, float]]] = []
+        self.fence_exclusions: list[list[tuple[float, float]]] = []
+        self.fence_breached = False
+        self._fence_rx: dict[int, list] = {}  # id(link) -> items being received
         rate = min(telemetry_rate, physics_rate)
         now = clock()
         self.streams: dict[int, _Stream] = {
@@ -282,7 +302,26 @@ class VehicleSim:
                 if peers > link.peers:  # a new peer: greet it now, not at the next 1 Hz beat
                     link.peers = peers
                     self._send_message(link, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+                if len(self.links) > 1 and not self._only_for_me(msg):
+                    self._forward(link, msg)
                 self._handle(link, msg)
+
+    def _only_for_me(self, msg) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts == self.system_id and tc in (0, self.component_id) and ts != 0
+
+    def _forward(self, source: _Link, msg) -> None:
+        """PX4's MAVLink forwarding: what one link hears and is not for us alone, the others
+        hear unchanged (signature included)."""
+        buf = bytes(msg.get_msgbuf())
+        for link in self.links:
+            if link is not source and self.tx_enabled:
+                try:
+                    link.conn.write(buf)
+                    self.counters["forwarded"] += 1
+                except OSError:
+                    pass
 
     def _reject_unsigned(self, _mav, _msg_id: int) -> bool:
         self.counters["unsigned_rejected"] += 1
@@ -316,6 +355,110 @@ class VehicleSim:
                     value = struct.unpack("<i", struct.pack("<f", value))[0]
                 self.set_param(msg.param_id, value)
                 self._send_param(link, msg.param_id)
+        elif mtype == "TIMESYNC":
+            if msg.tc1 == 0:  # a request: answer with our boot time [ns], as PX4 does
+                self.counters["timesync_answered"] += 1
+                now_ns = int(self.now() * 1e9)
+                self._send(link, lambda mav: mav.timesync_send(now_ns, msg.ts1))
+        elif mtype.startswith("MISSION_"):
+            if getattr(msg, "target_system", 0) in (0, self.system_id):
+                self._mission(link, msg, mtype)
+
+    # --- mission protocol: the geofence -----------------------------------------------
+    def _mission(self, link: _Link, msg, mtype: str) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if mission_type != fence.MISSION_TYPE:
+            # no missions or rally points here: an empty list, uploads refused
+            if mtype == "MISSION_REQUEST_LIST":
+                self._send(link, lambda mav: mav.mission_count_send(*src, 0, mission_type))
+            elif mtype == "MISSION_COUNT":
+                self._send(link, lambda mav: mav.mission_ack_send(
+                    *src, mavlink.MAV_MISSION_UNSUPPORTED, mission_type))
+            return
+        if mtype == "MISSION_COUNT":
+            if msg.count == 0:
+                self._set_fence([])
+                self._send(link, lambda mav: mav.mission_ack_send(*src, mavlink.MAV_MISSION_ACCEPTED, mission_type))
+                return
+            self._fence_rx[id(link)] = [None] * int(msg.count)
+            self._send(link, lambda mav: mav.mission_request_int_send(*src, 0, mission_type))
+        elif mtype == "MISSION_ITEM_INT":
+            pending = self._fence_rx.get(id(link))
+            if pending is None:
+                return
+            expected = next((i for i, item in enumerate(pending) if item is None), None)
+            if msg.seq != expected:  # a repeat or out of order: ask for the one we need
+                self._send(link, lambda mav: mav.mission_request_int_send(*src, expected, mission_type))
+                return
+            pending[expected] = fence.item_from_message(msg)
+            if expected + 1 < len(pending):
+                self._send(link, lambda mav: mav.mission_request_int_send(*src, expected + 1, mission_type))
+                return
+            del self._fence_rx[id(link)]
+            try:
+                fence.validate_items(pending)
+                self._set_fence(pending)
+                result = mavlink.MAV_MISSION_ACCEPTED
+            except ValueError as exc:
+                self._status(f"Fence rejected: {exc}"[:50], mavlink.MAV_SEVERITY_WARNING)
+                result = mavlink.MAV_MISSION_INVALID
+            self._send(link, lambda mav: mav.mission_ack_send(*src, result, mission_type))
+        elif mtype == "MISSION_REQUEST_LIST":
+            n = len(self.fence_items)
+            self._send(link, lambda mav: mav.mission_count_send(*src, n, mission_type))
+        elif mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if not 0 <= msg.seq < len(self.fence_items):
+                self._send(link, lambda mav: mav.mission_ack_send(*src, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type))
+                return
+            item = self.fence_items[msg.seq]
+            self._send(link, lambda mav: mav.mission_item_int_send(
+                *src, msg.seq, fence.FRAME, item.command, 0, 1, float(item.vertex_count), float(item.group),
+                0.0, 0.0, item.lat_e7, item.lon_e7, 0.0, mission_type))
+
+    def _set_fence(self, items: list) -> None:
+        self.fence_items = list(items)
+        self.fence_inclusions, self.fence_exclusions = [], []
+        i = 0
+        while i < len(items):
+            n = items[i].vertex_count
+            polygon = [tuple(self.geo.global_int_to_enu(it.lat_e7, it.lon_e7, 0)[:2]) for it in items[i:i + n]]
+            (self.fence_inclusions if items[i].command == fence.INCLUSION else self.fence_exclusions).append(polygon)
+            i += n
+        self.fence_breached = False
+
+    def fence_violation(self) -> str:
+        """Why the current position breaks the fence ('' if it does not)."""
+        s = self.state
+        ceiling = float(self.params["GF_MAX_VER_DIST"])
+        if ceiling > 0 and s.z > ceiling:
+            return f"above the ceiling {ceiling:g} m"
+        if self.fence_inclusions and not any(_inside(s.x, s.y, p) for p in self.fence_inclusions):
+            return "outside the fence"
+        if any(_inside(s.x, s.y, p) for p in self.fence_exclusions):
+            return "inside an exclusion zone"
+        return ""
+
+    def _check_fence(self) -> None:
+        if not self.in_air:
+            return
+        why = self.fence_violation()
+        if not why:
+            self.fence_breached = False
+            return
+        if self.fence_breached:
+            return
+        self.fence_breached = True
+        self.counters["fence_breaches"] += 1
+        action = int(self.params["GF_ACTION"])
+        if action == 2:
+            self._set_mode(PX4_MAIN_AUTO, SUB_LOITER)
+        elif action == 3:
+            self._set_mode(PX4_MAIN_AUTO, SUB_RTL)
+        elif action in (4, 5):
+            self._set_mode(PX4_MAIN_AUTO, SUB_LAND)
+        if action:
+            self._status(f"Geofence violated: {why}, {self.mode_name}"[:50], mavlink.MAV_SEVERITY_WARNING)
 
     def _send_param(self, link: _Link, name: str) -> None:
         value = self.params[name]
@@ -339,11 +482,10 @@ class VehicleSim:
         for link in self.links:
             self._send(link, lambda mav: mav.statustext_send(severity, text.encode()[:50]))
 
-    def _stream_steady(self, now: float) -> bool:
-        return (
-            self.sp_last is not None and now - self.sp_last <= 1.0 / PX4_MIN_STREAM_RATE
-            and self.sp_stream_start is not None and now - self.sp_stream_start >= OFFBOARD_WARMUP
-        )
+    def _offboard_available(self, now: float) -> bool:
+        """PX4: OFFBOARD can be entered (or armed in) once a setpoint arrived within
+        COM_OF_LOSS_T; the failsafe then watches the stream."""
+        return self.sp_last is not None and now - self.sp_last <= float(self.params["COM_OF_LOSS_T"])
 
     def _set_mode(self, main: int, sub: int = 0) -> None:
         p = self.state
@@ -362,7 +504,7 @@ class VehicleSim:
         ok, denied = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] >= 0.5:
-                if not self.armed and self.main_mode == PX4_MAIN_OFFBOARD and not self._stream_steady(now):
+                if not self.armed and self.main_mode == PX4_MAIN_OFFBOARD and not self._offboard_available(now):
                     result = denied
                 else:
                     if not self.armed:
@@ -421,7 +563,7 @@ class VehicleSim:
             return mavlink.MAV_RESULT_UNSUPPORTED
         main, sub = int(p[1]), int(p[2])
         if main == PX4_MAIN_OFFBOARD:
-            if not self._stream_steady(now):
+            if not self._offboard_available(now):
                 self.counters["offboard_rejected"] += 1
                 return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             self._set_mode(main, 0)
@@ -464,7 +606,7 @@ class VehicleSim:
         self.sp_yaw_rate_enu = frames.yaw_rate_ned_to_enu(msg.yaw_rate) if use.yaw_rate else 0.0
         now = self._clock()
         if self.sp_last is None or now - self.sp_last > 1.0 / PX4_MIN_STREAM_RATE:
-            self.sp_stream_start = now  # a gap: the proof-of-life stream starts over
+            self.sp_stream_start = now  # a gap (below PX4's 2 Hz): a new stream starts
         self.sp_last = now
         self.counters["setpoints"] += 1
 
@@ -502,6 +644,7 @@ class VehicleSim:
     def _physics(self, t: float) -> None:
         s = self.state
         dt = self.dt
+        self.state_time = t + dt  # the state below describes the end of this step
         if not self.armed:
             self.accel = (0.0, 0.0, 0.0)
             return
@@ -548,6 +691,7 @@ class VehicleSim:
         n = self.state
         self.accel = ((n.vx - old.vx) / dt, (n.vy - old.vy) / dt, (n.vz - old.vz) / dt)
         self.flight_time += dt
+        self._check_fence()
         self._camera(t)
         on_ground = n.z <= ON_GROUND_Z and n.vz <= 0.05
         if not on_ground:
@@ -646,7 +790,8 @@ class VehicleSim:
     def _send_message(self, link: _Link, msg_id: int) -> bool:
         s = self.state
         m = mavlink
-        boot = self._boot_ms()
+        # positions and attitude carry the time of the physics step they come from
+        boot = int((self.state_time - self._t0) * 1000.0) & 0xFFFFFFFF
         if msg_id == m.MAVLINK_MSG_ID_HEARTBEAT:
             base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
             if self.main_mode in (PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD):
@@ -680,8 +825,10 @@ class VehicleSim:
             landed = self._landed_state()
             self._send(link, lambda mav: mav.extended_sys_state_send(m.MAV_VTOL_STATE_UNDEFINED, landed))
         elif msg_id == m.MAVLINK_MSG_ID_SYS_STATUS:
+            # PREARM_CHECK set in all three: "pre-arm checks pass" (MAVSDK's is_armable)
             sensors = (m.MAV_SYS_STATUS_SENSOR_3D_GYRO | m.MAV_SYS_STATUS_SENSOR_3D_ACCEL | m.MAV_SYS_STATUS_SENSOR_3D_MAG
-                       | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS)
+                       | m.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | m.MAV_SYS_STATUS_SENSOR_GPS
+                       | m.MAV_SYS_STATUS_PREARM_CHECK)
             volts, amps, remaining = self._battery()
             self._send(link, lambda mav: mav.sys_status_send(
                 sensors, sensors, sensors, 200, int(volts * 1000), int(amps * 100), int(remaining * 100), 0, 0, 0, 0, 0, 0))
@@ -715,6 +862,18 @@ class VehicleSim:
         volts = 4 * (3.5 + 0.7 * remaining)
         amps = 15.0 if self.armed else 0.5
         return volts, amps, remaining
+
+
+def _inside(x: float, y: float, polygon: list[tuple[float, float]]) -> bool:
+    """Point in polygon (even-odd rule)."""
+    inside = False
+    n = len(polygon)
+    for i in range(n):
+        x1, y1 = polygon[i]
+        x2, y2 = polygon[(i + 1) % n]
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
 
 
 def _ned_frd_quaternion(roll: float, pitch: float, yaw: float) -> list[float]:
