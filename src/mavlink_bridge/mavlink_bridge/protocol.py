@@ -501,7 +501,7 @@ class AutopilotSession:
             "offboard_refusals": 0,
             "offboard_give_ups": 0,
             "home_request_failures": 0,
-            "position_stale": 0,
+            "position_stale_episodes": 0,
             "gcs_to_autopilot": 0,
             "autopilot_to_gcs": 0,
         }
@@ -1231,7 +1231,7 @@ class AutopilotSession:
         change = self._staleness.update(now, self._telemetry.global_time,
                                         self._link_up_since if self._link_up else None)
         if change == "stale":
-            self.stats["position_stale"] += 1
+            self.stats["position_stale_episodes"] += 1
             self._event("warn", f"position telemetry stale: no GLOBAL_POSITION_INT for "
                                 f"{self.config.position_timeout:.1f} s while the heartbeat continues")
         elif change == "fresh":
