@@ -25,9 +25,8 @@ def wait_until(predicate, timeout: float, poll: float = 0.02) -> bool:
 
 
 def home_known(session) -> bool:
-    """Whether a PX4 take-off can be commanded: it needs the home altitude (or the position)."""
-    t = session.telemetry()
-    return t.home_altitude is not None or (t.altitude_amsl is not None and t.relative_altitude is not None)
+    """Whether a PX4 take-off can be commanded: it needs HOME_POSITION (no guess from the position)."""
+    return session.telemetry().home_altitude is not None
 
 
 FAST = dict(heartbeat_period=0.2, heartbeat_timeout=0.6, command_timeout=0.3, command_retries=2,

@@ -70,10 +70,10 @@ def test_sim_refuses_offboard_for_a_slow_stream(sim_factory):
     sim = sim_factory(14603, start_height=10.0)
     gcs = mavutil.mavlink_connection(f"udpout:{HOST}:14603", source_system=200, source_component=190)
     try:
-        for _ in range(3):  # 1 Hz for 3 s: below PX4's 2 Hz proof of life
+        for i in range(3):  # 1 Hz for 3 s: below PX4's 2 Hz; the last one older than COM_OF_LOSS_T (1 s)
             gcs.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED,
                                                        frames.MASK_VELOCITY_YAW_RATE, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)
-            end = time.monotonic() + 1.0
+            end = time.monotonic() + (1.0 if i < 2 else 1.6)
             while time.monotonic() < end:  # keep reading: a full socket buffer would drop the ACK
                 gcs.recv_match(blocking=True, timeout=0.05)
         gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)

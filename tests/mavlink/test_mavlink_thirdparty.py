@@ -26,9 +26,10 @@ def _stop(proc):
             proc.wait()
 
 
-def test_mavsdk_reads_position_and_arms_the_simulator(tmp_path):
+def test_mavsdk_reads_position_arms_and_starts_offboard_on_the_simulator(tmp_path):
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
     from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
     home = (45.2368, 14.2031, 312.0)
@@ -52,11 +53,19 @@ def test_mavsdk_reads_position_and_arms_the_simulator(tmp_path):
         assert telemetry.home().absolute_altitude_m == pytest.approx(home[2], abs=0.01)
         assert telemetry.flight_mode() == FlightMode.HOLD
         assert not telemetry.armed()
+        assert wait_until(lambda: telemetry.health().is_armable, 5.0)   # SYS_STATUS pre-arm bit
         action.arm()  # raises ActionError unless the COMMAND_ACK says ACCEPTED
         assert wait_until(telemetry.armed, 3.0)
         action.takeoff()
         assert wait_until(lambda: telemetry.position().relative_altitude_m > 2.0, 6.0)
         assert telemetry.flight_mode() in (FlightMode.TAKEOFF, FlightMode.HOLD)
+        # MAVSDK's usual offboard start: one setpoint, start(), then it streams (as PX4 takes it)
+        offboard = Offboard(system)
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 90.0))
+        offboard.start()  # raises OffboardError unless the autopilot accepted OFFBOARD
+        assert wait_until(lambda: telemetry.flight_mode() == FlightMode.OFFBOARD, 3.0)
+        assert wait_until(lambda: telemetry.velocity_ned().east_m_s > 0.7, 5.0)
+        offboard.stop()
     finally:
         m.destroy()
         _stop(sim)
