@@ -64,7 +64,6 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.duration import Duration
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sar_interfaces.msg import CameraCapture, RasterField, SearchArea
@@ -287,6 +286,7 @@ class MavlinkBridge(Node):
         self._publish_limit = TokenBucket(rate) if rate > 0 else None
         self._clock_sync = BootClockSync()
         self._last_taken = -math.inf
+        self._ros_minus_mono: float | None = None  # ROS clock - monotonic clock [s]
         self._status_period = declare(self, "status_period", 0.5, "mavlink/status period [s]",
                                       min_value=0.05, max_value=10.0)
         self._camera = presets.camera_spec(declare(
@@ -606,8 +606,7 @@ class MavlinkBridge(Node):
         if self._publish_limit is not None and not self._publish_limit.allow(taken):
             return
         self._last_taken = taken
-        age = max(0.0, now - taken)
-        stamp = (self.get_clock().now() - Duration(nanoseconds=int(age * 1e9))).to_msg()
+        stamp = seconds_to_time(taken + self._ros_offset())
         if self._orientation == "yaw":
             q = frames.quaternion_from_yaw(state.yaw)
             c, s = math.cos(state.yaw), math.sin(state.yaw)
@@ -649,6 +648,15 @@ class MavlinkBridge(Node):
         no_fix = t.gps_fix_type is not None and t.gps_fix_type < mavlink.GPS_FIX_TYPE_2D_FIX
         fix.status.status = NavSatStatus.STATUS_NO_FIX if no_fix else NavSatStatus.STATUS_FIX
         self._fix_pub.publish(fix)
+
+    def _ros_offset(self) -> float:
+        """ROS clock minus monotonic clock, held fixed: reading both clocks per sample adds
+        their read jitter to every stamp. Re-measured when it moved by more than 20 ms
+        (a clock step, simulated time)."""
+        measured = self.get_clock().now().nanoseconds * 1e-9 - time.monotonic()
+        if self._ros_minus_mono is None or abs(measured - self._ros_minus_mono) > 0.02:
+            self._ros_minus_mono = measured
+        return self._ros_minus_mono
 
     def _drop_capture(self, why: str) -> None:
         self._counts["captures_dropped"] += 1

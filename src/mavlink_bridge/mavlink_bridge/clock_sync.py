@@ -17,7 +17,9 @@ REBOOT_STEP_S = 1.0  # boot time going back by more than this is a reboot, not r
 class BootClockSync:
     """Maps autopilot boot time [s] to local monotonic time [s]."""
 
-    def __init__(self, drift_rate: float = 1e-3) -> None:
+    # 5e-5 s/s: a crystal's drift (tens of ppm). A faster creep saw-tooths the stamps between
+    # the least-delayed samples (1e-3 gave 0.2 ms steps), which reads as speed noise.
+    def __init__(self, drift_rate: float = 5e-5) -> None:
         if not (math.isfinite(drift_rate) and drift_rate >= 0):
             raise ValueError(f"drift_rate must be >= 0 s/s, got {drift_rate}")
         self.drift_rate = drift_rate

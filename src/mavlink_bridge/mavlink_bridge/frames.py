@@ -299,6 +299,14 @@ def enu_state(telemetry, geo: GeoFrame) -> EnuState | None:
     if t.latitude is None or t.altitude_amsl is None:
         return None
     position = geo.geodetic_to_enu(t.latitude, t.longitude, t.altitude_amsl)
+    # LOCAL_POSITION_NED of the same sample (same time_boot_ms) carries the position as
+    # float metres; GLOBAL_POSITION_INT's 1e-7 deg (about 1 cm) steps, differenced over
+    # 40 ms, read as 0.3 m/s of speed noise. Its origin is the home point's local position.
+    local, home_local = getattr(t, "local_position_ned", None), getattr(t, "home_local_ned", None)
+    if (local is not None and home_local is not None and t.home_latitude is not None
+            and getattr(t, "local_time_boot_ms", -1) == t.time_boot_ms):
+        home = geo.geodetic_to_enu(t.home_latitude, t.home_longitude, t.home_altitude)
+        position = home + ned_to_enu(np.subtract(local, home_local))
     velocity = ned_to_enu(t.velocity_ned if t.velocity_ned is not None else (0.0, 0.0, 0.0))
     if t.roll is not None:
         orientation = attitude_ned_to_enu_quaternion(t.roll, t.pitch, t.yaw)

@@ -353,6 +353,7 @@ class VehicleTelemetry:
     local_position_ned: tuple[float, float, float] | None = None
     local_velocity_ned: tuple[float, float, float] | None = None
     local_time: float | None = None
+    local_time_boot_ms: int = -1
     # ATTITUDE (FRD in NED)
     roll: float | None = None
     pitch: float | None = None
@@ -363,6 +364,7 @@ class VehicleTelemetry:
     home_latitude: float | None = None
     home_longitude: float | None = None
     home_altitude: float | None = None
+    home_local_ned: tuple[float, float, float] | None = None  # home in the local frame [m]
     home_time: float | None = None
     # battery (BATTERY_STATUS, else SYS_STATUS)
     battery_voltage: float | None = None   # [V]
@@ -1332,6 +1334,7 @@ class AutopilotSession:
                 t.local_position_ned = (msg.x, msg.y, msg.z)
                 t.local_velocity_ned = (msg.vx, msg.vy, msg.vz)
                 t.local_time = now
+                t.local_time_boot_ms = msg.time_boot_ms
             elif mtype == "ATTITUDE":
                 t.roll, t.pitch, t.yaw = msg.roll, msg.pitch, msg.yaw
                 t.body_rates_frd = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
@@ -1340,6 +1343,7 @@ class AutopilotSession:
                 t.home_latitude = msg.latitude * 1e-7
                 t.home_longitude = msg.longitude * 1e-7
                 t.home_altitude = msg.altitude * 1e-3
+                t.home_local_ned = (msg.x, msg.y, msg.z)
                 t.home_time = now
             elif mtype == "EXTENDED_SYS_STATE":
                 t.landed_state = msg.landed_state

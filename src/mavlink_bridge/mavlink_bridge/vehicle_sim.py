@@ -190,8 +190,10 @@ class VehicleSim:
         now = clock()
         self.streams: dict[int, _Stream] = {
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: _Stream(1.0 / heartbeat_rate, now),
-            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _Stream(1.0 / rate, now),
+            # LOCAL_POSITION_NED first: a receiver pairing it with the GLOBAL_POSITION_INT of
+            # the same step (same time_boot_ms) has both when the latter arrives
             mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _Stream(1.0 / rate, now),
+            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _Stream(1.0 / rate, now),
             mavlink.MAVLINK_MSG_ID_ATTITUDE: _Stream(1.0 / rate, now),
             mavlink.MAVLINK_MSG_ID_HOME_POSITION: _Stream(2.0, now),
             mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _Stream(0.5, now),
@@ -252,8 +254,12 @@ class VehicleSim:
         return self._clock() - self._t0
 
     # --- main loop ------------------------------------------------------------------
+    def _grid(self, now: float) -> float:
+        """The next physics time on the grid t0 + k dt (whole milliseconds of boot time)."""
+        return self._t0 + math.ceil((now - self._t0) / self.dt - 1e-9) * self.dt
+
     def run(self) -> None:
-        next_step = self._clock()
+        next_step = self._grid(self._clock())
         while not self._stop.is_set():
             now = self._clock()
             fds = [link.conn.fd for link in self.links if getattr(link.conn, "fd", None) is not None]
@@ -271,7 +277,7 @@ class VehicleSim:
                 self._drain(link)
             now = self._clock()
             if now - next_step > 0.5:  # fell far behind (suspended): do not replay it all
-                next_step = now
+                next_step = self._grid(now)
             while now >= next_step:
                 with self.lock:
                     self._physics(next_step)
@@ -544,7 +550,10 @@ class VehicleSim:
                     stream.period = 0.0
                 elif interval > 0:
                     stream.period = max(interval * 1e-6, 1.0 / self._max_rate)
-                stream.next_time = now
+                # in phase with every stream of the same period (boot time k * period), so
+                # LOCAL_POSITION_NED and GLOBAL_POSITION_INT leave in the same loop
+                period = stream.period if stream.period > 0 else 1.0
+                stream.next_time = self._t0 + math.ceil((now - self._t0) / period) * period
                 result = ok
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
             result = ok if self._send_message(link, int(p[0])) else mavlink.MAV_RESULT_UNSUPPORTED
@@ -791,7 +800,7 @@ class VehicleSim:
         s = self.state
         m = mavlink
         # positions and attitude carry the time of the physics step they come from
-        boot = int((self.state_time - self._t0) * 1000.0) & 0xFFFFFFFF
+        boot = int(round((self.state_time - self._t0) * 1000.0)) & 0xFFFFFFFF
         if msg_id == m.MAVLINK_MSG_ID_HEARTBEAT:
             base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | m.MAV_MODE_FLAG_STABILIZE_ENABLED
             if self.main_mode in (PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD):

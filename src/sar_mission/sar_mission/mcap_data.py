@@ -297,6 +297,13 @@ def _read(reader: AnyReader, path: Path) -> RunData:
             else:
                 diag.setdefault(uav, []).append((int(log_time), msg))
 
+    if not clock_t:
+        # A wall-time run (no /clock, e.g. the MAVLink autopilot): a header stamp of 0 means
+        # "not stamped" (published before the node had a time), not a time 1.8e9 s before
+        # the others; it would make the run start at 0.
+        statuses = [m for m in statuses if _stamp(m.header) > 0.0]
+        odom = {uav: kept for uav, rows in odom.items() if (kept := [r for r in rows if r[0] > 0.0])}
+
     def latest(topic: str) -> Any:
         if topic not in latest_raw:
             return None
