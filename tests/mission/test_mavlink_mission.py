@@ -9,6 +9,7 @@ the first odometry). Everything is read back from the recorded MCAPs with rosbag
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +120,22 @@ def test_mcap_holds_the_bridge_topics_and_no_simulated_clock(runs):
     # Captures come from the autopilot's trigger at the camera's 2 s interval, on wall time.
     stamps = np.array([stamp(m) for _, m in read_topic(mcap, "/uav0/camera/capture")])
     assert np.diff(stamps) == pytest.approx(2.0, abs=0.05)
+
+
+def test_report_is_on_wall_time_without_false_violations(runs):
+    """The report of a wall-time run: its times are wall-clock stamps (no stamp-0 sample
+    making it start at 0), a real-time factor near 1, and no speed violation made up by
+    odometry stamps (send time instead of sample time) or position rounding. (Accelerations
+    are second differences: sub-millisecond stamp steps while the bridge's clock estimate
+    converges still show there, so they are not asserted here.)"""
+    mavlink, _ = runs
+    summary = json.loads((mavlink.run_dir / "summary.json").read_text())
+    run = summary["run"]
+    assert run["sim_start_s"] > 1e9, run
+    assert MISSION_S - 5.0 <= run["sim_duration_s"] <= run["wall_time_s"] + 1.0, run
+    assert 0.5 <= run["real_time_factor"] <= 1.05, run
+    speed = [v for v in summary["violations"] if v["quantity"] in ("horizontal_speed", "vertical_speed")]
+    assert speed == [], speed
 
 
 def test_eta_grows_like_the_direct_simulation(runs):
