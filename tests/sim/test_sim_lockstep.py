@@ -298,11 +298,11 @@ def test_terrain_block_max_bounds_every_cell_around_it():
     """The ground-contact shortcut may only skip sampling where no terrain is near."""
     import numpy as np
 
-    from sim_uav.sim_uav_node import TERRAIN_BLOCK, SimUav
+    from sim_uav.world import TERRAIN_BLOCK, terrain_block_max
 
     values = np.random.default_rng(3).normal(0.0, 30.0, (45, 29)).astype(np.float32)
     values[5, 7] = np.nan
-    bound = SimUav._terrain_block_max(values)
+    bound = terrain_block_max(values)
     for r in range(values.shape[0]):
         for c in range(values.shape[1]):
             if not np.isfinite(values[r, c]):

@@ -48,6 +48,12 @@ class UavFigures:
     last_sequence: int = 0               # last capture sequence seen (0 = none)
     last_xy: list[float] | None = None   # last odometry position, for distance_flown
 
+    def move_to(self, x: float, y: float) -> None:
+        """The UAV's odometry is at (x, y): add the horizontal leg from the last one."""
+        if self.last_xy is not None:
+            self.distance_flown += math.hypot(x - self.last_xy[0], y - self.last_xy[1])
+        self.last_xy = [float(x), float(y)]
+
 
 @dataclass
 class Counters:

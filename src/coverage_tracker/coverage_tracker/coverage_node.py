@@ -266,10 +266,7 @@ class CoverageNode(Node):
             self._state.counters.rejected_odometry += 1
             self.get_logger().error(f"{uav_id}: odometry with non-finite position ({p.x}, {p.y}, {p.z}) skipped")
             return
-        figures = self._state.uav(uav_id)
-        if figures.last_xy is not None:
-            figures.distance_flown += math.hypot(p.x - figures.last_xy[0], p.y - figures.last_xy[1])
-        figures.last_xy = [float(p.x), float(p.y)]
+        self._state.uav(uav_id).move_to(p.x, p.y)
 
     def _camera_of(self, msg: CameraCapture) -> CameraSpec:
         """The capture's own intrinsics, or the named preset where they are unset (0)."""

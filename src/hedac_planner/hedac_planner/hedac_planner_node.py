@@ -34,13 +34,12 @@ import sys
 import time
 
 import numpy as np
-import shapely
 from rclpy.clock import Clock, ClockType
 from sar_interfaces.msg import CameraCapture, RasterField
 
-from hedac_planner.hedac import DEFAULT_ALPHA, DEFAULT_BETA, METHODS, HedacSolver, Resampler
+from hedac_planner.hedac import DEFAULT_ALPHA, DEFAULT_BETA, METHODS
 from hedac_planner.planner_base import LockstepPlanner, UavState, run
-from hedac_planner.route import predict_route
+from hedac_planner.potential import HedacPotential
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
@@ -81,10 +80,7 @@ class HedacPlanner(LockstepPlanner):
         self._m: tuple[GridSpec, np.ndarray, str, GeoAnchor] | None = None
         self._m_count = 0        # valid densities received
         self._m_solved = 0       # the density count that u was computed from
-        self._solver: HedacSolver | None = None
-        self._resampler: Resampler | None = None
-        self._area_mask: tuple[GridSpec, np.ndarray] | None = None
-        self._u: np.ndarray | None = None
+        self._potential = HedacPotential(self.alpha, self.beta, self.planning_resolution, self.solver_method)
         self.density_wait_timeout = declare(
             self, "density_wait_timeout", 5.0,
             "wall seconds to wait for an m that includes every capture up to the epoch", min_value=0.0,
@@ -128,7 +124,7 @@ class HedacPlanner(LockstepPlanner):
         return bisect.bisect_right(self._capture_stamps, t + 1e-9)
 
     def area_changed(self) -> None:
-        self._area_mask = None
+        self._potential.set_area(self.area)
         self._m_solved = -1  # the domain may change: recompute u at the next epoch
 
     def ready(self) -> bool:
@@ -162,70 +158,32 @@ class HedacPlanner(LockstepPlanner):
         return f"the first undetected density on {names.UNDETECTED_DENSITY}"
 
     # --- planning --------------------------------------------------------------------
-    def _planning_density(self) -> tuple[GridSpec, np.ndarray]:
-        """m on the planning grid (NaN outside the domain)."""
-        grid, m = self._m[:2]
-        if abs(grid.resolution - self.planning_resolution) <= 1e-9 * self.planning_resolution:
-            return grid, m.astype(np.float64)
-        if self._resampler is None or self._resampler.source != grid:
-            self._resampler = Resampler(grid, grid.resampled(self.planning_resolution))
-        return self._resampler.target, self._resampler(m)
-
-    def _domain_mask(self, grid: GridSpec, m: np.ndarray) -> np.ndarray:
-        mask = np.isfinite(m)
-        if self.area is not None:
-            if self._area_mask is None or self._area_mask[0] != grid:
-                x, y = grid.meshgrid()
-                self._area_mask = (grid, shapely.contains_xy(self.area, x, y))
-            mask &= self._area_mask[1]
-        return mask
-
     def _update_potential(self) -> bool:
         """Recompute u if a new m arrived; True when it was recomputed."""
-        if self._m_solved == self._m_count and self._u is not None:
+        potential = self._potential
+        if self._m_solved == self._m_count and potential.u is not None:
             return False
-        grid, m = self._planning_density()
-        mask = self._domain_mask(grid, m)
-        solver = self._solver
-        if solver is None or solver.grid != grid or not np.array_equal(solver.mask, mask):
-            solver = HedacSolver(grid, self.alpha, self.beta, mask, method=self.solver_method)
+        if potential.update(*self._m[:2]):
+            solver = potential.solver
             self.get_logger().info(
-                f"HEDAC solver ({solver.method}) on {grid.width} x {grid.height} cells of {grid.resolution:g} m, "
-                f"{int(mask.sum())} in the domain"
+                f"HEDAC solver ({solver.method}) on {solver.grid.width} x {solver.grid.height} cells of "
+                f"{solver.grid.resolution:g} m, {int(solver.mask.sum())} in the domain"
             )
-            self._solver = solver
-        self._u = solver.solve(m)
         self._m_solved = self._m_count
         return True
 
-    def _inside(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        inside = self._solver.inside(x, y)
-        if self.area is not None:
-            inside &= shapely.contains_xy(self.area, x, y)
-        return inside
-
     def plan(self, epoch: int, t: float, states: dict[str, UavState]) -> None:
+        potential = self._potential
         if self._update_potential():
             msg = raster_to_msg(
-                self._solver.grid, self._u, "potential", *self._m[2:],
+                potential.solver.grid, potential.u, "potential", *self._m[2:],
                 stamp=seconds_to_time(t), revision=epoch,
             )
             self._potential_pub.publish(msg)
-        solver, u = self._solver, self._u
-        gradient = solver.gradient_function(u)
-        # Below this the gradient is round-off: keep the heading.
-        min_gradient = 1e-12 * float(np.nanmax(np.abs(u))) / solver.grid.resolution
-        for uav_id, state in states.items():
-            limits = self.limits[uav_id]
-            gx, gy = gradient(state.x, state.y)
-            finite = math.isfinite(gx) and math.isfinite(gy) and math.hypot(gx, gy) > min_gradient
-            heading = math.atan2(gy, gx) if finite else state.yaw
-            route = predict_route(
-                gradient, state.x, state.y, state.yaw,
-                limits.horizontal_speed_max, limits.yaw_rate_max, self.route_step, self.route_steps(),
-                self._inside, min_gradient=min_gradient,
-            )
-            self.publish_reference(uav_id, t, heading, (gx, gy) if finite else (0.0, 0.0), route)
+        references = potential.references({u: (s.x, s.y, s.yaw) for u, s in states.items()}, self.limits,
+                                          self.route_step, self.route_steps())
+        for uav_id, ref in references.items():
+            self.publish_reference(uav_id, t, ref.heading, ref.gradient, ref.route)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -29,13 +29,12 @@ import yaml
 from sar_mission.mission_config import (
     MissionConfig,
     MissionConfigError,
-    controller_executable,
     default_mission_path,
     load_mission,
     mavlink_port,
     node_parameters,
-    planner_executable,
-    process_parameters,
+    process_specs,
+    resolved_parameters,
 )
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
@@ -58,21 +57,6 @@ class MissionResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
-def _package_defaults(package: str, node_file: str) -> dict[str, Any]:
-    """ros__parameters of ``share/<package>/config/<node_file>.yaml`` (first node entry)."""
-    from ament_index_python.packages import get_package_share_directory
-
-    path = Path(get_package_share_directory(package)) / "config" / f"{node_file}.yaml"
-    if not path.exists():
-        return {}
-    with open(path, encoding="utf-8") as handle:
-        data = yaml.safe_load(handle) or {}
-    for entry in data.values():
-        if isinstance(entry, dict) and "ros__parameters" in entry:
-            return dict(entry["ros__parameters"])
-    return {}
-
-
 def fastdds_profile_path() -> Path:
     """The Fast DDS profile of a mission (config/fastdds_profile.xml: large SHM segments, fast heartbeats)."""
     return default_mission_path().parent / "fastdds_profile.xml"
@@ -89,30 +73,9 @@ def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], r
     """The node processes of the mission, recorder first and simulator last (start order)."""
     domain_id = int(env.get("ROS_DOMAIN_ID", "0") or 0)
     implied = node_parameters(config, run_dir, run_id, domain_id)
-    planner_pkg, planner_exe = planner_executable(config)
-    controller_pkg, controller_exe = controller_executable(config)
-    specs: list[tuple[str, str, str, str, str]] = [
-        # (process name, package, executable, default config file, namespace)
-        ("mcap_recorder", "mission_recorder", "mcap_recorder", "mcap_recorder", ""),
-        ("terrain_server", "terrain_server", "terrain_server", "terrain_server", ""),
-        ("coverage_node", "coverage_tracker", "coverage_node", "coverage_node", ""),
-        ("planner", planner_pkg, planner_exe, planner_exe, ""),
-    ]
-    for uav in config.uavs:
-        specs.append((f"controller_{uav.id}", controller_pkg, controller_exe, controller_exe, "/" + uav.id))
-    if config.camera.detector:  # YOLO on the sim's images; not in lockstep (it counts its own drops)
-        for uav in config.uavs:
-            specs.append((f"detector_{uav.id}", "yolo_detector", "yolo_detector", "yolo_detector", "/" + uav.id))
-    if config.autopilot == "mavlink":
-        for uav in config.uavs:
-            specs.append((f"bridge_{uav.id}", "mavlink_bridge", "mavlink_bridge", "mavlink_bridge", "/" + uav.id))
-    else:
-        specs.append(("sim_uav", "sim_uav", "sim_uav", "sim_uav", ""))
-
     processes = []
-    for name, package, executable, config_file, namespace in specs:
-        params = _package_defaults(package, config_file)
-        params.update(process_parameters(config, implied, name))
+    for name, package, executable, config_file, namespace in process_specs(config):
+        params = resolved_parameters(config, implied, name, package, config_file)
         params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
         command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
         if namespace:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import yaml
 
@@ -250,6 +250,41 @@ def controller_executable(config: MissionConfig) -> tuple[str, str]:
     return ("mpc_controller", "mpc_controller") if config.controller == "mpc" else ("mpc_controller", "simple_controller")
 
 
+class ProcessSpec(NamedTuple):
+    """One process of the mission's graph."""
+
+    name: str          # process name: key of node_parameters and of the mission's nodes:
+    package: str
+    executable: str
+    config_file: str   # <package>/config/<config_file>.yaml holds its defaults
+    namespace: str     # "" or "/<uav id>"
+
+
+def process_specs(config: MissionConfig) -> list[ProcessSpec]:
+    """The node processes of the mission, recorder first and simulator last (start order)."""
+    planner_pkg, planner_exe = planner_executable(config)
+    controller_pkg, controller_exe = controller_executable(config)
+    specs = [
+        ProcessSpec("mcap_recorder", "mission_recorder", "mcap_recorder", "mcap_recorder", ""),
+        ProcessSpec("terrain_server", "terrain_server", "terrain_server", "terrain_server", ""),
+        ProcessSpec("coverage_node", "coverage_tracker", "coverage_node", "coverage_node", ""),
+        ProcessSpec("planner", planner_pkg, planner_exe, planner_exe, ""),
+    ]
+    for uav in config.uavs:
+        specs.append(ProcessSpec(f"controller_{uav.id}", controller_pkg, controller_exe, controller_exe, "/" + uav.id))
+    if config.camera.detector:  # YOLO on the sim's images; not in lockstep (it counts its own drops)
+        for uav in config.uavs:
+            specs.append(ProcessSpec(f"detector_{uav.id}", "yolo_detector", "yolo_detector", "yolo_detector",
+                                     "/" + uav.id))
+    if config.autopilot == "mavlink":
+        for uav in config.uavs:
+            specs.append(ProcessSpec(f"bridge_{uav.id}", "mavlink_bridge", "mavlink_bridge", "mavlink_bridge",
+                                     "/" + uav.id))
+    else:
+        specs.append(ProcessSpec("sim_uav", "sim_uav", "sim_uav", "sim_uav", ""))
+    return specs
+
+
 def node_parameters(
     config: MissionConfig, run_dir: Path, run_id: str, domain_id: int = 0
 ) -> dict[str, dict[str, Any]]:
@@ -365,3 +400,33 @@ def process_parameters(config: MissionConfig, implied: dict[str, dict[str, Any]]
     """One process's parameters above its package defaults: what the mission implies
     (:func:`node_parameters`), then the mission's own ``nodes:`` entry for it."""
     return merge_overrides(implied.get(process, {}), config.nodes.get(process, {}))
+
+
+def package_defaults(package: str, node_file: str) -> dict[str, Any]:
+    """ros__parameters (first node entry) of ``<package>/config/<node_file>.yaml``: the
+    installed share dir, else the source tree (this file's ``src/`` siblings)."""
+    candidates = []
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        candidates.append(Path(get_package_share_directory(package)) / "config" / f"{node_file}.yaml")
+    except (ImportError, LookupError):
+        pass
+    candidates.append(Path(__file__).resolve().parents[2] / package / "config" / f"{node_file}.yaml")
+    path = next((c for c in candidates if c.exists()), None)
+    if path is None:
+        return {}
+    with open(path, encoding="utf-8") as handle:
+        data = yaml.safe_load(handle) or {}
+    for entry in data.values():
+        if isinstance(entry, dict) and "ros__parameters" in entry:
+            return dict(entry["ros__parameters"])
+    return {}
+
+
+def resolved_parameters(config: MissionConfig, implied: dict[str, dict[str, Any]], process: str,
+                        package: str, node_file: str) -> dict[str, Any]:
+    """Every parameter a process starts with: package defaults < implied < ``nodes:``."""
+    params = package_defaults(package, node_file)
+    params.update(process_parameters(config, implied, process))
+    return params

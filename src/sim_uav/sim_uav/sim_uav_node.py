@@ -83,6 +83,7 @@ from sim_uav import people as people_model
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
 from sim_uav.camera_render import scaled_spec
 from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
+from sim_uav.world import due_captures, ground_height, terrain_block_max
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
     from tf2_msgs.msg import TFMessage
@@ -96,10 +97,6 @@ LOG_EVERY = 100
 # (their setpoint writers matching our readers) so the first setpoint is not lost.
 DISCOVERY_SETTLE = 0.5   # [wall s]
 CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknowledge the last samples
-# Ground contact is only sampled when a vehicle is near the highest terrain of its
-# neighbourhood (blocks of TERRAIN_BLOCK cells): sampling every step costs more than a step.
-TERRAIN_BLOCK = 8
-GROUND_MARGIN = 20.0     # [m] far more than one step of the fastest descent
 
 
 def _ns_to_time(ns: int) -> Time:
@@ -383,7 +380,7 @@ class SimUav(Node):
             return
         self._terrain = (grid, values)
         self._terrain_revision = msg.revision
-        self._block_max = self._terrain_block_max(values)
+        self._block_max = terrain_block_max(values)
         self.get_logger().info(
             f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
 
@@ -496,30 +493,10 @@ class SimUav(Node):
         v.answered_wall = time.monotonic()
 
     # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def _terrain_block_max(values: np.ndarray) -> list[list[float]]:
-        """Highest terrain over each TERRAIN_BLOCK^2-cell block and its 8 neighbours (NaN-free)."""
-        h, w = values.shape
-        b = TERRAIN_BLOCK
-        padded = np.full((-(-h // b) * b, -(-w // b) * b), -np.inf)
-        padded[:h, :w] = np.where(np.isfinite(values), values, -np.inf)
-        blocks = padded.reshape(padded.shape[0] // b, b, padded.shape[1] // b, b).max(axis=(1, 3))
-        grown = np.pad(blocks, 1, constant_values=-np.inf)
-        near = np.max([grown[i:i + blocks.shape[0], j:j + blocks.shape[1]] for i in range(3) for j in range(3)], axis=0)
-        return near.tolist()
-
     def _ground(self, x: float, y: float, z: float = math.inf) -> float:
-        """Terrain height under (x, y); -inf where unknown, or where ``z`` is so far above
-        every terrain nearby that the ground cannot be reached within a step."""
+        """Terrain height under (x, y) (:func:`sim_uav.world.ground_height`)."""
         grid, values = self._terrain
-        if z < math.inf:
-            rows, cols = len(self._block_max), len(self._block_max[0])
-            r = min(max(int((y - grid.origin_y) / grid.resolution) // TERRAIN_BLOCK, 0), rows - 1)
-            c = min(max(int((x - grid.origin_x) / grid.resolution) // TERRAIN_BLOCK, 0), cols - 1)
-            if z > self._block_max[r][c] + GROUND_MARGIN:
-                return -math.inf
-        h = float(grid.sample_bilinear(values, x, y))
-        return h if math.isfinite(h) else -math.inf
+        return ground_height(grid, values, self._block_max, x, y, z)
 
     def _event(self, event: str, **fields) -> None:
         payload = {"source": "sim_uav", "event": event, "t": self._now_ns / NS, **fields}
@@ -637,9 +614,9 @@ class SimUav(Node):
     def _publish_captures(self) -> list[_Vehicle]:
         due = []
         for v in self._vehicles:
-            while v.next_capture * v.interval_ns <= self._now_ns:
-                t_ns = v.next_capture * v.interval_ns
-                v.next_capture += 1
+            for index in due_captures(v.next_capture, v.interval_ns, self._now_ns):
+                t_ns = index * v.interval_ns
+                v.next_capture = index + 1
                 s = interpolate(v.prev_state, v.state, t_ns / NS)
                 v.captures_sent += 1
                 msg = CameraCapture()

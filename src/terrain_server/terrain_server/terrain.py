@@ -15,7 +15,7 @@ from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from terrain_server.builtin_terrain import DEFAULT_RELIEF, HOME_ALTITUDE_AMSL, generate_karst_terrain
 from terrain_server.dem import DEFAULT_MAX_MISSING_FRACTION, DemError, read_geotiff
-from terrain_server.scenario import Scenario, domain_mask, working_grid
+from terrain_server.scenario import Scenario, default_scenario_path, domain_mask, load_scenario, prior_density, working_grid
 
 DEFAULT_RESOLUTION = 5.0  # [m]
 DEFAULT_MARGIN = 150.0    # [m] around the flight area: room for camera footprints beyond it
@@ -98,6 +98,37 @@ def build_terrain(
     anchor = GeoAnchor(scenario.anchor.latitude, scenario.anchor.longitude, float(base))
     source = f"built-in karst terrain (seed {seed}, relief {relief:g} m, home ground {base:g} m AMSL)"
     return Terrain(grid, z - home_z, anchor, source)
+
+
+@dataclass(frozen=True)
+class SearchWorld:
+    """What the terrain server publishes: the terrain, the scenario anchored on it, the
+    search domain and the prior on the terrain's grid."""
+
+    terrain: Terrain
+    scenario: Scenario      # with the terrain's anchor
+    domain: np.ndarray      # bool, flight area minus no-fly zones
+    prior: np.ndarray       # [1/m^2] zones' densities, 0 elsewhere in the domain, NaN outside it
+
+
+def build_search_world(
+    scenario_path: str,
+    dem_path: str,
+    resolution: float = DEFAULT_RESOLUTION,
+    seed: int = 0,
+    *,
+    margin: float = DEFAULT_MARGIN,
+    relief: float = DEFAULT_RELIEF,
+    max_missing_fraction: float = DEFAULT_MAX_MISSING_FRACTION,
+) -> SearchWorld:
+    """The terrain server's world from its parameters ('' paths: the defaults)."""
+    scenario = load_scenario(scenario_path or default_scenario_path())
+    terrain = build_terrain(scenario, dem_path or None, resolution, seed, margin=margin, relief=relief,
+                            max_missing_fraction=max_missing_fraction)
+    scenario = scenario.with_anchor(terrain.anchor)
+    domain = domain_mask(scenario, terrain.grid)
+    prior = np.where(domain, prior_density(scenario, terrain.grid), np.nan)
+    return SearchWorld(terrain, scenario, domain, prior)
 
 
 def _flight_cells(scenario: Scenario, grid: GridSpec) -> np.ndarray:

@@ -27,8 +27,7 @@ from sar_common.ros.params import declare
 from sar_common.ros.qos import LATCHED
 from terrain_server.builtin_terrain import DEFAULT_RELIEF
 from terrain_server.dem import DEFAULT_MAX_MISSING_FRACTION
-from terrain_server.scenario import default_scenario_path, domain_mask, load_scenario, prior_density
-from terrain_server.terrain import DEFAULT_MARGIN, DEFAULT_RESOLUTION, build_terrain
+from terrain_server.terrain import DEFAULT_MARGIN, DEFAULT_RESOLUTION, build_search_world
 
 NODE_NAME = "terrain_server"
 
@@ -53,14 +52,10 @@ class TerrainServer(Node):
                               "largest share of the flight area a DEM may lack (filled by interpolation)",
                               min_value=0.0, max_value=1.0, read_only=True)
 
-        scenario = load_scenario(scenario_path or default_scenario_path())
-        self.terrain = build_terrain(scenario, dem_path or None, resolution, seed, margin=margin, relief=relief,
-                                     max_missing_fraction=max_missing)
-        self.scenario = scenario.with_anchor(self.terrain.anchor)
+        world = build_search_world(scenario_path, dem_path, resolution, seed, margin=margin, relief=relief,
+                                   max_missing_fraction=max_missing)
+        self.terrain, self.scenario, domain = world.terrain, world.scenario, world.domain
         grid = self.terrain.grid
-        domain = domain_mask(self.scenario, grid)
-        prior = prior_density(self.scenario, grid)
-        prior_msg_values = np.where(domain, prior, np.nan)
 
         stamp = self.get_clock().now().to_msg()
         self._elevation_pub = self.create_publisher(RasterField, names.TERRAIN_ELEVATION, LATCHED)
@@ -69,7 +64,7 @@ class TerrainServer(Node):
         self._elevation_pub.publish(
             raster_to_msg(grid, self.terrain.elevation, "elevation", "m", self.terrain.anchor, stamp, revision=1))
         self._prior_pub.publish(
-            raster_to_msg(grid, prior_msg_values, "prior", "1/m^2", self.terrain.anchor, stamp, revision=1))
+            raster_to_msg(grid, world.prior, "prior", "1/m^2", self.terrain.anchor, stamp, revision=1))
         self._area_pub.publish(self._search_area_msg(stamp))
         self._service = self.create_service(GetHeight, names.GET_HEIGHT, self._on_get_height)
         self._log_summary(domain)

@@ -1,0 +1,396 @@
+"""The mission's cores in one process, without DDS: the loop's own speed limit.
+
+:func:`run_core_loop` flies the mission the node graph flies (sim_uav in lockstep with
+the coverage node, the HEDAC planner and one controller per UAV) with the same pure
+modules the nodes call, the same parameters (package defaults < what the mission implies
+< the mission's ``nodes:``, :func:`sar_mission.mission_config.resolved_parameters`), in
+the graph's lockstep order. Per sim step ``t_k``:
+
+1. every vehicle advances to ``t_k`` with its held setpoint (:mod:`sim_uav.kinematics`,
+   ground from :mod:`sim_uav.world`);
+2. the captures due in ``(t_{k-1}, t_k]`` update the coverage (the sim waits for each
+   acknowledgement before it publishes the state);
+3. the state at ``t_k``: the coverage adds the distance flown; at an epoch
+   (``t_k = j * planning_period``) the planner plans from the states at ``t_k`` and the
+   m that includes every capture up to ``t_k``;
+4. each controller answers the state at ``t_k`` with the route of that epoch.
+
+What the graph's messages do to the values is done here too, so that the loop computes
+what the nodes compute: rasters and polygons travel as float32, yaw as a quaternion,
+the odometry's velocity in the body frame, time as (sec, nanosec) stamps.
+
+No rclpy import (tests/mission/test_core_loop.py checks it): the figures it prints are
+the cores' cost alone, what the DDS graph's real-time factor is measured against.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coverage_tracker.coverage import CoverageState
+from coverage_tracker.recall import RecallTable
+from coverage_tracker.sensing import camera_spec_from, sense
+from hedac_planner.epochs import EpochGate
+from hedac_planner.lawnmower import search_polygon
+from hedac_planner.potential import HedacPotential
+from mpc_controller.controller import MpcTrackingController, RouteController, TrackingSettings
+from mpc_controller.controller import VehicleState as ControllerState
+from mpc_controller.mpc import MpcConfig
+from mpc_controller.route_tracking import Route, Terrain
+from mpc_controller.simple_controller import SimpleConfig, SimpleController
+from sar_common import presets
+from sar_common.grid import GridSpec
+from sar_common.safety import SafetyLimits
+from sar_mission.mission_config import MissionConfig, node_parameters, process_specs, resolved_parameters
+from sim_uav import frames
+from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
+from sim_uav.world import due_captures, ground_height, terrain_block_max
+from terrain_server.terrain import SearchWorld, build_search_world
+
+NS = 1_000_000_000
+COMPONENTS = ("sim", "coverage", "planner", "controller")
+
+
+@dataclass
+class CoreLoopResult:
+    sim_time: float                      # [s] simulated
+    steps: int
+    eta: float                           # after the last capture
+    eta_samples: list[tuple[float, float]]  # (capture time [s], eta after it)
+    images: int
+    distance_flown: dict[str, float]     # [m] horizontal, per UAV (as the coverage node counts it)
+    min_height_above_terrain: dict[str, float]  # [m] lowest, from the first time at the minimum on
+    max_altitude: dict[str, float]       # [m] highest map z
+    limits: dict[str, float]             # the scenario's min_height_above_terrain and max_altitude [m]
+    wall_time: float                     # [s] the loop, set-up excluded
+    setup_time: float                    # [s] terrain, prior, solvers
+    component_time: dict[str, float] = field(default_factory=dict)  # [wall s] per COMPONENTS
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else math.inf
+
+
+# --- what the messages do to the values -----------------------------------------------
+def _as_float32(values: np.ndarray) -> np.ndarray:
+    """A raster as a RasterField carries it (float32)."""
+    return np.ascontiguousarray(values, dtype=np.float32)
+
+
+def _polygon_as_received(vertices: np.ndarray) -> np.ndarray:
+    """An ENU polygon as geometry_msgs/Polygon carries it (Point32: float32)."""
+    return np.asarray(vertices, dtype=float)[:, :2].astype(np.float32).astype(float)
+
+
+def _yaw_as_received(yaw: float) -> float:
+    """A yaw sent as the quaternion (0, 0, sin(yaw/2), cos(yaw/2)), read back as the nodes do."""
+    x, y, z, w = frames.yaw_quaternion(yaw)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _stamp_seconds(ns: int) -> float:
+    """Seconds of the stamp (sec, nanosec) of ``ns``, as time_to_seconds reads it."""
+    return ns // NS + (ns % NS) * 1e-9
+
+
+# --- the cores, each with its node's parameters ---------------------------------------
+def mission_parameters(config: MissionConfig) -> dict[str, dict[str, Any]]:
+    """Every process's parameters, resolved as the harness resolves them (no files written)."""
+    implied = node_parameters(config, Path("/nonexistent-core-loop"), run_id=f"{config.name}-core-loop")
+    return {s.name: resolved_parameters(config, implied, s.name, s.package, s.config_file)
+            for s in process_specs(config)}
+
+
+def _search_world(params: dict[str, Any]) -> SearchWorld:
+    return build_search_world(
+        params["scenario_path"], params["dem_path"], float(params["resolution"]), int(params["seed"]),
+        margin=float(params["margin"]), relief=float(params["builtin_relief"]),
+        max_missing_fraction=float(params["max_missing_fraction"]))
+
+
+def _per_uav(values: list, count: int) -> list:
+    return list(values) * count if len(values) == 1 else list(values)
+
+
+@dataclass
+class _Vehicle:
+    uav_id: str
+    limits: presets.UavLimits
+    camera: presets.CameraSpec
+    interval_ns: int
+    state: VehicleState
+    prev_state: VehicleState
+    held: Setpoint = HOVER
+    next_capture: int = 1
+
+
+class _Sim:
+    """sim_uav's stepping: kinematics, ground contact and the capture schedule."""
+
+    def __init__(self, params: dict[str, Any], grid: GridSpec, elevation: np.ndarray) -> None:
+        for name, wanted in (("lockstep", True), ("wait_for_coverage_ack", True), ("odometry_noise_std", 0.0),
+                             ("publish_images", False)):
+            if params[name] != wanted:
+                raise ValueError(f"core loop: sim_uav parameter {name} = {params[name]!r} is not supported "
+                                 f"(only {wanted!r})")
+        self.grid, self.elevation = grid, elevation
+        self.block_max = terrain_block_max(elevation)
+        self.dt_ns = int(round(float(params["dt"]) * NS))
+        self.tau = float(params["velocity_time_constant"])
+        ids = list(params["uav_ids"])
+        n = len(ids)
+        offsets = [float(o) for o in params["start_offsets"]]
+        self.vehicles: list[_Vehicle] = []
+        for i, (uav_id, preset, cam, interval) in enumerate(zip(
+                ids, _per_uav(params["uav_presets"], n), _per_uav(params["camera_presets"], n),
+                _per_uav(params["capture_interval"], n))):
+            camera = presets.camera_spec(cam)
+            interval = float(interval) if float(interval) > 0.0 else camera.capture_interval
+            x, y = (offsets[2 * i], offsets[2 * i + 1]) if 2 * i + 1 < len(offsets) \
+                else (i * float(params["start_spacing"]), 0.0)
+            ground = self.ground(x, y)
+            start = VehicleState(x=x, y=y, z=(ground if math.isfinite(ground) else 0.0) + float(params["start_height"]),
+                                 yaw=float(params["start_yaw"]), t=0.0)
+            self.vehicles.append(_Vehicle(uav_id, presets.uav_limits(preset), camera, int(round(interval * NS)),
+                                          start, start))
+
+    def ground(self, x: float, y: float, z: float = math.inf) -> float:
+        return ground_height(self.grid, self.elevation, self.block_max, x, y, z)
+
+    def advance(self, now_ns: int) -> list[tuple[_Vehicle, int, VehicleState]]:
+        """Step every vehicle to ``now_ns``; the captures that fell due, in the sim's order."""
+        dt, t = self.dt_ns / NS, now_ns / NS
+        for v in self.vehicles:
+            v.prev_state = v.state
+            nxt = step(v.state, v.held, v.limits, dt, self.tau, self.ground(v.state.x, v.state.y, v.state.z))
+            v.state = replace(nxt, t=t)  # time from the integer step count, as the sim's
+        captures = []
+        for v in self.vehicles:
+            for index in due_captures(v.next_capture, v.interval_ns, now_ns):
+                t_ns = index * v.interval_ns
+                v.next_capture = index + 1
+                captures.append((v, t_ns, interpolate(v.prev_state, v.state, t_ns / NS)))
+        return captures
+
+    @staticmethod
+    def hold(v: _Vehicle, velocity: np.ndarray, yaw_rate: float) -> None:
+        """The controller's setpoint, as the sim takes it from setpoint/velocity (frame map)."""
+        v.held = sanitize_setpoint(Setpoint(float(velocity[0]), float(velocity[1]), float(velocity[2]),
+                                            float(yaw_rate)))[0]
+
+
+class _Coverage:
+    """coverage_node: per-capture coverage and eta, distance flown from the odometry."""
+
+    def __init__(self, params: dict[str, Any], grid: GridSpec, elevation32: np.ndarray, prior32: np.ndarray) -> None:
+        self.recall = RecallTable.load(params["recall_table"] or None)
+        self.occlusion = bool(params["occlusion"])
+        self.ray_step = None if float(params["ray_step"]) == 0.0 else float(params["ray_step"])
+        self.clearance = float(params["clearance"])
+        self.elevation = elevation32.astype(float)
+        self.state = CoverageState(grid, prior32.astype(float), run_id=str(params["run_id"]))
+        for uav_id in params["uav_ids"]:
+            self.state.uav(uav_id)
+
+    def capture(self, v: _Vehicle, t_ns: int, s: VehicleState) -> float:
+        """Account one image; eta after it."""
+        camera = camera_spec_from(v.camera.horizontal_fov, v.camera.vertical_fov, v.camera.image_width,
+                                  v.camera.image_height, v.camera.name)
+        result = sense(self.state.grid, self.elevation, np.array([s.x, s.y, s.z], dtype=float), 0.0, camera,
+                       self.recall, orientation=np.array(frames.camera_optical_orientation(s.yaw), dtype=float),
+                       occlusion=self.occlusion, ray_step=self.ray_step, clearance=self.clearance)
+        self.state.add_image(v.uav_id, result.rows, result.cols, result.p, stamp=_stamp_seconds(t_ns))
+        return self.state.eta()
+
+    def undetected(self) -> np.ndarray:
+        """m as /search/undetected carries it: float32, NaN outside the domain."""
+        return _as_float32(np.where(self.state.domain, self.state.undetected(), np.nan))
+
+
+class _Planner:
+    """hedac_planner: u from m at each epoch, per UAV heading and route."""
+
+    def __init__(self, params: dict[str, Any], world: SearchWorld) -> None:
+        if not params["lockstep"]:
+            raise ValueError("core loop: the planner must run in lockstep")
+        self.ids = list(params["uav_ids"])
+        self.limits = {u: presets.uav_limits(p) for u, p in zip(self.ids, params["uav_presets"])}
+        self.gate: EpochGate[tuple[float, float, float]] = EpochGate(self.ids, float(params["planning_period"]))
+        self.route_step = float(params["route_step"])
+        self.route_steps = int(math.ceil(float(params["route_horizon"]) / self.route_step - 1e-9))
+        self.potential = HedacPotential(float(params["alpha"]), float(params["beta"]),
+                                        float(params["planning_resolution"]), str(params["solver_method"]))
+        s = world.scenario
+        self.potential.set_area(search_polygon(_polygon_as_received(s.flight_area),
+                                               [_polygon_as_received(z) for z in s.no_fly_zones]))
+        self._solved_images = -1
+
+    def offer(self, uav_id: str, t: float, x: float, y: float, yaw: float) -> int | None:
+        return self.gate.offer(uav_id, t, (x, y, yaw))
+
+    def plan(self, grid: GridSpec, coverage: _Coverage) -> dict[str, Route]:
+        """Routes of the epoch just completed, as the controllers read them."""
+        images = coverage.state.counters.images_total
+        if images != self._solved_images:  # u changes only with m, i.e. with a new image
+            self.potential.update(grid, coverage.undetected())
+            self._solved_images = images
+        references = self.potential.references(dict(self.gate.states), self.limits, self.route_step,
+                                               self.route_steps)
+        return {u: Route(np.ascontiguousarray(r.route[:, :2], dtype=float),
+                         np.array([_yaw_as_received(float(h)) for h in r.route[:, 2]]))
+                for u, r in references.items()}
+
+
+def _fields(cls: type, params: dict[str, Any], **special: Any) -> Any:
+    """A config dataclass from the node parameters named like its fields, plus ``special``."""
+    names = set(cls.__dataclass_fields__)
+    return cls(**{k: params[k] for k in names if k in params and k not in special}, **special)
+
+
+class _Controller:
+    """mpc_controller / simple_controller of one UAV, answering the odometry at every step."""
+
+    def __init__(self, params: dict[str, Any], kind: str, world: SearchWorld, grid: GridSpec,
+                 elevation32: np.ndarray) -> None:
+        if not params["lockstep"]:
+            raise ValueError("core loop: the controllers must run in lockstep")
+        uav = presets.uav_limits(params["uav_preset"])
+        settings = _fields(TrackingSettings, params, replan_period=float(params.get("replan_period", 0.0)))
+        goal, h_param = float(params["goal_height"]), float(params["min_height_above_terrain"])
+        guard_horizon = float(params["guard_horizon"])
+        self.controller: RouteController
+        if kind == "mpc":
+            config = _fields(MpcConfig, params, goal_height=goal, min_height=h_param)
+            self.controller = MpcTrackingController(uav, config, settings, guard_horizon)
+        else:
+            cruise = float(params["cruise_speed"])
+            config = SimpleConfig(goal_height=goal, min_height=h_param, cruise_speed=None if cruise < 0 else cruise,
+                                  height_gain=float(params["height_gain"]),
+                                  lookahead_time=float(params["terrain_lookahead_time"]),
+                                  clearance_margin=float(params["clearance_margin"]))
+            self.controller = SimpleController(uav, config, settings, guard_horizon)
+        self.controller.set_terrain(Terrain(grid, elevation32))
+        # the limits controller_node_base._on_area takes from /search/area
+        s = world.scenario
+        ceiling = float(s.max_altitude) if math.isfinite(s.max_altitude) and s.max_altitude > 0 else math.inf
+        fence = _polygon_as_received(s.flight_area)
+        self.controller.set_safety(SafetyLimits(
+            max(h_param, float(s.min_height_above_terrain) if math.isfinite(s.min_height_above_terrain) else 0.0),
+            ceiling, fence if len(fence) >= 3 else None, float(params["geofence_margin"]),
+            tuple(_polygon_as_received(z) for z in s.no_fly_zones)))
+        self.default_dt = float(params["sim_step"])
+        self._last_t: float | None = None
+        self._dt = self.default_dt
+
+    def answer(self, v: VehicleState, t: float) -> tuple[np.ndarray, float]:
+        """The setpoint for the odometry of ``v`` stamped ``t`` (the node's hover on errors)."""
+        yaw = _yaw_as_received(v.yaw)
+        bvx, bvy = frames.map_to_body_velocity(v.vx, v.vy, v.yaw)
+        c, s = math.cos(yaw), math.sin(yaw)
+        state = ControllerState(t, np.array([v.x, v.y, v.z], dtype=float),
+                                np.array([c * bvx - s * bvy, s * bvx + c * bvy, v.vz]), yaw)
+        if self._last_t is not None and 0.0 < t - self._last_t <= 1.0:
+            self._dt = t - self._last_t
+        self._last_t = t
+        try:
+            command = self.controller.step(state, self._dt)
+        except Exception:  # noqa: BLE001 - the node answers a failed step with a hover, and goes on
+            command = self.controller.hover("error")
+        velocity = np.asarray(command.velocity, dtype=float)
+        if not (np.all(np.isfinite(velocity)) and math.isfinite(command.yaw_rate)):
+            return np.zeros(3), 0.0
+        return velocity, float(command.yaw_rate)
+
+
+# --- the loop -------------------------------------------------------------------------
+def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreLoopResult:
+    """Fly ``config`` for ``duration`` simulated seconds (default: the mission's end time;
+    it also ends at the mission's eta target) in this process; see the module doc."""
+    if config.autopilot != "sim" or config.planner != "hedac" or config.camera.images:
+        raise ValueError("core loop: only autopilot sim, planner hedac and no camera images are supported")
+    wall_start = time.perf_counter()
+    params = mission_parameters(config)
+    world = _search_world(params["terrain_server"])
+    grid = world.terrain.grid
+    elevation32 = _as_float32(world.terrain.elevation)
+    sim = _Sim(params["sim_uav"], grid, elevation32)
+    coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior))
+    planner = _Planner(params["planner"], world)
+    controllers = {u.id: _Controller(params[f"controller_{u.id}"], config.controller, world, grid, elevation32)
+                   for u in config.uavs}
+    end_ns = int(round((config.end_time() if duration is None else duration) * NS))
+    h_min, ceiling = world.scenario.min_height_above_terrain, world.scenario.max_altitude
+    lowest = {v.uav_id: math.inf for v in sim.vehicles}
+    climbed = {v.uav_id: False for v in sim.vehicles}
+    highest = {v.uav_id: -math.inf for v in sim.vehicles}
+    spent = dict.fromkeys(COMPONENTS, 0.0)
+    eta_samples: list[tuple[float, float]] = []
+    eta = coverage.state.eta()
+    clock = time.perf_counter
+    loop_start = clock()
+    setup_time = loop_start - wall_start
+    k, now_ns = 0, 0
+    while True:
+        # the state at now_ns goes out: coverage, planner at epochs, controllers
+        t0 = clock()
+        t = _stamp_seconds(now_ns)
+        for v in sim.vehicles:
+            coverage.state.uav(v.uav_id).move_to(v.state.x, v.state.y)
+        t1 = clock()
+        epoch = None
+        for v in sim.vehicles:
+            epoch = planner.offer(v.uav_id, t, v.state.x, v.state.y, _yaw_as_received(v.state.yaw))
+        if epoch is not None:
+            for uav_id, route in planner.plan(grid, coverage).items():
+                controllers[uav_id].controller.set_route(route)
+        t2 = clock()
+        for v in sim.vehicles:
+            sim.hold(v, *controllers[v.uav_id].answer(v.state, t))
+        t3 = clock()
+        spent["coverage"] += t1 - t0
+        spent["planner"] += t2 - t1
+        spent["controller"] += t3 - t2
+        if now_ns >= end_ns or eta >= config.end_eta_target:
+            break
+        k += 1
+        now_ns = k * sim.dt_ns
+        captures = sim.advance(now_ns)
+        for v in sim.vehicles:  # limits, measured on the sim's own terrain
+            height = v.state.z - float(grid.sample_bilinear(elevation32, v.state.x, v.state.y))
+            climbed[v.uav_id] = climbed[v.uav_id] or height >= h_min
+            if climbed[v.uav_id]:
+                lowest[v.uav_id] = min(lowest[v.uav_id], height)
+            highest[v.uav_id] = max(highest[v.uav_id], v.state.z)
+        t4 = clock()
+        spent["sim"] += t4 - t3
+        for v, t_ns, s in captures:
+            eta = coverage.capture(v, t_ns, s)
+            eta_samples.append((t_ns / NS, eta))
+        spent["coverage"] += clock() - t4
+    wall = clock() - loop_start
+    return CoreLoopResult(
+        sim_time=now_ns / NS, steps=k, eta=eta, eta_samples=eta_samples,
+        images=coverage.state.counters.images_total,
+        distance_flown={u: f.distance_flown for u, f in coverage.state.uavs.items()},
+        min_height_above_terrain=lowest, max_altitude=highest,
+        limits={"min_height_above_terrain": float(h_min), "max_altitude": float(ceiling)},
+        wall_time=wall, setup_time=setup_time, component_time=spent)
+
+
+def core_loop_figures(config: MissionConfig, duration: float | None = None) -> dict[str, Any]:
+    """The in-process loop's real-time factor and where its time goes, for a benchmark to print:
+    ``rtf``, ``sim_time``, ``wall_time``, ``setup_time``, ``eta``, ``images``, ``steps`` and
+    ``ms_per_sim_s`` (wall ms per simulated second, per component and ``other``: the loop itself)."""
+    result = run_core_loop(config, duration)
+    per_sim_s = {name: 1e3 * spent / max(result.sim_time, 1e-9) for name, spent in result.component_time.items()}
+    per_sim_s["other"] = 1e3 * (result.wall_time - sum(result.component_time.values())) / max(result.sim_time, 1e-9)
+    return {
+        "rtf": result.real_time_factor, "sim_time": result.sim_time, "wall_time": result.wall_time,
+        "setup_time": result.setup_time, "eta": result.eta, "images": result.images, "steps": result.steps,
+        "ms_per_sim_s": per_sim_s,
+    }
