@@ -111,20 +111,12 @@ class SearchWorld:
     prior: np.ndarray       # [1/m^2] zones' densities, 0 elsewhere in the domain, NaN outside it
 
 
-def build_search_world(
-    scenario_path: str,
-    dem_path: str,
-    resolution: float = DEFAULT_RESOLUTION,
-    seed: int = 0,
-    *,
-    margin: float = DEFAULT_MARGIN,
-    relief: float = DEFAULT_RELIEF,
-    max_missing_fraction: float = DEFAULT_MAX_MISSING_FRACTION,
-) -> SearchWorld:
-    """The terrain server's world from its parameters ('' paths: the defaults)."""
+def build_search_world(scenario_path: str, dem_path: str, resolution: float = DEFAULT_RESOLUTION, seed: int = 0,
+                       **terrain_options: float) -> SearchWorld:
+    """The terrain server's world from its parameters ('' paths: the defaults);
+    ``terrain_options`` are :func:`build_terrain`'s keywords (margin, relief, ...)."""
     scenario = load_scenario(scenario_path or default_scenario_path())
-    terrain = build_terrain(scenario, dem_path or None, resolution, seed, margin=margin, relief=relief,
-                            max_missing_fraction=max_missing_fraction)
+    terrain = build_terrain(scenario, dem_path or None, resolution, seed, **terrain_options)
     scenario = scenario.with_anchor(terrain.anchor)
     domain = domain_mask(scenario, terrain.grid)
     prior = np.where(domain, prior_density(scenario, terrain.grid), np.nan)
