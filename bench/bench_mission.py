@@ -1,41 +1,155 @@
-"""Real-time factor of the default single-UAV mission, all nodes over DDS.
+"""Real-time factor of a whole mission over DDS, where its time goes, and the loop's limit.
 
-    python bench/bench_mission.py [--duration 300] [--controller mpc|simple]
+    python bench/bench_mission.py [--duration 300] [--config MISSION.yaml] [--controller mpc|simple]
+                                  [--executor events|single|both] [--no-core-loop]
 
-Runs the default scenario through the harness for a fixed simulated duration and prints
-simulated seconds per wall second against the 50x target.
+Flies the mission (default: the built-in scenario) through the harness, every node in its
+own process, for a fixed simulated duration, and prints:
+
+- the real-time factor of the simulated loop (first step to the end; start-up excluded)
+  and of the whole run (start-up included), with eta, limit violations and recording losses;
+- per node, CPU milliseconds per simulated second (its whole process group, DDS threads
+  included);
+- per lockstep step, the simulator's wall time in each phase: its own work, waiting for the
+  coverage node's acknowledgements, waiting for the setpoints; the last split into the
+  controllers' own step time and the rest (DDS delivery both ways and the executors);
+- the same mission's cores in one process without DDS (sar_mission.core_loop, same
+  parameters and seed): the loop's limit on this machine, and the graph's ratio to it.
+
+Absolute figures differ a lot between machines of this kind: run bench/sim_uav_steps.py and
+bench/bench_mpc.py beside it and report them together.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import tempfile
 from pathlib import Path
+from typing import Any
 
-from sar_mission.harness import run_mission
+from sar_mission.harness import MissionResult, run_mission
 from sar_mission.mission_config import default_mission_path, load_mission
 
 TARGET_RTF = 50.0
 
 
+def last_phases(mcap_path: Path) -> dict[str, float]:
+    """The simulator's last ``phases`` event (mean wall seconds per step per phase)."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    phases: dict[str, float] = {}
+    for message in read_ros2_messages(str(mcap_path), topics=["/mission/events"]):
+        event = json.loads(message.ros_msg.data)
+        if event.get("source") == "sim_uav" and event.get("event") == "phases":
+            phases = event["wall_s_per_step"]
+    return phases
+
+
+def controller_step_times(mcap_path: Path) -> dict[str, float]:
+    """Per controller, its last reported mean step time [s] (``step_time_mean_ms``)."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    out: dict[str, float] = {}
+    for message in read_ros2_messages(str(mcap_path)):
+        if not message.channel.topic.endswith("/controller/status"):
+            continue
+        values = {kv.key: kv.value for kv in message.ros_msg.values}
+        if "step_time_mean_ms" in values:
+            out[message.channel.topic.split("/")[1]] = float(values["step_time_mean_ms"]) * 1e-3
+    return out
+
+
+def fly(config_path: Path, duration: float, controller: str | None, executor: str) -> tuple[MissionResult, dict]:
+    """One graph run with ``SAR_EXECUTOR=executor``; the result and the figures read from its MCAP."""
+    config = load_mission(config_path)
+    config.end_sim_time = duration
+    config.end_eta_target = 1.0
+    if controller:
+        config.controller = controller
+    previous = os.environ.get("SAR_EXECUTOR")
+    os.environ["SAR_EXECUTOR"] = executor
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            result = run_mission(config, Path(tmp) / "run", progress=False, report=True)
+            mcap = result.run_dir / "mission.mcap"
+            figures = {"phases": last_phases(mcap), "controller_step": controller_step_times(mcap)}
+    finally:
+        if previous is None:
+            os.environ.pop("SAR_EXECUTOR", None)
+        else:
+            os.environ["SAR_EXECUTOR"] = previous
+    return result, figures
+
+
+def loop_rtf(result: MissionResult) -> float:
+    return result.cpu_window_sim_s / result.cpu_window_wall_s if result.cpu_window_wall_s > 0 else 0.0
+
+
+def report(label: str, result: MissionResult, figures: dict[str, Any]) -> None:
+    summary = result.summary or {}
+    rtf_all = result.sim_time / result.wall_time if result.wall_time > 0 else 0.0
+    print(f"\n== {label}: {result.sim_time:.1f} simulated s in {result.wall_time:.1f} wall s"
+          f"{'' if result.ok else ' (FAILED: ' + result.reason.splitlines()[0] + ')'}")
+    print(f"real-time factor {loop_rtf(result):.1f}x over the simulated loop, {rtf_all:.1f}x with start-up; "
+          f"target {TARGET_RTF:.0f}x (ratio {loop_rtf(result) / TARGET_RTF:.2f})")
+    print(f"eta {summary.get('final_eta', float('nan')):.4f}, limit violations {summary.get('violation_count')}, "
+          f"recording losses {(summary.get('recording_losses') or {}).get('total')}")
+    cpu = result.cpu_ms_per_sim_s
+    total = sum(cpu.values())
+    print(f"CPU ms per simulated s over {result.cpu_window_sim_s:.0f} s (sum {total:.1f}; 2 cores give "
+          f"{2000.0 / total if total else 0:.0f}x at most):")
+    for name, ms in sorted(cpu.items(), key=lambda item: -item[1]):
+        print(f"  {name:<18} {ms:8.2f}  ({100.0 * ms / total if total else 0.0:4.1f} %)")
+    phases = figures["phases"]
+    if phases:
+        step = sum(phases.values())
+        controller = max(figures["controller_step"].values(), default=0.0)
+        wait = phases.get("wait_setpoints", 0.0)
+        print(f"lockstep step, wall ms (sum {1e3 * step:.3f}):")
+        print(f"  sim's own work            {1e3 * phases.get('work', 0.0):8.3f}")
+        print(f"  wait for coverage ack     {1e3 * phases.get('wait_ack', 0.0):8.3f}")
+        print(f"  wait for setpoints        {1e3 * wait:8.3f}")
+        print(f"    controller's own step   {1e3 * controller:8.3f}")
+        print(f"    DDS delivery, executors {1e3 * max(wait - controller, 0.0):8.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=300.0, help="simulated seconds")
-    parser.add_argument("--controller", choices=["mpc", "simple"], default="mpc")
-    parser.add_argument("--planner", choices=["hedac", "lawnmower"], default="hedac")
+    parser.add_argument("--config", type=Path, default=None, help="mission YAML (default: the built-in scenario)")
+    parser.add_argument("--controller", choices=["mpc", "simple"], default=None)
+    parser.add_argument("--executor", choices=["events", "single", "both"], default="events",
+                        help="the nodes' executor (SAR_EXECUTOR); both: one run each, side by side")
+    parser.add_argument("--no-core-loop", action="store_true", help="skip the in-process limit")
     args = parser.parse_args()
-    config = load_mission(default_mission_path())
-    config.end_sim_time = args.duration
+    config_path = args.config or default_mission_path()
+    executors = ["events", "single"] if args.executor == "both" else [args.executor]
+    graph_rtf = {}
+    for executor in executors:
+        result, figures = fly(config_path, args.duration, args.controller, executor)
+        report(f"graph, {executor} executor", result, figures)
+        graph_rtf[executor] = loop_rtf(result)
+    if len(executors) == 2 and graph_rtf["single"] > 0:
+        print(f"\nevents / single executor: {graph_rtf['events'] / graph_rtf['single']:.2f}x")
+    if args.no_core_loop:
+        return
+    from sar_mission.core_loop import core_loop_figures
+
+    config = load_mission(config_path)
     config.end_eta_target = 1.0
-    config.controller = args.controller
-    config.planner = args.planner
-    with tempfile.TemporaryDirectory() as tmp:
-        result = run_mission(config, Path(tmp) / "run", progress=False, report=False)
-    rtf = result.sim_time / result.wall_time if result.wall_time > 0 else 0.0
-    print(f"mission {args.planner}+{args.controller}: {result.sim_time:.1f} simulated s in "
-          f"{result.wall_time:.1f} wall s (nodes' start-up included)")
-    print(f"real-time factor {rtf:.1f}x; target {TARGET_RTF:.0f}x; ratio to target {rtf / TARGET_RTF:.2f}")
-    if not result.ok:
-        print(f"mission did not finish cleanly: {result.reason}")
+    if args.controller:
+        config.controller = args.controller
+    try:
+        core = core_loop_figures(config, args.duration)
+    except ValueError as exc:  # a mission the core loop does not cover (images, MAVLink, ...)
+        print(f"\ncore loop: not available for this mission ({exc})")
+        return
+    print(f"\n== core loop (one process, no DDS): real-time factor {core['rtf']:.1f}x, eta {core['eta']:.4f}")
+    for name, ms in core["ms_per_sim_s"].items():
+        print(f"  {name:<18} {ms:8.2f} wall ms per simulated s")
+    for executor, rtf in graph_rtf.items():
+        print(f"graph ({executor}) / core loop: {rtf / core['rtf']:.2f}")
 
 
 if __name__ == "__main__":

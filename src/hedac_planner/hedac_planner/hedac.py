@@ -358,15 +358,15 @@ class HedacSolver:
             return False
         row = min(max(math.floor((y - grid.origin_y) / grid.resolution - 0.5 + 0.5), 0), grid.height - 1)
         col = min(max(math.floor((x - grid.origin_x) / grid.resolution - 0.5 + 0.5), 0), grid.width - 1)
-        return bool(self.mask[row, col])
+        return self.mask.item(row, col)
 
     def gradient_function(self, u: np.ndarray) -> Callable[[float, float], tuple[float, float]]:
         """``(x, y) -> (du/dx, du/dy)`` for :func:`hedac_planner.route.predict_route`: the
         same values as :meth:`gradient_at`, from the gradient field computed once."""
         gx_field, gy_field = self.gradient(u)
         # The route steps one point at a time: the same arithmetic as _bilinear on Python
-        # floats and nested lists costs a few microseconds a call instead of hundreds.
-        gx_rows, gy_rows, mask_rows = gx_field.tolist(), gy_field.tolist(), self.mask.tolist()
+        # floats (ndarray.item) costs a few microseconds a call instead of hundreds.
+        gx_item, gy_item, mask_item = gx_field.item, gy_field.item, self.mask.item
         height, width = self.grid.shape
         x0, y0, res = self.grid.origin_x, self.grid.origin_y, self.grid.resolution
         floor = math.floor
@@ -380,12 +380,12 @@ class HedacSolver:
             weight_sum = sum_x = sum_y = 0.0
             for r, c, w in ((r0, c0, (1 - fr) * (1 - fc)), (r0, c1, (1 - fr) * fc),
                             (r1, c0, fr * (1 - fc)), (r1, c1, fr * fc)):
-                if not mask_rows[r][c]:
+                if not mask_item(r, c):
                     w = 0.0
                 weight_sum += w
                 if w > 0:
-                    sum_x += w * gx_rows[r][c]
-                    sum_y += w * gy_rows[r][c]
+                    sum_x += w * gx_item(r, c)
+                    sum_y += w * gy_item(r, c)
             if weight_sum > 0:
                 return sum_x / weight_sum, sum_y / weight_sum
             return math.nan, math.nan

@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
@@ -168,7 +167,6 @@ class LockstepPlanner(Node):
             flight_area = polygon_from_msg(msg.flight_area)
             no_fly = [polygon_from_msg(z) for z in msg.no_fly_zones]
             self.area = search_polygon(flight_area, no_fly)
-            shapely.prepare(self.area)  # the route tests its points one by one
         except ValueError as exc:
             self.get_logger().error(f"ignoring malformed search area: {exc}")
             return

@@ -46,6 +46,8 @@ class HedacPotential:
 
     def set_area(self, area: BaseGeometry | None) -> None:
         self.area = area
+        if area is not None:
+            shapely.prepare(area)  # routes test their points one by one
         self._area_mask = None
 
     def planning_density(self, grid: GridSpec, m: np.ndarray) -> tuple[GridSpec, np.ndarray]:
@@ -80,9 +82,11 @@ class HedacPotential:
     def inside(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Points in a domain cell of the solver and in the area: where routes may go."""
         inside = self.solver.inside(x, y)
-        if self.area is not None:
-            inside &= shapely.contains_xy(self.area, x, y)
-        return inside
+        if self.area is None:
+            return inside
+        if isinstance(inside, bool):  # one point (the route's steps)
+            return inside and bool(shapely.contains_xy(self.area, x, y))
+        return inside & shapely.contains_xy(self.area, x, y)
 
     def references(self, states: dict[str, tuple[float, float, float]], limits: dict[str, UavLimits],
                    route_step: float, route_steps: int) -> dict[str, Reference]:

@@ -101,13 +101,16 @@ def predict_route(
     max_turn = yaw_rate_max * dt
     probe_radii = tuple(max(lookahead, step_length, 1.0) * f for f in (1.0, 4.0, 16.0, 64.0, 256.0))
 
-    def inside(px: np.ndarray, py: np.ndarray) -> np.ndarray:
+    def inside(px: np.ndarray | float, py: np.ndarray | float) -> np.ndarray | bool:
+        if isinstance(px, float) and isinstance(py, float):
+            return bool(domain_mask_fn(px, py))  # one point: a mask may take floats faster than arrays
         return np.asarray(domain_mask_fn(np.asarray(px, float), np.asarray(py, float)), dtype=bool)
+
+    distances = (step_length, step_length + 0.5 * lookahead, step_length + lookahead)
 
     def safe(px: float, py: float, h: float) -> bool:
         c, s = math.cos(h), math.sin(h)
-        distances = np.array([step_length, step_length + 0.5 * lookahead, step_length + lookahead])
-        return bool(inside(px + distances * c, py + distances * s).all())
+        return all(inside(px + d * c, py + d * s) for d in distances)
 
     route = np.empty((steps + 1, 3))
     px, py, h = float(x), float(y), float(wrap_angle(heading))

@@ -59,6 +59,7 @@ class MissionResult:
     # to the end (start-up excluded), and the simulated seconds that window spans.
     cpu_ms_per_sim_s: dict[str, float] = field(default_factory=dict)
     cpu_window_sim_s: float = 0.0
+    cpu_window_wall_s: float = 0.0  # the same window in wall seconds: its ratio is the loop's real-time factor
 
 
 class CpuMeter:
@@ -67,6 +68,7 @@ class CpuMeter:
     def __init__(self) -> None:
         self._start: tuple[float, dict[str, float]] | None = None
         self._end: tuple[float, dict[str, float]] | None = None
+        self._wall: list[float] = []
 
     @staticmethod
     def _sample(processes: list[NodeProcess]) -> dict[str, float]:
@@ -78,10 +80,16 @@ class CpuMeter:
 
     def start(self, sim_time: float, processes: list[NodeProcess]) -> None:
         self._start = (sim_time, self._sample(processes))
+        self._wall = [time.monotonic()]
 
     def stop(self, sim_time: float, processes: list[NodeProcess]) -> None:
         if self._start is not None and self._end is None:
             self._end = (sim_time, self._sample(processes))
+            self._wall.append(time.monotonic())
+
+    @property
+    def wall_window(self) -> float:
+        return self._wall[1] - self._wall[0] if len(self._wall) == 2 else 0.0
 
     def per_sim_second(self) -> tuple[dict[str, float], float]:
         """({process: CPU ms per simulated s}, window in simulated s)."""
@@ -408,6 +416,7 @@ def run_mission(
         monitor.close()
     result = MissionResult(run_dir, ok, reason, sim_time, eta, wall_time, exit_codes)
     result.cpu_ms_per_sim_s, result.cpu_window_sim_s = cpu_meter.per_sim_second()
+    result.cpu_window_wall_s = cpu_meter.wall_window
     if progress:
         print(_progress_line(sim_time, end_time, eta, images, wall_time), flush=True)
         print(f"[mission] {'finished' if ok else 'FAILED'}: {reason}", flush=True)
@@ -440,6 +449,7 @@ def run_mission(
                 "run_id": run_id,
                 "cpu_ms_per_sim_s": result.cpu_ms_per_sim_s,
                 "cpu_window_sim_s": result.cpu_window_sim_s,
+                "cpu_window_wall_s": result.cpu_window_wall_s,
             },
             handle,
             indent=2,

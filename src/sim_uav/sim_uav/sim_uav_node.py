@@ -96,6 +96,8 @@ LOG_EVERY = 100
 # After the controllers matched, let discovery finish in the other direction too
 # (their setpoint writers matching our readers) so the first setpoint is not lost.
 DISCOVERY_SETTLE = 0.5   # [wall s]
+# Every this many steps, /mission/events gets the loop's mean wall time per phase ("phases").
+PHASE_EVENT_STEPS = 500
 CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknowledge the last samples
 
 
@@ -213,6 +215,7 @@ class SimUav(Node):
         self._block_max: list[list[float]] = [[math.inf]]
         self._now_ns = 0
         self._step = 0
+        self._phases = {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0}  # [wall s] summed over steps
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.RELIABLE)
         self._events_pub = self.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
@@ -502,6 +505,12 @@ class SimUav(Node):
         payload = {"source": "sim_uav", "event": event, "t": self._now_ns / NS, **fields}
         self._events_pub.publish(String(data=json.dumps(payload, sort_keys=True)))
 
+    def phase_means(self) -> dict[str, float]:
+        """Mean wall seconds per step in each phase of the loop so far: ``work`` (stepping and
+        publishing), ``wait_ack`` (coverage acknowledgements), ``wait_setpoints``."""
+        steps = max(self._step, 1)
+        return {name: total / steps for name, total in self._phases.items()}
+
     def counters(self) -> dict:
         """Fault counters per UAV (captures, timeouts, rejected setpoints, ...)."""
         return {v.uav_id: v.counters() for v in self._vehicles}
@@ -754,12 +763,17 @@ class SimUav(Node):
         blocked_start = self._waiter.blocked_time
         cpu_start = time.process_time()
         steps_at_log = 0
+        phases = self._phases
+        clock = time.perf_counter
         while True:
             # the last state's setpoints are awaited too: they confirm it was delivered
+            t0 = clock()
             if self._lockstep:
                 self._wait_for_setpoints()
             else:
                 self._pace(wall_start)
+            t1 = clock()
+            phases["wait_setpoints"] += t1 - t0
             if self._max_ns and self._now_ns >= self._max_ns:
                 break
             self._step += 1
@@ -768,9 +782,15 @@ class SimUav(Node):
             due = self._publish_captures()
             if self._walking and self._now_ns >= self._gt_next_ns:
                 self._publish_ground_truth()
+            t2 = clock()
             if due and self._wait_ack:
                 self._wait_for_acks(due)
+            t3 = clock()
             self._publish_state()
+            phases["work"] += clock() - t3 + t2 - t1
+            phases["wait_ack"] += t3 - t2
+            if self._step % PHASE_EVENT_STEPS == 0:
+                self._event("phases", steps=self._step, wall_s_per_step=self.phase_means())
             now = time.monotonic()
             if now - wall_log >= 30.0:
                 rate = (self._step - steps_at_log) / (now - wall_log)
