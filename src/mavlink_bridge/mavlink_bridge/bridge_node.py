@@ -601,6 +601,13 @@ class MavlinkBridge(Node):
         # stamped when the autopilot took the sample (its time_boot_ms), not on receipt
         received = t.global_time if t.global_time is not None else now
         taken = self._clock_sync.sample_time(t.time_boot_ms * 1e-3, received)
+        why = self._clock_sync.take_step_reason()
+        if why is not None:  # the stamps jumped (first sample, reboot, estimate far off)
+            text = f"autopilot clock offset set to {self._clock_sync.offset:.6f} s: {why}"
+            if self._clock_sync.steps == 1:  # one call site per severity (rclpy)
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
         if taken <= self._last_taken:
             return  # the same sample again (or an older one): odometry stamps only go forward
         if self._publish_limit is not None and not self._publish_limit.allow(taken):
