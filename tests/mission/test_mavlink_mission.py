@@ -186,3 +186,18 @@ def test_uav_stays_above_the_min_height_and_inside_the_flight_area(runs):
     worst = int(np.argmax(step - allowed))
     assert step[worst] <= allowed[worst], (
         f"jump of {step[worst]:.1f} m in {np.diff(stamps)[worst]:.3f} s at t = {stamps[worst]:.2f} s")
+
+
+def test_vehicle_home_is_on_the_terrain_and_the_sim_gets_it(tmp_path):
+    from sar_common.geodesy import GeoAnchor
+    from sar_mission.harness import _vehicle_home_args
+
+    anchor = GeoAnchor(45.2368, 14.2031, 100.0)
+    grid = GridSpec(-50.0, -50.0, 1.0, 100, 100)
+    x = grid.origin_x + np.arange(grid.width) + 0.5
+    elevation = np.tile(-0.1 * x, (grid.height, 1))  # falls 0.1 m per m eastwards
+    path = tmp_path / "vehicle_terrain.npz"
+    args = _vehicle_home_args(anchor, 2, (grid, elevation, anchor), path)  # 10 m east
+    assert args[args.index("--terrain") + 1] == str(path)
+    assert float(args[args.index("--home") + 3]) == pytest.approx(99.0, abs=0.01)
+    assert "--terrain" not in _vehicle_home_args(anchor, 0)  # no terrain: flat at the anchor

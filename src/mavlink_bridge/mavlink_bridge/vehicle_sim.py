@@ -33,7 +33,8 @@ cases can be tested without a PX4 SITL binary:
   CAMERA_TRIGGER (time, sequence) and a CAMERA_IMAGE_CAPTURED (position AMSL, relative
   altitude, attitude quaternion NED, image index from 0, UTC time of exposure).
 
-The ground is flat at the home altitude. Kinematics: :func:`sim_uav.kinematics.step`
+The ground is flat at the home altitude, or a terrain raster (``--terrain FILE``,
+:mod:`mavlink_bridge.ground`; -inf where it has no data). Kinematics: :func:`sim_uav.kinematics.step`
 with the Table 2 limits of a UAV preset.
 
 Run: ``mavlink_vehicle_sim --listen udpin:127.0.0.1:14600 [--listen ...]``.
@@ -50,9 +51,11 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 from mavlink_bridge import fence, frames  # noqa: E402
+from mavlink_bridge.ground import load_terrain  # noqa: E402
 from mavlink_bridge.protocol import (  # noqa: E402
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
@@ -122,6 +125,7 @@ class VehicleSim:
         signing_key: bytes | None = None,
         heartbeat_rate: float = 1.0,
         clock=time.monotonic,
+        ground: Callable[[float, float], float] | None = None,
     ) -> None:
         if not endpoints:
             raise ValueError("the simulator needs at least one MAVLink endpoint")
@@ -141,6 +145,7 @@ class VehicleSim:
             self.params[name] = int(value) if name in INT_PARAMS else float(value)
         self._clock = clock
         self._t0 = clock()
+        self._ground = ground  # (x, y) ENU of home -> ground z [m]; None: flat at 0
         self.links: list[_Link] = []
         for url in endpoints:
             conn = mavutil.mavlink_connection(
@@ -696,13 +701,13 @@ class VehicleSim:
         else:  # AUTO.LOITER, AUTO.READY, POSCTL, ALTCTL, MANUAL: hold the point (no RC here)
             vx, vy, vz = self._goto(self.hold_point, vmax_h, vup, vdown)
         old = s
-        self.state = step(s, Setpoint(vx, vy, vz, yaw_rate), lim, dt, self.tau, ground_z=0.0)
+        self.state = step(s, Setpoint(vx, vy, vz, yaw_rate), lim, dt, self.tau, ground_z=self.ground_z(s.x, s.y))
         n = self.state
         self.accel = ((n.vx - old.vx) / dt, (n.vy - old.vy) / dt, (n.vz - old.vz) / dt)
         self.flight_time += dt
         self._check_fence()
         self._camera(t)
-        on_ground = n.z <= ON_GROUND_Z and n.vz <= 0.05
+        on_ground = n.z - self.ground_z(n.x, n.y) <= ON_GROUND_Z and n.vz <= 0.05
         if not on_ground:
             self.in_air, self.landed_since = True, None
         elif self.landed_since is None:
@@ -715,6 +720,10 @@ class VehicleSim:
             prflt = float(self.params["COM_DISARM_PRFLT"])
             if prflt > 0 and not was_flying and t - max(self.landed_since, self.armed_at) >= prflt and vz <= 0.1:
                 self._disarm("Disarmed: no take-off")
+
+    def ground_z(self, x: float, y: float) -> float:
+        """Ground height [m] under ENU (x, y) of home."""
+        return 0.0 if self._ground is None else self._ground(x, y)
 
     def _camera(self, t: float) -> None:
         """Time-based trigger (TRIG_MODE 2): one image every TRIG_INTERVAL while armed."""
@@ -922,6 +931,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera", default=None,
                         help="camera preset (Table 3): time-based trigger at its capture interval (TRIG_MODE 2)")
     parser.add_argument("--signing-key", help="MAVLink 2 signing key file (32 bytes or 64 hex digits)")
+    parser.add_argument("--terrain", default=None, metavar="FILE",
+                        help="terrain .npz (mavlink_bridge.ground.save_terrain): the ground (default: flat at home)")
     parser.add_argument("--duration", type=float, default=0.0, help="exit after this many seconds (0: run)")
     args = parser.parse_args(argv)
     try:
@@ -931,9 +942,11 @@ def main(argv: list[str] | None = None) -> int:
             interval = camera_spec(args.camera).capture_interval
             params.update({"TRIG_MODE": 2, "TRIG_INTERVAL": interval * 1000.0})
         params.update(_parse_params(args.param))
+        home = GeoAnchor(*args.home)
+        ground = load_terrain(args.terrain, home).height if args.terrain else None
         sim = VehicleSim(
-            args.listen or ["udpin:127.0.0.1:14600"], GeoAnchor(*args.home), args.uav, args.system_id, 1,
-            args.rate, args.telemetry_rate, args.tau, args.start_height, params, key,
+            args.listen or ["udpin:127.0.0.1:14600"], home, args.uav, args.system_id, 1,
+            args.rate, args.telemetry_rate, args.tau, args.start_height, params, key, ground=ground,
         )
     except (ValueError, KeyError, OSError) as exc:
         print(f"mavlink_vehicle_sim: {exc}", file=sys.stderr)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import sys
@@ -153,10 +154,23 @@ def _vehicle_sim_processes(config: MissionConfig, run_dir: Path, env: dict[str, 
     return out
 
 
-def _vehicle_home_args(anchor: Any, index: int) -> list[str]:
-    """``--home`` of UAV ``index``: the search area's anchor, moved east like sim_uav's starts."""
-    lat, lon, _ = anchor.to_geodetic(index * VEHICLE_SIM_SPACING, 0.0, 0.0)
-    return ["--home", f"{float(lat):.9f}", f"{float(lon):.9f}", f"{anchor.altitude:.3f}"]
+def _vehicle_home_args(anchor: Any, index: int, terrain: Any = None, terrain_file: Path | None = None) -> list[str]:
+    """``--home`` of UAV ``index``: the search area's anchor, moved east like sim_uav's starts.
+    With ``terrain`` ((grid, elevation, anchor) of /terrain/elevation, saved at
+    ``terrain_file``) the home is on the terrain there, as sim_uav starts, and the
+    simulator's ground is that terrain (``--terrain``), not a plane at the home altitude."""
+    x, y = index * VEHICLE_SIM_SPACING, 0.0
+    lat, lon, _ = anchor.to_geodetic(x, y, 0.0)
+    alt = anchor.altitude
+    args = []
+    if terrain is not None and terrain_file is not None:
+        grid, elevation, terrain_anchor = terrain
+        tx, ty, _ = terrain_anchor.to_enu(lat, lon)
+        ground = float(grid.sample_bilinear(elevation, float(tx), float(ty)))
+        if math.isfinite(ground):
+            alt = terrain_anchor.altitude + ground
+        args = ["--terrain", str(terrain_file)]
+    return ["--home", f"{float(lat):.9f}", f"{float(lon):.9f}", f"{alt:.3f}"] + args
 
 
 class MissionMonitor:
@@ -173,11 +187,11 @@ class MissionMonitor:
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         from nav_msgs.msg import Odometry
-        from sar_interfaces.msg import SearchArea, SearchStatus
+        from sar_interfaces.msg import RasterField, SearchArea, SearchStatus
 
         from sar_common import names
         from sar_common.ros import qos
-        from sar_common.ros.conversions import anchor_from_msg, time_to_seconds
+        from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, time_to_seconds
 
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id)
@@ -191,6 +205,8 @@ class MissionMonitor:
         self._first_odometry: float | None = None  # monotonic wall time
         self._lock = threading.Lock()
         self._anchor_event = threading.Event()
+        self.terrain = None  # (GridSpec, elevation, GeoAnchor) of /terrain/elevation (MAVLink missions)
+        self._terrain_event = threading.Event()
 
         def on_clock(msg: Clock) -> None:
             with self._lock:
@@ -217,6 +233,18 @@ class MissionMonitor:
                     self._first_odometry = time.monotonic()
 
         self._node.create_subscription(SearchArea, names.SEARCH_AREA, on_area, qos.LATCHED)
+        if uav_ids:  # the MAVLink vehicle simulators fly over the mission's terrain
+            def on_terrain(msg: RasterField) -> None:
+                try:
+                    grid, values = raster_from_msg(msg)
+                    terrain = (grid, values, anchor_from_msg(msg.anchor))
+                except ValueError:
+                    return
+                with self._lock:
+                    self.terrain = terrain
+                self._terrain_event.set()
+
+            self._node.create_subscription(RasterField, names.TERRAIN_ELEVATION, on_terrain, qos.LATCHED)
         if self._wall_clock:
             for uav_id in uav_ids:
                 self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_odometry,
@@ -247,6 +275,13 @@ class MissionMonitor:
         self._anchor_event.wait(timeout)
         with self._lock:
             return self.anchor
+
+    def wait_for_terrain(self, timeout: float) -> Any:
+        """(grid, elevation, anchor) of the terrain server's elevation; None if it did not come
+        within ``timeout`` s (only MAVLink missions subscribe to it)."""
+        self._terrain_event.wait(timeout)
+        with self._lock:
+            return self.terrain
 
     def wait_for_recorder(self, node_count: int, records: Callable[[str], bool], timeout: float,
                           give_up: Callable[[], bool] = lambda: False) -> list[str]:
@@ -362,7 +397,15 @@ def run_mission(
                 if anchor is None:
                     raise RuntimeError(f"no {process.name} start: no search area within {ANCHOR_TIMEOUT_S:.0f} s")
                 index = config.uav_ids.index(process.name[len(VEHICLE_SIM_PREFIX):])
-                process.command += _vehicle_home_args(anchor, index)
+                terrain = monitor.wait_for_terrain(ANCHOR_TIMEOUT_S)
+                terrain_file = run_dir / "vehicle_terrain.npz"
+                if terrain is None:
+                    print(f"[mission] warning: no /terrain/elevation: {process.name} flies over flat ground "
+                          "at the home altitude", file=sys.stderr, flush=True)
+                elif not terrain_file.exists():
+                    from mavlink_bridge.ground import save_terrain
+                    save_terrain(terrain_file, *terrain)
+                process.command += _vehicle_home_args(anchor, index, terrain, terrain_file)
             process.start()
         last_progress = 0.0
         last_advance_wall, last_sim_time = time.monotonic(), 0.0
