@@ -9,7 +9,10 @@ Messages are stamped on receipt with the node clock: simulated time under
 stamped with the first simulated time), otherwise system time; ``publish_time`` is
 the same receive stamp. Samples the recorder missed (it fell behind by more than
 ``qos_depth``) are counted from the publishers' sequence numbers, logged, and written as
-the metadata record ``recording_losses`` when the file closes. Every ``flush_period``
+the metadata record ``recording_losses`` when the file closes. A sample lost after the
+last one a topic delivered leaves no gap to count: whoever stops a recording must first
+let the writers' reliable repairs finish (``Publisher.wait_for_all_acked``; the simulator
+does so on exit, and missions run with 0.1 s heartbeats). Every ``flush_period``
 (wall time) the open chunk is written and fsynced. SIGINT, SIGTERM and rclpy shutdown
 close the file cleanly; after SIGKILL run ``mcap_recover`` on it. The MCAP logic is in
 :mod:`mission_recorder.mcap_writer`.
