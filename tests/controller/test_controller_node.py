@@ -167,9 +167,12 @@ def test_node_answers_odometry_in_lockstep(module, config, domain):
             assert key in last
         assert float(last["min_height_above_terrain"]) == pytest.approx(40.0)
         if module.endswith("mpc_controller_node"):
-            # solved at t = 0 (first) and again at t = 1.0 (replan_period 1 s); t = 0.1 flies the plan
-            assert int(last["solves"]) == 2 and last["solver_status"] == "optimal"
-            assert set(dict(kv.split(":") for kv in last["replans"].split(","))) == {"first", "period"}
+            # Solved at t = 0 (first) and once more: at t = 1.0 (replan_period 1 s), or at t = 0.1
+            # when the latched search area arrives after the first solve (new limits); which
+            # of the two depends on DDS delivery order, not on the controller.
+            replans = {why: int(n) for why, n in (kv.split(":") for kv in last["replans"].split(","))}
+            assert int(last["solves"]) == 2 == sum(replans.values()) and last["solver_status"] == "optimal"
+            assert replans.get("first") == 1 and set(replans) <= {"first", "period", "inputs"}, replans
             assert float(last["solve_time_mean_ms"]) > 0 and float(last["solve_cpu_mean_ms"]) > 0
         assert proc.poll() is None, stop(proc)  # still running
     finally:
