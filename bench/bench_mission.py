@@ -34,30 +34,25 @@ from sar_mission.mission_config import default_mission_path, load_mission
 TARGET_RTF = 50.0
 
 
-def last_phases(mcap_path: Path) -> dict[str, float]:
-    """The simulator's last ``phases`` event (mean wall seconds per step per phase)."""
+def recorded_figures(mcap_path: Path, uav_ids: list[str]) -> dict[str, Any]:
+    """From one pass over the recording: the simulator's last ``phases`` event (mean wall
+    seconds per step per phase) and each controller's last mean step time [s]."""
     from mcap_ros2.reader import read_ros2_messages
 
     phases: dict[str, float] = {}
-    for message in read_ros2_messages(str(mcap_path), topics=["/mission/events"]):
+    controller_step: dict[str, float] = {}
+    status_topics = {f"/{uav}/controller/status": uav for uav in uav_ids}
+    for message in read_ros2_messages(str(mcap_path), topics=["/mission/events", *status_topics]):
+        topic = message.channel.topic
+        if topic in status_topics:
+            values = {kv.key: kv.value for kv in message.ros_msg.values}
+            if "step_time_mean_ms" in values:
+                controller_step[status_topics[topic]] = float(values["step_time_mean_ms"]) * 1e-3
+            continue
         event = json.loads(message.ros_msg.data)
         if event.get("source") == "sim_uav" and event.get("event") == "phases":
             phases = event["wall_s_per_step"]
-    return phases
-
-
-def controller_step_times(mcap_path: Path) -> dict[str, float]:
-    """Per controller, its last reported mean step time [s] (``step_time_mean_ms``)."""
-    from mcap_ros2.reader import read_ros2_messages
-
-    out: dict[str, float] = {}
-    for message in read_ros2_messages(str(mcap_path)):
-        if not message.channel.topic.endswith("/controller/status"):
-            continue
-        values = {kv.key: kv.value for kv in message.ros_msg.values}
-        if "step_time_mean_ms" in values:
-            out[message.channel.topic.split("/")[1]] = float(values["step_time_mean_ms"]) * 1e-3
-    return out
+    return {"phases": phases, "controller_step": controller_step}
 
 
 def fly(config_path: Path, duration: float, controller: str | None, executor: str) -> tuple[MissionResult, dict]:
@@ -72,8 +67,7 @@ def fly(config_path: Path, duration: float, controller: str | None, executor: st
     try:
         with tempfile.TemporaryDirectory() as tmp:
             result = run_mission(config, Path(tmp) / "run", progress=False, report=True)
-            mcap = result.run_dir / "mission.mcap"
-            figures = {"phases": last_phases(mcap), "controller_step": controller_step_times(mcap)}
+            figures = recorded_figures(result.run_dir / "mission.mcap", config.uav_ids)
     finally:
         if previous is None:
             os.environ.pop("SAR_EXECUTOR", None)

@@ -152,7 +152,7 @@ class ControllerStats:
     replans: Counter = field(default_factory=Counter)            # why each solve was due
 
     def solve_time_summary(self) -> dict[str, float]:
-        """Mean, p95 and max of the solves so far [ms], wall and CPU (empty before the first)."""
+        """Mean and p95 of the solves so far [ms], wall and CPU (empty before the first)."""
         if not self.solve_times:
             return {}
         wall, cpu = np.asarray(self.solve_times) * 1e3, np.asarray(self.solve_cpu_times) * 1e3
