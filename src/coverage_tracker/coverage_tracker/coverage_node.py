@@ -136,7 +136,7 @@ class CoverageNode(Node):
         for uav_id in self._uav_ids:
             self.create_subscription(
                 CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE),
-                lambda msg, u=uav_id: self._on_capture(u, msg), qos.RELIABLE,
+                lambda msg, u=uav_id: self._on_capture(u, msg), qos.CAPTURES,  # what a link cut held back too
             )
             self.create_subscription(
                 Odometry, names.uav_topic(uav_id, names.ODOMETRY),

@@ -89,11 +89,12 @@ class HedacPlanner(LockstepPlanner):
         self._capture_stamps: list[float] = []  # sorted capture times of all UAVs
         self._waiting_since: float | None = None
         self.stale_plans = 0
+        self._captures_seen: set[tuple[str, int]] = set()
         # Wall-clock timer: while waiting for a late m, sim time does not move.
         self.create_timer(0.25, self._recheck, clock=Clock(clock_type=ClockType.STEADY_TIME))
         for uav_id in self.uav_ids:
             self.create_subscription(
-                CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE), self._on_capture, qos.RELIABLE,
+                CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE), self._on_capture, qos.CAPTURES,
                 event_callbacks=self.qos_events,
             )
         self._potential_pub = self.create_publisher(RasterField, names.POTENTIAL, qos.LATEST)
@@ -117,6 +118,10 @@ class HedacPlanner(LockstepPlanner):
         self.try_plan()
 
     def _on_capture(self, msg: CameraCapture) -> None:
+        key = (msg.uav_id, int(msg.sequence))
+        if key in self._captures_seen:  # redelivered after a link cut (transient local): counted once
+            return
+        self._captures_seen.add(key)
         bisect.insort(self._capture_stamps, time_to_seconds(msg.header.stamp))
         self.try_plan()
 

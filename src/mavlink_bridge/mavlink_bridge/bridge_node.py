@@ -153,7 +153,7 @@ class MavlinkBridge(Node):
         self._fix_pub = self.create_publisher(NavSatFix, topic(GPS_FIX), qos.RELIABLE)
         self._battery_pub = self.create_publisher(BatteryState, topic(BATTERY), qos.RELIABLE)
         self._status_pub = self.create_publisher(DiagnosticStatus, topic(MAVLINK_STATUS), qos.RELIABLE)
-        self._capture_pub = self.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.RELIABLE)
+        self._capture_pub = self.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
         self._tf_pub = None
         if self._publish_tf and TFMessage is not None:
             self._tf_pub = self.create_publisher(TFMessage, TF, qos.RELIABLE)

@@ -44,3 +44,10 @@
     geofence_margin: 5.0              # [m] inset of the flight-area polygon
     sim_step: 0.1                     # [s] used until two odometry stamps give the step
     status_every_n_steps: 10          # controller/status every N steps (and on every mode change)
+    # link loss (mpc_controller.link_loss; the onboard role sets the timeout): no route covering
+    # the epoch for link_loss_timeout wall s -> fly the last route, then hold, then (option) home
+    link_loss_timeout: 0.0            # [wall s]; 0 = off (one host: the planner is always reachable)
+    link_keep_route_time: 10.0        # [s] flying the last route after the loss
+    link_hold_time: 30.0              # [s] then holding position
+    link_return_home: false           # then fly home (the first position seen); false: hold until the link is back
+    link_home_radius: 15.0            # [m] home reached: hold there

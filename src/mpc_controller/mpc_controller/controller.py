@@ -89,6 +89,11 @@ class LockstepGate:
         out, self._pending = self._pending, None
         return out
 
+    def take(self) -> tuple[float, object] | None:
+        """The pending odometry whether or not a route covers it (the link to the planner is lost)."""
+        out, self._pending = self._pending, None
+        return out
+
 
 @dataclass(frozen=True)
 class VehicleState:
@@ -229,6 +234,15 @@ class RouteController:
         self._cmd_vh = self._cmd_vz = None
         self._inputs_changed()
         return Command(np.zeros(3), 0.0, "hover")
+
+    def hold(self, state: VehicleState, mode: str) -> Command:
+        """Hold position: a zero velocity through the safety guard (which climbs back to the
+        minimum height above terrain or out of a fence margin where needed)."""
+        if self.guard is None:
+            return self.hover()
+        result, height = self._apply_guard(state, np.zeros(3), 0.0)
+        self._inputs_changed()  # the plan in hand is not what is flown: re-solve when tracking again
+        return Command(result.velocity, result.yaw_rate, mode, result, None, False, height)
 
     def _apply_guard(self, state: VehicleState, velocity: np.ndarray, yaw_rate: float):
         """(guard result, height above terrain); the guarded speeds become the commanded ones."""

@@ -17,9 +17,16 @@ bridge) every odometry is answered at once with the latest route (none before th
 route and the terrain). Odometry with NaN is answered at once with a hover setpoint (and logged);
 a setpoint with NaN is never published. Exceptions inside a step are logged and
 answered with a hover, so the node keeps running.
+
+Link loss (``link_loss_timeout`` > 0, set by the onboard role; mpc_controller.link_loss):
+when no route covering the pending odometry's epoch comes for that many wall seconds (free
+running: no route at all), the ground is taken as unreachable and every odometry is
+answered at once: the last route is flown on, then position is held, then (parameter) the
+aircraft returns home; always through the safety guard. A covering route ends it.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import traceback
@@ -28,6 +35,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
@@ -39,6 +47,7 @@ from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 from sar_common.safety import INTERVENTIONS, SafetyLimits
 
+from mpc_controller import link_loss
 from mpc_controller.controller import Command, LockstepGate, TrackingSettings, VehicleState
 from mpc_controller.route_tracking import Route, Terrain
 
@@ -140,6 +149,23 @@ class ControllerNodeBase(Node):
                 "a new route within this distance of the old one (over the MPC's reach) keeps the plan [m]; "
                 "0: every new route re-solves", min_value=0.0, max_value=1000.0),
         )
+        self.link = link_loss.LinkLossPolicy(link_loss.LinkLossSettings(
+            timeout=declare(self, "link_loss_timeout", 0.0,
+                            "wall seconds without a route covering the epoch before the ground counts as "
+                            "unreachable (link-loss behaviour); 0 = off (one host)", min_value=0.0, max_value=600.0),
+            keep_route_s=declare(self, "link_keep_route_time", 10.0,
+                                 "after a link loss, fly the last route this long [s vehicle time]",
+                                 min_value=0.0, max_value=30.0),
+            hold_s=declare(self, "link_hold_time", 30.0, "then hold position this long [s]",
+                           min_value=0.0, max_value=3600.0),
+            return_home=declare(self, "link_return_home", False,
+                                "then fly home (the first position seen); false: hold until the link is back"),
+            home_radius=declare(self, "link_home_radius", 15.0, "home reached within this distance [m]",
+                                min_value=0.1, max_value=1000.0),
+        ))
+        self._waiting_since: float | None = None  # [monotonic s] the pending odometry's wait began
+        self._last_route_wall: float | None = None
+        self._home_route_set = False
         self.controller = self.make_controller()
         self.gate = LockstepGate(self.planning_period, self.lockstep)
         self.heading: float | None = None
@@ -161,6 +187,8 @@ class ControllerNodeBase(Node):
         self.create_subscription(Path, names.REFERENCE_ROUTE, self._on_route, qos.LATEST)
         self.create_subscription(HeadingReference, names.REFERENCE_HEADING, self._on_heading, qos.LATEST)
         self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE)
+        if self.link.settings.enabled:
+            self.create_timer(0.1, self._check_link, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {self.goal_height:.0f} m, "
             f"min {self.min_height_param:.0f} m above terrain, planning period {self.planning_period:g} s, "
@@ -213,6 +241,16 @@ class ControllerNodeBase(Node):
         except ValueError as exc:
             self.get_logger().error(f"ignoring route: {exc}")
             return
+        self._last_route_wall = time.monotonic()
+        if self.link.lost:
+            # the ground is back when its route covers the odometry in hand (free running: any route)
+            self.gate.set_route_epoch(time_to_seconds(msg.header.stamp))
+            t = self.gate.pending_time if self.gate.pending_time is not None else self._last_t
+            if t is not None and not self.gate.covers(t):
+                return  # an old route delivered late: keep the link-loss behaviour
+            self.get_logger().warning(f"link to the planner restored at t={t:.3f} s: following its routes again")
+            self.link.restored()
+            self._home_route_set = False
         self.controller.set_route(route)
         self.gate.set_route_epoch(time_to_seconds(msg.header.stamp))
         self._try_answer()
@@ -226,8 +264,65 @@ class ControllerNodeBase(Node):
                                     f"({self._nan_odometry} so far)", throttle_duration_sec=5.0)
             self._publish(msg.header.stamp, self.controller.hover("nan_odometry"), state)
             return
+        self.link.see_position(float(state.position[0]), float(state.position[1]))
+        if self.gate.pending_time is None:
+            self._waiting_since = time.monotonic()
         self.gate.offer(state.t, (msg.header.stamp, state))
+        if self.link.lost:
+            self._answer_link_lost()
+            return
         self._try_answer()
+
+    # --- link loss ----------------------------------------------------------------------
+    def _check_link(self) -> None:
+        """Steady-clock timer: declare the link lost when the pending odometry (free running:
+        the last route) has waited ``link_loss_timeout`` wall seconds."""
+        if self.link.lost or not self.controller.ready:
+            return
+        now, timeout = time.monotonic(), self.link.settings.timeout
+        if self.lockstep:
+            waited = self.gate.pending_time is not None and self._waiting_since is not None \
+                and now - self._waiting_since >= timeout
+        else:
+            waited = self._last_route_wall is not None and now - self._last_route_wall >= timeout
+        if not waited:
+            return
+        t = self.gate.pending_time if self.gate.pending_time is not None else (self._last_t or 0.0)
+        self.link.declare_lost(t)
+        self.get_logger().warning(
+            f"no route from the planner for {timeout:g} s (wall) at t={t:.3f} s: link lost "
+            f"(#{self.link.losses}); flying the last route for {self.link.settings.keep_route_s:g} s, then "
+            f"holding{', then returning home' if self.link.settings.return_home else ''}")
+        self._answer_link_lost()
+
+    def _answer_link_lost(self) -> None:
+        """Answer the pending odometry with the link-loss phase's guarded setpoint."""
+        pending = self.gate.take()
+        if pending is None:
+            return
+        _, (stamp, state) = pending
+        self._waiting_since = None
+        if self._last_t is not None and 0.0 < state.t - self._last_t <= 1.0:
+            self._dt = state.t - self._last_t
+        self._last_t = state.t
+        x, y = float(state.position[0]), float(state.position[1])
+        phase = self.link.phase_at(state.t, x, y)
+        started = time.perf_counter()
+        try:
+            if phase == link_loss.RETURN_HOME and not self._home_route_set and self.link.home is not None:
+                self.controller.set_route(Route(np.array([[x, y], list(self.link.home)])))
+                self._home_route_set = True
+            if phase in (link_loss.KEEP_ROUTE, link_loss.RETURN_HOME):
+                command = dataclasses.replace(self.controller.step(state, self._dt), mode=phase)
+            else:
+                command = self.controller.hold(state, phase)
+        except Exception as exc:  # keep running: answer with hover and say why
+            self._errors += 1
+            self.get_logger().error(f"link-loss step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
+                                    throttle_duration_sec=5.0)
+            command = self.controller.hover("error")
+        self._step_time += time.perf_counter() - started
+        self._publish(stamp, command, state)
 
     # --- answering ----------------------------------------------------------------------
     def _try_answer(self) -> None:
@@ -240,6 +335,7 @@ class ControllerNodeBase(Node):
                 self.get_logger().debug(f"odometry t={t:.3f} s waits for {what}")
             return
         _, (stamp, state) = ready
+        self._waiting_since = None
         if self._last_t is not None and 0.0 < state.t - self._last_t <= 1.0:
             self._dt = state.t - self._last_t
         self._last_t = state.t
@@ -303,6 +399,8 @@ class ControllerNodeBase(Node):
             ("height_above_terrain", f"{command.height_above_terrain:.2f}"),
             ("min_height_above_terrain", f"{c.min_height:.2f}"),
             ("search_area", "yes" if self._area_received else "no"),
+            ("link_phase", self.link.phase),
+            ("link_losses", str(self.link.losses)),
         ]
         if guard is not None:
             values += [(f"guard_{name}", str(guard.counts.get(name, 0))) for name in INTERVENTIONS]

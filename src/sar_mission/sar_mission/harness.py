@@ -36,7 +36,13 @@ from sar_mission.mission_config import (
     node_parameters,
     process_specs,
     resolved_parameters,
+    role_process_specs,
+    split_role_parameters,
+    ONBOARD_RECORDER,
+    SPLIT_STARTUP_TIMEOUT_S,
 )
+from sar_mission.link_profile import write_link_profile
+from sar_mission.link_watch import LinkWatch
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
 
@@ -44,6 +50,8 @@ SETTLE_BEFORE_STOP_S = 2.0
 ANCHOR_TIMEOUT_S = 120.0  # [wall s] for the terrain server's search area (MAVLink vehicles' home)
 RECORDER_NODE = "mcap_recorder"
 RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the recorder to subscribe to them
+GROUND_GATE = "coverage_node"  # the simulator waits for its /search/status (sim_uav wait_for_coverage_ack)
+ONBOARD_LINGER_S = 5.0  # [wall s] an aircraft's nodes stay up after the end: the ground takes the last samples
 
 
 @dataclass
@@ -113,21 +121,41 @@ def _write_params(path: Path, params: dict[str, Any]) -> Path:
     return path
 
 
-def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str) -> list[NodeProcess]:
-    """The node processes of the mission, recorder first and simulator last (start order)."""
+def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str,
+                    role: str = "all", uavs: list[str] | None = None) -> list[NodeProcess]:
+    """The node processes of the mission on a host of ``role`` (``uavs``: the aircraft of an
+    onboard host), recorder first and simulator last (start order)."""
     domain_id = int(env.get("ROS_DOMAIN_ID", "0") or 0)
     implied = node_parameters(config, run_dir, run_id, domain_id)
+    specs = process_specs(config) if role == "all" else role_process_specs(config, role, uavs)
+    if role != "all":
+        split_role_parameters(config, implied, uavs if role == "onboard" else None)
     processes = []
-    for name, package, executable, config_file, namespace in process_specs(config):
+    for name, package, executable, config_file, namespace in specs:
         params = resolved_parameters(config, implied, name, package, config_file)
         params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
         command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
         if namespace:
             command += ["-r", f"__ns:={namespace}"]
+        if name == ONBOARD_RECORDER:
+            command += ["-r", f"__node:={ONBOARD_RECORDER}"]
         processes.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))
     if config.autopilot == "mavlink":
-        processes += _vehicle_sim_processes(config, run_dir, env, domain_id)
+        local = {s.name for s in specs}
+        processes += [p for p in _vehicle_sim_processes(config, run_dir, env, domain_id)
+                      if f"bridge_{p.name[len(VEHICLE_SIM_PREFIX):]}" in local]
     return processes
+
+
+def link_environment(env: dict[str, str], run_dir: Path, peers: list[str]) -> Path:
+    """Point every node of this host at the link profile for ``peers`` (written into the run
+    folder): UDPv4 only, unicast discovery (sar_mission.link_profile)."""
+    profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
+    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        env[key] = str(profile)
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # the profile's peers are the discovery
+    return profile
 
 
 VEHICLE_SIM_PREFIX = "vehicle_sim_"
@@ -181,12 +209,14 @@ class MissionMonitor:
     search area's anchor (:meth:`wait_for_anchor`).
     """
 
-    def __init__(self, domain_id: int, uav_ids: list[str] | None = None) -> None:
+    def __init__(self, domain_id: int, uav_ids: list[str] | None = None,
+                 link_watch: LinkWatch | None = None) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         from nav_msgs.msg import Odometry
+        from std_msgs.msg import String
         from sar_interfaces.msg import RasterField, SearchArea, SearchStatus
 
         from sar_common import names
@@ -245,10 +275,40 @@ class MissionMonitor:
                 self._terrain_event.set()
 
             self._node.create_subscription(RasterField, names.TERRAIN_ELEVATION, on_terrain, qos.LATCHED)
-        if self._wall_clock:
-            for uav_id in uav_ids:
-                self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_odometry,
-                                               qos.RELIABLE)
+        self.link_watch = link_watch
+        self._watching_link = True
+        self.link_events: list[dict[str, Any]] = []
+        watched = set(link_watch.uav_ids) if link_watch is not None else set()
+        if link_watch is not None:
+            events_pub = self._node.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
+
+            def publish_link_events(events: list[dict[str, Any]]) -> None:
+                for event in events:
+                    event = {"source": "link_watch", **event}
+                    self.link_events.append(event)
+                    events_pub.publish(String(data=json.dumps(event, sort_keys=True)))
+                    print(f"[mission] link: {event}", flush=True)
+
+            def poll_link() -> None:
+                with self._lock:
+                    if not self._watching_link:
+                        return
+                    events = link_watch.poll(time.monotonic())
+                publish_link_events(events)
+
+            self._node.create_timer(0.5, poll_link)
+        for uav_id in sorted(set(uav_ids or []) | watched):
+            def on_uav_odometry(msg: Odometry, uav_id: str = uav_id) -> None:
+                if self._wall_clock:
+                    on_odometry(msg)
+                if uav_id in watched and self._watching_link:
+                    with self._lock:
+                        event = link_watch.heard(uav_id, time.monotonic(), time_to_seconds(msg.header.stamp))
+                    if event is not None:
+                        publish_link_events([event])
+
+            self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_uav_odometry,
+                                           qos.RELIABLE)
         else:
             self._node.create_subscription(Clock, names.CLOCK, on_clock, 10)
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
@@ -269,6 +329,11 @@ class MissionMonitor:
             if self._wall_clock and self._first_odometry is not None:
                 self.sim_time = time.monotonic() - self._first_odometry
             return self.sim_time, self.eta, self.status_valid, self.images
+
+    def stop_link_watch(self) -> None:
+        """The mission is over: the aircraft going quiet now is no link loss."""
+        with self._lock:
+            self._watching_link = False
 
     def wait_for_anchor(self, timeout: float) -> Any:
         """The search area's anchor (GeoAnchor); None if it did not come within ``timeout`` s."""
@@ -346,8 +411,16 @@ def run_mission(
     stall_timeout: float = 60.0,
     progress: bool = True,
     report: bool = True,
+    role: str = "all",
+    uavs: list[str] | None = None,
+    peers: list[str] | None = None,
 ) -> MissionResult:
-    """Run one mission to its end condition and write its report; never leaves processes behind."""
+    """Run one mission to its end condition and write its report; never leaves processes behind.
+
+    ``role`` (``all``, ``ground``, ``onboard`` with ``uavs``) runs this host's share of the
+    graph (mission_config.role_process_specs); ``peers`` (the other hosts' addresses) give
+    every node the link profile. The ground role records and reports and marks each link
+    gap; an onboard host stops at the end (or when its simulator finishes)."""
     run_dir = run_dir.resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / "mission.yaml", "w", encoding="utf-8") as handle:
@@ -358,27 +431,41 @@ def run_mission(
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
-    if not (env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
+    if peers:
+        link_environment(env, run_dir, peers)
+    elif not (env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile_path())
     env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))
     run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     end_time = config.end_time()
 
-    processes = build_processes(config, run_dir, env, run_id)
-    recorder, nodes = processes[0], processes[1:]
+    processes = build_processes(config, run_dir, env, run_id, role, uavs)
+    if processes and processes[0].name == RECORDER_NODE:
+        recorder, nodes = processes[0], processes[1:]
+    else:  # an aircraft's host: the ground records
+        recorder, nodes = None, processes
     simulator_names = {p.name for p in nodes
                        if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))}
-    monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None)
+    # The first node to start only once the recorder hears every node before it: the
+    # simulator, which starts the mission; on the ground, the coverage node (started last),
+    # without which the aircraft's simulator does not start.
+    gate_names = simulator_names
+    if role == "ground":
+        nodes = [p for p in nodes if p.name != GROUND_GATE] + [p for p in nodes if p.name == GROUND_GATE]
+        gate_names = {GROUND_GATE}
+    watch = LinkWatch(config.uav_ids) if role == "ground" else None
+    monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None, watch)
     wall_start = time.monotonic()
     cpu_meter = CpuMeter()
     reason, ok = "", False
     sim_time = eta = 0.0
     try:
-        recorder.start()
-        time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
-        waited_for_recorder = False
+        if recorder is not None:
+            recorder.start()
+            time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
+        waited_for_recorder = recorder is None  # without it, sim_uav itself waits for the remote recorder
         for process in nodes:
-            if not waited_for_recorder and process.name in simulator_names:
+            if not waited_for_recorder and process.name in gate_names:
                 # The simulation starts the mission: before it, the recorder must hear every node.
                 waited_for_recorder = True
                 started = [recorder] + nodes[:nodes.index(process)]
@@ -416,6 +503,9 @@ def run_mission(
                 cpu_meter.start(sim_time, processes)
             now = time.monotonic()
             failed = [p for p in processes if not p.running()]
+            if role == "onboard" and failed and all(p.returncode == 0 and p.name in simulator_names for p in failed):
+                ok, reason = True, f"the simulator finished at {sim_time:.1f} s"
+                break
             if failed:
                 p = failed[0]
                 reason = f"process '{p.name}' exited with code {p.returncode}; last log lines:\n{p.log_tail()}"
@@ -433,7 +523,8 @@ def run_mission(
                 break
             if sim_time > last_sim_time:
                 last_sim_time, last_advance_wall = sim_time, now
-            elif now - last_advance_wall > stall_timeout:
+            elif now - last_advance_wall > (stall_timeout if sim_time > 0.0 or role == "all"
+                                            else SPLIT_STARTUP_TIMEOUT_S):  # the other hosts may start later
                 reason = f"simulated time stalled at {sim_time:.1f} s for {stall_timeout:.0f} s (see logs/)"
                 break
             if progress and now - last_progress >= 2.0:
@@ -445,17 +536,21 @@ def run_mission(
         reason = f"harness error: {exc!r}"
     finally:
         wall_time = time.monotonic() - wall_start
+        monitor.stop_link_watch()
         sim_time, eta, _, images = monitor.snapshot()
         cpu_meter.stop(sim_time, processes)
         # Freeze the graph (simulator first), give DDS a moment to deliver and repair what
         # the recorder has not taken yet while every publisher is still alive, then stop
         # the nodes and, last, the recorder.
+        if role == "onboard" and ok:
+            time.sleep(ONBOARD_LINGER_S)
         simulators = [p for p in nodes if p.name in simulator_names]
         others = [p for p in nodes if p not in simulators]
         exit_codes = stop_all(simulators)
         time.sleep(SETTLE_BEFORE_STOP_S)
         exit_codes.update(stop_all(others))
-        exit_codes.update(stop_all([recorder], grace=10.0))
+        if recorder is not None:
+            exit_codes.update(stop_all([recorder], grace=10.0))
         monitor.close()
     result = MissionResult(run_dir, ok, reason, sim_time, eta, wall_time, exit_codes)
     result.cpu_ms_per_sim_s, result.cpu_window_sim_s = cpu_meter.per_sim_second()
@@ -493,6 +588,10 @@ def run_mission(
                 "cpu_ms_per_sim_s": result.cpu_ms_per_sim_s,
                 "cpu_window_sim_s": result.cpu_window_sim_s,
                 "cpu_window_wall_s": result.cpu_window_wall_s,
+                "role": role,
+                "uavs": list(uavs or []),
+                "peers": list(peers or []),
+                "link_events": monitor.link_events,
             },
             handle,
             indent=2,
@@ -533,12 +632,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compare", action="store_true", help="fly HEDAC and the lawnmower and compare eta(t)")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 100-200)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--role", choices=["all", "ground", "onboard"], default="all",
+                        help="this host's share: all (one host), ground (terrain, coverage, planner, recording, "
+                             "report) or onboard (an aircraft's vehicle, controller, detector; needs --uav)")
+    parser.add_argument("--uav", action="append", default=None, metavar="ID",
+                        help="with --role onboard: the aircraft this host carries (repeatable)")
+    parser.add_argument("--peer", action="append", default=None, metavar="ADDR",
+                        help="IPv4 address of another host of the mission (repeatable): every node gets the "
+                             "link's Fast DDS profile (UDP only, unicast discovery of these peers)")
     args = parser.parse_args(argv)
 
     try:
         config = load_mission(args.config or default_mission_path())
         config = _apply_cli_overrides(config, args)
-    except MissionConfigError as exc:
+        role_process_specs(config, args.role, args.uav)  # refuses a bad --role/--uav pairing
+        if args.role != "all" and args.compare:
+            raise MissionConfigError("--compare runs two missions in a row on one host: use --role all")
+        if args.peer:
+            from sar_mission.link_profile import peer_addresses
+            peer_addresses(args.peer)
+    except (MissionConfigError, ValueError) as exc:
         print(f"run_mission: {exc}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / f"{config.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -550,7 +663,11 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = out / planner if args.compare else out
             print(f"[mission] {config.name}: planner {planner}, controller {config.controller}, "
                   f"{len(config.uavs)} UAV(s), output {run_dir.resolve()}", flush=True)
-            results.append(run_mission(config, run_dir, args.domain_id, progress=not args.quiet))
+            domain_id = args.domain_id
+            if domain_id is None and args.role != "all":  # every host must share it: no random pick
+                domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+            results.append(run_mission(config, run_dir, domain_id, progress=not args.quiet,
+                                       role=args.role, uavs=args.uav, peers=args.peer))
     except ExecutableNotFound as exc:
         print(f"run_mission: {exc}", file=sys.stderr)
         return 2

@@ -385,6 +385,54 @@ def recording_losses(mcap_path: str | Path) -> dict[str, int] | None:
     return None
 
 
+def mission_events(mcap_path: str | Path) -> list[dict[str, Any]]:
+    """The JSON events of ``/mission/events`` (std_msgs/String), in recording order; lines that
+    are not JSON objects are skipped."""
+    import json
+    import struct
+
+    from mcap.reader import make_reader
+
+    events = []
+    with open(mcap_path, "rb") as handle:
+        for _, _, message in make_reader(handle).iter_messages(topics=[names.MISSION_EVENTS]):
+            data = message.data  # CDR: 4-byte encapsulation, uint32 length (with the NUL), text
+            if len(data) < 8:
+                continue
+            endian = "<" if data[1] == 1 else ">"
+            (length,) = struct.unpack(endian + "I", data[4:8])
+            try:
+                event = json.loads(data[8:8 + length].rstrip(b"\0").decode("utf-8"))
+            except (UnicodeDecodeError, ValueError):
+                continue
+            if isinstance(event, dict):
+                events.append(event)
+    return events
+
+
+def link_summary(events: list[dict[str, Any]]) -> dict[str, Any]:
+    """Gaps of the radio link from the events: the ground's view (``link_watch``: each UAV's
+    ``link_lost`` .. ``link_restored``, or open at the end) and the aircraft's
+    (``sim_uav``'s ``ground_link_lost`` / ``ground_link_restored``)."""
+    gaps: list[dict[str, Any]] = []
+    open_since: dict[str, dict[str, Any]] = {}
+    onboard = []
+    for event in events:
+        kind, source = event.get("event"), event.get("source")
+        if source == "link_watch" and kind == "link_lost":
+            open_since[str(event.get("uav_id"))] = event
+        elif source == "link_watch" and kind == "link_restored":
+            uav = str(event.get("uav_id"))
+            open_since.pop(uav, None)
+            gaps.append({"uav_id": uav, "lost_t": event.get("lost_t"), "restored_t": event.get("t"),
+                         "gap_sim_s": event.get("gap_sim_s"), "gap_wall_s": event.get("gap_wall_s")})
+        elif source == "sim_uav" and kind in ("ground_link_lost", "ground_link_restored"):
+            onboard.append({"event": kind, "t": event.get("t")})
+    return {"gaps": gaps, "gap_count": len(gaps),
+            "open_at_end": [{"uav_id": u, "lost_t": e.get("t")} for u, e in sorted(open_since.items())],
+            "onboard_events": onboard}
+
+
 def _maybe(msg: Any, convert) -> Any:
     return None if msg is None else convert(msg)
 

@@ -285,6 +285,79 @@ def process_specs(config: MissionConfig) -> list[ProcessSpec]:
     return specs
 
 
+# Where the mission's processes run (``run_mission --role``): ``all`` on one host; split,
+# the ground station runs what needs the whole search (terrain, coverage, planner,
+# recording) and each aircraft's companion computer its own vehicle interface, controller
+# and detector. The simulated vehicles (sim_uav, one process for every UAV and the owner of
+# /clock) stand for the aircraft's autopilots: they run on the onboard host of the
+# mission's first UAV, so that /clock stays one clock; with the MAVLink autopilot each
+# aircraft's host runs its own bridge.
+ROLES = ("all", "ground", "onboard")
+GROUND_PROCESSES = ("mcap_recorder", "terrain_server", "coverage_node", "planner")
+# An aircraft's own flight log (mcap_recorder under this node name): its setpoints, odometry
+# and controller status, recorded on board, so a link cut leaves no hole in what it did.
+ONBOARD_RECORDER = "onboard_recorder"
+
+
+def _onboard_uav(process: str, config: MissionConfig) -> str | None:
+    """The UAV id an onboard process belongs to (controller_/detector_/bridge_<id>), else None."""
+    for prefix in ("controller_", "detector_", "bridge_"):
+        if process.startswith(prefix) and process[len(prefix):] in config.uav_ids:
+            return process[len(prefix):]
+    return None
+
+
+def role_process_specs(config: MissionConfig, role: str, uavs: list[str] | None = None) -> list[ProcessSpec]:
+    """The processes of :func:`process_specs` that run on a host of ``role``, in start order.
+    ``uavs`` (onboard only): the aircraft this host carries; sim_uav goes with the first UAV."""
+    if role not in ROLES:
+        raise MissionConfigError(f"role must be one of {ROLES}, got {role!r}")
+    specs = process_specs(config)
+    if role == "all":
+        if uavs:
+            raise MissionConfigError("--uav names an aircraft's host: use it with --role onboard")
+        return specs
+    if role == "ground":
+        if uavs:
+            raise MissionConfigError("--uav names an aircraft's host: the ground role runs no aircraft")
+        return [s for s in specs if s.name in GROUND_PROCESSES]
+    if not uavs:
+        raise MissionConfigError(f"--role onboard needs --uav ID (one of {config.uav_ids})")
+    unknown = [u for u in uavs if u not in config.uav_ids]
+    if unknown or len(set(uavs)) != len(uavs):
+        raise MissionConfigError(f"--uav {uavs}: each must be one of the mission's UAVs {config.uav_ids}, once")
+    mine = [ProcessSpec(ONBOARD_RECORDER, "mission_recorder", "mcap_recorder", "mcap_recorder", "")]
+    for spec in specs:
+        if _onboard_uav(spec.name, config) in uavs:
+            mine.append(spec)
+        elif spec.name == "sim_uav" and config.uav_ids[0] in uavs:
+            mine.append(spec)
+    return mine
+
+
+SPLIT_STARTUP_TIMEOUT_S = 300.0  # [wall s] the simulator waits this long for the other hosts' nodes
+LINK_LOSS_TIMEOUT_S = 3.0        # [wall s] of silence from the ground before an aircraft acts on its own
+
+
+def split_role_parameters(config: MissionConfig, implied: dict[str, dict[str, Any]],
+                          uavs: list[str] | None = None) -> None:
+    """What the hosts of split roles add to :func:`node_parameters`: the simulator waits
+    longer for the other hosts at the start (they start independently) and goes on without
+    the ground's acknowledgements while it is unreachable; the controllers' link-loss
+    behaviour is on (mpc_controller.link_loss)."""
+    if "sim_uav" in implied:
+        implied["sim_uav"]["startup_timeout"] = SPLIT_STARTUP_TIMEOUT_S
+        implied["sim_uav"]["ground_link_timeout"] = LINK_LOSS_TIMEOUT_S
+    for uav in config.uavs:
+        implied[f"controller_{uav.id}"]["link_loss_timeout"] = LINK_LOSS_TIMEOUT_S
+    if uavs:  # an onboard host: its flight log (the latched terrain and area once, to check it against)
+        log = dict(implied["mcap_recorder"])
+        log["output"] = str(Path(log["output"]).with_name("onboard.mcap"))
+        log["topics_include"] = ["/terrain/elevation", "/search/area", "/mission/events"] + [
+            f"/{u}/{t}" for u in uavs for t in ("setpoint/velocity", "odom", "controller/status")]
+        implied[ONBOARD_RECORDER] = log
+
+
 def node_parameters(
     config: MissionConfig, run_dir: Path, run_id: str, domain_id: int = 0
 ) -> dict[str, dict[str, Any]]:

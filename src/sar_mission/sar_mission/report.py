@@ -61,7 +61,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from sar_common.presets import UavLimits, uav_limits
-from sar_mission.mcap_data import AreaData, DetectionData, Raster, RunData, Track, load_run, recording_losses
+from sar_mission.mcap_data import (AreaData, DetectionData, Raster, RunData, Track, link_summary, load_run,
+                                  mission_events, recording_losses)
 
 DPI = 110
 ETA_LEVELS = (0.5, 0.8)
@@ -704,6 +705,7 @@ def write_report(
     min_heights = dict(min_heights or {})
     summary = summarize(run, limits, wall_time_s, goal_heights, min_heights)
     summary["recording_losses"] = recording_losses(mcap_path)
+    summary["link"] = link_summary(mission_events(mcap_path))
     detection = detection_report(mcap_path, run, out)
     if detection is not None:
         summary["detection"] = detection

@@ -19,6 +19,8 @@ sim_uav:
     real_time_factor: 0.0                # free-running pace (lockstep false); 0 = as fast as possible
     max_sim_time: 0.0                    # stop after this simulated time [s]; 0 = unlimited
     wait_for_coverage_ack: true          # wait for /search/status to count each capture
+    ground_link_timeout: 0.0             # [wall s] /search/status silence = ground unreachable (onboard role: 3); 0 = off
+    ground_link_loss_real_time_factor: 1.0  # sim time pace while the ground is unreachable; 0 = as fast as possible
     setpoint_decay_time: 1.0             # decay to hover of a setpoint not renewed in time [s]; 0 = hover at once
     publish_tf: true                     # /tf and /tf_static (needs tf2_msgs)
     publish_images: false                # render camera/image_raw + camera_info at each capture

@@ -16,6 +16,16 @@ party is logged and counted and the vehicle brakes towards hover: it keeps its l
 setpoint, capped at its current velocity, decaying with ``setpoint_decay_time``. Without ``lockstep`` the sim runs free, paced by
 ``real_time_factor`` (0: as fast as it can), flying the latest setpoint of each UAV.
 
+Ground link (``ground_link_timeout`` > 0, set by the onboard role when the coverage node is
+on another host): an acknowledgement not come while ``/search/status`` (repeated every
+second by the coverage node) has been silent for that many wall seconds means the ground
+is unreachable. The sim then stops waiting for acknowledgements and keeps the lockstep
+with its own controllers only, so simulated time runs on through a link cut as a real
+flight's would; the captures stay in their writers' transient-local history and reach the
+ground once the link is back. The first status heard again ends it: from then on each
+capture waits again for every capture sent to be acknowledged, the held ones included.
+Both transitions go to ``/mission/events`` (``ground_link_lost``, ``ground_link_restored``).
+
 Outputs per UAV (under ``/<uav>``):
 
 - ``odom`` (nav_msgs/Odometry): ``header.frame_id = map`` (``odom`` coincides with
@@ -242,7 +252,7 @@ class SimUav(Node):
             v.odom_pub = self.create_publisher(Odometry, names.uav_topic(v.uav_id, names.ODOMETRY), qos.RELIABLE)
             v.pose_pub = self.create_publisher(PoseStamped, names.uav_topic(v.uav_id, names.POSE), qos.RELIABLE)
             v.capture_pub = self.create_publisher(
-                CameraCapture, names.uav_topic(v.uav_id, names.CAMERA_CAPTURE), qos.RELIABLE)
+                CameraCapture, names.uav_topic(v.uav_id, names.CAMERA_CAPTURE), qos.CAPTURES)
             if self._images:
                 v.image_pub = self.create_publisher(Image, names.uav_topic(v.uav_id, names.CAMERA_IMAGE), qos.RELIABLE)
                 v.info_pub = self.create_publisher(
@@ -322,6 +332,17 @@ class SimUav(Node):
         self._max_ns = int(round(max_time * NS))
         self._wait_ack = declare(self, "wait_for_coverage_ack", True,
                                  "after each capture wait until /search/status acknowledges it")
+        self._link_timeout = declare(self, "ground_link_timeout", 0.0,
+                                     "wall seconds of /search/status silence, while an acknowledgement is awaited, "
+                                     "that mean the ground is unreachable (then only the local lockstep); 0 = off",
+                                     min_value=0.0, max_value=600.0)
+        self._lost_rtf = declare(self, "ground_link_loss_real_time_factor", 1.0,
+                                 "pace of simulated time while the ground is unreachable (a cut of so many wall "
+                                 "seconds lasts as long in flight); 0 = as fast as possible", min_value=0.0,
+                                 max_value=1000.0)
+        self._ground_lost = False
+        self._status_wall = time.monotonic()
+        self._lost_wall, self._lost_ns = 0.0, 0
         self._decay = declare(self, "setpoint_decay_time", 1.0,
                               "time constant of the decay to hover of a setpoint not renewed in time [s]",
                               min_value=0.0, max_value=1e3)
@@ -453,6 +474,13 @@ class SimUav(Node):
         v.images_rendered += 1
 
     def _on_status(self, msg: SearchStatus) -> None:
+        self._status_wall = time.monotonic()
+        if self._ground_lost:
+            self._ground_lost = False
+            self.get_logger().warning(f"ground link restored at t={self._now_ns / NS:.3f} s: waiting for the "
+                                      "coverage acknowledgements again (the held captures included)")
+            self._event("ground_link_restored", captures_sent={v.uav_id: v.captures_sent for v in self._vehicles},
+                        acknowledged={e.uav_id: int(e.images) for e in msg.uavs})
         for entry in msg.uavs:
             for v in self._vehicles:
                 if v.uav_id == entry.uav_id:
@@ -597,9 +625,11 @@ class SimUav(Node):
                                        for i in self.get_subscriptions_info_by_topic(v.image_pub.topic_name))]
             if self._recorder:
                 recorded = [self._clock_pub] + [p for v in self._vehicles for p in (v.odom_pub, v.pose_pub, v.capture_pub)]
-                missing += [f"{self._recorder} on {p.topic_name}" for p in recorded
-                            if not any(i.node_name == self._recorder
-                                       for i in self.get_subscriptions_info_by_topic(p.topic_name))]
+                topics = [p.topic_name for p in recorded]
+                if self._wait_ack:  # the coverage node may be on another host: its status must be recorded too
+                    topics.append(names.SEARCH_STATUS)
+                missing += [f"{self._recorder} on {t}" for t in topics
+                            if not any(i.node_name == self._recorder for i in self.get_subscriptions_info_by_topic(t))]
             if not missing:
                 settle = time.monotonic() + DISCOVERY_SETTLE
                 while time.monotonic() < settle:
@@ -653,12 +683,25 @@ class SimUav(Node):
         return due
 
     def _wait_for_acks(self, due: list[_Vehicle]) -> None:
+        if self._ground_lost:
+            return  # the captures wait in their writers' history; the local lockstep goes on
         deadline = time.monotonic() + self._timeout
         while True:
             missing = [v for v in due if v.images_acked < v.captures_sent]
             if not missing:
                 return
-            remaining = deadline - time.monotonic()
+            now = time.monotonic()
+            if self._link_timeout > 0.0 and now - self._status_wall >= self._link_timeout:
+                self._ground_lost = True
+                self._lost_wall, self._lost_ns = now, self._now_ns
+                self.get_logger().warning(
+                    f"ground link lost at t={self._now_ns / NS:.3f} s: no {names.SEARCH_STATUS} for "
+                    f"{now - self._status_wall:.1f} s; going on in lockstep with the onboard controllers, "
+                    "the captures are held for the ground")
+                self._event("ground_link_lost", unacknowledged={v.uav_id: v.captures_sent - v.images_acked
+                                                                for v in self._vehicles})
+                return
+            remaining = deadline - now
             if remaining <= 0.0:
                 for v in missing:
                     v.ack_timeouts += 1
@@ -668,7 +711,19 @@ class SimUav(Node):
                             f"(status reports {v.images_acked}) within {self._timeout} s at t={self._now_ns / NS:.3f} s "
                             f"(timeout #{v.ack_timeouts}); going on")
                 return
-            self._waiter.spin_once(remaining)
+            self._waiter.spin_once(min(remaining, 0.25) if self._link_timeout > 0.0 else remaining)
+
+    def _pace_without_ground(self) -> None:
+        """While the ground is unreachable, simulated time runs at ``ground_link_loss_real_time_factor``
+        times the wall clock (the lockstep alone would run it far faster than a flight)."""
+        if not self._ground_lost or self._lost_rtf <= 0.0:
+            return
+        target = self._lost_wall + (self._now_ns - self._lost_ns) / NS / self._lost_rtf
+        while self._ground_lost:
+            remaining = target - time.monotonic()
+            if remaining <= 0.0:
+                return
+            self._waiter.spin_once(min(remaining, 0.1))
 
     def _publish_state(self) -> None:
         stamp = _ns_to_time(self._now_ns)
@@ -776,6 +831,7 @@ class SimUav(Node):
             phases["wait_setpoints"] += t1 - t0
             if self._max_ns and self._now_ns >= self._max_ns:
                 break
+            self._pace_without_ground()
             self._step += 1
             self._now_ns = self._step * self._dt_ns
             self._advance()

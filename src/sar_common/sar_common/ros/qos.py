@@ -24,3 +24,14 @@ LATEST = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+# Camera captures: every one changes coverage and eta. Transient local with a history deep
+# enough for a whole mission (an image every ~2 s): a reader cut off by a radio link for
+# longer than the DDS lease is matched again as a late joiner and gets every capture it
+# missed (duplicates are dropped by sequence); a shorter cut is repaired by reliability.
+CAPTURES = QoSProfile(
+    depth=10000,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)

@@ -1,0 +1,210 @@
+"""Ground station and aircraft on separate hosts: network namespaces joined by veth links.
+
+Each host is a namespace with its own loopback; the link profile is UDP only, so nothing
+but the veth joins them. Every role is the real ``run_mission --role ...`` command.
+"""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from netns_testlib import make_network
+from twohost_testlib import RoleRun, mission_events, read_mcap, role_args, run_roles, wait_until
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_MISSION = REPO / "src" / "sar_mission" / "config" / "default_mission.yaml"
+TWO_UAV_MISSION = REPO / "src" / "sar_mission" / "config" / "two_uav_mission.yaml"
+ONE_HOST_DOMAIN = 73  # the one-host reference runs in the root namespace
+SPLIT_DOMAIN = 74     # inside the test's namespaces (isolated anyway)
+
+
+@pytest.fixture
+def network(request):
+    """make_network(tag, hosts, net), deleted again however the test ends."""
+    made = []
+
+    def make(tag: str, hosts: list[str], net: int):
+        made.append(make_network(tag, hosts, net))
+        return made[-1]
+
+    yield make
+    for net in made:
+        net.close()
+    leftovers = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    assert not any(ns in leftovers for n in made for ns in n.namespaces)
+
+
+def _summary(run_dir: Path) -> dict:
+    with open(run_dir / "summary.json", encoding="utf-8") as handle:
+        return json.load(handle)
+
+
+def _ground_and_onboard(tmp_path: Path, net, mission: Path, duration: float) -> list[RoleRun]:
+    ground, aircraft = net.hosts
+    return [
+        RoleRun(ground, role_args(mission, duration, SPLIT_DOMAIN, "ground", [aircraft.address]),
+                tmp_path / "ground", tmp_path / "ground.log"),
+        RoleRun(aircraft, role_args(mission, duration, SPLIT_DOMAIN, "onboard", [ground.address], ["uav0"]),
+                tmp_path / "onboard", tmp_path / "onboard.log"),
+    ]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1500)
+def test_two_hosts_fly_the_one_host_mission(tmp_path: Path, network) -> None:
+    """A 120 s mission split over two namespaces gives the one-host eta (within 0.01),
+    no violation, no recording loss, and its traffic went over the veth."""
+    from sar_mission.processes import find_executable
+
+    duration = 120.0
+    one = tmp_path / "one_host"
+    subprocess.run([str(find_executable("sar_mission", "run_mission")), "--config", str(DEFAULT_MISSION),
+                    "--duration", str(duration), "--domain-id", str(ONE_HOST_DOMAIN), "--quiet", "--out", str(one)],
+                   check=True, timeout=900, stdout=subprocess.DEVNULL)
+    reference = _summary(one)
+
+    net = network("t13a", ["g", "a"], 11)
+    before = net.hosts[1].link_bytes()
+    runs = _ground_and_onboard(tmp_path / "split", net, DEFAULT_MISSION, duration)
+    run_roles(runs, timeout=1000)
+    rx, tx = (after - b for after, b in zip(net.hosts[1].link_bytes(), before))
+    split = _summary(runs[0].out)
+
+    assert runs[0].result()["ok"] and runs[1].result()["ok"]
+    assert split["run"]["status_valid"] and split["images"]["total"] == reference["images"]["total"] > 0
+    assert abs(split["final_eta"] - reference["final_eta"]) <= 0.01, (split["final_eta"], reference["final_eta"])
+    assert split["final_eta"] > 0.0
+    assert split["violation_count"] == 0 and split["violations"] == []
+    assert split["recording_losses"] == {"total": 0}
+    assert split["link"]["gap_count"] == 0 and split["link"]["open_at_end"] == []
+    # what the ground recorded came over the link: the aircraft sent more than the recording holds
+    assert tx > 0.5 * (runs[0].out / "mission.mcap").stat().st_size and rx > 0
+    for run in runs:  # every node had the link profile (UDP between hosts, the other host as its peer)
+        profile = (run.out / "fastdds_link.xml").read_text()
+        assert "<type>UDPv4</type>" in profile and "<useBuiltinTransports>false" in profile
+    assert net.hosts[1].address in (runs[0].out / "fastdds_link.xml").read_text()
+
+
+def _point_in_polygon(x: float, y: float, polygon: np.ndarray) -> bool:
+    inside = False
+    n = len(polygon)
+    for i in range(n):
+        (x1, y1), (x2, y2) = polygon[i], polygon[(i + 1) % n]
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
+    """The link goes down for 15 s mid-mission (longer than the DDS lease): the aircraft
+    flies its last route, then holds, inside the guard; simulated time runs on; every
+    capture reaches the coverage after the link returns; the recording marks the gap."""
+    from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
+
+    duration, cut_at, cut_s = 110.0, 40.0, 15.0
+    net = network("t13b", ["g", "a"], 12)
+    runs = _ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
+    cut = {}
+
+    def cut_link(runs: list[RoleRun]) -> None:
+        wait_until(lambda: runs[1].sim_time >= cut_at, 600, f"simulated time {cut_at} s on the aircraft")
+        cut["sim_before"] = runs[1].sim_time
+        net.hosts[1].link_down()
+        time.sleep(cut_s)
+        cut["sim_at_up"] = runs[1].sim_time
+        net.hosts[1].link_up()
+
+    run_roles(runs, timeout=900, during=cut_link)
+    ground = _summary(runs[0].out)
+    # simulated time ran on while the link was down (the aircraft's own lockstep, paced at wall time)
+    assert cut["sim_at_up"] - cut["sim_before"] >= 0.5 * cut_s
+
+    # the ground marks the gap: one link_lost .. link_restored, in /mission/events and summary.json
+    (gap,) = ground["link"]["gaps"]
+    assert gap["uav_id"] == "uav0" and cut_s - 4.0 <= gap["gap_wall_s"] <= cut_s + 10.0
+    assert ground["link"]["open_at_end"] == []
+    events = mission_events(runs[0].out / "mission.mcap")
+    assert [e["event"] for e in events if e.get("source") == "link_watch"] == ["link_lost", "link_restored"]
+    assert sum(ground["recording_losses"].get(t, 0) for t in ("/clock", "/uav0/odom")) > 0  # telemetry: keep-last
+
+    # every capture made, during the cut too, is counted by the coverage node
+    (finished,) = [e for e in events if e.get("source") == "sim_uav" and e["event"] == "finished"]
+    sent = finished["counters"]["uav0"]["captures"]
+    assert ground["run"]["status_valid"] and ground["images"]["total"] == sent > 0
+    log = (runs[0].out / "logs" / "coverage_node.log").read_text()
+    assert f"{sent} images" in log and "missed 0" in log
+
+    # the aircraft's own log: its behaviour and that every setpoint stayed inside the guard
+    topics = {"/uav0/odom", "/uav0/setpoint/velocity", "/uav0/controller/status", "/terrain/elevation",
+              "/search/area", "/mission/events"}
+    onboard = read_mcap(runs[1].out / "onboard.mcap", topics)
+    phases = []
+    for _, status in onboard["/uav0/controller/status"]:
+        values = {kv.key: kv.value for kv in status.values}
+        phase = values.get("link_phase")
+        if not phases or phases[-1][0] != phase:
+            phases.append((phase, float(values["stamp"])))
+    names = [p for p, _ in phases]
+    assert names[:4] == ["normal", "link_keep_route", "link_hold", "normal"], phases
+    keep_start, hold_start, back = phases[1][1], phases[2][1], phases[3][1]
+    assert keep_start >= cut["sim_before"] - 1.0
+    assert 9.0 <= hold_start - keep_start <= 11.5  # link_keep_route_time 10 s (status every 1 s)
+    hold_setpoints = [sp for _, sp in onboard["/uav0/setpoint/velocity"]
+                      if hold_start + 0.05 < sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec < back - 1.5]
+    assert hold_setpoints and all(math.hypot(s.twist.linear.x, s.twist.linear.y) < 1e-6 for s in hold_setpoints)
+    ground_events = [json.loads(m.data) for _, m in onboard["/mission/events"]]
+    assert {"ground_link_lost", "ground_link_restored"} <= {e["event"] for e in ground_events}
+
+    (_, terrain_msg), = onboard["/terrain/elevation"]
+    (_, area_msg), = onboard["/search/area"]
+    grid, elevation = raster_from_msg(terrain_msg)
+    fence = polygon_from_msg(area_msg.flight_area)
+    h_min = float(area_msg.min_height_above_terrain)
+    airborne = False
+    for _, odom in onboard["/uav0/odom"]:
+        p = odom.pose.pose.position
+        height = p.z - float(grid.sample_bilinear(elevation, p.x, p.y))
+        airborne = airborne or height >= h_min
+        if airborne:
+            assert height >= h_min - 0.5, (odom.header.stamp, height)
+            assert _point_in_polygon(p.x, p.y, fence), (p.x, p.y)
+    assert airborne
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_two_aircraft_on_two_onboard_hosts(tmp_path: Path, network) -> None:
+    """Two aircraft, each on its own host, and the ground host, joined by a bridge."""
+    duration = 60.0
+    net = network("t13c", ["g", "a", "b"], 13)
+    ground, first, second = net.hosts
+    runs = [
+        RoleRun(ground, role_args(TWO_UAV_MISSION, duration, SPLIT_DOMAIN, "ground", [first.address, second.address]),
+                tmp_path / "ground", tmp_path / "ground.log"),
+        RoleRun(first, role_args(TWO_UAV_MISSION, duration, SPLIT_DOMAIN, "onboard",
+                                 [ground.address, second.address], ["uav0"]),
+                tmp_path / "uav0", tmp_path / "uav0.log"),
+        RoleRun(second, role_args(TWO_UAV_MISSION, duration, SPLIT_DOMAIN, "onboard",
+                                  [ground.address, first.address], ["uav1"]),
+                tmp_path / "uav1", tmp_path / "uav1.log"),
+    ]
+    run_roles(runs, timeout=900)
+    summary = _summary(runs[0].out)
+    assert all(r.result()["ok"] for r in runs)
+    assert summary["run"]["status_valid"] and summary["violation_count"] == 0
+    assert summary["recording_losses"] == {"total": 0}
+    assert summary["images"]["per_uav"]["uav0"] > 0 and summary["images"]["per_uav"]["uav1"] > 0
+    assert summary["uavs"]["uav1"]["distance_flown_m"] > 100.0
+    assert summary["final_eta"] > 0.0 and summary["link"]["gap_count"] == 0
+    # each aircraft's host ran its own controller; the simulated vehicles run with the first UAV
+    assert (runs[2].out / "params" / "controller_uav1.yaml").exists()
+    assert not (runs[2].out / "params" / "sim_uav.yaml").exists()
+    assert (runs[1].out / "params" / "sim_uav.yaml").exists()
