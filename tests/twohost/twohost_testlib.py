@@ -114,9 +114,14 @@ def wait_until(predicate: Callable[[], bool], timeout: float, what: str, step: f
 
 def read_mcap(path: Path, topics: set[str]) -> dict[str, list[tuple[int, Any]]]:
     """{topic: [(log time ns, message)]} of ``topics``, decoded by rclpy from the raw CDR."""
+    import importlib
+
     from mcap.reader import make_reader
     from rclpy.serialization import deserialize_message
-    from rosidl_runtime_py.utilities import get_message
+
+    def get_message(name: str) -> Any:  # "pkg/msg/Type"
+        package, _, type_name = name.split("/")
+        return getattr(importlib.import_module(f"{package}.msg"), type_name)
 
     out: dict[str, list[tuple[int, Any]]] = {t: [] for t in topics}
     types: dict[str, Any] = {}
