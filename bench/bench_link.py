@@ -114,7 +114,8 @@ def main() -> int:
     rx = counters["end"][0] - counters["start"][0]  # at the aircraft: ground -> aircraft
     tx = counters["end"][1] - counters["start"][1]
     wall = counters["end_wall"] - counters["start_wall"]
-    print(f"# {args.config.name}: {sim_s:.0f} s of flight in {wall:.0f} s wall (ground MCAP {out / 'ground'})\n")
+    print(f"# {args.config.name}: {sim_s:.0f} s of flight in {wall:.0f} s wall, real-time factor {sim_s / wall:.1f} "
+          f"(ground MCAP {out / 'ground'})\n")
     print("| topic | direction | msgs/s | payload B/msg | payload B/s | readers across | link B/s (payload x readers) |")
     print("|---|---|---:|---:|---:|---:|---:|")
     explained = {"up": 0.0, "down": 0.0}
@@ -135,14 +136,22 @@ def main() -> int:
             continue
         count, payload = sizes[topic]
         rate = payload / sim_s
+        who = f"{len(readers)} ({', '.join(readers)})"
+        if count <= 2:  # latched state sent once at the start (before the measured window)
+            print(f"| `{topic}` | {direction} | once | {payload / count:.0f} | - | {who} | "
+                  f"once: {payload * len(readers)} B |")
+            continue
         explained[key] += rate * len(readers)
-        print(f"| `{topic}` | {direction} | {count / sim_s:.2f} | {payload / max(count, 1):.0f} | {rate:.0f} | "
-              f"{len(readers)} ({', '.join(readers)}) | {rate * len(readers):.0f} |")
+        print(f"| `{topic}` | {direction} | {count / sim_s:.2f} | {payload / count:.0f} | {rate:.0f} | "
+              f"{who} | {rate * len(readers):.0f} |")
     print()
     print(f"veth, aircraft -> ground: {tx / sim_s:.0f} B per flight second ({tx / wall:.0f} B per wall second), "
           f"topics' payload x readers {explained['up']:.0f} B/s ({explained['up'] / max(tx / sim_s, 1e-9):.0%})")
     print(f"veth, ground -> aircraft: {rx / sim_s:.0f} B per flight second ({rx / wall:.0f} B per wall second), "
           f"topics' payload x readers {explained['down']:.0f} B/s ({explained['down'] / max(rx / sim_s, 1e-9):.0%})")
+    print("The rest of the veth bytes: RTPS headers, heartbeats (every 0.1 wall s per writer and remote reader), "
+          "acknowledgements and discovery; the wall-clock part of it is per wall second, so at a real-time "
+          "factor of 1 it weighs more per flight second than at the factor measured here.")
     return 0
 
 

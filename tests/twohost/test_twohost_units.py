@@ -76,6 +76,7 @@ def test_split_parameters_turn_on_link_loss(tmp_path: Path) -> None:
     assert implied["controller_uav0"]["link_loss_timeout"] > 0
     assert implied["sim_uav"]["ground_link_timeout"] > 0
     assert implied["sim_uav"]["startup_timeout"] >= 120
+    assert "/uav0/camera/image_raw" in implied["mcap_recorder"]["topics_exclude"]  # no raw image crosses
     log = implied["onboard_recorder"]
     assert log["output"] == str(tmp_path / "onboard.mcap")
     assert "/uav0/setpoint/velocity" in log["topics_include"] and "/uav0/planner/route" not in log["topics_include"]

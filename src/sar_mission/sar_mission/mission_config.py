@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 
 import yaml
 
-from sar_common import presets
+from sar_common import names, presets
 
 PLANNERS = ("hedac", "lawnmower")
 CONTROLLERS = ("mpc", "simple")
@@ -350,6 +350,10 @@ def split_role_parameters(config: MissionConfig, implied: dict[str, dict[str, An
         implied["sim_uav"]["ground_link_timeout"] = LINK_LOSS_TIMEOUT_S
     for uav in config.uavs:
         implied[f"controller_{uav.id}"]["link_loss_timeout"] = LINK_LOSS_TIMEOUT_S
+    # Raw images never cross the link: the detector runs on board and sends detections; the
+    # ground's recorder leaves the images out (a subscriber there would pull them across).
+    implied["mcap_recorder"]["topics_exclude"] = ["/parameter_events"] + [
+        f"/{u.id}/{topic}" for u in config.uavs for topic in (names.CAMERA_IMAGE, names.DETECTIONS_IMAGE)]
     if uavs:  # an onboard host: its flight log (the latched terrain and area once, to check it against)
         log = dict(implied["mcap_recorder"])
         log["output"] = str(Path(log["output"]).with_name("onboard.mcap"))
