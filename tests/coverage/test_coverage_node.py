@@ -90,15 +90,24 @@ class Harness:
         self.node.create_subscription(RasterField, names.UNDETECTED_DENSITY, self.undetected.append, qos.LATEST)
         self.terrain_pub = self.node.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
         self.prior_pub = self.node.create_publisher(RasterField, names.PRIOR_DENSITY, qos.LATCHED)
-        self.capture_pubs = {
-            u: self.node.create_publisher(CameraCapture, names.uav_topic(u, names.CAMERA_CAPTURE), qos.RELIABLE)
-            for u in uavs
-        }
+        self.capture_pubs: dict = {}
+        self.renew_capture_publishers()
         self.odom_pubs = {
             u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.RELIABLE) for u in uavs
         }
         self.proc: subprocess.Popen | None = None
         self.logs: list[Path] = []
+
+    def renew_capture_publishers(self) -> None:
+        """New capture writers, with empty histories: captures are transient local (qos.CAPTURES),
+        so a restarted node gets every capture the old writers hold; new ones hold none, as
+        when the images are gone for good."""
+        for pub in self.capture_pubs.values():
+            self.node.destroy_publisher(pub)
+        self.capture_pubs = {
+            u: self.node.create_publisher(CameraCapture, names.uav_topic(u, names.CAMERA_CAPTURE), qos.CAPTURES)
+            for u in self.uavs
+        }
 
     def start_node(self, wait_status: bool = False, **params):
         args = [sys.executable, "-m", "coverage_tracker.coverage_node", "--ros-args", "--params-file", str(PARAMS),
@@ -268,6 +277,7 @@ def test_coverage_node_restart_without_checkpoint_is_invalid(harness_factory):
     assert h.status_with(2).valid
     h.stop_node()
     h.status.clear()
+    h.renew_capture_publishers()
     h.start_node(run_id="r1")  # no checkpoint configured: the two images are gone
     h.capture_pubs["uav0"].publish(_capture("uav0", 3, (-20, 0, 70), 0.0, 6.0))
     status = h.status_with(1)
@@ -307,6 +317,7 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     h.stop_node(signal.SIGKILL)
     assert CoverageState.load(ckpt).counters.images_total == 2
     h.status.clear()
+    h.renew_capture_publishers()  # image 3 is gone from the writers too
     h.start_node(wait_status=True, run_id="r2", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
     assert h.status[-1].images_total == 2 and h.status[-1].valid  # resumed, not yet aware of the loss
     status = h.publish_until_status("uav0", caps[3], 3)
@@ -315,6 +326,7 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     h.stop_node()
     # A different run id must not pick up this mission's checkpoint.
     h.status.clear()
+    h.renew_capture_publishers()  # a new run: new vehicles' writers
     h.start_node(wait_status=True, run_id="r3", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
     status = h.publish_until_status("uav0", _capture("uav0", 1, (-60, 0, 70), 0.0, 2.0), 1)
     assert status.valid and status.run_id == "r3"
