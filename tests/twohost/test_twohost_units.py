@@ -216,6 +216,8 @@ def _launch(monkeypatch, role: str, values: dict[str, str]) -> list[_Recorded]:
         setattr(stubs["launch.actions"], name, _Recorded)
     stubs["launch.substitutions"].LaunchConfiguration = _Config
     stubs["launch_ros.actions"].Node = _Recorded
+    stubs["launch"].actions, stubs["launch"].substitutions = stubs["launch.actions"], stubs["launch.substitutions"]
+    stubs["launch_ros"].actions = stubs["launch_ros.actions"]
     for name, module in stubs.items():
         monkeypatch.setitem(sys.modules, name, module)
     monkeypatch.setattr(sys, "dont_write_bytecode", True)

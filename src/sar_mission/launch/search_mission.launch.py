@@ -15,12 +15,12 @@ use ``run_mission --autopilot mavlink`` for that).
 """
 from pathlib import Path
 
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from sar_mission.launch_roles import package_default_files as _default_params
 from sar_mission.mission_config import (
     controller_executable,
     default_mission_path,
@@ -29,11 +29,6 @@ from sar_mission.mission_config import (
     planner_executable,
     process_parameters,
 )
-
-
-def _default_params(package: str, node_file: str) -> list[str]:
-    path = Path(get_package_share_directory(package)) / "config" / f"{node_file}.yaml"
-    return [str(path)] if path.exists() else []
 
 
 def _nodes(context, *args, **kwargs):

@@ -309,7 +309,7 @@ class MissionMonitor:
 
             self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_uav_odometry,
                                            qos.RELIABLE)
-        else:
+        if not self._wall_clock:
             self._node.create_subscription(Clock, names.CLOCK, on_clock, 10)
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
         self._executor = SingleThreadedExecutor(context=self._context)

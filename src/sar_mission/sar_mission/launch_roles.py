@@ -25,6 +25,41 @@ def split_list(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
 
+def package_default_files(package: str, node_file: str) -> list[str]:
+    """``[<share>/<package>/config/<node_file>.yaml]`` where installed, else ``[]``."""
+    from ament_index_python.packages import get_package_share_directory
+
+    path = Path(get_package_share_directory(package)) / "config" / f"{node_file}.yaml"
+    return [str(path)] if path.exists() else []
+
+
+def role_launch_description(role: str, launch: Any, actions: Any, substitutions: Any, launch_ros_actions: Any) -> Any:
+    """The ``LaunchDescription`` of ``role`` (the modules ``launch``, ``launch.actions``,
+    ``launch.substitutions``, ``launch_ros.actions`` passed in by the launch file)."""
+    from sar_mission.mission_config import default_mission_path
+
+    config = substitutions.LaunchConfiguration
+
+    def nodes(context, *args, **kwargs):
+        mission_file = config("mission").perform(context) or str(default_mission_path())
+        run_dir = Path(config("run_dir").perform(context)).expanduser().resolve()
+        peers = split_list(config("peers").perform(context))
+        uavs = split_list(config("uav").perform(context)) if role == "onboard" else []
+        return role_actions(mission_file, run_dir, role, uavs, peers, launch_ros_actions.Node,
+                            actions.SetEnvironmentVariable, package_default_files)
+
+    arguments = [
+        actions.DeclareLaunchArgument("mission", default_value="", description="mission YAML (default: built-in)"),
+        actions.DeclareLaunchArgument("run_dir", default_value=f"runs/{role}", description="output folder"),
+        actions.DeclareLaunchArgument("peers", default_value="",
+                                      description="the other hosts' addresses, comma separated (the link profile)"),
+    ]
+    if role == "onboard":
+        arguments.append(actions.DeclareLaunchArgument(
+            "uav", description="the aircraft (UAV ids, comma separated) this host carries"))
+    return launch.LaunchDescription(arguments + [actions.OpaqueFunction(function=nodes)])
+
+
 def role_actions(mission_file: str, run_dir: Path, role: str, uavs: list[str], peers: list[str],
                  node: Callable[..., Any], set_environment: Callable[..., Any],
                  default_params: Callable[[str, str], list[str]]) -> list[Any]:
