@@ -1,7 +1,8 @@
 """Real-time factor of a whole mission over DDS, where its time goes, and the loop's limit.
 
     python bench/bench_mission.py [--duration 300] [--config MISSION.yaml] [--controller mpc|simple]
-                                  [--executor events|single|both] [--no-core-loop]
+                                  [--executor events|single|both] [--compose no|yes|both]
+                                  [--no-core-loop]
 
 Flies the mission (default: the built-in scenario) through the harness, every node in its
 own process, for a fixed simulated duration, and prints:
@@ -13,6 +14,8 @@ own process, for a fixed simulated duration, and prints:
 - per lockstep step, the simulator's wall time in each phase: its own work, waiting for the
   coverage node's acknowledgements, waiting for the setpoints; the last split into the
   controllers' own step time and the rest (DDS delivery both ways and the executors);
+- with ``--compose yes|both``, the same for every node in one process
+  (``run_mission --compose``), beside the process-per-node graph;
 - the same mission's cores in one process without DDS (sar_mission.core_loop, same
   parameters and seed): the loop's limit on this machine, and the graph's ratio to it.
 
@@ -55,8 +58,10 @@ def recorded_figures(mcap_path: Path, uav_ids: list[str]) -> dict[str, Any]:
     return {"phases": phases, "controller_step": controller_step}
 
 
-def fly(config_path: Path, duration: float, controller: str | None, executor: str) -> tuple[MissionResult, dict]:
-    """One graph run with ``SAR_EXECUTOR=executor``; the result and the figures read from its MCAP."""
+def fly(config_path: Path, duration: float, controller: str | None, executor: str,
+        compose: bool = False) -> tuple[MissionResult, dict]:
+    """One graph run with ``SAR_EXECUTOR=executor`` (``compose``: all nodes in one process);
+    the result and the figures read from its MCAP."""
     config = load_mission(config_path)
     config.end_sim_time = duration
     config.end_eta_target = 1.0
@@ -66,7 +71,7 @@ def fly(config_path: Path, duration: float, controller: str | None, executor: st
     os.environ["SAR_EXECUTOR"] = executor
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            result = run_mission(config, Path(tmp) / "run", progress=False, report=True)
+            result = run_mission(config, Path(tmp) / "run", progress=False, report=True, compose=compose)
             figures = recorded_figures(result.run_dir / "mission.mcap", config.uav_ids)
     finally:
         if previous is None:
@@ -115,17 +120,25 @@ def main() -> None:
     parser.add_argument("--controller", choices=["mpc", "simple"], default=None)
     parser.add_argument("--executor", choices=["events", "single", "both"], default="events",
                         help="the nodes' executor (SAR_EXECUTOR); both: one run each, side by side")
+    parser.add_argument("--compose", choices=["no", "yes", "both"], default="no",
+                        help="yes: every node in one process (run_mission --compose); both: one run each")
     parser.add_argument("--no-core-loop", action="store_true", help="skip the in-process limit")
     args = parser.parse_args()
     config_path = args.config or default_mission_path()
     executors = ["events", "single"] if args.executor == "both" else [args.executor]
+    layouts = {"no": [False], "yes": [True], "both": [False, True]}[args.compose]
     graph_rtf = {}
-    for executor in executors:
-        result, figures = fly(config_path, args.duration, args.controller, executor)
-        report(f"graph, {executor} executor", result, figures)
-        graph_rtf[executor] = loop_rtf(result)
-    if len(executors) == 2 and graph_rtf["single"] > 0:
-        print(f"\nevents / single executor: {graph_rtf['events'] / graph_rtf['single']:.2f}x")
+    for compose in layouts:
+        for executor in executors:
+            label = f"{executor}, {'composed (one process)' if compose else 'one process per node'}"
+            result, figures = fly(config_path, args.duration, args.controller, executor, compose)
+            report(f"graph, {label}", result, figures)
+            graph_rtf[label] = loop_rtf(result)
+    if len(graph_rtf) > 1:
+        first = next(iter(graph_rtf))
+        for label, rtf in list(graph_rtf.items())[1:]:
+            ratio = rtf / graph_rtf[first] if graph_rtf[first] > 0 else float("nan")
+            print(f"\n{label} / {first}: {ratio:.2f}x")
     if args.no_core_loop:
         return
     from sar_mission.core_loop import core_loop_figures
@@ -142,8 +155,8 @@ def main() -> None:
     print(f"\n== core loop (one process, no DDS): real-time factor {core['rtf']:.1f}x, eta {core['eta']:.4f}")
     for name, ms in core["ms_per_sim_s"].items():
         print(f"  {name:<18} {ms:8.2f} wall ms per simulated s")
-    for executor, rtf in graph_rtf.items():
-        print(f"graph ({executor}) / core loop: {rtf / core['rtf']:.2f}")
+    for label, rtf in graph_rtf.items():
+        print(f"graph ({label}) / core loop: {rtf / core['rtf']:.2f}")
 
 
 if __name__ == "__main__":

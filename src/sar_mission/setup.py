@@ -24,6 +24,7 @@ setup(
         "console_scripts": [
             "run_mission = sar_mission.harness:main",
             "mission_report = sar_mission.report:main",
+            "component_container = sar_mission.component_container:main",
         ],
     },
 )

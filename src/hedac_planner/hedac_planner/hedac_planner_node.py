@@ -58,8 +58,8 @@ class HedacPlanner(LockstepPlanner):
     node_name = "hedac_planner"
     planner_label = "hedac"
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
         self.alpha = declare(self, "alpha", DEFAULT_ALPHA, "HEDAC alpha [m^2]: diffusion length L = sqrt(alpha/beta)", min_value=0.0)
         self.beta = declare(self, "beta", DEFAULT_BETA, "HEDAC beta [1]: scales u = m/beta smoothed over L", min_value=0.0)
         self.planning_resolution = declare(

@@ -46,8 +46,8 @@ class LawnmowerPlanner(LockstepPlanner):
     node_name = "lawnmower_planner"
     planner_label = "lawnmower"
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
         cameras = list(declare(self, "camera_presets", ["zenmuse_x5s"], "sar_common.presets camera name per UAV id"))
         self.goal_height = declare(self, "goal_height", 55.0, "survey height above terrain [m]", min_value=1.0, max_value=1000.0)
         self.side_overlap = declare(

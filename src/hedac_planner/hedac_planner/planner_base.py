@@ -87,8 +87,8 @@ class LockstepPlanner(Node):
     node_name = ""
     planner_label = ""
 
-    def __init__(self) -> None:
-        super().__init__(self.node_name)
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.node_name, **kwargs)
         self.uav_ids = list(declare(self, "uav_ids", ["uav0"], "UAV ids (namespaces) to plan for"))
         presets = list(declare(self, "uav_presets", ["matrice_210_v2"], "sar_common.presets UAV name per UAV id"))
         self.planning_period = declare(

@@ -176,6 +176,12 @@ class McapRecorderNode(Node):
                 continue  # nothing to record yet; its offered QoS is unknown until a publisher appears
             self._start_recording(topic, types, infos)
 
+    def unrecorded_topics(self) -> list[str]:
+        """Published topics the filter selects that are not recorded yet (until the next discovery)."""
+        return [topic for topic, _ in self.get_topic_names_and_types()
+                if topic not in self._recording and topic not in self._ignored and self._filter(topic)
+                and self.get_publishers_info_by_topic(topic)]
+
     def _start_recording(self, topic: str, types: list[str], infos: list[Any]) -> None:
         type_name = infos[0].topic_type
         if len(set(types)) > 1:

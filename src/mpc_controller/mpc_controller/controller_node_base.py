@@ -73,8 +73,8 @@ class ControllerNodeBase(Node):
 
     node_name = ""
 
-    def __init__(self) -> None:
-        super().__init__(self.node_name)
+    def __init__(self, **kwargs) -> None:
+        super().__init__(self.node_name, **kwargs)
         ns = self.get_namespace().strip("/")
         uav_id = declare(self, "uav_id", ns or "uav0", "UAV id (the node's namespace)")
         try:

@@ -113,18 +113,33 @@ def _write_params(path: Path, params: dict[str, Any]) -> Path:
     return path
 
 
-def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str) -> list[NodeProcess]:
-    """The node processes of the mission, recorder first and simulator last (start order)."""
+COMPOSED_PROCESS = "component_container"
+
+
+def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str,
+                    compose: bool = False) -> list[NodeProcess]:
+    """The node processes of the mission, recorder first and simulator last (start order).
+    With ``compose``, one process (``component_container``) holding every node."""
+    if compose and config.autopilot == "mavlink":
+        raise MissionConfigError("--compose runs the simulated autopilot only (the MAVLink bridge and its "
+                                 "vehicle simulators run as processes of their own)")
     domain_id = int(env.get("ROS_DOMAIN_ID", "0") or 0)
     implied = node_parameters(config, run_dir, run_id, domain_id)
-    processes = []
+    processes, components = [], []
     for name, package, executable, config_file, namespace in process_specs(config):
         params = resolved_parameters(config, implied, name, package, config_file)
         params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
+        components.append({"name": name, "package": package, "executable": executable,
+                           "params_file": str(params_file), "namespace": namespace})
         command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
         if namespace:
             command += ["-r", f"__ns:={namespace}"]
         processes.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))
+    if compose:
+        spec = run_dir / "params" / "components.json"
+        spec.write_text(json.dumps(components, indent=2), encoding="utf-8")
+        command = [str(find_executable("sar_mission", "component_container")), "--spec", str(spec)]
+        return [NodeProcess(COMPOSED_PROCESS, command, run_dir / "logs" / f"{COMPOSED_PROCESS}.log", env)]
     if config.autopilot == "mavlink":
         processes += _vehicle_sim_processes(config, run_dir, env, domain_id)
     return processes
@@ -346,8 +361,10 @@ def run_mission(
     stall_timeout: float = 60.0,
     progress: bool = True,
     report: bool = True,
+    compose: bool = False,
 ) -> MissionResult:
-    """Run one mission to its end condition and write its report; never leaves processes behind."""
+    """Run one mission to its end condition and write its report; never leaves processes behind.
+    ``compose``: every node in one process (:mod:`sar_mission.component_container`)."""
     run_dir = run_dir.resolve()
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / "mission.yaml", "w", encoding="utf-8") as handle:
@@ -364,8 +381,9 @@ def run_mission(
     run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     end_time = config.end_time()
 
-    processes = build_processes(config, run_dir, env, run_id)
-    recorder, nodes = processes[0], processes[1:]
+    processes = build_processes(config, run_dir, env, run_id, compose)
+    # composed, the container orders the start and the stop (recorder first in, last out) itself
+    recorder, nodes = (None, processes) if compose else (processes[0], processes[1:])
     simulator_names = {p.name for p in nodes
                        if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))}
     monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None)
@@ -374,8 +392,9 @@ def run_mission(
     reason, ok = "", False
     sim_time = eta = 0.0
     try:
-        recorder.start()
-        time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
+        if recorder is not None:
+            recorder.start()
+            time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
         waited_for_recorder = False
         for process in nodes:
             if not waited_for_recorder and process.name in simulator_names:
@@ -453,9 +472,11 @@ def run_mission(
         simulators = [p for p in nodes if p.name in simulator_names]
         others = [p for p in nodes if p not in simulators]
         exit_codes = stop_all(simulators)
-        time.sleep(SETTLE_BEFORE_STOP_S)
-        exit_codes.update(stop_all(others))
-        exit_codes.update(stop_all([recorder], grace=10.0))
+        if simulators:
+            time.sleep(SETTLE_BEFORE_STOP_S)
+        exit_codes.update(stop_all(others, grace=10.0 if compose else 5.0))
+        if recorder is not None:
+            exit_codes.update(stop_all([recorder], grace=10.0))
         monitor.close()
     result = MissionResult(run_dir, ok, reason, sim_time, eta, wall_time, exit_codes)
     result.cpu_ms_per_sim_s, result.cpu_window_sim_s = cpu_meter.per_sim_second()
@@ -533,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compare", action="store_true", help="fly HEDAC and the lawnmower and compare eta(t)")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 100-200)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--compose", action="store_true",
+                        help="every node in one process (component_container), still over topics and recorded")
     args = parser.parse_args(argv)
 
     try:
@@ -550,8 +573,9 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = out / planner if args.compare else out
             print(f"[mission] {config.name}: planner {planner}, controller {config.controller}, "
                   f"{len(config.uavs)} UAV(s), output {run_dir.resolve()}", flush=True)
-            results.append(run_mission(config, run_dir, args.domain_id, progress=not args.quiet))
-    except ExecutableNotFound as exc:
+            results.append(run_mission(config, run_dir, args.domain_id, progress=not args.quiet,
+                                       compose=args.compose))
+    except (ExecutableNotFound, MissionConfigError) as exc:
         print(f"run_mission: {exc}", file=sys.stderr)
         return 2
     if args.compare and all((r.run_dir / "mission.mcap").exists() for r in results):

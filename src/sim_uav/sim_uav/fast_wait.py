@@ -33,10 +33,17 @@ class SubscriptionWaiter:
         self._wait_set = _rclpy.WaitSet(len(self._subs), 1, 0, 0, 0, 0, self._context.handle)
         self.blocked_time = 0.0  # wall seconds spent blocked in waits (for overhead figures)
         self.last_info: dict = {}  # rclpy message info of the message being dispatched
+        self._stop_requested = False
+
+    def request_stop(self) -> None:
+        """Make the next (or the current) wait raise ShutdownRequested: the way to stop the
+        loop when this process's signal handlers are not rclpy's (a component container)."""
+        self._stop_requested = True
+        self._sigint.trigger()
 
     def spin_once(self, timeout: float) -> int:
         """Wait up to ``timeout`` seconds for messages; dispatch all queued ones; return how many."""
-        if not self._context.ok():
+        if self._stop_requested or not self._context.ok():
             raise ShutdownRequested()
         ws = self._wait_set
         ws.clear_entities()
@@ -46,7 +53,7 @@ class SubscriptionWaiter:
         start = time.perf_counter()
         ws.wait(max(0, int(timeout * 1e9)))
         self.blocked_time += time.perf_counter() - start
-        if not self._context.ok():
+        if self._stop_requested or not self._context.ok():
             raise ShutdownRequested()
         ready = ws.get_ready_entities("subscription")
         taken = 0

@@ -812,6 +812,10 @@ class SimUav(Node):
             f"process CPU {1e6 * cpu / steps:.0f} us/step); counters {self.counters()}")
         self._event("finished", steps=self._step, counters=self.counters())
 
+    def request_stop(self) -> None:
+        """Stop :meth:`run` from another thread (it returns by ShutdownRequested)."""
+        self._waiter.request_stop()
+
     def close(self) -> None:
         # A reliable sample still in flight (a large image just before the end) is lost for
         # good once its writer is gone: wait, bounded, until every reader acknowledged it.
