@@ -10,7 +10,7 @@ from sar_mission.component_container import COMPONENTS, component_class, node_ar
 from sar_mission.mission_config import MissionConfigError, default_mission_path, load_mission, process_specs
 
 SHORT_S = 40.0
-COMPOSE_DOMAIN = 47
+COMPOSE_DOMAIN = 85
 
 
 def default_config():
