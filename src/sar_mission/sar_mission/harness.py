@@ -121,25 +121,41 @@ def _write_params(path: Path, params: dict[str, Any]) -> Path:
     return path
 
 
+COMPOSED_PROCESS = "component_container"
+
+
 def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], run_id: str,
-                    role: str = "all", uavs: list[str] | None = None) -> list[NodeProcess]:
+                    compose: bool = False, role: str = "all", uavs: list[str] | None = None) -> list[NodeProcess]:
     """The node processes of the mission on a host of ``role`` (``uavs``: the aircraft of an
-    onboard host), recorder first and simulator last (start order)."""
+    onboard host), recorder first and simulator last (start order).
+    With ``compose``, one process (``component_container``) holding every node."""
+    if compose and config.autopilot == "mavlink":
+        raise MissionConfigError("--compose runs the simulated autopilot only (the MAVLink bridge and its "
+                                 "vehicle simulators run as processes of their own)")
+    if compose and role != "all":
+        raise MissionConfigError("--compose runs the whole graph in one process: use it with --role all")
     domain_id = int(env.get("ROS_DOMAIN_ID", "0") or 0)
     implied = node_parameters(config, run_dir, run_id, domain_id)
     specs = process_specs(config) if role == "all" else role_process_specs(config, role, uavs)
     if role != "all":
         split_role_parameters(config, implied, uavs if role == "onboard" else None)
-    processes = []
+    processes, components = [], []
     for name, package, executable, config_file, namespace in specs:
         params = resolved_parameters(config, implied, name, package, config_file)
         params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
+        components.append({"name": name, "package": package, "executable": executable,
+                           "params_file": str(params_file), "namespace": namespace})
         command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
         if namespace:
             command += ["-r", f"__ns:={namespace}"]
         if name == ONBOARD_RECORDER:
             command += ["-r", f"__node:={ONBOARD_RECORDER}"]
         processes.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))
+    if compose:
+        spec = run_dir / "params" / "components.json"
+        spec.write_text(json.dumps(components, indent=2), encoding="utf-8")
+        command = [str(find_executable("sar_mission", "component_container")), "--spec", str(spec)]
+        return [NodeProcess(COMPOSED_PROCESS, command, run_dir / "logs" / f"{COMPOSED_PROCESS}.log", env)]
     if config.autopilot == "mavlink":
         local = {s.name for s in specs}
         processes += [p for p in _vehicle_sim_processes(config, run_dir, env, domain_id)
@@ -411,11 +427,13 @@ def run_mission(
     stall_timeout: float = 60.0,
     progress: bool = True,
     report: bool = True,
+    compose: bool = False,
     role: str = "all",
     uavs: list[str] | None = None,
     peers: list[str] | None = None,
 ) -> MissionResult:
     """Run one mission to its end condition and write its report; never leaves processes behind.
+    ``compose``: every node in one process (:mod:`sar_mission.component_container`).
 
     ``role`` (``all``, ``ground``, ``onboard`` with ``uavs``) runs this host's share of the
     graph (mission_config.role_process_specs); ``peers`` (the other hosts' addresses) give
@@ -439,10 +457,12 @@ def run_mission(
     run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     end_time = config.end_time()
 
-    processes = build_processes(config, run_dir, env, run_id, role, uavs)
-    if processes and processes[0].name == RECORDER_NODE:
+    processes = build_processes(config, run_dir, env, run_id, compose, role, uavs)
+    # composed, the container orders the start and the stop (recorder first in, last out)
+    # itself; an aircraft's host has no recorder (the ground records)
+    if not compose and processes and processes[0].name == RECORDER_NODE:
         recorder, nodes = processes[0], processes[1:]
-    else:  # an aircraft's host: the ground records
+    else:
         recorder, nodes = None, processes
     simulator_names = {p.name for p in nodes
                        if p.name == "sim_uav" or p.name.startswith((VEHICLE_SIM_PREFIX, "bridge_"))}
@@ -463,7 +483,7 @@ def run_mission(
         if recorder is not None:
             recorder.start()
             time.sleep(1.0)  # let the recorder discover the graph before the first latched messages
-        waited_for_recorder = recorder is None  # without it, sim_uav itself waits for the remote recorder
+        waited_for_recorder = recorder is None  # composed, or onboard: sim_uav itself waits for the recorder
         for process in nodes:
             if not waited_for_recorder and process.name in gate_names:
                 # The simulation starts the mission: before it, the recorder must hear every node.
@@ -547,8 +567,9 @@ def run_mission(
         simulators = [p for p in nodes if p.name in simulator_names]
         others = [p for p in nodes if p not in simulators]
         exit_codes = stop_all(simulators)
-        time.sleep(SETTLE_BEFORE_STOP_S)
-        exit_codes.update(stop_all(others))
+        if simulators or role == "ground":  # the ground's recorder takes what the aircraft sent last
+            time.sleep(SETTLE_BEFORE_STOP_S)
+        exit_codes.update(stop_all(others, grace=10.0 if compose else 5.0))
         if recorder is not None:
             exit_codes.update(stop_all([recorder], grace=10.0))
         monitor.close()
@@ -632,6 +653,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compare", action="store_true", help="fly HEDAC and the lawnmower and compare eta(t)")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 100-200)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--compose", action="store_true",
+                        help="every node in one process (component_container), still over topics and recorded")
     parser.add_argument("--role", choices=["all", "ground", "onboard"], default="all",
                         help="this host's share: all (one host), ground (terrain, coverage, planner, recording, "
                              "report) or onboard (an aircraft's vehicle, controller, detector; needs --uav)")
@@ -639,7 +662,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="with --role onboard: the aircraft this host carries (repeatable)")
     parser.add_argument("--peer", action="append", default=None, metavar="ADDR",
                         help="IPv4 address of another host of the mission (repeatable): every node gets the "
-                             "link's Fast DDS profile (UDP only, unicast discovery of these peers)")
+                             "link's Fast DDS profile (UDP between hosts, unicast discovery of these peers)")
     args = parser.parse_args(argv)
 
     try:
@@ -667,8 +690,8 @@ def main(argv: list[str] | None = None) -> int:
             if domain_id is None and args.role != "all":  # every host must share it: no random pick
                 domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
             results.append(run_mission(config, run_dir, domain_id, progress=not args.quiet,
-                                       role=args.role, uavs=args.uav, peers=args.peer))
-    except ExecutableNotFound as exc:
+                                       compose=args.compose, role=args.role, uavs=args.uav, peers=args.peer))
+    except (ExecutableNotFound, MissionConfigError) as exc:
         print(f"run_mission: {exc}", file=sys.stderr)
         return 2
     if args.compare and all((r.run_dir / "mission.mcap").exists() for r in results):
