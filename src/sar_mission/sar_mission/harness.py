@@ -450,7 +450,10 @@ def run_mission(
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
     if peers:
-        link_environment(env, run_dir, peers)
+        profile = link_environment(env, run_dir, peers)
+        # this process's own participant (the monitor) is on the link too: same profile, read by
+        # Fast DDS when the process's first participant is made
+        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
     elif not (env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile_path())
     env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))
