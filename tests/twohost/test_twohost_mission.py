@@ -208,3 +208,24 @@ def test_two_aircraft_on_two_onboard_hosts(tmp_path: Path, network) -> None:
     assert (runs[2].out / "params" / "controller_uav1.yaml").exists()
     assert not (runs[2].out / "params" / "sim_uav.yaml").exists()
     assert (runs[1].out / "params" / "sim_uav.yaml").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_mavlink_autopilot_on_the_aircraft_host(tmp_path: Path, network) -> None:
+    """With the MAVLink autopilot the aircraft's host runs its bridge and the vehicle
+    simulator (MAVLink on the host's own loopback, inside its namespace), the ground the rest."""
+    duration = 40.0  # wall seconds since the first odometry
+    net = network("t13d", ["g", "a"], 16)
+    runs = _ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
+    for run in runs:
+        run.args += ["--autopilot", "mavlink"]
+    run_roles(runs, timeout=600)
+    summary = _summary(runs[0].out)
+    assert all(r.result()["ok"] for r in runs)
+    assert summary["run"]["status_valid"] and summary["images"]["total"] > 0 and summary["final_eta"] > 0.0
+    assert summary["violation_count"] == 0 and summary["recording_losses"] == {"total": 0}
+    assert sorted(p.name for p in (runs[1].out / "params").iterdir()) == [
+        "bridge_uav0.yaml", "controller_uav0.yaml", "onboard_recorder.yaml"]
+    assert (runs[1].out / "logs" / "vehicle_sim_uav0.log").exists()
+    assert not (runs[0].out / "logs" / "bridge_uav0.log").exists()
