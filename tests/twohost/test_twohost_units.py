@@ -248,3 +248,19 @@ def test_role_launch_files(monkeypatch, tmp_path: Path) -> None:
     controller = nodes["mpc_controller"]
     assert controller["namespace"] == "uav1"
     assert controller["parameters"][-1]["link_loss_timeout"] > 0 and controller["parameters"][-1]["uav_id"] == "uav1"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--role", "onboard"], "needs --uav"),
+    (["--role", "onboard", "--uav", "uav9"], "uav9"),
+    (["--role", "ground", "--uav", "uav0"], "ground role runs no aircraft"),
+    (["--role", "ground", "--peer", "ground-station"], "not an IPv4 address"),
+    (["--role", "ground", "--compare"], "--compare"),
+    (["--role", "onboard", "--uav", "uav0", "--compose"], "--compose"),
+])
+def test_run_mission_refuses_bad_role_arguments(argv: list[str], message: str, capsys, tmp_path: Path) -> None:
+    from sar_mission.harness import main
+
+    assert main(argv + ["--out", str(tmp_path / "run")]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before anything started

@@ -674,6 +674,8 @@ def main(argv: list[str] | None = None) -> int:
         role_process_specs(config, args.role, args.uav)  # refuses a bad --role/--uav pairing
         if args.role != "all" and args.compare:
             raise MissionConfigError("--compare runs two missions in a row on one host: use --role all")
+        if args.role != "all" and args.compose:
+            raise MissionConfigError("--compose runs the whole graph in one process: use it with --role all")
         if args.peer:
             from sar_mission.link_profile import peer_addresses
             peer_addresses(args.peer)
