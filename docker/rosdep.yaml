@@ -84,3 +84,10 @@ python3-onnxruntime-pip:
   debian:
     pip:
       packages: [onnxruntime==1.32.0]
+python3-foxglove-sdk-pip:
+  ubuntu:
+    pip:
+      packages: [foxglove-sdk==0.30.3]
+  debian:
+    pip:
+      packages: [foxglove-sdk==0.30.3]

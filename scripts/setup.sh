@@ -39,7 +39,7 @@ if [ ! -f "$stamp" ]; then
   "$PY" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps \
     "$(grep -E '^opencv-python-headless==' "$ROOT/requirements.txt")" 2>&1 \
     | grep -v "is ignored: it is neither a file nor a directory" || true
-  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk, cv2, ultralytics, onnxruntime" \
+  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk, cv2, ultralytics, onnxruntime, foxglove" \
     || { log "error: dependency install incomplete"; exit 1; }
   # The ROS wheels' exported CMake files name the wheel builder's Python include paths;
   # point them at this Python so CMake accepts them when building our interfaces.
@@ -77,5 +77,17 @@ if [ ! -f "$build_stamp" ]; then
   fi
   rm -f "$WS"/install/.sar-build-*
   touch "$build_stamp"
+fi
+# The live view tests' Foxglove WebSocket client (third-party npm packages, pinned by the
+# lock file), installed where the tests look for it; skipped without node/npm.
+js_dir="$ROOT/tests/live_view/js"
+if [ -f "$js_dir/package-lock.json" ] && command -v npm > /dev/null && command -v node > /dev/null; then
+  js_hash="$(sha256sum "$js_dir/package-lock.json" | cut -c1-16)"
+  if [ ! -f "$js_dir/node_modules/.sar-$js_hash" ]; then
+    log "installing the live view tests' Foxglove client (npm ci)"
+    (cd "$js_dir" && npm ci --no-audit --no-fund --loglevel=error > /dev/null) \
+      || { log "error: npm ci failed in $js_dir"; exit 1; }
+    touch "$js_dir/node_modules/.sar-$js_hash"
+  fi
 fi
 log "ready: source scripts/env.sh to use the workspace"

@@ -18,6 +18,7 @@
   <exec_depend>mission_recorder</exec_depend>
   <exec_depend>yolo_detector</exec_depend>
   <exec_depend>mavlink_bridge</exec_depend>
+  <exec_depend>sar_live_view</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-shapely</exec_depend>

@@ -24,6 +24,15 @@ SEARCH_STATUS = "/search/status"                # sar_interfaces/SearchStatus
 POTENTIAL = "/planner/potential"                # sar_interfaces/RasterField (u)
 PEOPLE_GROUND_TRUTH = "/evaluation/people"      # geometry_msgs/PoseArray, evaluation only
 MISSION_EVENTS = "/mission/events"              # std_msgs/String
+# standard visualisation topics (sar_live_view.viz_node), for Foxglove and RViz without extensions
+TERRAIN_GRID = "/terrain/elevation_grid"        # nav_msgs/OccupancyGrid, transient local (0..100 = min..max)
+UNDETECTED_GRID = "/search/undetected_grid"     # nav_msgs/OccupancyGrid of m (100 = the prior's maximum)
+POTENTIAL_GRID = "/planner/potential_grid"      # nav_msgs/OccupancyGrid of u (100 = the field's maximum)
+COVERAGE_GRID = "/search/coverage_grid"         # nav_msgs/OccupancyGrid of 1 - exp(-c) (100 = certain)
+AREA_MARKERS = "/search/area_markers"           # visualization_msgs/MarkerArray, transient local
+ROUTE_MARKERS = "/planner/route_markers"        # visualization_msgs/MarkerArray (every UAV's route)
+DETECTION_MARKERS = "/search/detection_markers"  # visualization_msgs/MarkerArray (ground positions)
+LIVE_VIEW_STATUS = "/live_view/status"          # diagnostic_msgs/DiagnosticStatus (clients, drops)
 
 # --- services ----------------------------------------------------------------
 GET_HEIGHT = "/terrain/get_height"              # sar_interfaces/GetHeight
@@ -40,6 +49,7 @@ REFERENCE_HEADING = "planner/heading"           # sar_interfaces/HeadingReferenc
 REFERENCE_ROUTE = "planner/route"               # nav_msgs/Path
 SETPOINT = "setpoint/velocity"                  # geometry_msgs/TwistStamped, ENU, frame map
 CONTROLLER_STATUS = "controller/status"         # diagnostic_msgs/DiagnosticStatus
+GNSS_FIX = "fix"                                # sensor_msgs/NavSatFix from the odometry (viz_node)
 
 
 def uav_namespace(uav_id: str) -> str:

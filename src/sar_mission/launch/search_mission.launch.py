@@ -1,4 +1,4 @@
-"""ros2 launch sar_mission search_mission.launch.py [mission:=FILE] [run_dir:=DIR]
+"""ros2 launch sar_mission search_mission.launch.py [mission:=FILE] [run_dir:=DIR] [live:=true]
 
 The same graph the harness (run_mission) starts, for real ROS 2 Jazzy installs: every
 node in its own process, parameters from each package's config/<node>.yaml, then what the
@@ -74,6 +74,16 @@ def _nodes(context, *args, **kwargs):
                 Node(package="mavlink_bridge", executable="mavlink_bridge", name="mavlink_bridge", namespace=uav.id,
                      parameters=parameters("mavlink_bridge", "mavlink_bridge", f"bridge_{uav.id}"))
             )
+    if config.viz:
+        actions.append(
+            Node(package="sar_live_view", executable="viz_node", name="viz_node",
+                 parameters=parameters("sar_live_view", "viz_node", "viz_node"))
+        )
+    if config.live_view or LaunchConfiguration("live").perform(context).lower() in ("1", "true"):
+        actions.append(
+            Node(package="sar_live_view", executable="live_view", name="live_view",
+                 parameters=parameters("sar_live_view", "live_view", "live_view"))
+        )
     if config.autopilot == "sim":
         actions.append(
             Node(package="sim_uav", executable="sim_uav", name="sim_uav",
@@ -86,5 +96,7 @@ def generate_launch_description() -> LaunchDescription:
     return LaunchDescription([
         DeclareLaunchArgument("mission", default_value="", description="mission YAML (default: built-in scenario)"),
         DeclareLaunchArgument("run_dir", default_value="runs/launch", description="output folder (MCAP, checkpoints)"),
+        DeclareLaunchArgument("live", default_value="false",
+                              description="true: Foxglove WebSocket server (live_view) on the mission's port, 8765"),
         OpaqueFunction(function=_nodes),
     ])

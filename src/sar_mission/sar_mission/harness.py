@@ -511,6 +511,10 @@ def _apply_cli_overrides(config: MissionConfig, args: argparse.Namespace) -> Mis
         config.end_eta_target = args.eta_target
     if args.autopilot:
         config.autopilot = args.autopilot
+    if args.live:
+        config.live_view = True
+    if args.live_port is not None:
+        config.live_view_port = args.live_port
     if args.seed is not None:
         config.seed = args.seed
         config.terrain["seed"] = args.seed
@@ -533,6 +537,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compare", action="store_true", help="fly HEDAC and the lawnmower and compare eta(t)")
     parser.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random 100-200)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--live", action="store_true",
+                        help="serve every topic to Foxglove while the mission flies (ws://HOST:8765, live_view node)")
+    parser.add_argument("--live-port", type=int, default=None, help="port of --live (default 8765; 0 = any free port)")
     args = parser.parse_args(argv)
 
     try:
@@ -550,6 +557,9 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = out / planner if args.compare else out
             print(f"[mission] {config.name}: planner {planner}, controller {config.controller}, "
                   f"{len(config.uavs)} UAV(s), output {run_dir.resolve()}", flush=True)
+            if config.live_view:
+                print(f"[mission] live view: open ws://localhost:{config.live_view_port} in Foxglove "
+                      "(layout docs/foxglove/search_layout.json)", flush=True)
             results.append(run_mission(config, run_dir, args.domain_id, progress=not args.quiet))
     except ExecutableNotFound as exc:
         print(f"run_mission: {exc}", file=sys.stderr)

@@ -72,6 +72,25 @@ def _camera(entry: Any, where: str) -> CameraConfig:
     return CameraConfig(images=flags["images"] or flags["detector"], downscale=downscale, detector=flags["detector"])
 
 
+def _live_view(mission: dict[str, Any], where: str) -> tuple[bool, bool, int]:
+    """``mission.viz`` (bool) and ``mission.live_view`` (bool or ``{enabled, port}``)."""
+    viz = mission.get("viz", True)
+    if not isinstance(viz, bool):
+        raise MissionConfigError(f"{where}: mission.viz must be true or false, got {viz!r}")
+    entry = mission.get("live_view", False)
+    if isinstance(entry, bool):
+        entry = {"enabled": entry}
+    if not isinstance(entry, dict) or set(entry) - {"enabled", "port"}:
+        raise MissionConfigError(f"{where}: mission.live_view must be true/false or {{enabled, port}}, got {entry!r}")
+    enabled, port = entry.get("enabled", True), entry.get("port", 8765)
+    if not isinstance(enabled, bool):
+        raise MissionConfigError(f"{where}: mission.live_view.enabled must be true or false, got {enabled!r}")
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise MissionConfigError(f"{where}: mission.live_view.port must be an integer in [0, 65535] "
+                                 f"(0 = any free port), got {port!r}")
+    return viz, enabled, port
+
+
 @dataclass
 class MissionConfig:
     name: str
@@ -89,6 +108,9 @@ class MissionConfig:
     source: str = ""
     autopilot: str = "sim"
     camera: CameraConfig = field(default_factory=CameraConfig)
+    viz: bool = True              # viz_node: standard visualisation topics, recorded with the rest
+    live_view: bool = False       # live_view: Foxglove WebSocket server (run_mission --live)
+    live_view_port: int = 8765
 
     @property
     def uav_ids(self) -> list[str]:
@@ -118,6 +140,8 @@ class MissionConfig:
                 },
                 "uavs": [u.__dict__.copy() for u in self.uavs],
                 "camera": dict(self.camera.__dict__),
+                "viz": self.viz,
+                "live_view": {"enabled": self.live_view, "port": self.live_view_port},
             },
             "terrain": dict(self.terrain),
             "nodes": copy.deepcopy(self.nodes),
@@ -195,6 +219,7 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     if camera.images and autopilot != "sim":
         raise MissionConfigError(f"{where}: mission.camera images/detector need mission.autopilot sim "
                                  f"(sim_uav renders the images), got autopilot {autopilot!r}")
+    viz, live_view, live_view_port = _live_view(mission, where)
     nodes = data.get("nodes", {}) or {}
     if not isinstance(nodes, dict):
         raise MissionConfigError(f"{where}: 'nodes' must map node names to parameter overrides")
@@ -214,6 +239,9 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
         source=source,
         autopilot=autopilot,
         camera=camera,
+        viz=viz,
+        live_view=live_view,
+        live_view_port=live_view_port,
     )
 
 
@@ -276,6 +304,10 @@ def process_specs(config: MissionConfig) -> list[ProcessSpec]:
         for uav in config.uavs:
             specs.append(ProcessSpec(f"detector_{uav.id}", "yolo_detector", "yolo_detector", "yolo_detector",
                                      "/" + uav.id))
+    if config.viz:  # standard visualisation topics (OccupancyGrid, MarkerArray, NavSatFix)
+        specs.append(ProcessSpec("viz_node", "sar_live_view", "viz_node", "viz_node", ""))
+    if config.live_view:  # Foxglove WebSocket server
+        specs.append(ProcessSpec("live_view", "sar_live_view", "live_view", "live_view", ""))
     if config.autopilot == "mavlink":
         for uav in config.uavs:
             specs.append(ProcessSpec(f"bridge_{uav.id}", "mavlink_bridge", "mavlink_bridge", "mavlink_bridge",
@@ -328,6 +360,8 @@ def node_parameters(
             "use_sim_time": True,
             "output": str(run_dir / "mission.mcap"),
         },
+        "viz_node": {"use_sim_time": True, "uav_ids": ids},
+        "live_view": {"use_sim_time": True, "port": config.live_view_port},
     }
     for uav in config.uavs:
         params[f"controller_{uav.id}"] = {
