@@ -12,7 +12,7 @@ if [ -f "$_SAR_ROOT/ros2_ws/install/local_setup.bash" ]; then
   source "$_SAR_ROOT/ros2_ws/install/local_setup.bash"
 fi
 # Command-line tools (not nodes) on PATH, as `ros2 run <pkg> <tool>` shortcuts.
-for _sar_pkg in sar_mission mission_recorder yolo_detector; do
+for _sar_pkg in sar_mission mission_recorder yolo_detector sar_live_view; do
   if [ -d "$_SAR_ROOT/ros2_ws/install/$_sar_pkg/lib/$_sar_pkg" ]; then
     export PATH="$_SAR_ROOT/ros2_ws/install/$_sar_pkg/lib/$_sar_pkg:$PATH"
   fi

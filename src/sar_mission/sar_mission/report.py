@@ -830,9 +830,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--goal-height", nargs="*", default=[], metavar="UAV=METRES",
                         help="MPC goal height per UAV (a bare number: every UAV)")
     parser.add_argument("--wall-time", type=float, help="wall-clock duration of the run [s] (real-time factor)")
+    parser.add_argument("--recall", type=Path, metavar="OTHER.csv",
+                        help="what-if: eta(t) of the recorded captures under this recall table, beside the recorded "
+                             "one (eta_whatif.png, whatif.json), without flying again")
     args = parser.parse_args(argv)
     try:
         mcap_path, run_dir = _resolve_mcap(args.run)
+        if args.recall is not None:
+            from sar_mission.whatif import what_if
+
+            out = args.out or run_dir / "report"
+            result = what_if(mcap_path, run_dir, args.recall, out)
+            print(f"mission_report: {out / 'eta_whatif.png'}: {result['captures']} captures, final eta "
+                  f"{result['final_eta_recorded']:.4f} recorded, {result['final_eta_whatif']:.4f} with {args.recall.name}"
+                  f" (the recorded table recomputed: max |diff| {result['max_abs_diff_recorded_table']:.3g})")
+            return 0
         presets: dict[str, str] = {}
         goals: dict[str, float] = {}
         mission_yaml = run_dir / "mission.yaml"
