@@ -78,16 +78,10 @@ if [ ! -f "$build_stamp" ]; then
   rm -f "$WS"/install/.sar-build-*
   touch "$build_stamp"
 fi
-# The live view tests' Foxglove WebSocket client (third-party npm packages, pinned by the
-# lock file), installed where the tests look for it; skipped without node/npm.
-js_dir="$ROOT/tests/live_view/js"
-if [ -f "$js_dir/package-lock.json" ] && command -v npm > /dev/null && command -v node > /dev/null; then
-  js_hash="$(sha256sum "$js_dir/package-lock.json" | cut -c1-16)"
-  if [ ! -f "$js_dir/node_modules/.sar-$js_hash" ]; then
-    log "installing the live view tests' Foxglove client (npm ci)"
-    (cd "$js_dir" && npm ci --no-audit --no-fund --loglevel=error > /dev/null) \
-      || { log "error: npm ci failed in $js_dir"; exit 1; }
-    touch "$js_dir/node_modules/.sar-$js_hash"
-  fi
+# The live view tests' Foxglove WebSocket client: third-party npm packages pinned by
+# tests/live_view/js/package-lock.json, installed (npm ci) into .cache/live_view_js, where the
+# tests look for it (they install it themselves when it is missing); skipped without node/npm.
+if command -v npm > /dev/null && command -v node > /dev/null; then
+  "$PY" "$ROOT/tests/live_view/js_client.py" > /dev/null || { log "error: installing the Foxglove test client failed"; exit 1; }
 fi
 log "ready: source scripts/env.sh to use the workspace"

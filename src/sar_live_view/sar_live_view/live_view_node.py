@@ -164,6 +164,7 @@ class LiveViewNode(Node):
         }
         for client, s in sorted(stats.items()):
             values[f"client{client}.topics"] = len(s.topics)
+            values[f"client{client}.subscriptions"] = s.subscriptions
             values[f"client{client}.offered"] = s.offered
             values[f"client{client}.sent"] = s.sent
             values[f"client{client}.dropped"] = s.dropped

@@ -27,6 +27,7 @@ from sar_live_view.replay import Pacer, RecordedTopic, ReplayError, recorded_mes
 
 NODE_NAME = "replay"
 WAIT_TIMEOUT_S = 120.0
+MATCH_SETTLE_S = 1.0  # after a subscriber is seen, for its side of the match to complete too
 
 
 def publisher_profile(topic: RecordedTopic, depth: int) -> QoSProfile:
@@ -147,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             print(f"replay: no subscriber on {', '.join(missing)} after {WAIT_TIMEOUT_S:.0f} s; replaying anyway",
                   file=sys.stderr)
+        elif args.wait_for_subscription:
+            time.sleep(MATCH_SETTLE_S)
         total = sum(t.count for t in topics.values())
         print(f"[replay] {path}: {total} messages on {len(topics)} topics at {args.rate:g}x", flush=True)
         pacer = Pacer(args.rate)

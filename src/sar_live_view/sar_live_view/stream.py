@@ -19,6 +19,7 @@ class ClientStats:
     """What one client was offered, sent and lost."""
 
     topics: set[str] = field(default_factory=set)
+    subscriptions: int = 0     # subscribe requests so far (the topics held now are ``topics``)
     offered: int = 0
     sent: int = 0
     dropped: int = 0
@@ -48,7 +49,10 @@ class ClientQueues:
     def subscribe(self, client: int, topic: str) -> None:
         with self._lock:
             self._queues.setdefault(client, deque())
-            self._stats.setdefault(client, ClientStats()).topics.add(topic)
+            stats = self._stats.get(client) or self._closed_stats.pop(client, None) or ClientStats()
+            self._stats[client] = stats
+            stats.topics.add(topic)
+            stats.subscriptions += 1
 
     def unsubscribe(self, client: int, topic: str) -> None:
         with self._lock:
@@ -89,7 +93,7 @@ class ClientQueues:
         """Copies of every client's counts, connected or gone."""
         with self._lock:
             everything = {**self._closed_stats, **self._stats}
-            return {c: ClientStats(set(s.topics), s.offered, s.sent, s.dropped, dict(s.dropped_by_topic))
+            return {c: ClientStats(set(s.topics), s.subscriptions, s.offered, s.sent, s.dropped, dict(s.dropped_by_topic))
                     for c, s in everything.items()}
 
     def queued(self) -> int:

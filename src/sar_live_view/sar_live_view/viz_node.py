@@ -177,7 +177,9 @@ class VizNode(Node):
         self._dirty.clear()
         if self._markers_dirty:
             self._markers_dirty = False
-            self._route_pub.publish(self._route_markers())
+            markers = self._route_markers()
+            if markers.markers:  # nothing to draw yet (one trajectory point, no route)
+                self._route_pub.publish(markers)
         if self._detections_dirty:
             self._detections_dirty = False
             self._detection_pub.publish(self._detection_markers())

@@ -2,7 +2,7 @@
 // @foxglove/ws-protocol (protocol), @foxglove/rosmsg (ros2msg schema parser) and
 // @foxglove/rosmsg2-serialization (CDR reader), over the `ws` WebSocket implementation.
 //
-//   node client.mjs URL --topics /a,/b [--count N] [--timeout S]      decode N messages per topic
+//   node client.mjs URL --topics /a,/b:3 [--count N] [--timeout S]    decode N (or :3) messages per topic
 //   node client.mjs URL --all --stall S [--timeout S]                  subscribe to everything, read nothing for S s
 //
 // Prints one JSON object on stdout: per topic, the schema name, the count and a digest of the
@@ -20,8 +20,13 @@ const opt = (name, fallback) => {
   return i >= 0 ? args[i + 1] : fallback;
 };
 const all = args.includes("--all");
-const topics = all ? [] : (opt("--topics", "") || "").split(",").filter(Boolean);
 const count = Number(opt("--count", "1"));
+const wanted = {}; // topic -> messages to decode
+for (const item of all ? [] : (opt("--topics", "") || "").split(",").filter(Boolean)) {
+  const [topic, n] = item.split(":");
+  wanted[topic] = n ? Number(n) : count;
+}
+const topics = Object.keys(wanted);
 const timeoutS = Number(opt("--timeout", "60"));
 const stallS = Number(opt("--stall", "0"));
 
@@ -56,7 +61,7 @@ function done() {
 
 function complete() {
   if (all) return false;
-  return topics.length > 0 && topics.every((t) => (result.topics[t]?.count ?? 0) >= count);
+  return topics.length > 0 && topics.every((t) => (result.topics[t]?.count ?? 0) >= wanted[t]);
 }
 
 client.on("error", (e) => result.errors.push(String(e?.message ?? e)));
@@ -91,13 +96,16 @@ client.on("message", ({ subscriptionId, receiveTime, data }) => {
   if (!ch) return;
   const entry = (result.topics[ch.topic] ??= { schemaName: ch.schemaName, count: 0, first: null, last: null });
   entry.count += 1;
-  try {
-    const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
-    const msg = ch.reader.readMessage(bytes);
-    if (entry.count === 1) entry.first = digest(msg);
-    if (entry.count <= count || all) entry.last = digest(msg);
-  } catch (e) {
-    result.errors.push(`${ch.topic}: decode: ${e.message}`);
+  // --all only counts after the first message of a topic (decoding everything would make it slow twice over)
+  if (entry.count <= (all ? 1 : wanted[ch.topic])) {
+    try {
+      const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
+      const msg = ch.reader.readMessage(bytes);
+      if (entry.count === 1) entry.first = digest(msg);
+      entry.last = digest(msg);
+    } catch (e) {
+      result.errors.push(`${ch.topic}: decode: ${e.message}`);
+    }
   }
   if (complete()) done();
 });

@@ -1,0 +1,47 @@
+"""Subscribes raw to the given topics of a recording (its recorded types and QoS) and writes, per
+message received, ``{"topic", "sha"}`` (sha256 of the CDR bytes) as a JSON line; exits when every
+topic has delivered as many messages as the recording holds, or after 240 s."""
+import hashlib
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from mission_recorder.recorder_node import import_message_type
+from sar_live_view.replay import recorded_topics
+
+
+def main() -> int:
+    mcap, out_path, topics = sys.argv[1], sys.argv[2], sys.argv[3:]
+    recorded = recorded_topics(mcap)
+    rclpy.init()
+    node = rclpy.create_node("replay_test_listener")
+    counts = {t: 0 for t in topics}
+    out = open(out_path, "w", encoding="utf-8")
+
+    def callback(topic, data):
+        counts[topic] += 1
+        out.write(json.dumps({"topic": topic, "sha": hashlib.sha256(data).hexdigest()}) + "\n")
+
+    for topic in topics:
+        info = recorded[topic]
+        profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                             reliability=ReliabilityPolicy.RELIABLE if info.reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if info.transient_local
+                             else DurabilityPolicy.VOLATILE)
+        node.create_subscription(import_message_type(info.type_name), topic,
+                                 lambda data, t=topic: callback(t, data), profile, raw=True)
+    deadline = time.monotonic() + 240.0
+    while time.monotonic() < deadline and any(counts[t] < recorded[t].count for t in topics):
+        rclpy.spin_once(node, timeout_sec=0.1)
+    out.close()
+    print(counts, {t: recorded[t].count for t in topics}, flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
