@@ -227,3 +227,21 @@ def test_what_if_with_the_recorded_table_reproduces_eta_exactly(live_run, tmp_pa
     assert result["max_abs_diff_recorded_table"] == 0.0
     assert result["final_eta_whatif"] != result["final_eta_recorded"]
     assert Path(default_table_path()).name != Path(paper_table_path()).name
+
+
+def test_the_layout_reads_topics_the_run_records(live_run):
+    _, _, run_dir = live_run
+    layout = json.loads((REPO / "docs" / "foxglove" / "search_layout.json").read_text())
+    from sar_live_view.replay import recorded_topics
+
+    recorded = set(recorded_topics(run_dir / "mission.mcap"))
+    panels = layout["configById"]
+    used = set(panels["3D!search"]["topics"]) | {panels["map!search"]["followTopic"]}
+    used |= {p["value"].split(".")[0] for p in panels["Plot!eta"]["paths"]}
+    used |= {c["topicPath"] for k, c in panels.items() if k.startswith("RawMessages!")}
+    single_uav = {t for t in used if not t.startswith("/uav1/")}  # the default mission flies uav0 only
+    assert single_uav <= recorded, single_uav - recorded
+    # every panel the mosaic names is configured
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert set(leaves(layout["layout"])) == set(panels)

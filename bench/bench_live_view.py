@@ -1,0 +1,125 @@
+"""What the live view costs a mission: the loop's real-time factor with and without viewers.
+
+    python bench/bench_live_view.py [--duration 120] [--stall 10]
+
+Flies the default mission three times through the harness (each on its own domain and
+port) and prints, for each, the real-time factor of the simulated loop (start-up excluded):
+
+1. ``viz off``: the graph without the visualisation node;
+2. ``viz on``: the default graph (viz_node publishing OccupancyGrid/MarkerArray/NavSatFix);
+3. ``live + clients``: ``--live`` with one Foxglove client decoding odometry and the m grid
+   and one that subscribes to every topic and reads nothing for ``--stall`` seconds; with
+   the live view's counts for the slow client (offered, received, dropped, the SDK's
+   'outbox full' warnings).
+
+The clients are Foxglove's own npm packages (tests/live_view/js). Shared machines make the
+factors noisy: repeat, and compare runs made one after the other.
+"""
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests" / "live_view"))
+
+from js_client import report, start_client  # noqa: E402
+from sar_mission.harness import MissionResult, run_mission  # noqa: E402
+from sar_mission.mission_config import default_mission_path, load_mission  # noqa: E402
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loop_rtf(result: MissionResult) -> float:
+    return result.cpu_window_sim_s / result.cpu_window_wall_s if result.cpu_window_wall_s > 0 else float("nan")
+
+
+def fly(duration: float, domain: int, viz: bool, live: bool, stall: float, out: Path) -> tuple[MissionResult, dict]:
+    config = load_mission(default_mission_path())
+    config.end_sim_time = duration
+    config.viz = viz
+    config.live_view = live
+    config.live_view_port = free_port()
+    holder: dict = {}
+    thread = threading.Thread(target=lambda: holder.update(
+        result=run_mission(config, out, domain_id=domain, progress=False, report=False)), daemon=True)
+    thread.start()
+    reports: dict = {}
+    if live:
+        url = f"ws://127.0.0.1:{config.live_view_port}"
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and thread.is_alive():
+            try:
+                socket.create_connection(("127.0.0.1", config.live_view_port), timeout=0.5).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        clients = {
+            "decode": start_client(url, "--topics", "/uav0/odom:1000000,/search/undetected_grid:1000000",
+                                   "--timeout", str(4 * duration)),
+            "slow": start_client(url, "--all", "--stall", str(stall), "--timeout", str(4 * duration)),
+        }
+        thread.join()
+        for name, process in clients.items():
+            process.terminate() if process.poll() is None else None
+            try:
+                reports[name] = report(process, timeout=30)
+            except Exception as exc:  # noqa: BLE001 - a bench reports what it can
+                reports[name] = {"error": repr(exc)}
+    thread.join()
+    return holder["result"], reports
+
+
+def live_counts(mcap: Path) -> dict[str, str]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([mcap]) as reader:
+        conns = [c for c in reader.connections if c.topic == "/live_view/status"]
+        last = None
+        for conn, _, raw in reader.messages(connections=conns):
+            last = reader.deserialize(raw, conn.msgtype)
+    return {kv.key: kv.value for kv in last.values} if last is not None else {}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=120.0, help="simulated seconds per run")
+    parser.add_argument("--stall", type=float, default=10.0, help="wall seconds the slow client reads nothing")
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
+        for index, (label, viz, live) in enumerate([("viz off", False, False), ("viz on", True, False),
+                                                    ("live + clients", True, True)]):
+            result, reports = fly(args.duration, 38 + (index % 2), viz, live, args.stall, Path(tmp) / f"run{index}")
+            rows.append((label, result, reports))
+            print(f"{label:15s} ok={result.ok} loop real-time factor {loop_rtf(result):5.2f}x "
+                  f"(wall {result.wall_time:.1f} s, eta {result.eta:.4f})", flush=True)
+            if live:
+                counts = live_counts(Path(tmp) / f"run{index}" / "mission.mcap")
+                slow = reports.get("slow", {})
+                received = sum(t["count"] for t in slow.get("topics", {}).values())
+                clients = {k.split(".")[0] for k in counts if k.startswith("client")}
+                if clients:
+                    c = max(clients, key=lambda k: int(counts[f"{k}.subscriptions"]))
+                    print(f"  slow client: offered {counts[f'{c}.offered']}, received {received}, "
+                          f"dropped in its queue {counts[f'{c}.dropped']}, SDK 'outbox full' warnings "
+                          f"{counts['sdk_outbox_full_warnings']}, stalled {slow.get('stalled_s', 0):.1f} s")
+                decode = reports.get("decode", {})
+                print(f"  decoding client: {sum(t['count'] for t in decode.get('topics', {}).values())} messages")
+    base = loop_rtf(rows[1][1])
+    print(f"live + clients / viz on: {loop_rtf(rows[2][1]) / base:.3f}; viz on / viz off: "
+          f"{base / loop_rtf(rows[0][1]):.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
