@@ -31,7 +31,7 @@ pytestmark = pytest.mark.slow
 
 DOMAIN_ID = 32
 REPLAY_DOMAIN_ID = 33
-MISSION_S = 150.0
+MISSION_S = 240.0  # long enough that the stalled client stalls while the mission flies
 STALL_S = 10.0
 REPO = Path(__file__).resolve().parents[2]
 
