@@ -245,3 +245,26 @@ def test_the_layout_reads_topics_the_run_records(live_run):
     def leaves(node):
         return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
     assert set(leaves(layout["layout"])) == set(panels)
+
+
+def test_replay_live_serves_the_recording_to_foxglove(live_run):
+    _, _, run_dir = live_run
+    import os
+
+    port = free_port()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(REPLAY_DOMAIN_ID)}
+    replay = subprocess.Popen(["replay", str(run_dir), "--rate", "2", "--live", "--live-port", str(port),
+                               "--linger", "0"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert wait_for_port(port, 120.0, lambda: replay.poll() is None), "the replay's live view never listened"
+        odom = names.uav_topic("uav0", names.ODOMETRY)
+        rep = report(start_client(f"ws://127.0.0.1:{port}", "--topics", f"{names.CLOCK}:3,{odom}:3,"
+                                  f"{names.UNDETECTED_GRID}:1", "--timeout", "120"), timeout=180)
+    finally:
+        replay.terminate()
+        out, _ = replay.communicate(timeout=60)
+    assert not [e for e in rep["errors"] if e != "closed"], (rep["errors"], out)
+    recorded = {(m.header.stamp.sec, m.header.stamp.nanosec) for _, m in read_topic(run_dir / "mission.mcap", odom)}
+    header = rep["topics"][odom]["last"]["header"]["stamp"]
+    assert (header["sec"], header["nsec"]) in recorded
+    assert rep["topics"][names.CLOCK]["count"] >= 3

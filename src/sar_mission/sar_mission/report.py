@@ -841,9 +841,10 @@ def main(argv: list[str] | None = None) -> int:
 
             out = args.out or run_dir / "report"
             result = what_if(mcap_path, run_dir, args.recall, out)
+            diff = result["max_abs_diff_recorded_table"]
             print(f"mission_report: {out / 'eta_whatif.png'}: {result['captures']} captures, final eta "
                   f"{result['final_eta_recorded']:.4f} recorded, {result['final_eta_whatif']:.4f} with {args.recall.name}"
-                  f" (the recorded table recomputed: max |diff| {result['max_abs_diff_recorded_table']:.3g})")
+                  f" (the recorded table recomputed: max |diff| {'n/a' if diff is None else f'{diff:.3g}'})")
             return 0
         presets: dict[str, str] = {}
         goals: dict[str, float] = {}
