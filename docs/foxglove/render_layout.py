@@ -84,7 +84,10 @@ def render(mcap: Path, out: Path) -> None:
         for marker in getattr(last.get(topic), "markers", []):
             pts = np.array([[p.x, p.y] for p in marker.points]).reshape(-1, 2)
             if marker.type == 4 and len(pts):  # LINE_STRIP
-                ax3d.plot(pts[:, 0], pts[:, 1], color=rgba(marker.color), lw=max(marker.scale.x / 2.5, 0.8))
+                colour = (*rgba(marker.color)[:3], 1.0)  # on a flat picture, opaque lines
+                ax3d.plot(pts[:, 0], pts[:, 1], color=colour, lw=max(marker.scale.x / 1.5, 1.2),
+                          zorder=4 if marker.ns in ("routes", "trajectories") else 3,
+                          linestyle="--" if marker.ns == "routes" else "-")
             elif marker.type == 7 and len(pts):  # SPHERE_LIST
                 ax3d.scatter(pts[:, 0], pts[:, 1], s=28, color=rgba(marker.color), edgecolors="white", zorder=5,
                              label="detections")
@@ -92,6 +95,12 @@ def render(mcap: Path, out: Path) -> None:
                 ax3d.text(marker.pose.position.x, marker.pose.position.y, marker.text, color=rgba(marker.color),
                           ha="center", fontsize=9)
     ax3d.set_aspect("equal")
+    handles = [plt.Line2D([], [], color="#1f77b4", label="trajectory"),
+               plt.Line2D([], [], color="#1f77b4", linestyle="--", label="planned route"),
+               plt.Line2D([], [], color="#ff3b30", lw=6, alpha=0.6, label="m (undetected density)")]
+    if "/search/detection_markers" in last:
+        handles.append(plt.Line2D([], [], marker="o", color="#1f77b4", mec="white", linestyle="", label="detections"))
+    ax3d.legend(handles=handles, loc="lower left", fontsize=8)
     ax3d.set_title("3D (from above): terrain, m (red), zones, routes, trajectories, detections", color="white",
                    fontsize=10)
     # Map panel: the fixes in longitude/latitude
