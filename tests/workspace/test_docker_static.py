@@ -30,6 +30,7 @@ ROS_PACKAGES = {
     "ament_cmake", "ament_index_python", "builtin_interfaces", "diagnostic_msgs", "geometry_msgs",
     "launch", "launch_ros", "nav_msgs", "rclpy", "rosgraph_msgs", "rosidl_default_generators",
     "rosidl_default_runtime", "sensor_msgs", "std_msgs", "std_srvs", "tf2_msgs", "rcl_interfaces", "cv_bridge",
+    "visualization_msgs",
 }
 # Keys of rosdistro's rosdep/python.yaml that the stack relies on.
 STANDARD_KEYS = {
@@ -42,6 +43,7 @@ IMPORT_KEYS = {
     "matplotlib": {"python3-matplotlib"}, "shapely": {"python3-shapely"}, "pyproj": {"python3-pyproj"},
     "cv2": {"python3-opencv", "python3-opencv-headless-pip"}, "casadi": {"python3-casadi-pip"},
     "rasterio": {"python3-rasterio-pip"}, "pymap3d": {"python3-pymap3d-pip"}, "mcap": {"python3-mcap-pip"},
+    "foxglove": {"python3-foxglove-sdk-pip"},
     "mcap_ros2": {"python3-mcap-ros2-support-pip"}, "rosbags": {"python3-rosbags-pip"},
     "pymavlink": {"python3-pymavlink-pip"}, "ultralytics": {"python3-ultralytics-pip"},
     "onnxruntime": {"python3-onnxruntime-pip"}, "zstandard": {"python3-zstandard-pip"},

@@ -58,7 +58,7 @@ def launch_module(monkeypatch):
 
 
 def _graph(module, mission: Path, run_dir: Path) -> dict[tuple[str, str], dict]:
-    _LaunchConfiguration.values = {"mission": str(mission), "run_dir": str(run_dir)}
+    _LaunchConfiguration.values = {"mission": str(mission), "run_dir": str(run_dir), "live": "false"}
     description = module.generate_launch_description()
     (opaque,) = [a for a in description.args[0] if a.kwargs.get("function")]
     graph = {}
