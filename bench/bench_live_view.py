@@ -2,18 +2,20 @@
 
     python bench/bench_live_view.py [--duration 120] [--stall 10]
 
-Flies the default mission three times through the harness (each on its own domain and
+Flies the default mission four times through the harness (each on its own domain and
 port) and prints, for each, the real-time factor of the simulated loop (start-up excluded):
 
 1. ``viz off``: the graph without the visualisation node;
 2. ``viz on``: the default graph (viz_node publishing OccupancyGrid/MarkerArray/NavSatFix);
-3. ``live + clients``: ``--live`` with one Foxglove client decoding odometry and the m grid
-   and one that subscribes to every topic and reads nothing for ``--stall`` seconds; with
-   the live view's counts for the slow client (offered, received, dropped, the SDK's
-   'outbox full' warnings).
+3. ``live, no viewer``: ``--live`` with nobody connected;
+4. ``live + slow viewer``: ``--live`` with a Foxglove client that subscribes to every topic
+   and reads nothing for ``--stall`` seconds, with the live view's counts for it (offered,
+   received, dropped in its queue, the SDK's 'outbox full' warnings).
 
-The clients are Foxglove's own npm packages (tests/live_view/js). Shared machines make the
-factors noisy: repeat, and compare runs made one after the other.
+The client is Foxglove's own npm packages (tests/live_view/js); it decodes only the first
+message of each topic, so its own CPU (on a 2-core machine it shares the graph's cores) stays
+out of the figure. Shared machines make the factors noisy: repeat, and compare runs made
+one after the other.
 """
 from __future__ import annotations
 
@@ -63,11 +65,9 @@ def fly(duration: float, domain: int, viz: bool, live: bool, stall: float, out: 
                 break
             except OSError:
                 time.sleep(0.2)
-        clients = {
-            "decode": start_client(url, "--topics", "/uav0/odom:1000000,/search/undetected_grid:1000000",
-                                   "--timeout", str(4 * duration)),
-            "slow": start_client(url, "--all", "--stall", str(stall), "--timeout", str(4 * duration)),
-        }
+        clients = {"slow": start_client(url, "--all", "--stall", str(stall), "--stall-after", "/clock",
+                                          "--timeout", str(4 * duration))} \
+            if stall > 0 else {}
         thread.join()
         for name, process in clients.items():
             process.terminate() if process.poll() is None else None
@@ -92,18 +92,19 @@ def live_counts(mcap: Path) -> dict[str, str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=120.0, help="simulated seconds per run")
+    parser.add_argument("--duration", type=float, default=200.0, help="simulated seconds per run")
     parser.add_argument("--stall", type=float, default=10.0, help="wall seconds the slow client reads nothing")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
-        for index, (label, viz, live) in enumerate([("viz off", False, False), ("viz on", True, False),
-                                                    ("live + clients", True, True)]):
-            result, reports = fly(args.duration, 38 + (index % 2), viz, live, args.stall, Path(tmp) / f"run{index}")
+        runs = [("viz off", False, False, 0.0), ("viz on", True, False, 0.0), ("live, no viewer", True, True, 0.0),
+                ("live + slow viewer", True, True, args.stall)]
+        for index, (label, viz, live, stall) in enumerate(runs):
+            result, reports = fly(args.duration, 38 + (index % 2), viz, live, stall, Path(tmp) / f"run{index}")
             rows.append((label, result, reports))
-            print(f"{label:15s} ok={result.ok} loop real-time factor {loop_rtf(result):5.2f}x "
+            print(f"{label:18s} ok={result.ok} loop real-time factor {loop_rtf(result):5.2f}x "
                   f"(wall {result.wall_time:.1f} s, eta {result.eta:.4f})", flush=True)
-            if live:
+            if live and stall > 0:
                 counts = live_counts(Path(tmp) / f"run{index}" / "mission.mcap")
                 slow = reports.get("slow", {})
                 received = sum(t["count"] for t in slow.get("topics", {}).values())
@@ -113,11 +114,9 @@ def main() -> int:
                     print(f"  slow client: offered {counts[f'{c}.offered']}, received {received}, "
                           f"dropped in its queue {counts[f'{c}.dropped']}, SDK 'outbox full' warnings "
                           f"{counts['sdk_outbox_full_warnings']}, stalled {slow.get('stalled_s', 0):.1f} s")
-                decode = reports.get("decode", {})
-                print(f"  decoding client: {sum(t['count'] for t in decode.get('topics', {}).values())} messages")
     base = loop_rtf(rows[1][1])
-    print(f"live + clients / viz on: {loop_rtf(rows[2][1]) / base:.3f}; viz on / viz off: "
-          f"{base / loop_rtf(rows[0][1]):.3f}")
+    print(f"viz on / viz off: {base / loop_rtf(rows[0][1]):.3f}; live, no viewer / viz on: "
+          f"{loop_rtf(rows[2][1]) / base:.3f}; live + slow viewer / viz on: {loop_rtf(rows[3][1]) / base:.3f}")
     return 0
 
 

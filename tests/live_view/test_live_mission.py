@@ -82,7 +82,8 @@ def live_run(tmp_path_factory):
                            names.AREA_MARKERS + ":1", names.uav_topic("uav0", names.GNSS_FIX) + ":2",
                            names.TERRAIN_GRID + ":1", names.ROUTE_MARKERS + ":1"])
         clients["decode"] = start_client(url, "--topics", topics, "--timeout", "150")
-        clients["slow"] = start_client(url, "--all", "--stall", str(STALL_S), "--timeout", "150")
+        clients["slow"] = start_client(url, "--all", "--stall", str(STALL_S), "--stall-after", names.CLOCK,
+                                       "--timeout", "200")
     reports = {name: report(p, timeout=200) for name, p in clients.items()}
     thread.join(timeout=600)
     assert "result" in holder, "the mission did not end"

@@ -3,7 +3,8 @@
 // @foxglove/rosmsg2-serialization (CDR reader), over the `ws` WebSocket implementation.
 //
 //   node client.mjs URL --topics /a,/b:3 [--count N] [--timeout S]    decode N (or :3) messages per topic
-//   node client.mjs URL --all --stall S [--timeout S]                  subscribe to everything, read nothing for S s
+//   node client.mjs URL --all --stall S [--stall-after /clock] [--timeout S]
+//                                  subscribe to everything, read nothing for S s (from the first /clock message)
 //
 // Prints one JSON object on stdout: per topic, the schema name, the count and a digest of the
 // first and last decoded message (arrays reduced to their length and first values).
@@ -29,6 +30,7 @@ for (const item of all ? [] : (opt("--topics", "") || "").split(",").filter(Bool
 const topics = Object.keys(wanted);
 const timeoutS = Number(opt("--timeout", "60"));
 const stallS = Number(opt("--stall", "0"));
+const stallAfter = opt("--stall-after", "");
 
 function digest(value, depth = 0) {
   if (value instanceof Uint8Array || value instanceof Int8Array || ArrayBuffer.isView(value)) {
@@ -64,6 +66,19 @@ function complete() {
   return topics.length > 0 && topics.every((t) => (result.topics[t]?.count ?? 0) >= wanted[t]);
 }
 
+function stall() {
+  if (!all || stallS <= 0 || stalled) return;
+  stalled = true;
+  // Read nothing: stop taking bytes off the TCP socket, so the server's sends back up.
+  ws._socket.pause();
+  const start = Date.now();
+  setTimeout(() => {
+    result.stalled_s = (Date.now() - start) / 1000;
+    ws._socket.resume();
+    setTimeout(done, 2000);
+  }, stallS * 1000);
+}
+
 client.on("error", (e) => result.errors.push(String(e?.message ?? e)));
 client.on("close", () => { result.errors.push("closed"); done(); });
 client.on("advertise", (list) => {
@@ -78,17 +93,7 @@ client.on("advertise", (list) => {
       result.errors.push(`${ch.topic}: ${e.message}`);
     }
   }
-  if (all && stallS > 0 && !stalled && Object.keys(result.advertised).length > 0) {
-    stalled = true;
-    // Read nothing: stop taking bytes off the TCP socket, so the server's sends back up.
-    ws._socket.pause();
-    const start = Date.now();
-    setTimeout(() => {
-      result.stalled_s = (Date.now() - start) / 1000;
-      ws._socket.resume();
-      setTimeout(done, 2000);
-    }, stallS * 1000);
-  }
+  if (!stallAfter && Object.keys(result.advertised).length > 0) stall();
 });
 client.on("message", ({ subscriptionId, receiveTime, data }) => {
   const channelId = subs.get(subscriptionId);
@@ -96,6 +101,7 @@ client.on("message", ({ subscriptionId, receiveTime, data }) => {
   if (!ch) return;
   const entry = (result.topics[ch.topic] ??= { schemaName: ch.schemaName, count: 0, first: null, last: null });
   entry.count += 1;
+  if (stallAfter && ch.topic === stallAfter) stall();
   // --all only counts after the first message of a topic (decoding everything would make it slow twice over)
   if (entry.count <= (all ? 1 : wanted[ch.topic])) {
     try {
