@@ -1,6 +1,6 @@
 """What the live view costs a mission: the loop's real-time factor with and without viewers.
 
-    python bench/bench_live_view.py [--duration 120] [--stall 10]
+    python bench/bench_live_view.py [--duration 200] [--stall 10] [--repeat 3]
 
 Flies the default mission four times through the harness (each on its own domain and
 port) and prints, for each, the real-time factor of the simulated loop (start-up excluded):
@@ -30,6 +30,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "live_view"))
 
+import numpy as np  # noqa: E402
 from js_client import report, start_client  # noqa: E402
 from sar_mission.harness import MissionResult, run_mission  # noqa: E402
 from sar_mission.mission_config import default_mission_path, load_mission  # noqa: E402
@@ -94,29 +95,34 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=200.0, help="simulated seconds per run")
     parser.add_argument("--stall", type=float, default=10.0, help="wall seconds the slow client reads nothing")
+    parser.add_argument("--repeat", type=int, default=3, help="rounds of the four runs (medians printed)")
     args = parser.parse_args()
-    rows = []
+    runs = [("viz off", False, False, 0.0), ("viz on", True, False, 0.0), ("live, no viewer", True, True, 0.0),
+            ("live + slow viewer", True, True, args.stall)]
+    factors: dict[str, list[float]] = {label: [] for label, *_ in runs}
     with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
-        runs = [("viz off", False, False, 0.0), ("viz on", True, False, 0.0), ("live, no viewer", True, True, 0.0),
-                ("live + slow viewer", True, True, args.stall)]
-        for index, (label, viz, live, stall) in enumerate(runs):
-            result, reports = fly(args.duration, 38 + (index % 2), viz, live, stall, Path(tmp) / f"run{index}")
-            rows.append((label, result, reports))
-            print(f"{label:18s} ok={result.ok} loop real-time factor {loop_rtf(result):5.2f}x "
-                  f"(wall {result.wall_time:.1f} s, eta {result.eta:.4f})", flush=True)
-            if live and stall > 0:
-                counts = live_counts(Path(tmp) / f"run{index}" / "mission.mcap")
-                slow = reports.get("slow", {})
-                received = sum(t["count"] for t in slow.get("topics", {}).values())
-                clients = {k.split(".")[0] for k in counts if k.startswith("client")}
-                if clients:
-                    c = max(clients, key=lambda k: int(counts[f"{k}.subscriptions"]))
-                    print(f"  slow client: offered {counts[f'{c}.offered']}, received {received}, "
-                          f"dropped in its queue {counts[f'{c}.dropped']}, SDK 'outbox full' warnings "
-                          f"{counts['sdk_outbox_full_warnings']}, stalled {slow.get('stalled_s', 0):.1f} s")
-    base = loop_rtf(rows[1][1])
-    print(f"viz on / viz off: {base / loop_rtf(rows[0][1]):.3f}; live, no viewer / viz on: "
-          f"{loop_rtf(rows[2][1]) / base:.3f}; live + slow viewer / viz on: {loop_rtf(rows[3][1]) / base:.3f}")
+        for round_ in range(args.repeat):  # the four runs interleaved, so a neighbour's load hits each alike
+            for index, (label, viz, live, stall) in enumerate(runs):
+                run_dir = Path(tmp) / f"run{round_}_{index}"
+                result, reports = fly(args.duration, 38 + (index % 2), viz, live, stall, run_dir)
+                factors[label].append(loop_rtf(result))
+                print(f"{label:18s} ok={result.ok} loop real-time factor {loop_rtf(result):5.2f}x "
+                      f"(wall {result.wall_time:.1f} s, eta {result.eta:.4f})", flush=True)
+                if live and stall > 0:
+                    counts = live_counts(run_dir / "mission.mcap")
+                    slow = reports.get("slow", {})
+                    received = sum(t["count"] for t in slow.get("topics", {}).values())
+                    clients = {k.split(".")[0] for k in counts if k.startswith("client")}
+                    if clients:
+                        c = max(clients, key=lambda k: int(counts[f"{k}.subscriptions"]))
+                        print(f"  slow client: offered {counts[f'{c}.offered']}, received {received}, "
+                              f"dropped in its queue {counts[f'{c}.dropped']}, SDK 'outbox full' warnings "
+                              f"{counts['sdk_outbox_full_warnings']}, stalled {slow.get('stalled_s', 0):.1f} s")
+    median = {label: float(np.median(v)) for label, v in factors.items()}
+    print("median loop real-time factor: " + ", ".join(f"{k} {v:.2f}x" for k, v in median.items()))
+    base = median["viz on"]
+    print(f"viz on / viz off: {base / median['viz off']:.3f}; live, no viewer / viz on: "
+          f"{median['live, no viewer'] / base:.3f}; live + slow viewer / viz on: {median['live + slow viewer'] / base:.3f}")
     return 0
 
 
