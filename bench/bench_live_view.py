@@ -12,7 +12,9 @@ port) and prints, for each, the real-time factor of the simulated loop (start-up
    and reads nothing for ``--stall`` seconds, with the live view's counts for it (offered,
    received, dropped in its queue, the SDK's 'outbox full' warnings).
 
-The client is Foxglove's own npm packages (tests/live_view/js); it decodes only the first
+Beside each factor: the CPU milliseconds per simulated second of the whole graph and of
+viz_node and live_view (the harness's per-process meter), steadier than the factors on a
+shared machine. The client is Foxglove's own npm packages (tests/live_view/js); it decodes only the first
 message of each topic, so its own CPU (on a 2-core machine it shares the graph's cores) stays
 out of the figure. Shared machines make the factors noisy: repeat, and compare runs made
 one after the other.
@@ -106,8 +108,11 @@ def main() -> int:
                 run_dir = Path(tmp) / f"run{round_}_{index}"
                 result, reports = fly(args.duration, 38 + (index % 2), viz, live, stall, run_dir)
                 factors[label].append(loop_rtf(result))
+                cpu = result.cpu_ms_per_sim_s
+                mine = ", ".join(f"{n} {cpu[n]:.1f}" for n in ("viz_node", "live_view") if n in cpu)
                 print(f"{label:18s} ok={result.ok} loop real-time factor {loop_rtf(result):5.2f}x "
-                      f"(wall {result.wall_time:.1f} s, eta {result.eta:.4f})", flush=True)
+                      f"(wall {result.wall_time:.1f} s, eta {result.eta:.4f}); CPU ms per simulated s: graph "
+                      f"{sum(cpu.values()):.0f}{'; ' + mine if mine else ''}", flush=True)
                 if live and stall > 0:
                     counts = live_counts(run_dir / "mission.mcap")
                     slow = reports.get("slow", {})
