@@ -80,6 +80,22 @@ function stall() {
 }
 
 client.on("error", (e) => result.errors.push(String(e?.message ?? e)));
+// foxglove-sdk 0.30 can advertise a channel a moment before it accepts subscriptions to it
+// ("Unknown channel ID: N" to a client that subscribes at once): subscribe again, a few times.
+const retries = new Map();
+client.on("status", (status) => {
+  const match = /Unknown channel ID: (\d+)/.exec(status.message ?? "");
+  if (!match) return;
+  const id = Number(match[1]);
+  const tries = (retries.get(id) ?? 0) + 1;
+  retries.set(id, tries);
+  if (!channels.has(id) || tries > 5) {
+    result.errors.push(`status: ${status.message}`);
+    return;
+  }
+  result.resubscribed = (result.resubscribed ?? 0) + 1;
+  setTimeout(() => subs.set(client.subscribe(id), id), 200 * tries);
+});
 client.on("close", () => { result.errors.push("closed"); done(); });
 client.on("advertise", (list) => {
   for (const ch of list) {
