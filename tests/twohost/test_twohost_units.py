@@ -43,6 +43,10 @@ def test_roles_split_the_graph_once() -> None:
     first = [s.name for s in role_process_specs(config, "onboard", ["uav0"])]
     second = [s.name for s in role_process_specs(config, "onboard", ["uav1"])]
     assert ground == ["mcap_recorder", "terrain_server", "coverage_node", "planner"]
+    config.live_view = config.viz = True
+    assert [s.name for s in role_process_specs(config, "ground")][-2:] == ["viz_node", "live_view"]
+    assert "live_view" not in [s.name for s in role_process_specs(config, "onboard", ["uav0"])]
+    config.live_view = config.viz = False
     assert first == ["onboard_recorder", "controller_uav0", "sim_uav"]  # the simulated vehicles: with the first UAV
     assert second == ["onboard_recorder", "controller_uav1"]
     assert sorted(ground + first[1:] + second[1:]) == sorted(everything)

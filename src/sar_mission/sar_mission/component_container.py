@@ -46,6 +46,8 @@ COMPONENTS = {
     ("mpc_controller", "simple_controller"): "mpc_controller.simple_controller_node:SimpleControllerNode",
     ("yolo_detector", "yolo_detector"): "yolo_detector.detector_node:DetectorNode",
     ("sim_uav", "sim_uav"): "sim_uav.sim_uav_node:SimUav",
+    ("sar_live_view", "viz_node"): "sar_live_view.viz_node:VizNode",
+    ("sar_live_view", "live_view"): "sar_live_view.live_view_node:LiveViewNode",
 }
 SIMULATOR = ("sim_uav", "sim_uav")
 RECORDER = ("mission_recorder", "mcap_recorder")

@@ -634,6 +634,10 @@ def _apply_cli_overrides(config: MissionConfig, args: argparse.Namespace) -> Mis
         config.end_eta_target = args.eta_target
     if args.autopilot:
         config.autopilot = args.autopilot
+    if args.live:
+        config.live_view = True
+    if args.live_port is not None:
+        config.live_view_port = args.live_port
     if args.seed is not None:
         config.seed = args.seed
         config.terrain["seed"] = args.seed
@@ -658,6 +662,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--compose", action="store_true",
                         help="every node in one process (component_container), still over topics and recorded")
+    parser.add_argument("--live", action="store_true",
+                        help="serve every topic to Foxglove while the mission flies (ws://HOST:8765, live_view node)")
+    parser.add_argument("--live-port", type=int, default=None, help="port of --live (default 8765; 0 = any free port)")
     parser.add_argument("--role", choices=["all", "ground", "onboard"], default="all",
                         help="this host's share: all (one host), ground (terrain, coverage, planner, recording, "
                              "report) or onboard (an aircraft's vehicle, controller, detector; needs --uav)")
@@ -691,6 +698,9 @@ def main(argv: list[str] | None = None) -> int:
             run_dir = out / planner if args.compare else out
             print(f"[mission] {config.name}: planner {planner}, controller {config.controller}, "
                   f"{len(config.uavs)} UAV(s), output {run_dir.resolve()}", flush=True)
+            if config.live_view:
+                print(f"[mission] live view: open ws://localhost:{config.live_view_port} in Foxglove "
+                      "(layout docs/foxglove/search_layout.json)", flush=True)
             domain_id = args.domain_id
             if domain_id is None and args.role != "all":  # every host must share it: no random pick
                 domain_id = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
