@@ -37,6 +37,7 @@ NS = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
 
 def test_roles_split_the_graph_once() -> None:
     config = load_mission(CONFIG / "two_uav_mission.yaml")
+    config.live_view = config.viz = False
     everything = [s.name for s in process_specs(config)]
     assert [s.name for s in role_process_specs(config, "all")] == everything
     ground = [s.name for s in role_process_specs(config, "ground")]
@@ -242,8 +243,9 @@ def test_role_launch_files(monkeypatch, tmp_path: Path) -> None:
     assert env == [("FASTRTPS_DEFAULT_PROFILES_FILE", str(tmp_path / "g" / "fastdds_link.xml")),
                    ("FASTDDS_DEFAULT_PROFILES_FILE", str(tmp_path / "g" / "fastdds_link.xml"))]
     assert "10.0.0.3" in (tmp_path / "g" / "fastdds_link.xml").read_text()
-    assert [a.kwargs["executable"] for a in ground if "package" in a.kwargs] == [
-        "mcap_recorder", "terrain_server", "coverage_node", "hedac_planner"]
+    executables = [a.kwargs["executable"] for a in ground if "package" in a.kwargs]
+    assert executables[:4] == ["mcap_recorder", "terrain_server", "coverage_node", "hedac_planner"]
+    assert set(executables[4:]) <= {"viz_node", "live_view"}  # the mission's visualisation, on the ground
 
     onboard = _launch(monkeypatch, "onboard", {"mission": mission, "run_dir": str(tmp_path / "a"),
                                                "peers": "10.0.0.1", "uav": "uav1"})
