@@ -100,6 +100,24 @@ def make_network(tag: str, host_names: list[str], net: int) -> Network:
     return network
 
 
+def make_lone_host(name: str) -> Network:
+    """One namespace with only its loopback: a host alone, out of reach of any other DDS
+    traffic on the machine (the other engineers' and CI's runs). The caller must close it."""
+    if os.geteuid() != 0:
+        raise PermissionError("network namespaces need root (CI runs the tests as root)")
+    network = Network(name)
+    subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
+    ip("netns", "add", name)
+    network.namespaces.append(name)
+    try:
+        ip("-n", name, "link", "set", "lo", "up")
+    except Exception:
+        network.close()
+        raise
+    network.hosts.append(Host(name, "127.0.0.1", "lo"))
+    return network
+
+
 def _wait_links_up(network: Network, timeout: float = 10.0) -> None:
     deadline = time.monotonic() + timeout
     for host in network.hosts:

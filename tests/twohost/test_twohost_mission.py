@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netns_testlib import make_network
+from netns_testlib import make_lone_host, make_network
 from twohost_testlib import RoleRun, mission_events, read_mcap, role_args, run_roles, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_MISSION = REPO / "src" / "sar_mission" / "config" / "default_mission.yaml"
 TWO_UAV_MISSION = REPO / "src" / "sar_mission" / "config" / "two_uav_mission.yaml"
-ONE_HOST_DOMAIN = 73  # the one-host reference runs in the root namespace
+ONE_HOST_DOMAIN = 73  # the one-host reference, in a namespace of its own
 SPLIT_DOMAIN = 74     # inside the test's namespaces (isolated anyway)
 
 
@@ -29,8 +29,9 @@ def network(request):
     """make_network(tag, hosts, net), deleted again however the test ends."""
     made = []
 
-    def make(tag: str, hosts: list[str], net: int):
-        made.append(make_network(tag, hosts, net))
+    def make(tag: str | None, hosts: list[str], net: int):
+        """tag None: one lone host (its only name in ``hosts``)."""
+        made.append(make_lone_host(hosts[0]) if tag is None else make_network(tag, hosts, net))
         return made[-1]
 
     yield make
@@ -64,10 +65,13 @@ def test_two_hosts_fly_the_one_host_mission(tmp_path: Path, network) -> None:
 
     duration = 120.0
     one = tmp_path / "one_host"
-    subprocess.run([str(find_executable("sar_mission", "run_mission")), "--config", str(DEFAULT_MISSION),
-                    "--duration", str(duration), "--domain-id", str(ONE_HOST_DOMAIN), "--quiet", "--out", str(one)],
-                   check=True, timeout=900, stdout=subprocess.DEVNULL)
+    alone = network(None, ["one13"], 0)  # the reference in a namespace of its own: no other run's DDS reaches it
+    subprocess.run(alone.hosts[0].exec_prefix() + [
+        str(find_executable("sar_mission", "run_mission")), "--config", str(DEFAULT_MISSION),
+        "--duration", str(duration), "--domain-id", str(ONE_HOST_DOMAIN), "--quiet", "--out", str(one)],
+        check=True, timeout=900, stdout=subprocess.DEVNULL)
     reference = _summary(one)
+    alone.close()
 
     net = network("t13a", ["g", "a"], 11)
     before = net.hosts[1].link_bytes()
