@@ -4,7 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coverage_tracker.recall import RecallTable, RecallTableError, default_table_path, paper_table_path
+from coverage_tracker.recall import (RecallTable, RecallTableError, default_table_path, measured_table_path,
+                                     model_table_path, paper_table_path)
 
 PAPER_TABLE_1 = [
     (0.5, 1.0, 0.95), (1.0, 1.5, 0.977), (1.5, 2.0, 0.956), (2.0, 2.5, 0.953),
@@ -13,13 +14,16 @@ PAPER_TABLE_1 = [
 ]
 
 
-def test_coverage_default_table_is_the_measured_one_and_table_1_is_kept():
-    measured = RecallTable.load()
-    assert Path(default_table_path()).name == "recall_measured_yolov8n.csv"
-    # The measured table covers the paper's GSD range in the same 0.5 cm/px bins.
-    np.testing.assert_array_equal(measured.gsd_min_cm, [r[0] for r in PAPER_TABLE_1])
-    np.testing.assert_array_equal(measured.gsd_max_cm, [r[1] for r in PAPER_TABLE_1])
+def test_coverage_default_table_is_table_1_and_the_measured_one_is_kept():
+    # image-free simulation models the paper's detector: the default is Table 1
+    assert RecallTable.load().source == str(default_table_path()) == str(paper_table_path())
+    measured = RecallTable.load(measured_table_path())
+    assert Path(measured_table_path()).name == "recall_measured_yolov8n.csv"
+    # The measured table starts at the paper's 0.5 cm/px, in 0.5 cm/px bins.
+    assert measured.min_gsd_cm == 0.5
+    np.testing.assert_allclose(measured.gsd_max_cm - measured.gsd_min_cm, 0.5)
     assert np.all((measured.recall >= 0) & (measured.recall <= 1))
+    assert model_table_path("/x/models/my_yolo.onnx") == Path("/x/models/my_yolo.recall.csv")
     table = RecallTable.load(paper_table_path())
     assert Path(paper_table_path()).name == "recall_paper_table1.csv"
     np.testing.assert_array_equal(table.gsd_min_cm, [r[0] for r in PAPER_TABLE_1])

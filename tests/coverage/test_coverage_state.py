@@ -8,7 +8,7 @@ from sar_common.grid import GridSpec
 from sar_common.presets import camera_spec
 
 from coverage_tracker import sensing
-from coverage_tracker.coverage import CheckpointError, CoverageState
+from coverage_tracker.coverage import PAPER_EQ2, CheckpointError, CoverageState
 from coverage_tracker.recall import RecallTable, paper_table_path
 
 TABLE = RecallTable.load(paper_table_path())
@@ -68,6 +68,25 @@ def test_coverage_hovering_eta_closed_form():
     assert state.eta() > 0.01
     assert state.uav("uav0").images == 5
     assert state.elapsed() == pytest.approx(8.0)
+
+
+def test_coverage_paper_eq2_sums_psi_and_is_kept_in_checkpoints(tmp_path):
+    grid, _, prior = _scenario()
+    flat = np.zeros(grid.shape)
+    rows, cols, pw = sensing.detection_probability(grid, flat, (-30.0, 10.0, 55.0), 0.4, X5S, TABLE)
+    p = _full(grid, rows, cols, pw)
+    eq2 = CoverageState(grid, prior, model=PAPER_EQ2)
+    looks = CoverageState(grid, prior)
+    for n in range(1, 4):
+        eq2.add_image("uav0", rows, cols, pw)
+        looks.add_image("uav0", rows, cols, pw)
+        np.testing.assert_allclose(eq2.c, n * p, rtol=1e-12, atol=0)  # c = sum of psi (eq. 2)
+        assert eq2.eta() == pytest.approx(1.0 - np.sum(eq2.m0 * np.exp(-n * p)) * grid.cell_area, abs=1e-12)
+        assert eq2.eta() < looks.eta()  # p < -ln(1 - p) for 0 < p < 1
+    eq2.save(tmp_path / "c.npz")
+    assert CoverageState.load(tmp_path / "c.npz").model == PAPER_EQ2
+    with pytest.raises(ValueError, match="unknown coverage model"):
+        CoverageState(grid, prior, model="sum")
 
 
 def test_coverage_p_one_is_clipped_and_contributions_sum_to_eta():

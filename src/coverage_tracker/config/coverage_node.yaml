@@ -3,7 +3,9 @@ coverage_node:
   ros__parameters:
     use_sim_time: true
     uav_ids: ['uav0']
-    recall_table: ''            # '' = config/recall_measured_yolov8n.csv (the project's detector); the paper's Table 1 is config/recall_paper_table1.csv
+    recall_table: ''            # recall of the detector that produces the detections; '' = config/recall_paper_table1.csv (the paper's
+                                # Table 1, image-free simulation); run_mission sets the table its mission implies (README)
+    coverage_model: independent_looks  # independent_looks: c += -ln(1-p) per image; paper_eq2: c += p (eq. 2 literally)
     publish_period: 5.0         # coverage field c; m and the status go out after every image
     run_id: ''                  # '' = a new id from the wall clock (never resumes a checkpoint)
     checkpoint_path: ''         # e.g. /tmp/sar_coverage.npz; '' = no checkpoints

@@ -1,10 +1,20 @@
 """Coverage ``c``, undetected-target density ``m`` and search accomplishment ``eta`` (eqs. 2-4).
 
-The paper integrates the detection rate over time (eq. 2); with discrete images each
-image ``k`` detects a target in cell ``i`` with probability ``p_k,i`` independently, so the
-coverage is accumulated as ``c += -ln(1 - p)`` and
+The paper integrates the detection rate over time (eq. 2); with discrete images the
+coverage model (``COVERAGE_MODELS``) says what one image adds to ``c``:
 
-    m = m0 * exp(-c) = m0 * prod_k (1 - p_k)          (eq. 3)
+- ``independent_looks`` (default): each image ``k`` detects a target in cell ``i`` with
+  probability ``p_k,i`` independently of the other images, so ``c += -ln(1 - p)`` and
+  ``m = m0 * exp(-c) = m0 * prod_k (1 - p_k)`` exactly; a simulated detector that fires
+  with the modelled recall independently per image detects the fraction ``eta`` of the
+  people in expectation (tests/coverage/test_coverage_simulated_detector.py).
+- ``paper_eq2``: the literal eq. 2 with ``c = sum_k psi_k`` (``c += p``); this equals
+  ``-ln(1 - p)`` only to first order in ``p`` and under-counts detections for large ``p``
+  (on the same captures it gives a lower eta).
+
+Either way
+
+    m = m0 * exp(-c)                                   (eq. 3)
     eta = 1 - sum_i m_i * cell_area                    (eq. 4, over the search domain)
 
 ``m0`` is normalised to integrate to 1 over the domain (the paper's convention); its
@@ -27,6 +37,18 @@ from sar_common.grid import GridSpec
 
 P_MAX = 1.0 - 1e-12  # keeps -ln(1 - p) finite
 CHECKPOINT_VERSION = 1
+INDEPENDENT_LOOKS = "independent_looks"
+PAPER_EQ2 = "paper_eq2"
+COVERAGE_MODELS = (INDEPENDENT_LOOKS, PAPER_EQ2)
+
+
+def coverage_increment(p: np.ndarray, model: str = INDEPENDENT_LOOKS) -> np.ndarray:
+    """What one image with detection probabilities ``p`` adds to ``c`` under ``model``."""
+    if model == INDEPENDENT_LOOKS:
+        return -np.log1p(-np.minimum(p, P_MAX))
+    if model == PAPER_EQ2:
+        return np.asarray(p, dtype=float)
+    raise ValueError(f"unknown coverage model {model!r}; known: {', '.join(COVERAGE_MODELS)}")
 
 
 class CheckpointError(ValueError):
@@ -77,7 +99,10 @@ class CoverageState:
         *,
         run_id: str = "",
         normalize: bool = True,
+        model: str = INDEPENDENT_LOOKS,
     ) -> None:
+        if model not in COVERAGE_MODELS:
+            raise ValueError(f"unknown coverage model {model!r}; known: {', '.join(COVERAGE_MODELS)}")
         prior = np.asarray(prior, dtype=float)
         if prior.shape != grid.shape:
             raise ValueError(f"prior shape {prior.shape} != grid shape {grid.shape}")
@@ -103,6 +128,7 @@ class CoverageState:
         self.m0 = m0
         self.prior_mass = mass
         self.run_id = run_id
+        self.model = model
         self.valid = True
         self.invalid_reason = ""
         self.c = np.zeros(grid.shape)
@@ -132,7 +158,7 @@ class CoverageState:
         removed = 0.0
         if p.size:
             before = self._m[window].sum()
-            self.c[window] += -np.log1p(-np.minimum(p, P_MAX))
+            self.c[window] += coverage_increment(p, self.model)
             self._m[window] = self.m0[window] * np.exp(-self.c[window])
             removed = float(before - self._m[window].sum()) * self.grid.cell_area
         figures = self.uav(uav_id)
@@ -186,6 +212,7 @@ class CoverageState:
         meta = {
             "version": CHECKPOINT_VERSION,
             "run_id": self.run_id,
+            "model": self.model,
             "grid": [self.grid.origin_x, self.grid.origin_y, self.grid.resolution, self.grid.width, self.grid.height],
             "prior_mass": self.prior_mass,
             "valid": self.valid,
@@ -229,6 +256,7 @@ class CoverageState:
         state.m0 = m0.astype(float)
         state.prior_mass = float(meta["prior_mass"])
         state.run_id = str(meta["run_id"])
+        state.model = str(meta.get("model", INDEPENDENT_LOOKS))  # checkpoints before the choice existed
         state.valid = bool(meta["valid"])
         state.invalid_reason = str(meta["invalid_reason"])
         state.c = c.astype(float)

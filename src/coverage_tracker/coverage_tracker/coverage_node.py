@@ -56,8 +56,8 @@ from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, raster_
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
 
-from coverage_tracker.coverage import CheckpointError, CoverageState
-from coverage_tracker.recall import RecallTable, RecallTableError
+from coverage_tracker.coverage import COVERAGE_MODELS, INDEPENDENT_LOOKS, CheckpointError, CoverageState
+from coverage_tracker.recall import RecallTable, RecallTableError, file_sha256
 from coverage_tracker.sensing import DEFAULT_CLEARANCE, camera_spec_from, gsd_cm, rotation_from_quaternion, sense
 
 _ODOM_QUEUE_MAX = 100_000  # odometry kept while waiting for terrain/prior (oldest dropped first)
@@ -78,8 +78,11 @@ class CoverageNode(Node):
                 names.uav_namespace(uav_id)
             except ValueError as exc:
                 raise ParameterError(f"parameter 'uav_ids': {exc}") from None
-        recall_path = declare(self, "recall_table", "", "recall-per-GSD CSV file ('' = measured on the project's detector; "
-                              "config/recall_paper_table1.csv is the paper's Table 1)")
+        recall_path = declare(self, "recall_table", "", "recall-per-GSD CSV of the detector that produces the "
+                              "detections ('' = the paper's Table 1, config/recall_paper_table1.csv)")
+        self._model = declare(self, "coverage_model", INDEPENDENT_LOOKS,
+                              "what an image adds to c: independent_looks (-ln(1-p)) or paper_eq2 (p, eq. 2 literally)",
+                              choices=list(COVERAGE_MODELS))
         self._publish_period = declare(
             self, "publish_period", 5.0, "sim seconds between coverage (c) publications (0 = every image)",
             min_value=0.0, max_value=3600.0,
@@ -112,6 +115,7 @@ class CoverageNode(Node):
             self._recall = RecallTable.load(recall_path or None)
         except (RecallTableError, FileNotFoundError) as exc:
             raise ParameterError(f"parameter 'recall_table': {exc}") from None
+        self._recall_sha256 = file_sha256(self._recall.source)
         self._run_id = run_id or time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
 
         self._terrain: tuple[GridSpec, np.ndarray] | None = None
@@ -145,7 +149,9 @@ class CoverageNode(Node):
         if heartbeat > 0:
             self.create_timer(heartbeat, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
-            f"run '{self._run_id}', UAVs {self._uav_ids}, recall table {self._recall.source}; "
+            f"run '{self._run_id}', UAVs {self._uav_ids}, recall table {self._recall.source} "
+            f"(sha256 {self._recall_sha256[:12]}, {self._recall.min_gsd_cm:g}-{self._recall.max_gsd_cm:g} cm/px), "
+            f"coverage model {self._model}; "
             "waiting for terrain and prior"
         )
 
@@ -182,7 +188,7 @@ class CoverageNode(Node):
             return
         grid, prior, anchor, _ = self._prior
         try:
-            fresh = CoverageState(grid, prior, run_id=self._run_id)
+            fresh = CoverageState(grid, prior, run_id=self._run_id, model=self._model)
         except ValueError as exc:
             self.get_logger().error(f"unusable prior: {exc}; waiting for another one")
             self._prior = None
@@ -230,6 +236,10 @@ class CoverageNode(Node):
             )
             return fresh
         grid, prior, _, _ = self._prior
+        if saved.model != self._model:
+            self.get_logger().error(f"checkpoint {path} was made with coverage model {saved.model}, not {self._model}; "
+                                    "starting from zero")
+            return fresh
         if not saved.matches(grid, prior):
             self.get_logger().error(f"checkpoint {path} was made on another grid or prior; starting from zero")
             return fresh

@@ -16,6 +16,7 @@ its upper edge; they must be sorted, contiguous and non-overlapping.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,10 +25,14 @@ import numpy as np
 
 REQUIRED_COLUMNS = ("gsd_min_cm", "gsd_max_cm", "recall")
 _PACKAGE = "coverage_tracker"
-PAPER_TABLE_NAME = "recall_paper_table1.csv"  # the paper's Table 1, kept as the reference
+# The paper's Table 1: the default, because an image-free simulation models the paper's
+# detector (the rule: the table of the detector that produces the detections).
+PAPER_TABLE_NAME = "recall_paper_table1.csv"
 # Measured by evaluate_detector on the project's own model (yolo_detector/models) over
-# rendered scenes it was not trained on: the default, since it is the detector that flies.
+# rendered scenes it was not trained on: the table of a mission with that detector in the loop.
 MEASURED_TABLE_NAME = "recall_measured_yolov8n.csv"
+# A detector model's own table lies beside it: <model without suffix> + this.
+MODEL_TABLE_SUFFIX = ".recall.csv"
 _EDGE_TOL = 1e-9  # [cm] tolerance when checking that bins are contiguous
 
 
@@ -59,13 +64,29 @@ def _config_file(name: str) -> Path:
 
 
 def default_table_path() -> Path:
-    """Path of the default recall table: the one measured on the project's own detector."""
-    return _config_file(MEASURED_TABLE_NAME)
+    """Path of the default recall table: the paper's Table 1 (image-free simulation)."""
+    return _config_file(PAPER_TABLE_NAME)
 
 
 def paper_table_path() -> Path:
-    """Path of the paper's Table 1 (the reference the measured table is compared with)."""
+    """Path of the paper's Table 1."""
     return _config_file(PAPER_TABLE_NAME)
+
+
+def measured_table_path() -> Path:
+    """Path of the table measured on the project's shipped detector (``person_yolov8n``)."""
+    return _config_file(MEASURED_TABLE_NAME)
+
+
+def model_table_path(model_path: str | Path) -> Path:
+    """Where the recall table of a detector model lies: ``<model without suffix>.recall.csv``."""
+    p = Path(model_path)
+    return p.with_name(p.stem + MODEL_TABLE_SUFFIX)
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file (names the exact table a run used)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -167,7 +188,7 @@ class RecallTable:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "RecallTable":
-        """Load a table; ``None`` or ``''`` loads the default (measured on the project's detector)."""
+        """Load a table; ``None`` or ``''`` loads the default (the paper's Table 1)."""
         p = default_table_path() if path is None or str(path) == "" else Path(path)
         try:
             text = p.read_text(encoding="utf-8")

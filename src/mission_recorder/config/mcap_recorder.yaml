@@ -11,3 +11,4 @@ mcap_recorder:
     compression: "zstd"                  # zstd | lz4 | none
     qos_depth: 2000                      # keep-last depth of each recording subscription (lag it absorbs)
     pre_clock_buffer_mb: 64.0            # held until the first /clock under use_sim_time
+    metadata: ""                         # JSON {record: {key: string}} written as MCAP metadata at the start

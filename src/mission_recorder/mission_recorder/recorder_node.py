@@ -20,6 +20,7 @@ close the file cleanly; after SIGKILL run ``mcap_recover`` on it. The MCAP logic
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import sys
 import time
@@ -92,6 +93,20 @@ def import_message_type(type_name: str) -> Any:
         raise ImportError(f"module {package}.{interface} has no type {name}") from exc
 
 
+def _metadata_records(text: str) -> dict[str, dict[str, str]]:
+    """The ``metadata`` parameter: a JSON object of records, each a flat object of strings."""
+    if not text:
+        return {}
+    try:
+        records = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ParameterError(f"parameter 'metadata' is not JSON: {exc}") from None
+    if not isinstance(records, dict) or not all(
+            isinstance(v, dict) and all(isinstance(x, str) for x in v.values()) for v in records.values()):
+        raise ParameterError("parameter 'metadata' must be a JSON object {record: {key: string}}")
+    return records
+
+
 class McapRecorderNode(Node):
     """Discovers topics, subscribes raw, and hands the bytes to a :class:`RunWriter`."""
 
@@ -120,7 +135,10 @@ class McapRecorderNode(Node):
             self, "pre_clock_buffer_mb", 64.0, "MB of messages held until the first /clock under use_sim_time",
             min_value=0.0, max_value=4096.0,
         )
+        metadata = declare(self, "metadata", "", "JSON object {record name: {key: string value}} written as MCAP "
+                           "metadata records at the start ('' = none)")
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        records = _metadata_records(metadata)
         try:
             # an empty list on the command line or in YAML arrives as "not set" (None)
             self._filter = TopicFilter(list(include or []), list(exclude or []))
@@ -136,6 +154,8 @@ class McapRecorderNode(Node):
             overwrite=overwrite,
             ros_distro=os.environ.get("ROS_DISTRO", "jazzy"),
         )
+        for name, entries in records.items():
+            self._writer.add_metadata(name, entries)
         self.output = output
         self._recording: dict[str, tuple[Any, RequestedQos]] = {}
         self._ignored: dict[str, str] = {}

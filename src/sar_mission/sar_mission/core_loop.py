@@ -28,7 +28,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -113,8 +113,27 @@ def _search_world(params: dict[str, Any]) -> SearchWorld:
         max_missing_fraction=float(params["max_missing_fraction"]))
 
 
+def search_world(config: MissionConfig) -> SearchWorld:
+    """The terrain, prior and scenario the mission's terrain_server serves."""
+    return _search_world(mission_parameters(config)["terrain_server"])
+
+
 def _per_uav(values: list, count: int) -> list:
     return list(values) * count if len(values) == 1 else list(values)
+
+
+@dataclass
+class CoreCapture:
+    """One capture as the coverage node receives it (camera pose in map, optical frame)."""
+
+    uav_id: str
+    t: float                 # [s]
+    position: np.ndarray     # (3,) ENU
+    orientation: np.ndarray  # (4,) quaternion (x, y, z, w) of the optical frame
+    camera: presets.CameraSpec
+
+
+CaptureCallback = Callable[[CoreCapture], None]
 
 
 @dataclass
@@ -193,16 +212,21 @@ class _Coverage:
         self.ray_step = None if float(params["ray_step"]) == 0.0 else float(params["ray_step"])
         self.clearance = float(params["clearance"])
         self.elevation = elevation32.astype(float)
-        self.state = CoverageState(grid, prior32.astype(float), run_id=str(params["run_id"]))
+        self.state = CoverageState(grid, prior32.astype(float), run_id=str(params["run_id"]),
+                                   model=str(params["coverage_model"]))
         for uav_id in params["uav_ids"]:
             self.state.uav(uav_id)
 
-    def capture(self, v: _Vehicle, t_ns: int, s: VehicleState) -> float:
-        """Account one image; eta after it."""
+    def capture(self, v: _Vehicle, t_ns: int, s: VehicleState, on_capture: CaptureCallback | None = None) -> float:
+        """Account one image; eta after it. ``on_capture`` sees the capture as the node does."""
         camera = camera_spec_from(v.camera.horizontal_fov, v.camera.vertical_fov, v.camera.image_width,
                                   v.camera.image_height, v.camera.name)
-        result = sense(self.state.grid, self.elevation, np.array([s.x, s.y, s.z], dtype=float), 0.0, camera,
-                       self.recall, orientation=np.array(frames.camera_optical_orientation(s.yaw), dtype=float),
+        position = np.array([s.x, s.y, s.z], dtype=float)
+        orientation = np.array(frames.camera_optical_orientation(s.yaw), dtype=float)
+        if on_capture is not None:
+            on_capture(CoreCapture(v.uav_id, _stamp_seconds(t_ns), position, orientation, camera))
+        result = sense(self.state.grid, self.elevation, position, 0.0, camera,
+                       self.recall, orientation=orientation,
                        occlusion=self.occlusion, ray_step=self.ray_step, clearance=self.clearance)
         self.state.add_image(v.uav_id, result.rows, result.cols, result.p, stamp=_stamp_seconds(t_ns))
         return self.state.eta()
@@ -308,9 +332,11 @@ class _Controller:
 
 
 # --- the loop -------------------------------------------------------------------------
-def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreLoopResult:
+def run_core_loop(config: MissionConfig, duration: float | None = None,
+                  on_capture: CaptureCallback | None = None) -> CoreLoopResult:
     """Fly ``config`` for ``duration`` simulated seconds (default: the mission's end time;
-    it also ends at the mission's eta target) in this process; see the module doc."""
+    it also ends at the mission's eta target) in this process; see the module doc.
+    ``on_capture`` is called with every capture before it is accounted."""
     if config.autopilot != "sim" or config.planner != "hedac" or config.camera.images:
         raise ValueError("core loop: only autopilot sim, planner hedac and no camera images are supported")
     wall_start = time.perf_counter()
@@ -369,7 +395,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
         t4 = clock()
         spent["sim"] += t4 - t3
         for v, t_ns, s in captures:
-            eta = coverage.capture(v, t_ns, s)
+            eta = coverage.capture(v, t_ns, s, on_capture)
             eta_samples.append((t_ns / NS, eta))
         spent["coverage"] += clock() - t4
     wall = clock() - loop_start

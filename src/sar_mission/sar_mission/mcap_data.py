@@ -385,6 +385,17 @@ def recording_losses(mcap_path: str | Path) -> dict[str, int] | None:
     return None
 
 
+def metadata_record(mcap_path: str | Path, name: str) -> dict[str, str] | None:
+    """The entries of the MCAP metadata record ``name``; None where the file has none."""
+    from mcap.reader import make_reader
+
+    with open(mcap_path, "rb") as handle:
+        for record in make_reader(handle).iter_metadata():
+            if record.name == name:
+                return dict(record.metadata)
+    return None
+
+
 def _maybe(msg: Any, convert) -> Any:
     return None if msg is None else convert(msg)
 

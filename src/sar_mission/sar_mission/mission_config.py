@@ -8,6 +8,7 @@ so that the harness and the launch file start the same graph.
 from __future__ import annotations
 
 import copy
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -338,11 +339,108 @@ def node_parameters(
             "min_height_above_terrain": uav.min_height_above_terrain,
             "planning_period": config.planning_period,
         }
+    sensing = sensing_model(config)
+    params["coverage_node"]["recall_table"] = sensing["recall_table"]
+    # MCAP metadata values are strings: one record, each value JSON
+    params["mcap_recorder"]["metadata"] = json.dumps(
+        {"sensing_model": {k: v if isinstance(v, str) else json.dumps(v) for k, v in sensing.items()}})
     if "sim_uav" in params:
         _camera_parameters(config, params)
     if config.autopilot == "mavlink":
         _mavlink_parameters(config, params, domain_id)
     return params
+
+
+def _resolved(config: MissionConfig, process: str, package: str, node_file: str, key: str) -> Any:
+    """One parameter as the process will start with it: the mission's ``nodes:`` entry, else
+    the package default (for parameters the mission itself does not imply)."""
+    entry = config.nodes.get(process, {})
+    return entry[key] if key in entry else package_defaults(package, node_file).get(key)
+
+
+def recall_table_for(config: MissionConfig) -> tuple[Path, str]:
+    """The recall table the coverage model must use, and why (one rule: the recall of the
+    detector that produces the detections).
+
+    - ``nodes.coverage_node.recall_table`` set: that file (the user vouches for it);
+    - no detector in the loop: the simulation models the paper's detector, Table 1;
+    - the detector in the loop: the table measured for its model -- the shipped model's
+      ``recall_measured_yolov8n.csv``, any other model's ``<model>.recall.csv`` beside it
+      (what ``evaluate_detector --model M`` writes by default). A model without a table is
+      an error: its recall is unknown, so eta would be made up.
+    """
+    from coverage_tracker.recall import measured_table_path, model_table_path, paper_table_path
+
+    override = config.nodes.get("coverage_node", {}).get("recall_table")
+    if override:
+        return Path(str(override)), "nodes.coverage_node.recall_table"
+    if not config.camera.detector:
+        return paper_table_path(), "no detector in the loop: the paper's detector (Table 1)"
+    models = {str(_resolved(config, f"detector_{u.id}", "yolo_detector", "yolo_detector", "model_path") or "")
+              for u in config.uavs}
+    if len(models) > 1:
+        raise MissionConfigError(f"{config.source or 'mission'}: the detectors run different models {sorted(models)}; "
+                                 "one coverage model needs one recall table (set nodes.coverage_node.recall_table)")
+    model = models.pop()
+    if not model:
+        return measured_table_path(), "detector in the loop: measured on the shipped person_yolov8n"
+    table = model_table_path(model)
+    if not table.is_file():
+        raise MissionConfigError(
+            f"{config.source or 'mission'}: no recall table for the detector model {model}: expected {table} "
+            f"(evaluate_detector --model {model} ... writes it) or nodes.coverage_node.recall_table")
+    return table, f"detector in the loop: measured for {model}"
+
+
+def mission_gsd_range(config: MissionConfig) -> dict[str, tuple[float, float]]:
+    """Nadir GSD [cm/px] per UAV at its minimum and goal heights above the terrain, at the
+    resolution the coverage model is told (the rendered one when images are rendered)."""
+    from coverage_tracker.sensing import gsd_cm
+    from sim_uav.camera_render import scaled_spec
+
+    out = {}
+    for uav in config.uavs:
+        spec = presets.camera_spec(uav.camera)
+        if config.camera.images:
+            spec = scaled_spec(spec, config.camera.downscale)
+        out[uav.id] = (float(gsd_cm(spec, uav.min_height_above_terrain)), float(gsd_cm(spec, uav.goal_height)))
+    return out
+
+
+def sensing_model(config: MissionConfig) -> dict[str, Any]:
+    """What the coverage model assumes in this mission (recorded in the MCAP metadata
+    ``sensing_model`` and summary.json); a table that does not reach the GSD of the goal
+    height is a :class:`MissionConfigError` (eta would silently stay 0 there)."""
+    from coverage_tracker.recall import RecallTable, RecallTableError, file_sha256
+
+    path, reason = recall_table_for(config)
+    try:
+        table = RecallTable.load(path)
+    except (RecallTableError, FileNotFoundError) as exc:
+        raise MissionConfigError(f"{config.source or 'mission'}: recall table: {exc}") from None
+    gsd = mission_gsd_range(config)
+    for uav_id, (_, at_goal) in gsd.items():
+        if at_goal > table.max_gsd_cm:
+            raise MissionConfigError(
+                f"{config.source or 'mission'}: {uav_id}'s nadir GSD at its goal height is {at_goal:.2f} cm/px, beyond "
+                f"the recall table {path} (up to {table.max_gsd_cm:g} cm/px): the coverage model would credit no "
+                "image. Lower mission.camera.downscale or the goal height, or use a table measured that far")
+    sim_interval = _resolved(config, "sim_uav", "sim_uav", "sim_uav", "capture_interval") or [0.0]
+    intervals = {}
+    for i, uav in enumerate(config.uavs):
+        value = float(sim_interval[i] if len(sim_interval) > 1 else sim_interval[0])
+        intervals[uav.id] = value if value > 0 else presets.camera_spec(uav.camera).capture_interval
+    return {
+        "recall_table": str(path),
+        "recall_table_sha256": file_sha256(path),
+        "recall_table_reason": reason,
+        "recall_table_gsd_cm": [table.min_gsd_cm, table.max_gsd_cm],
+        "coverage_model": str(_resolved(config, "coverage_node", "coverage_tracker", "coverage_node",
+                                        "coverage_model") or "independent_looks"),
+        "detector_in_loop": config.camera.detector,
+        "nadir_gsd_cm_min_goal": {u: list(v) for u, v in gsd.items()},
+        "capture_interval_s": intervals,
+    }
 
 
 def _camera_parameters(config: MissionConfig, params: dict[str, dict[str, Any]]) -> None:

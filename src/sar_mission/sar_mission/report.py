@@ -26,7 +26,7 @@ summary.json layout (units in the key names; null where a quantity is unavailabl
                 limit_max}, horizontal_accel_m_s2 {min, max, limit_min, limit_max},
                 horizontal_accel_magnitude_m_s2 {max}, vertical_accel_m_s2 {min, max, limit_min,
                 limit_max}, turn_rate_rad_s {max, limit_max}, height_above_terrain_m {min, mean,
-                limit_min, goal}, altitude_m {max, limit_max}, no_fly_time_s,
+                limit_min, goal, mean_minus_goal}, altitude_m {max, limit_max}, no_fly_time_s,
                 max_outside_flight_area_m, controller {solves, fallbacks, guard_interventions,
                 solver_status, solve_time_ms {mean, p95, max}} (keys present only if published)
     violations: [{uav, quantity, bound, value, limit, time_s, first_time_s, samples}]  (empty when
@@ -34,6 +34,11 @@ summary.json layout (units in the key names; null where a quantity is unavailabl
     tolerances: the margins applied before a value counts as a violation
     comparison: [{label, mcap, final_eta, time_to_0_5_s, time_to_0_8_s}]   (with compare_with)
     notes:      strings (missing presets, topics absent from the recording)
+    sensing_model: (MCAP metadata ``sensing_model``, written by run_mission) recall_table,
+                recall_table_sha256, recall_table_reason, recall_table_gsd_cm [min, max],
+                coverage_model, detector_in_loop, nadir_gsd_cm_min_goal {uav: [min, goal]},
+                capture_interval_s {uav}, capture_nadir_gsd_cm {uav: {mean, max,
+                fraction_beyond_table}}; null without the record
     detection:  (only when the MCAP holds /<uav>/detections) match_radius_m, people, people_in_view,
                 images, detections_total, detections_georeferenced, detections_matched, tp, fp, fn,
                 fn_in_view, precision, recall, recall_in_view, final_detected_fraction,
@@ -61,7 +66,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from sar_common.presets import UavLimits, uav_limits
-from sar_mission.mcap_data import AreaData, DetectionData, Raster, RunData, Track, load_run, recording_losses
+from sar_mission.mcap_data import (AreaData, DetectionData, Raster, RunData, Track, load_run, metadata_record,
+                                   recording_losses)
 
 DPI = 110
 ETA_LEVELS = (0.5, 0.8)
@@ -381,6 +387,10 @@ def summarize(
                 "min": _nanmin(m.height),
                 "mean": float(np.nanmean(m.height)) if m.height is not None and np.isfinite(m.height).any() else None,
                 "limit_min": h_min, "goal": g,
+                # the GSD, and so the recall the coverage model credits, follow the height actually flown
+                "mean_minus_goal": (float(np.nanmean(m.height)) - g
+                                    if g is not None and m.height is not None and np.isfinite(m.height).any()
+                                    else None),
             },
             "altitude_m": {"max": _nanmax(track.position[:, 2]), "limit_max": max_alt},
         })
@@ -667,6 +677,31 @@ def summary_line(summary: dict) -> str:
             f"{summary.get('violation_count', 0)} limit violation(s)")
 
 
+def sensing_summary(mcap_path: str | Path, run: RunData) -> dict[str, Any] | None:
+    """The coverage model's assumptions as the run recorded them (MCAP metadata
+    ``sensing_model``, values JSON) and the nadir GSD the captures met (/search/status),
+    against the recall table's range; None for a recording without that record."""
+    record = metadata_record(mcap_path, "sensing_model")
+    if record is None:
+        return None
+    out: dict[str, Any] = {}
+    for key, value in record.items():
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    gsd: dict[str, Any] = {}
+    table_max = (out.get("recall_table_gsd_cm") or [None, None])[1]
+    for uav, series in (run.status.uavs.items() if run.status else []):
+        g = series.gsd[np.isfinite(series.gsd)]
+        gsd[uav] = {
+            "mean": float(g.mean()) if g.size else None, "max": float(g.max()) if g.size else None,
+            "fraction_beyond_table": float(np.mean(g > table_max)) if g.size and table_max is not None else None,
+        }
+    out["capture_nadir_gsd_cm"] = gsd
+    return _finite(out)
+
+
 def write_report(
     mcap_path: str | Path,
     out_dir: str | Path,
@@ -704,6 +739,7 @@ def write_report(
     min_heights = dict(min_heights or {})
     summary = summarize(run, limits, wall_time_s, goal_heights, min_heights)
     summary["recording_losses"] = recording_losses(mcap_path)
+    summary["sensing_model"] = sensing_summary(mcap_path, run)
     detection = detection_report(mcap_path, run, out)
     if detection is not None:
         summary["detection"] = detection
