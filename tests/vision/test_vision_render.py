@@ -115,3 +115,25 @@ def test_bad_inputs():
         render_image(GRID, np.zeros(GRID.shape), (0, np.nan, 30), spec, downscale=8)
     with pytest.raises(ValueError):
         render_image(GRID, np.zeros(GRID.shape), (0, 0, 30), spec, downscale=0.5)
+
+
+def test_ground_points_match_exact_ray_casting():
+    # Interpolated ranges refined on each ray: the same valid pixels and ground points as
+    # casting every pixel exactly, also behind a wall (occlusion edges are cast exactly).
+    from coverage_tracker.camera_geometry import intersect_dem, pixel_rays
+    from sim_uav.camera_render import RAY_TOLERANCE, ground_points
+
+    hills = 6 * np.sin(X / 9.0) * np.cos(Y / 7.0)
+    wall = np.where((X > 10.0) & (X < 12.0), 20.0, 0.0) + hills
+    spec = scaled_spec(camera_spec("mavic_2_enterprise_dual"), 16)
+    for z, cam, yaw in ((hills, (3.0, -4.0, 40.0), 0.7), (wall, (-15.0, 0.0, 50.0), math.pi / 2)):
+        rot = nadir_optical_rotation(yaw)
+        got, ok = ground_points(GRID, z, np.array(cam), rot, spec, (float(z.min()), float(z.max())))
+        uu, vv = np.meshgrid(np.arange(spec.image_width) + 0.5, np.arange(spec.image_height) + 0.5)
+        exact, ok_exact = intersect_dem(GRID, z, np.array(cam), pixel_rays(uu.ravel(), vv.ravel(), spec, rot))
+        np.testing.assert_array_equal(ok, ok_exact.reshape(ok.shape))
+        assert ok.mean() > 0.5
+        err = np.linalg.norm(got - exact.reshape(got.shape), axis=2)[ok]
+        assert err.max() < 0.1, err.max()
+        height_gap = got[..., 2][ok] - GRID.sample_bilinear(z, got[..., 0][ok], got[..., 1][ok])
+        assert np.abs(height_gap).max() <= RAY_TOLERANCE + 1e-9

@@ -73,7 +73,11 @@ def _hash01(ix: np.ndarray, iy: np.ndarray, seed: int) -> np.ndarray:
 
 
 def value_noise(x: np.ndarray, y: np.ndarray, scale: float, seed: int) -> np.ndarray:
-    """Smooth value noise in [0, 1) with feature size ``scale`` metres."""
+    """Smooth value noise in [0, 1) with feature size ``scale`` metres.
+
+    The lattice values are hashed once over the points' lattice box and gathered (four
+    lookups per point instead of four hashes); sparse points far apart hash directly.
+    """
     fx = np.asarray(x, dtype=np.float64) / scale
     fy = np.asarray(y, dtype=np.float64) / scale
     ix, iy = np.floor(fx), np.floor(fy)
@@ -81,27 +85,89 @@ def value_noise(x: np.ndarray, y: np.ndarray, scale: float, seed: int) -> np.nda
     ty = (fy - iy).astype(np.float32)
     tx = tx * tx * (3 - 2 * tx)
     ty = ty * ty * (3 - 2 * ty)
-    ix, iy = ix.astype(np.int64), iy.astype(np.int64)
-    a = _hash01(ix, iy, seed)
-    b = _hash01(ix + 1, iy, seed)
-    c = _hash01(ix, iy + 1, seed)
-    d = _hash01(ix + 1, iy + 1, seed)
+    if fx.size == 0:
+        return np.zeros(fx.shape, dtype=np.float32)
+    ix0, iy0 = int(ix.min()), int(iy.min())
+    nx, ny = int(ix.max()) - ix0 + 2, int(iy.max()) - iy0 + 2
+    if nx * ny <= 4 * fx.size + 4096:
+        lattice = _hash01(np.arange(ix0, ix0 + nx, dtype=np.int64)[None, :],
+                          np.arange(iy0, iy0 + ny, dtype=np.int64)[:, None], seed).ravel()
+        flat = (iy - iy0).astype(np.intp) * nx + (ix - ix0).astype(np.intp)
+        a = lattice.take(flat)
+        b = lattice.take(flat + 1)
+        c = lattice.take(flat + nx)
+        d = lattice.take(flat + nx + 1)
+    else:
+        ix, iy = ix.astype(np.int64), iy.astype(np.int64)
+        a = _hash01(ix, iy, seed)
+        b = _hash01(ix + 1, iy, seed)
+        c = _hash01(ix, iy + 1, seed)
+        d = _hash01(ix + 1, iy + 1, seed)
     return (a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty
 
 
+def _upsampler(full: tuple[int, int], factor: int):
+    """Rows/cols of a grid subsampled every ``factor`` (last row/col kept) and the linear
+    interpolation back to the full grid."""
+    h, w = full
+    rows = np.unique(np.append(np.arange(0, h, factor), h - 1))
+    cols = np.unique(np.append(np.arange(0, w, factor), w - 1))
+
+    def axis(points: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+        i = np.clip(np.searchsorted(points, np.arange(n), side="right") - 1, 0, len(points) - 2)
+        return i, ((np.arange(n) - points[i]) / (points[i + 1] - points[i])).astype(np.float32)
+
+    (ri, rw), (ci, cw) = axis(rows, h), axis(cols, w)
+
+    def up(sub: np.ndarray) -> np.ndarray:
+        across = sub[:, ci] * (1 - cw) + sub[:, ci + 1] * cw
+        return across[ri] * (1 - rw)[:, None] + across[ri + 1] * rw[:, None]
+
+    return rows, cols, up
+
+
+def _octave_factor(s: float, pixel: float, shape: tuple[int, ...]) -> int:
+    """Subsampling of an octave of feature size ``s`` on an image grid: a power of 2 up to 16
+    with at least 4 samples per feature (bilinear upsampling of a smooth field is then
+    within a few per cent of the field); 1 for points that are not an image grid."""
+    if len(shape) != 2 or min(shape) < 32:
+        return 1
+    f = 1
+    while f < 16 and s >= 8.0 * f * pixel:
+        f *= 2
+    return f
+
+
 def fbm(x: np.ndarray, y: np.ndarray, scale: float, octaves: int, seed: int, pixel: float) -> np.ndarray:
-    """Fractal noise in [0, 1); octaves finer than two pixels contribute their mean (anti-aliasing)."""
-    total = np.zeros(np.shape(x), dtype=np.float32)
+    """Fractal noise in [0, 1); octaves finer than two pixels contribute their mean (anti-aliasing).
+
+    On an image grid of ground points the coarse octaves are evaluated on a subsampled
+    grid and interpolated back (they are smooth over many pixels): the texture's cost is
+    that of its fine octaves.
+    """
+    x = np.asarray(x)
+    y = np.asarray(y)
+    total = np.zeros(x.shape, dtype=np.float32)
     norm = 0.0
     amp = 1.0
+    groups: dict[int, list[tuple[float, float, int]]] = {}
     for k in range(octaves):
         s = scale / (2.0 ** k)
         if s >= 2.0 * pixel:
-            total += amp * value_noise(x, y, s, seed + 101 * k)
+            groups.setdefault(_octave_factor(s, pixel, x.shape), []).append((s, amp, k))
         else:
             total += amp * 0.5
         norm += amp
         amp *= 0.5
+    for f, octs in groups.items():
+        if f == 1:
+            for s, a, k in octs:
+                total += a * value_noise(x, y, s, seed + 101 * k)
+            continue
+        rows, cols, up = _upsampler(x.shape, f)
+        xs, ys = x[np.ix_(rows, cols)], y[np.ix_(rows, cols)]
+        part = sum(a * value_noise(xs, ys, s, seed + 101 * k) for s, a, k in octs)
+        total += up(part)
     return total / norm
 
 
@@ -293,6 +359,74 @@ def scaled_spec(spec: CameraSpec, downscale: float) -> CameraSpec:
                    image_height=max(1, int(round(spec.image_height / downscale))))
 
 
+RAY_BLOCK = 8            # [px] lattice of exactly cast rays; the pixels between are interpolated
+RAY_TOLERANCE = 0.01     # [m] height gap to the DEM an interpolated pixel's ground point may keep
+_RAY_SPREAD = 2.0        # [m] range spread over a lattice cell beyond which it is cast exactly (edges)
+
+
+def ground_points(grid: GridSpec, elevation: np.ndarray, cam: np.ndarray, rotation: np.ndarray, spec: CameraSpec,
+                  z_bounds: tuple[float, float] | None) -> tuple[np.ndarray, np.ndarray]:
+    """((H, W, 3) first ray-DEM intersection of every pixel centre (NaN: none), (H, W) valid).
+
+    Rays are cast exactly (``camera_geometry.intersect_dem``) on a lattice every
+    ``RAY_BLOCK`` pixels; between them the range is interpolated and refined along each
+    pixel's own ray by Newton steps on the height gap where it is off the surface. A pixel whose lattice cell
+    has an invalid corner, a range spread above ``_RAY_SPREAD`` (an occlusion edge or a
+    cliff) or a gap left above ``RAY_TOLERANCE`` is cast exactly, so occlusion stays exact.
+    """
+    from coverage_tracker.camera_geometry import intersect_dem, pixel_rays  # one ray convention
+
+    w, h = spec.image_width, spec.image_height
+    uu, vv = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    dirs = pixel_rays(uu.ravel(), vv.ravel(), spec, rotation).reshape(h, w, 3)
+    if min(w, h) < 2 * RAY_BLOCK:
+        pts, ok = intersect_dem(grid, elevation, cam, dirs.reshape(-1, 3), z_bounds=z_bounds)
+        return pts.reshape(h, w, 3), ok.reshape(h, w)
+    rows, cols, up = _upsampler((h, w), RAY_BLOCK)
+    lattice, ok_l = intersect_dem(grid, elevation, cam, dirs[np.ix_(rows, cols)].reshape(-1, 3), z_bounds=z_bounds)
+    t_l = np.where(ok_l, np.linalg.norm(lattice - cam, axis=1), np.nan).reshape(len(rows), len(cols))
+    # per lattice cell: all four corners valid and a small range spread
+    corners = np.stack((t_l[:-1, :-1], t_l[:-1, 1:], t_l[1:, :-1], t_l[1:, 1:]))
+    finite = np.all(np.isfinite(corners), axis=0)
+    corners = np.nan_to_num(corners)
+    smooth = finite & (corners.max(axis=0) - corners.min(axis=0) <= _RAY_SPREAD)
+    ri = np.clip(np.searchsorted(rows, np.arange(h), side="right") - 1, 0, len(rows) - 2)
+    ci = np.clip(np.searchsorted(cols, np.arange(w), side="right") - 1, 0, len(cols) - 2)
+    good = smooth[np.ix_(ri, ci)]
+    t = up(np.nan_to_num(t_l)).astype(np.float64)
+    flat_t, flat_dirs = t.reshape(-1), dirs.reshape(-1, 3)
+
+    def gap(tt: np.ndarray, where: np.ndarray) -> np.ndarray:
+        p = cam + tt[:, None] * flat_dirs[where]
+        return p[:, 2] - grid.sample_bilinear(elevation, p[:, 0], p[:, 1])
+
+    # Linear interpolation of the range is second-order exact on smooth ground: only the
+    # pixels it leaves off the surface take Newton steps along their ray.
+    todo = np.flatnonzero(good.ravel())
+    g = gap(flat_t[todo], todo)
+    for _ in range(3):
+        off = np.abs(g) > RAY_TOLERANCE
+        todo, g = todo[off], g[off]
+        if not todo.size:
+            break
+        eps = 0.01
+        slope = (gap(flat_t[todo] + eps, todo) - g) / eps
+        with np.errstate(invalid="ignore", divide="ignore"):
+            flat_t[todo] = np.where(slope < -1e-6, flat_t[todo] - g / slope, flat_t[todo])
+        g = gap(flat_t[todo], todo)
+    good.ravel()[todo[np.abs(g) > RAY_TOLERANCE]] = False
+    ground = cam + t[..., None] * dirs
+    good &= grid.contains(ground[..., 0], ground[..., 1])
+    ground[~good] = np.nan
+    redo = np.flatnonzero(~good.ravel())
+    if redo.size:
+        pts, ok = intersect_dem(grid, elevation, cam, dirs.reshape(-1, 3)[redo], z_bounds=z_bounds)
+        flat = ground.reshape(-1, 3)
+        flat[redo] = pts
+        good.ravel()[redo] = ok
+    return ground, good
+
+
 def render_image(
     grid: GridSpec,
     elevation: np.ndarray,
@@ -317,25 +451,18 @@ def render_image(
     is fixed by ``seed``; ``rng`` drives only the sensor noise (default: from ``seed``
     and ``time``). Returns the RGB image and the ground truth of every person.
     """
-    from coverage_tracker.camera_geometry import intersect_dem, pixel_rays  # one ray convention
-
     cam = np.asarray(camera_position, dtype=float).reshape(3)
     if not np.all(np.isfinite(cam)):
         raise ValueError(f"camera position must be finite, got {cam.tolist()}")
     rotation = _as_rotation(orientation, yaw)
     s = scaled_spec(spec, downscale)
     w, h = s.image_width, s.image_height
-    # Rays of all pixel centres, cast onto the DEM over the footprint's height range.
-    uu, vv = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    dirs = pixel_rays(uu.ravel(), vv.ravel(), s, rotation)
     z_ground = float(grid.sample_bilinear(elevation, cam[0], cam[1]))
     # Height range of the terrain the rays can meet: the footprint window of the coverage model.
     rows, cols = footprint_window(grid, elevation, cam, rotation, s, 1e4)
     patch = elevation[max(rows.start - 1, 0): rows.stop + 1, max(cols.start - 1, 0): cols.stop + 1]
     z_bounds = (float(np.nanmin(patch)), float(np.nanmax(patch))) if np.isfinite(patch).any() else None
-    pts, ok = intersect_dem(grid, elevation, cam, dirs, z_bounds=z_bounds)
-    ground = pts.reshape(h, w, 3)
-    okm = ok.reshape(h, w)
+    ground, okm = ground_points(grid, elevation, cam, rotation, s, z_bounds)
     pixel_m = max(s.gsd_cm(max(cam[2] - z_ground, 0.1))) / 100.0
     gx = np.where(okm, ground[..., 0], 0.0)
     gy = np.where(okm, ground[..., 1], 0.0)
@@ -414,6 +541,6 @@ def render_image(
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
     if sensor_noise > 0:
         noise_rng = rng if rng is not None else np.random.default_rng([seed & 0xFFFFFFFF, int(time * 1000) & 0xFFFFFFFF])
-        img = img + noise_rng.normal(0.0, sensor_noise, img.shape).astype(np.float32)
+        img = img + noise_rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sensor_noise)
     image = np.clip(img, 0, 255).astype(np.uint8)
     return RenderResult(image, views, s, ground)
