@@ -53,7 +53,18 @@ def height_for_gsd(spec, gsd_cm: float) -> float:
     return gsd_cm / max(spec.gsd_cm(1.0))
 
 
-def render_sample(seed: int, split: str, index: int, gsd_range=(0.5, 6.5), size: int = TILE):
+def _draw_gsd(rng: np.random.Generator, index: int, gsd_range, strata: int) -> float:
+    """The sample's GSD: uniform over the range, or with ``strata`` > 0 uniform inside stratum
+    ``index % strata`` of equal width (every bin of a test set gets the same number of images)."""
+    lo, hi = gsd_range
+    if strata > 0:
+        width = (hi - lo) / strata
+        lo = lo + (index % strata) * width
+        hi = lo + width
+    return float(rng.uniform(lo, hi))
+
+
+def render_sample(seed: int, split: str, index: int, gsd_range=(0.5, 6.5), size: int = TILE, strata: int = 0):
     """Render one sample: returns ``(image, boxes (n, 4) px, gsd_cm, camera preset)``."""
     _ensure_paths()
     from scipy.spatial.transform import Rotation
@@ -64,7 +75,7 @@ def render_sample(seed: int, split: str, index: int, gsd_range=(0.5, 6.5), size:
     rng = np.random.default_rng([int(seed), SPLIT_IDS.get(split, 9), int(index)])
     preset = CAMERAS[int(rng.integers(len(CAMERAS)))]
     spec = tile_camera(preset, size)
-    gsd = float(rng.uniform(*gsd_range))
+    gsd = _draw_gsd(rng, index, gsd_range, strata)
     h = height_for_gsd(spec, gsd)
     side = size * gsd / 100.0  # footprint side [m]
     half = side / 2.0 + 8.0
@@ -100,24 +111,24 @@ def write_yolo_labels(path: Path, boxes: np.ndarray, width: int, height: int) ->
                     f"{(x1 - x0) / width:.6f} {(y1 - y0) / height:.6f}\n")
 
 
-def sample_draws(seed: int, split: str, index: int, gsd_range=(0.5, 6.5)) -> tuple[str, float]:
+def sample_draws(seed: int, split: str, index: int, gsd_range=(0.5, 6.5), strata: int = 0) -> tuple[str, float]:
     """(camera preset, GSD) of a sample without rendering it (the first draws of its generator)."""
     rng = np.random.default_rng([int(seed), SPLIT_IDS.get(split, 9), int(index)])
     preset = CAMERAS[int(rng.integers(len(CAMERAS)))]
-    return preset, float(rng.uniform(*gsd_range))
+    return preset, _draw_gsd(rng, index, gsd_range, strata)
 
 
 def _job(args) -> tuple[str, float, str, int]:
-    out, seed, split, index, gsd_range = args
+    out, seed, split, index, gsd_range, strata = args
     import cv2
 
     name = f"{split}_{index:05d}"
     img_p = Path(out) / "images" / split / f"{name}.jpg"
     lab_p = Path(out) / "labels" / split / f"{name}.txt"
     if img_p.is_file() and lab_p.is_file():  # resume: samples are deterministic
-        preset, gsd = sample_draws(seed, split, index, gsd_range)
+        preset, gsd = sample_draws(seed, split, index, gsd_range, strata)
         return name, gsd, preset, len(lab_p.read_text(encoding="utf-8").splitlines())
-    image, boxes, gsd, preset = render_sample(seed, split, index, gsd_range)
+    image, boxes, gsd, preset = render_sample(seed, split, index, gsd_range, strata=strata)
     write_yolo_labels(lab_p.with_suffix(".tmp"), boxes, image.shape[1], image.shape[0])
     cv2.imwrite(str(img_p), image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])
     lab_p.with_suffix(".tmp").replace(lab_p)
@@ -125,8 +136,9 @@ def _job(args) -> tuple[str, float, str, int]:
 
 
 def make_dataset(out: str | Path, counts: dict[str, int], seed: int = 0, gsd_range=(0.5, 6.5),
-                 workers: int = 1, progress: bool = True) -> Path:
-    """Render a dataset into ``out``; returns the path of its ``data.yaml``."""
+                 workers: int = 1, progress: bool = True, strata: int = 0) -> Path:
+    """Render a dataset into ``out``; returns the path of its ``data.yaml``. ``strata`` > 0
+    spreads the GSDs evenly over that many equal bins (see :func:`_draw_gsd`)."""
     out = Path(out)
     if not (0 < gsd_range[0] < gsd_range[1]):
         raise ValueError(f"invalid GSD range {gsd_range}")
@@ -136,7 +148,7 @@ def make_dataset(out: str | Path, counts: dict[str, int], seed: int = 0, gsd_ran
             raise ValueError(f"unknown split {split!r}; use {sorted(SPLIT_IDS)}")
         (out / "images" / split).mkdir(parents=True, exist_ok=True)
         (out / "labels" / split).mkdir(parents=True, exist_ok=True)
-        jobs += [(str(out), seed, split, i, tuple(gsd_range)) for i in range(int(n))]
+        jobs += [(str(out), seed, split, i, tuple(gsd_range), int(strata)) for i in range(int(n))]
     if workers > 1:
         from multiprocessing import get_context
 
@@ -185,10 +197,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gsd-min", type=float, default=0.5)
     ap.add_argument("--gsd-max", type=float, default=6.5)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--strata", type=int, default=0,
+                    help="spread the GSDs evenly over this many equal bins (test sets: the same images per bin)")
     a = ap.parse_args(argv)
     counts = {k: v for k, v in (("train", a.train), ("val", a.val), ("test", a.test)) if v > 0}
     try:
-        path = make_dataset(a.out, counts, a.seed, (a.gsd_min, a.gsd_max), max(1, a.workers))
+        path = make_dataset(a.out, counts, a.seed, (a.gsd_min, a.gsd_max), max(1, a.workers), strata=max(0, a.strata))
     except (ValueError, OSError) as exc:
         print(f"make_dataset: {exc}", file=sys.stderr)
         return 2

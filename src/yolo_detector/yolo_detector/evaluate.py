@@ -11,7 +11,10 @@ IoU >= ``match_iou`` (each detection matches at most one person; greedy by score
 Recall of a GSD bin = detected / labelled over the images whose GSD falls in the bin
 (bins ``[gsd_min, gsd_max)`` of ``bin_width``, the last one closed). The output CSV has
 the columns ``gsd_min_cm, gsd_max_cm, recall`` read by ``coverage_tracker.recall``,
-plus ``people, detected, false_positives, images`` for inspection.
+plus ``recall_ci95_lo, recall_ci95_hi`` (the Wilson score interval of the binomial
+proportion, 95 %), ``precision`` (detected / (detected + false positives) in the bin),
+``people, detected, false_positives, images``. ``--min-people`` refuses a table with a
+bin of fewer labelled people (too wide an interval to steer a search by).
 
 Bins without labelled people cannot be measured: they are an error unless
 ``--empty-bins zero`` (recall 0: the coverage model must take no credit there).
@@ -48,6 +51,22 @@ class BinResult:
     @property
     def recall(self) -> float:
         return self.detected / self.people if self.people else float("nan")
+
+    @property
+    def precision(self) -> float:
+        n = self.detected + self.false_positives
+        return self.detected / n if n else float("nan")
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for the default ``z``)."""
+    if trials <= 0:
+        return float("nan"), float("nan")
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def read_yolo_file(path: Path, width: int, height: int, with_score: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -111,9 +130,13 @@ def recall_table(records, edges: np.ndarray) -> list[BinResult]:
     return out
 
 
-def write_recall_csv(path: Path, bins: list[BinResult], empty: str = "error", header: str = "") -> None:
+def write_recall_csv(path: Path, bins: list[BinResult], empty: str = "error", header: str = "",
+                     min_people: int = 0) -> None:
     rows = []
     for b in bins:
+        if 0 < b.people < min_people:
+            raise EvaluationError(f"GSD bin [{b.gsd_min}, {b.gsd_max}) has {b.people} labelled people, fewer than "
+                                  f"--min-people {min_people}; add images")
         r = b.recall
         if not math.isfinite(r):
             if empty != "zero":
@@ -126,9 +149,14 @@ def write_recall_csv(path: Path, bins: list[BinResult], empty: str = "error", he
         for line in header.splitlines():
             f.write(f"# {line}\n")
         w = csv.writer(f)
-        w.writerow(["gsd_min_cm", "gsd_max_cm", "recall", "people", "detected", "false_positives", "images"])
+        w.writerow(["gsd_min_cm", "gsd_max_cm", "recall", "recall_ci95_lo", "recall_ci95_hi", "precision", "people",
+                    "detected", "false_positives", "images"])
         for b, r in rows:
-            w.writerow([f"{b.gsd_min:g}", f"{b.gsd_max:g}", f"{r:.4f}", b.people, b.detected, b.false_positives, b.images])
+            lo, hi = wilson_interval(b.detected, b.people) if b.people else (0.0, 0.0)
+            prec = b.precision
+            w.writerow([f"{b.gsd_min:g}", f"{b.gsd_max:g}", f"{r:.4f}", f"{lo:.4f}", f"{hi:.4f}",
+                        f"{prec:.4f}" if math.isfinite(prec) else "nan", b.people, b.detected, b.false_positives,
+                        b.images])
 
 
 def read_gsd_csv(path: Path) -> dict[str, float]:
@@ -190,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gsd-max", type=float, default=6.5)
     ap.add_argument("--bin-width", type=float, default=0.5)
     ap.add_argument("--empty-bins", choices=("error", "zero"), default="error")
+    ap.add_argument("--min-people", type=int, default=0, help="refuse bins with fewer labelled people (e.g. 50)")
     ap.add_argument("--out", required=True, help="recall table CSV to write")
     a = ap.parse_args(argv)
     try:
@@ -204,9 +233,10 @@ def main(argv: list[str] | None = None) -> int:
                            match_iou=a.match_iou, progress=True)
         bins = recall_table(records, gsd_bins(a.gsd_min, a.gsd_max, a.bin_width))
         source = a.predictions or str(detector.model_path)
-        write_recall_csv(Path(a.out), bins, a.empty_bins,
+        write_recall_csv(Path(a.out), bins, a.empty_bins, min_people=a.min_people,
                          header=f"Recall per GSD bin of {Path(source).name} on {a.images}\n"
-                                f"confidence {a.confidence}, match IoU {a.match_iou}; written by evaluate_detector")
+                                f"confidence {a.confidence}, match IoU {a.match_iou}, backend {a.backend}; "
+                                f"recall_ci95: Wilson score interval; written by evaluate_detector")
     except (EvaluationError, OSError, RuntimeError) as exc:
         print(f"evaluate_detector: {exc}", file=sys.stderr)
         return 2
@@ -214,7 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     total_d = sum(b.detected for b in bins)
     print(f"{a.out}: overall recall {total_d}/{total_p} = {total_d / max(total_p, 1):.3f}")
     for b in bins:
-        print(f"  [{b.gsd_min:.1f}, {b.gsd_max:.1f}) cm/px: {b.detected}/{b.people}  recall {b.recall:.3f}  FP {b.false_positives}")
+        lo, hi = wilson_interval(b.detected, b.people)
+        print(f"  [{b.gsd_min:.1f}, {b.gsd_max:.1f}) cm/px: {b.detected}/{b.people}  recall {b.recall:.3f} "
+              f"[{lo:.3f}, {hi:.3f}]  FP {b.false_positives}")
     return 0
 
 
