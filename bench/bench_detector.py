@@ -4,6 +4,9 @@ For each camera preset of Table 3 (optionally downscaled) one rendered scene is 
 through
 - ``ours/ultralytics``: yolo_detector.PersonDetector (tiling, batched predict, merge);
 - ``ours/onnxruntime``: the same with the exported ONNX model through ONNX Runtime;
+- ``ours/int8``: the same with the int8 model (``quantize_detector``, ``--int8``) through
+  ONNX Runtime: the forward pass is the whole cost, so this is where the speed comes from
+  (its recall per GSD bin against the float model: ``evaluate_detector`` on the same set);
 - ``sahi``: sahi.get_sliced_prediction with the same model, 512 px slices, the same
   >= 100 px overlap, batch size as ours, NMS/IOS post-processing;
 - ``bare``: ultralytics predict on the pre-cut tiles only (no tiling, no merging), the
@@ -60,6 +63,8 @@ def main() -> int:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--int8", default=str(ROOT / "src/yolo_detector/models/person_yolov8n_int8.onnx"),
+                    help="int8 ONNX model ('' = skip)")
     a = ap.parse_args()
     offline_env.use_threads(a.threads)
     from sahi import AutoDetectionModel
@@ -70,6 +75,7 @@ def main() -> int:
 
     ours_pt = PersonDetector(a.model, backend="ultralytics", batch=a.batch, threads=a.threads)
     ours_onnx = PersonDetector(a.model, backend="onnxruntime", batch=a.batch, threads=a.threads)
+    ours_int8 = PersonDetector(a.int8, backend="onnxruntime", batch=a.batch, threads=a.threads) if a.int8 else None
     sahi_model = AutoDetectionModel.from_pretrained(model_type="ultralytics", model_path=a.model,
                                                     confidence_threshold=0.5, device="cpu", image_size=512)
     offline_env.use_threads(a.threads)
@@ -86,19 +92,22 @@ def main() -> int:
         out = {}
         res["ours/ultralytics"] = best_of(lambda: out.__setitem__("pt", ours_pt.detect(img)), a.repeat)
         res["ours/onnxruntime"] = best_of(lambda: out.__setitem__("onnx", ours_onnx.detect(img)), a.repeat)
+        if ours_int8 is not None:
+            res["ours/int8"] = best_of(lambda: out.__setitem__("int8", ours_int8.detect(img)), a.repeat)
         res["sahi"] = best_of(lambda: out.__setitem__("sahi", get_sliced_prediction(
             img, sahi_model, slice_height=512, slice_width=512, overlap_height_ratio=ratio, overlap_width_ratio=ratio,
             perform_standard_pred=False, postprocess_type="NMS", postprocess_match_metric="IOS",
             postprocess_match_threshold=0.7, verbose=0, batch_size=a.batch)), a.repeat)
         res["bare"] = best_of(lambda: ours_pt.detect_tiles(crops), a.repeat)
         counts = {"ours/ultralytics": len(out["pt"]), "ours/onnxruntime": len(out["onnx"]),
-                  "sahi": len(out["sahi"].object_prediction_list), "bare": -1}
+                  "ours/int8": len(out.get("int8", ())), "sahi": len(out["sahi"].object_prediction_list), "bare": -1}
         for k, s in res.items():
             print(f"{preset:26s} {w:5d}x{h:<5d} {n_tiles:5d} {k:>18s} {s:7.2f} {1 / s:7.3f} {n_tiles / s:8.1f} "
                   f"{counts[k]:4d}")
         print(f"{'':26s} ratios: ours/ultralytics vs sahi {res['sahi'] / res['ours/ultralytics']:.2f}x, "
               f"ours/onnxruntime vs sahi {res['sahi'] / res['ours/onnxruntime']:.2f}x, "
-              f"ours/ultralytics time / bare forward time {res['ours/ultralytics'] / res['bare']:.2f}")
+              f"ours/ultralytics time / bare forward time {res['ours/ultralytics'] / res['bare']:.2f}"
+              + (f", ours/int8 vs sahi {res['sahi'] / res['ours/int8']:.2f}x" if "ours/int8" in res else ""))
     return 0
 
 

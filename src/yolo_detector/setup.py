@@ -27,6 +27,7 @@ setup(
             "evaluate_detector = yolo_detector.evaluate:main",
             "make_dataset = yolo_detector.dataset:main",
             "train_detector = yolo_detector.train:main",
+            "quantize_detector = yolo_detector.quantize:main",
         ],
     },
 )

@@ -84,6 +84,12 @@ def test_cli_writes_table(labelled_set, tmp_path, capsys):
     assert "overall recall 7/9" in capsys.readouterr().out
     rows = list(csv.DictReader(line for line in out.read_text().splitlines() if not line.startswith("#")))
     assert [r["recall"] for r in rows][:2] == ["0.7500", "1.0000"]
+    # Wilson 95 % interval of 3/4 (centre 0.6275, half-width 0.3269) and precision 3/(3+1)
+    assert (rows[0]["recall_ci95_lo"], rows[0]["recall_ci95_hi"], rows[0]["precision"]) == ("0.3006", "0.9544", "0.7500")
+    # Bins with fewer people than --min-people are refused
+    assert main(["--images", str(labelled_set / "images"), "--labels", str(labelled_set / "labels"),
+                 "--gsd-csv", str(labelled_set / "gsd.csv"), "--predictions", str(labelled_set / "preds"),
+                 "--empty-bins", "zero", "--min-people", "4", "--out", str(tmp_path / "y.csv")]) == 2
     # Without --empty-bins zero the empty bins are an error, reported with exit code 2.
     assert main(["--images", str(labelled_set / "images"), "--labels", str(labelled_set / "labels"),
                  "--gsd-csv", str(labelled_set / "gsd.csv"), "--predictions", str(labelled_set / "preds"),

@@ -14,8 +14,9 @@ mission:
     endurance: true         # stop when a UAV reaches its preset's endurance
   camera:                   # simulated camera images and the YOLO detector in the loop
     images: false           # sim_uav renders camera/image_raw at each capture
-    downscale: 8            # rendered resolution = camera's / downscale (X5S: 660 x 371, GSD x 8)
+    downscale: 8            # rendered resolution = camera's / downscale (X5S: 660 x 371, GSD x 8: 10.6 cm/px at 55 m)
     detector: false         # one yolo_detector per UAV (implies images); report adds figure14.png
+                            # recall table: Table 1 without the detector, the model's measured table with it
   uavs:
     - id: uav0
       preset: matrice_210_v2
