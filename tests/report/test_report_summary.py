@@ -286,8 +286,10 @@ def test_report_reads_harness_mission_yaml(runs, tmp_path):
     summary = report.write_report(run_dir / "mission.mcap", run_dir, {u.id: u.preset for u in config.uavs},
                                   wall_time_s=12.5)
     assert summary["uavs"]["uav0"]["height_above_terrain_m"]["goal"] == config.uavs[0].goal_height
-    assert summary["uavs"]["uav1"]["height_above_terrain_m"] | {"min": None, "mean": None} == {
-        "min": None, "mean": None, "limit_min": 42.0, "goal": 50.0}
+    h1 = summary["uavs"]["uav1"]["height_above_terrain_m"]
+    assert h1 | {"min": None, "mean": None, "mean_minus_goal": None} == {
+        "min": None, "mean": None, "mean_minus_goal": None, "limit_min": 42.0, "goal": 50.0}
+    assert h1["mean_minus_goal"] == pytest.approx(h1["mean"] - 50.0)
     # the nominal uav1 dips to 40 m: below this mission's 42 m minimum
     assert [(v["uav"], v["quantity"]) for v in summary["violations"]] == [("uav1", "height_above_terrain")]
     assert summary["violation_count"] == 1
@@ -353,3 +355,34 @@ def test_report_geofence_no_fly_and_ceiling(nominal):
     ceiling = 150.0 + max(report.TOLERANCE_REL * 150.0, report.TOLERANCE_ABS["altitude"])
     assert found["altitude"]["value"] == pytest.approx(180.0)
     assert found["altitude"]["first_time_s"] == pytest.approx((ceiling - 100.0) / 2.0, abs=DT)
+
+
+def test_report_mean_height_against_goal_and_sensing_model(nominal, tmp_path):
+    s = NOMINAL
+    summary = report.summarize(nominal, {"uav0": M210, "uav1": M210}, goal_heights={"*": 55.0})
+    h = summary["uavs"]["uav1"]["height_above_terrain_m"]
+    assert h["mean_minus_goal"] == pytest.approx(h["mean"] - 55.0)
+    assert h["mean"] == pytest.approx(s.height_mean, abs=s.height_amp)  # h0 + A sin(w t) over the run
+
+    # the sensing model as run_mission records it: MCAP metadata, values JSON
+    from report_testlib import McapRun, stamp
+    from sar_interfaces.msg import SearchStatus, UavSearchStatus
+
+    path = tmp_path / "sensing.mcap"
+    out = McapRun(path)
+    out._writer.add_metadata("sensing_model", {"recall_table": "/x/recall_paper_table1.csv",
+                                                "recall_table_gsd_cm": "[0.5, 6.5]",
+                                                "capture_interval_s": '{"uav0": 2.0}'})
+    for k, gsd in enumerate((1.0, 2.0, 9.0)):
+        status = SearchStatus(run_id="s", valid=True)
+        status.header.stamp = stamp(2.0 * (k + 1))
+        status.uavs.append(UavSearchStatus(uav_id="uav0", images=k + 1, gsd=gsd, last_image_stamp=stamp(2.0 * k)))
+        out.write("/search/status", status, int(2e9 * (k + 1)))
+    out.close()
+    sensing = report.sensing_summary(path, load_run(path))
+    assert sensing["recall_table"] == "/x/recall_paper_table1.csv"
+    assert sensing["recall_table_gsd_cm"] == [0.5, 6.5] and sensing["capture_interval_s"] == {"uav0": 2.0}
+    assert sensing["capture_nadir_gsd_cm"]["uav0"] == {"mean": 4.0, "max": 9.0,
+                                                       "fraction_beyond_table": pytest.approx(1 / 3)}
+    # a recording without the record (another recorder): no sensing model
+    assert report.sensing_summary(nominal.path, nominal) is None
