@@ -24,6 +24,16 @@ def test_coverage_default_table_is_table_1_and_the_measured_one_is_kept():
     np.testing.assert_allclose(measured.gsd_max_cm - measured.gsd_min_cm, 0.5)
     assert np.all((measured.recall >= 0) & (measured.recall <= 1))
     assert model_table_path("/x/models/my_yolo.onnx") == Path("/x/models/my_yolo.recall.csv")
+    # it covers every GSD the missions meet (X5S / 8 at 55 m: 10.6 cm/px), >= 50 people a bin, 95 % interval
+    assert measured.max_gsd_cm >= 11.0
+    import csv
+    rows = list(csv.DictReader(line for line in open(measured_table_path(), encoding="utf-8")
+                               if not line.startswith("#")))
+    assert len(rows) == measured.recall.size
+    for r in rows:
+        assert int(r["people"]) >= 50
+        assert float(r["recall_ci95_lo"]) <= float(r["recall"]) <= float(r["recall_ci95_hi"])
+        assert float(r["recall"]) == pytest.approx(int(r["detected"]) / int(r["people"]), abs=1e-4)
     table = RecallTable.load(paper_table_path())
     assert Path(paper_table_path()).name == "recall_paper_table1.csv"
     np.testing.assert_array_equal(table.gsd_min_cm, [r[0] for r in PAPER_TABLE_1])

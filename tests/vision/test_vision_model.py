@@ -65,3 +65,25 @@ def test_clear_errors():
     with pytest.raises(DetectorError, match="numpy"):
         validate_image(b"jpeg bytes")
     assert validate_image(np.zeros((10, 12), np.uint8)).shape == (10, 12, 3)
+
+
+def test_int8_model_keeps_most_of_the_float_recall(held_out):
+    # The int8 model is another detector with its own table beside it; on the same held-out
+    # scenes it finds most of what the float model finds, at a similar precision.
+    from coverage_tracker.recall import RecallTable, model_table_path
+
+    int8_path = default_model_path().with_name("person_yolov8n_int8.onnx")
+    table = RecallTable.load(model_table_path(int8_path))
+    assert table.max_gsd_cm >= 11.0
+    found = {}
+    for name, path in (("float", default_model_path().with_suffix(".onnx")), ("int8", int8_path)):
+        det = PersonDetector(path, backend="onnxruntime", confidence=0.5)
+        hits = fps = people = 0
+        for image, boxes, _, _ in held_out:
+            d = det.detect(image)
+            h, fp = match(boxes, d.boxes, d.scores, 0.5)
+            hits, fps, people = hits + h, fps + fp, people + len(boxes)
+        found[name] = (hits, fps, people)
+    (hf, ff, n), (hq, fq, _) = found["float"], found["int8"]
+    assert hq >= 0.8 * hf, found
+    assert hq / max(hq + fq, 1) >= 0.8 * hf / max(hf + ff, 1), found

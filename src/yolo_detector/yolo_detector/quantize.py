@@ -56,8 +56,14 @@ def head_nodes(model_path: Path) -> list[str]:
     return [n.name for n in graph.node[last_conv + 1:] if n.op_type not in ("Constant",)]
 
 
-def quantize(model: Path, calibration: Path, out: Path, size: int = 512, limit: int = 64) -> Path:
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+CALIBRATION_METHODS = ("minmax", "percentile", "entropy")
+
+
+def quantize(model: Path, calibration: Path, out: Path, size: int = 512, limit: int = 64,
+             method: str = "minmax", float_stem: bool = False) -> Path:
+    """Write the int8 model; ``float_stem`` keeps the first convolution (on the raw image) float."""
+    from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType,
+                                          quantize_static)
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     class Reader(CalibrationDataReader):
@@ -73,11 +79,17 @@ def quantize(model: Path, calibration: Path, out: Path, size: int = 512, limit: 
     out.parent.mkdir(parents=True, exist_ok=True)
     prepared = out.with_suffix(".prep.onnx")
     quant_pre_process(str(model), str(prepared), skip_symbolic_shape=True)
+    excluded = head_nodes(prepared)
+    if float_stem:
+        graph = onnx.load(str(prepared)).graph
+        excluded.append(next(n.name for n in graph.node if n.op_type == "Conv"))
+    calibrate = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
+                 "entropy": CalibrationMethod.Entropy}[method]
     try:
         quantize_static(
             str(prepared), str(out), Reader(_tiles(calibration, size, limit), name),
             quant_format=QuantFormat.QDQ, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-            per_channel=True, nodes_to_exclude=head_nodes(prepared),
+            per_channel=True, nodes_to_exclude=excluded, calibrate_method=calibrate,
             extra_options={"ActivationSymmetric": False, "WeightSymmetric": True},
         )
     finally:
@@ -105,9 +117,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True)
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--limit", type=int, default=64, help="calibration images used")
+    ap.add_argument("--method", choices=CALIBRATION_METHODS, default="minmax", help="activation range calibration")
+    ap.add_argument("--float-stem", action="store_true", help="keep the first convolution float")
     a = ap.parse_args(argv)
     try:
-        path = quantize(Path(a.model), Path(a.calibration), Path(a.out), a.size, a.limit)
+        path = quantize(Path(a.model), Path(a.calibration), Path(a.out), a.size, a.limit, a.method, a.float_stem)
     except (QuantizationError, OSError, ValueError) as exc:
         print(f"quantize_detector: {exc}", file=sys.stderr)
         return 2
