@@ -159,3 +159,9 @@ def test_figure14_data_is_consistent_with_ground_truth(detection_run):
     assert det["final_eta"] == pytest.approx(status[-1].eta)
     assert len(det["eta_at_first_detections"]) == det["tp"]
     assert all(0.0 <= e <= det["final_eta"] + 1e-12 for e in det["eta_at_first_detections"])
+    # the coverage model used the table measured for the detector in the loop, which reaches
+    # the rendered GSD, so the predicted eta rises (it stayed 0 with a table ending at 6.5 cm/px)
+    sensing = summary["sensing_model"]
+    assert Path(sensing["recall_table"]).name == "recall_measured_yolov8n.csv" and sensing["detector_in_loop"]
+    assert sensing["recall_table_gsd_cm"][1] >= sensing["nadir_gsd_cm_min_goal"]["uav0"][1]
+    assert det["final_eta"] > 0

@@ -2,9 +2,10 @@
 
 ``render_image`` renders what a pinhole camera (the convention of
 ``coverage_tracker.sensing``: optical x = image right, y = image down, top of a nadir
-image along the heading) sees at its capture pose: every pixel's ray is cast onto the
-DEM (first intersection, so terrain occlusion is exact), and the colour is evaluated at
-the ray's ground point. Perspective and GSD therefore follow from the geometry itself
+image along the heading) sees at its capture pose: every pixel's ray meets the DEM at
+its first intersection (:func:`ground_points`: cast exactly on a lattice, interpolated
+and refined on each ray between, cast exactly at occlusion edges, so terrain occlusion
+is exact), and the colour is evaluated at the ray's ground point. Perspective and GSD therefore follow from the geometry itself
 (eqs. 7 and 8 at the nadir of flat ground).
 
 Ground texture (a pure function of the ENU position and a seed, so neighbouring and
