@@ -45,14 +45,18 @@ def scene(preset: str, downscale: float):
     return render_image(grid, np.zeros(grid.shape), (0, 0, h), spec, people=people, downscale=downscale, seed=1).image
 
 
-def best_of(fn, repeat: int) -> float:
-    fn()  # warm-up: predictor set-up and first-call allocations are not throughput
-    times = []
+def interleaved_best(runs: dict, repeat: int) -> dict[str, float]:
+    """Best wall time of each method over ``repeat`` rounds, the methods taking turns in
+    every round (a shared machine's load then weighs on all of them alike)."""
+    for fn in runs.values():
+        fn()  # warm-up: predictor set-up and first-call allocations are not throughput
+    best = dict.fromkeys(runs, math.inf)
     for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        for name, fn in runs.items():
+            t = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t)
+    return best
 
 
 def main() -> int:
@@ -88,17 +92,19 @@ def main() -> int:
         tiles = tile_grid(w, h)
         crops = crop_tiles(img, tiles)
         n_tiles = len(tiles)
-        res = {}
         out = {}
-        res["ours/ultralytics"] = best_of(lambda: out.__setitem__("pt", ours_pt.detect(img)), a.repeat)
-        res["ours/onnxruntime"] = best_of(lambda: out.__setitem__("onnx", ours_onnx.detect(img)), a.repeat)
+        runs = {
+            "ours/ultralytics": lambda: out.__setitem__("pt", ours_pt.detect(img)),
+            "ours/onnxruntime": lambda: out.__setitem__("onnx", ours_onnx.detect(img)),
+            "sahi": lambda: out.__setitem__("sahi", get_sliced_prediction(
+                img, sahi_model, slice_height=512, slice_width=512, overlap_height_ratio=ratio,
+                overlap_width_ratio=ratio, perform_standard_pred=False, postprocess_type="NMS",
+                postprocess_match_metric="IOS", postprocess_match_threshold=0.7, verbose=0, batch_size=a.batch)),
+            "bare": lambda: ours_pt.detect_tiles(crops),
+        }
         if ours_int8 is not None:
-            res["ours/int8"] = best_of(lambda: out.__setitem__("int8", ours_int8.detect(img)), a.repeat)
-        res["sahi"] = best_of(lambda: out.__setitem__("sahi", get_sliced_prediction(
-            img, sahi_model, slice_height=512, slice_width=512, overlap_height_ratio=ratio, overlap_width_ratio=ratio,
-            perform_standard_pred=False, postprocess_type="NMS", postprocess_match_metric="IOS",
-            postprocess_match_threshold=0.7, verbose=0, batch_size=a.batch)), a.repeat)
-        res["bare"] = best_of(lambda: ours_pt.detect_tiles(crops), a.repeat)
+            runs["ours/int8"] = lambda: out.__setitem__("int8", ours_int8.detect(img))
+        res = interleaved_best(runs, a.repeat)
         counts = {"ours/ultralytics": len(out["pt"]), "ours/onnxruntime": len(out["onnx"]),
                   "ours/int8": len(out.get("int8", ())), "sahi": len(out["sahi"].object_prediction_list), "bare": -1}
         for k, s in res.items():
