@@ -45,18 +45,21 @@ def scene(preset: str, downscale: float):
     return render_image(grid, np.zeros(grid.shape), (0, 0, h), spec, people=people, downscale=downscale, seed=1).image
 
 
-def interleaved_best(runs: dict, repeat: int) -> dict[str, float]:
-    """Best wall time of each method over ``repeat`` rounds, the methods taking turns in
-    every round (a shared machine's load then weighs on all of them alike)."""
+def interleaved_best(runs: dict, repeat: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Best wall and CPU time of each method over ``repeat`` rounds, the methods taking turns
+    in every round (a shared machine's load then weighs on all of them alike). With
+    ``--threads 1`` the CPU time is the figure that survives a loaded machine."""
     for fn in runs.values():
         fn()  # warm-up: predictor set-up and first-call allocations are not throughput
-    best = dict.fromkeys(runs, math.inf)
+    wall = dict.fromkeys(runs, math.inf)
+    cpu = dict.fromkeys(runs, math.inf)
     for _ in range(repeat):
         for name, fn in runs.items():
-            t = time.perf_counter()
+            c, t = time.process_time(), time.perf_counter()
             fn()
-            best[name] = min(best[name], time.perf_counter() - t)
-    return best
+            wall[name] = min(wall[name], time.perf_counter() - t)
+            cpu[name] = min(cpu[name], time.process_time() - c)
+    return wall, cpu
 
 
 def main() -> int:
@@ -85,7 +88,8 @@ def main() -> int:
     offline_env.use_threads(a.threads)
     ratio = 100.5 / 512  # SAHI's overlap = int(ratio * 512) = 100 px, as ours
     print(f"model {a.model}, batch {a.batch}, downscale {a.downscale}, threads {a.threads or 'all'}")
-    print(f"{'preset':26s} {'image':>11s} {'tiles':>5s} {'method':>18s} {'s/img':>7s} {'img/s':>7s} {'tiles/s':>8s} {'n':>4s}")
+    print(f"{'preset':26s} {'image':>11s} {'tiles':>5s} {'method':>18s} {'s/img':>7s} {'img/s':>7s} {'tiles/s':>8s} "
+          f"{'cpu s':>7s} {'n':>4s}")
     for preset in a.presets:
         img = scene(preset, a.downscale)
         h, w = img.shape[:2]
@@ -104,16 +108,19 @@ def main() -> int:
         }
         if ours_int8 is not None:
             runs["ours/int8"] = lambda: out.__setitem__("int8", ours_int8.detect(img))
-        res = interleaved_best(runs, a.repeat)
+        res, cpu = interleaved_best(runs, a.repeat)
         counts = {"ours/ultralytics": len(out["pt"]), "ours/onnxruntime": len(out["onnx"]),
                   "ours/int8": len(out.get("int8", ())), "sahi": len(out["sahi"].object_prediction_list), "bare": -1}
         for k, s in res.items():
             print(f"{preset:26s} {w:5d}x{h:<5d} {n_tiles:5d} {k:>18s} {s:7.2f} {1 / s:7.3f} {n_tiles / s:8.1f} "
-                  f"{counts[k]:4d}")
+                  f"{cpu[k]:7.2f} {counts[k]:4d}")
         print(f"{'':26s} ratios: ours/ultralytics vs sahi {res['sahi'] / res['ours/ultralytics']:.2f}x, "
               f"ours/onnxruntime vs sahi {res['sahi'] / res['ours/onnxruntime']:.2f}x, "
               f"ours/ultralytics time / bare forward time {res['ours/ultralytics'] / res['bare']:.2f}"
               + (f", ours/int8 vs sahi {res['sahi'] / res['ours/int8']:.2f}x" if "ours/int8" in res else ""))
+        print(f"{'':26s} CPU-time ratios: ours/onnxruntime vs sahi {cpu['sahi'] / cpu['ours/onnxruntime']:.2f}x"
+              + (f", ours/int8 vs sahi {cpu['sahi'] / cpu['ours/int8']:.2f}x, int8 vs float onnxruntime "
+                 f"{cpu['ours/onnxruntime'] / cpu['ours/int8']:.2f}x" if "ours/int8" in cpu else ""))
     return 0
 
 
