@@ -5,6 +5,13 @@ downscale and prints the median and worst wall time per capture, and the ground-
 stage beside casting every pixel's ray exactly (what it replaced).
 
     python bench/bench_render.py [--downscale 8 6 4] [--captures 8]
+
+Measured on a shared 2-core AMD EPYC (load average about 10, OMP_NUM_THREADS=1), X5S at
+downscale 8 (660 x 371), 8 captures over people of the default scenario: CPU time per
+capture median 0.17 s, against 0.71 s for the code before (every pixel's ray cast
+exactly, every noise octave at every pixel), the same people labelled in 7 of 8 captures
+(one borderline visibility) and a mean pixel difference of about 4 grey levels (mostly
+the sensor noise's other random draws).
 """
 from __future__ import annotations
 
