@@ -36,6 +36,8 @@ def test_image_free_mission_uses_table_1_and_records_it(tmp_path):
 def test_detector_in_the_loop_uses_the_models_table(tmp_path):
     config = _mission(images=True, detector=True, downscale=4.0)
     assert sensing_model(config)["recall_table"] == str(measured_table_path())
+    config.nodes = {"detector_uav0": {"model_path": "/opt/models/person_yolov8n.onnx"}}  # the shipped model
+    assert sensing_model(config)["recall_table"] == str(measured_table_path())
     model = tmp_path / "mine.onnx"
     model.write_bytes(b"")
     config.nodes = {"detector_uav0": {"model_path": str(model)}}

@@ -382,9 +382,9 @@ def recall_table_for(config: MissionConfig) -> tuple[Path, str]:
         raise MissionConfigError(f"{config.source or 'mission'}: the detectors run different models {sorted(models)}; "
                                  "one coverage model needs one recall table (set nodes.coverage_node.recall_table)")
     model = models.pop()
-    if not model:
+    table = model_table_path(model) if model else None
+    if not model or (Path(model).stem == "person_yolov8n" and not table.is_file()):
         return measured_table_path(), "detector in the loop: measured on the shipped person_yolov8n"
-    table = model_table_path(model)
     if not table.is_file():
         raise MissionConfigError(
             f"{config.source or 'mission'}: no recall table for the detector model {model}: expected {table} "
