@@ -36,6 +36,7 @@ from sar_mission.mission_config import (
     node_parameters,
     process_specs,
     resolved_parameters,
+    sensing_model,
 )
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
@@ -538,6 +539,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = load_mission(args.config or default_mission_path())
         config = _apply_cli_overrides(config, args)
+        sensing_model(config)  # a recall table that does not fit the mission stops it here
     except MissionConfigError as exc:
         print(f"run_mission: {exc}", file=sys.stderr)
         return 2
