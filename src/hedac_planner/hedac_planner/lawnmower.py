@@ -37,6 +37,29 @@ from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from sar_common.presets import CameraSpec
+from sar_common.safety import allowed_area
+
+
+def parse_line_angle(text: str) -> float | None:
+    """'auto' -> None (longest axis); otherwise ENU degrees (0 = east, CCW) -> radians."""
+    text = str(text).strip().lower()
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise ValueError(f"parameter 'line_angle' must be 'auto' or an angle in degrees, got {text!r}") from exc
+    if not math.isfinite(value):
+        raise ValueError(f"parameter 'line_angle' must be finite, got {text!r}")
+    return math.radians(value)
+
+
+def per_uav(name: str, values: list, count: int) -> list:
+    """One entry per UAV id; a single entry stands for every UAV."""
+    values = list(values) * count if len(values) == 1 else list(values)
+    if len(values) != count:
+        raise ValueError(f"parameter '{name}' has {len(values)} entries for {count} UAV ids")
+    return values
 
 
 def footprint_width(camera: CameraSpec, height: float) -> float:
@@ -230,6 +253,27 @@ def split_area(area: BaseGeometry, weights: list[float], angle: float) -> list[B
     ]
 
 
+def _zone_regions(area: BaseGeometry, zones: list | tuple, min_area: float) -> list[BaseGeometry]:
+    """The parts of the zones inside ``area``, each zone less the zones listed before it
+    (overlaps are surveyed once); parts smaller than ``min_area`` are dropped."""
+    regions: list[BaseGeometry] = []
+    covered: BaseGeometry | None = None
+    for zone in zones:
+        if not isinstance(zone, BaseGeometry):
+            vertices = np.asarray(zone, float).reshape(-1, 2)
+            if len(vertices) < 3 or not np.isfinite(vertices).all():
+                raise ValueError(f"lawnmower: a search zone needs at least 3 finite vertices, got {len(vertices)}")
+            zone = Polygon(vertices)
+        part = shapely.make_valid(zone).intersection(area)
+        if covered is not None:
+            part = part.difference(covered)
+        covered = part if covered is None else covered.union(part)
+        polygons = [g for g in getattr(part, "geoms", [part]) if isinstance(g, Polygon) and g.area >= min_area]
+        if polygons:
+            regions.append(shapely.union_all(polygons))
+    return regions
+
+
 def plan_lawnmower(
     flight_area: np.ndarray | BaseGeometry,
     no_fly_zones: list | tuple,
@@ -237,23 +281,79 @@ def plan_lawnmower(
     home: np.ndarray,
     angle: float | None = None,
     weights: list[float] | None = None,
+    zones: list | tuple = (),
+    margin: float = 0.0,
+    clearance: float = 0.0,
 ) -> list[np.ndarray]:
     """Waypoint lists (one (M, 2) array per UAV, with its line spacing) of the survey.
 
-    With several UAVs the flyable area is split across the lines into contiguous bands
-    whose areas are proportional to ``weights`` (default: the spacings; pass spacing x
-    speed to balance the flight times), and each band gets its own lines.
+    The survey covers the search ``zones`` (where the prior is), or the whole flyable
+    area when there are none. Everything is laid out inside the area the setpoint guard
+    allows (:func:`sar_common.safety.allowed_area`: the fence shrunk by ``margin``, the
+    no-fly zones grown by it) and a further ``clearance`` inside it, so that no waypoint
+    or connection lies where the guard intervenes (it brakes a UAV whose stop point would
+    leave that area: about ``v h + v^2 / 2 a`` ahead).
+    Each zone gets its own lines (along its longest axis, or ``angle``); the zones are
+    flown one after the other, always the nearest of those left next (from ``home`` first).
+
+    With several UAVs each zone is split across its lines into contiguous bands whose
+    areas are proportional to ``weights`` (default: the spacings; pass spacing x speed so
+    that they finish together); UAV ``j`` flies band ``j`` of every zone.
     """
-    area = search_polygon(flight_area, no_fly_zones)
-    if angle is None:
-        angle = longest_axis_angle(area)
-    bands = [area] if len(spacings) == 1 else split_area(area, list(weights or spacings), angle)
+    if not (math.isfinite(margin) and margin >= 0.0 and math.isfinite(clearance) and clearance >= 0.0):
+        raise ValueError(f"lawnmower: geofence margin ({margin}) and clearance ({clearance}) must be finite and >= 0")
+    if not spacings:
+        raise ValueError("lawnmower: no UAV (no line spacing) to plan for")
+    if margin > 0.0:
+        if isinstance(flight_area, BaseGeometry):
+            raise ValueError("lawnmower: a geofence margin needs the flight area as vertices")
+        area: BaseGeometry = allowed_area(np.asarray(flight_area, float).reshape(-1, 2),
+                                          [np.asarray(z, float).reshape(-1, 2) for z in no_fly_zones], margin)
+    else:
+        area = search_polygon(flight_area, no_fly_zones)
+    if clearance > 0.0:
+        area = area.buffer(-clearance)
+        if area.is_empty:
+            raise ValueError(f"lawnmower: a clearance of {clearance:g} m inside the fence leaves no area")
+        if area.geom_type != "Polygon":  # as the guard: the largest part
+            area = max(area.geoms, key=lambda g: g.area)
+    smallest = min(spacings)
+    regions = _zone_regions(area, zones, 0.25 * smallest * smallest) if len(zones) else [area]
+    if not regions:
+        raise ValueError(f"lawnmower: no search zone lies inside the flight area (fence inset by {margin:g} m)")
+    weights = list(weights or spacings)
+    if len(weights) != len(spacings):
+        raise ValueError(f"lawnmower: {len(weights)} weights for {len(spacings)} UAVs")
+    # pieces[j]: (region, line angle) flown by UAV j
+    pieces: list[list[tuple[BaseGeometry, float]]] = [[] for _ in spacings]
+    for region in regions:
+        region_angle = longest_axis_angle(region) if angle is None else angle
+        bands = [region] if len(spacings) == 1 else split_area(region, weights, region_angle)
+        for j, band in enumerate(bands):
+            if not band.is_empty and band.area > 0.0:
+                pieces[j].append((band, region_angle))
+    connector = _Connector(area)
     paths = []
-    for band, spacing in zip(bands, spacings):
-        lines, _ = survey_lines(band, spacing, angle)
-        if not lines:
-            raise ValueError("lawnmower: a UAV's band holds no survey line (area too small for the UAVs)")
-        paths.append(serpentine(lines, home, area))
+    for spacing, todo in zip(spacings, pieces):
+        position = np.asarray(home, dtype=float).reshape(2)
+        points: list[np.ndarray] = []
+        todo = list(todo)
+        while todo:
+            nearest = min(range(len(todo)), key=lambda i: todo[i][0].distance(shapely.Point(position)))
+            band, band_angle = todo.pop(nearest)
+            lines, _ = survey_lines(band, spacing, band_angle)
+            if not lines:
+                continue
+            zone_path = serpentine(lines, position, area)
+            if points:
+                points.extend(connector.connect(points[-1], zone_path[0]))
+            points.extend(zone_path)
+            position = zone_path[-1]
+        if not points:
+            raise ValueError("lawnmower: a UAV's share of the zones holds no survey line (zones too small for the UAVs)")
+        path = np.array(points)
+        keep = np.concatenate([[True], np.hypot(*np.diff(path, axis=0).T) > 1e-9])
+        paths.append(path[keep])
     return paths
 
 
@@ -282,6 +382,9 @@ class LawnmowerPath:
     def project(self, x: float, y: float, s_from: float, s_to: float) -> tuple[float, float]:
         """Arc length in [s_from, s_to] of the path point nearest (x, y), and its distance."""
         samples = np.unique(np.concatenate([[s_from, s_to], self._vertex_arcs(s_from, s_to)]))
+        if len(samples) < 2:  # an empty window (at the end, or no advance allowed): the point itself
+            point = self.point_at(s_from)[0]
+            return float(s_from), float(math.hypot(point[0] - x, point[1] - y))
         a = self.point_at(samples[:-1])
         b = self.point_at(samples[1:])
         d = b - a
@@ -325,7 +428,9 @@ class LawnmowerPath:
         ``capture_radius`` of it. A UAV off the path (taking off, or crossing the pattern
         on its way to the start) thus first flies to the progress point, and no part of
         the pattern is skipped. The route starts at the UAV and follows the path at
-        ``spacing`` for ``length``.
+        ``spacing`` for ``length``; a UAV on the pattern rejoins it ``max(2 d, spacing)``
+        ahead of its projection (``d`` its distance off the path), a UAV off it flies to the
+        progress point first.
         """
         if max_advance is None:
             max_advance = 0.5 * length
@@ -347,7 +452,14 @@ class LawnmowerPath:
             progress = min(progress, self.length)
         start = np.array([x, y])
         ahead_end = progress + length if self.repeat else min(progress + length, self.length)
-        arcs = np.concatenate([[progress], self._vertex_arcs(progress, ahead_end), [ahead_end]])
+        join = progress
+        off = float(np.hypot(*(self.point_at(progress)[0] - start)))
+        if off <= capture_radius:
+            # On the pattern: rejoin it ahead (about 30 degrees at most), not at the foot, so
+            # that the route has no kink at the UAV (a kink is a curvature the controllers
+            # slow down for, and a back-and-forth across the line).
+            join = min(progress + max(2.0 * off, spacing), ahead_end)
+        arcs = np.concatenate([[join], self._vertex_arcs(join, ahead_end), [ahead_end]])
         polyline = np.vstack([start, self.point_at(arcs)])
         # Resample the polyline (UAV -> progress point -> path) at uniform spacing.
         seg = np.hypot(*np.diff(polyline, axis=0).T)
@@ -362,3 +474,128 @@ class LawnmowerPath:
         # row 0: the direction the UAV is to fly now.
         headings = np.concatenate([headings[:1], headings]) if len(headings) else np.zeros(1)
         return np.column_stack([pts, headings]), progress
+
+
+class SurveyTracker:
+    """One UAV's progress along its survey, with the skip of a waypoint it cannot reach.
+
+    :meth:`step` gives the route ahead (:meth:`LawnmowerPath.route_ahead`). Whenever the
+    progress moves, a deadline is set for the next waypoint: the time to fly there straight
+    at full speed, times ``reach_factor``, plus ``reach_slack`` seconds. When the progress
+    has not moved by the deadline (the waypoint cannot be reached: the guard holds the UAV
+    back, or the way is blocked), the waypoint is skipped: the progress jumps to it, and
+    until the UAV is back on the pattern it may rejoin anywhere on the leg that follows
+    (where it is held back, e.g. alongside an obstacle). :meth:`step` then returns a warning,
+    so that the survey goes on instead of stalling.
+    """
+
+    def __init__(self, path: LawnmowerPath, speed: float, capture_radius: float,
+                 reach_factor: float = 2.0, reach_slack: float = 30.0) -> None:
+        values = (speed, capture_radius, reach_factor, reach_slack)
+        if not (all(math.isfinite(v) for v in values) and speed > 0 and capture_radius > 0
+                and reach_factor >= 1.0 and reach_slack >= 0.0):
+            raise ValueError(f"survey tracker: need speed, capture_radius > 0, reach_factor >= 1, reach_slack >= 0; "
+                             f"got {values}")
+        self.path = path
+        self.speed = float(speed)
+        self.capture_radius = float(capture_radius)
+        self.reach_factor = float(reach_factor)
+        self.reach_slack = float(reach_slack)
+        self.progress = 0.0
+        self.deadline: float | None = None
+        self.skipped = 0
+        self._rejoin_end: float | None = None  # after a skip: the end of the leg it may rejoin on
+
+    def next_waypoint_arc(self, progress: float) -> float:
+        """Arc length of the first waypoint after ``progress`` (wrapping when repeating)."""
+        later = self.path.s[self.path.s > progress + 1e-6]
+        if len(later):
+            return float(later[0])
+        return 0.0 if self.path.repeat else self.path.length
+
+    def _bound(self, t: float, x: float, y: float) -> float:
+        target = self.path.point_at(self.next_waypoint_arc(self.progress))[0]
+        return t + self.reach_factor * math.hypot(target[0] - x, target[1] - y) / self.speed + self.reach_slack
+
+    def step(self, t: float, x: float, y: float, length: float, spacing: float,
+             max_advance: float) -> tuple[np.ndarray, str | None]:
+        """Route (N, 3) from the UAV at (x, y) at time ``t`` [s], and a warning when a
+        waypoint was skipped (None otherwise)."""
+        if not math.isfinite(t):
+            raise ValueError(f"survey tracker: non-finite time {t}")
+        advance = max_advance
+        if self._rejoin_end is not None:
+            advance = max(advance, (self._rejoin_end - self.progress) % (self.path.length + 1e-9))
+        route, progress = self.path.route_ahead(x, y, self.progress, length, spacing, self.capture_radius,
+                                                max_advance=advance)
+        moved = progress != self.progress
+        self.progress = progress
+        if moved or self.deadline is None:
+            if moved:
+                self._rejoin_end = None
+            self.deadline = self._bound(t, x, y)
+            return route, None
+        skipped = self.next_waypoint_arc(self.progress)
+        if t <= self.deadline or skipped == self.progress:  # in time, or the survey's end (nothing left)
+            return route, None
+        target = self.path.point_at(skipped)[0]
+        self.progress = skipped
+        self._rejoin_end = self.next_waypoint_arc(skipped)
+        self.skipped += 1
+        self.deadline = self._bound(t, x, y)
+        route, _ = self.path.route_ahead(x, y, self.progress, length, spacing, self.capture_radius, max_advance=0.0)
+        warning = (f"waypoint ({target[0]:.0f}, {target[1]:.0f}) not reached in time (UAV at ({x:.0f}, {y:.0f})): "
+                   f"skipped (skipped so far: {self.skipped})")
+        return route, warning
+
+
+class LawnmowerSurvey:
+    """The lawnmower planner's core, for the node and the in-process core loop alike: the
+    survey laid out once per search area (:func:`plan_lawnmower` over the zones, inside the
+    guard's inset fence, balanced by area rate = spacing x speed), and per epoch each UAV's
+    route ahead from its :class:`SurveyTracker`."""
+
+    def __init__(
+        self,
+        uav_ids: list[str],
+        spacings: list[float],
+        speeds: list[float],
+        flight_area: np.ndarray,
+        no_fly_zones: list[np.ndarray],
+        zones: list[np.ndarray],
+        margin: float,
+        angle: float | None = None,
+        repeat: bool = True,
+        reach_factor: float = 2.0,
+        reach_slack: float = 30.0,
+        home: np.ndarray | None = None,
+        clearance: float = 0.0,
+    ) -> None:
+        if not (len(uav_ids) == len(spacings) == len(speeds)) or not uav_ids:
+            raise ValueError(f"lawnmower: {len(uav_ids)} UAVs, {len(spacings)} spacings, {len(speeds)} speeds")
+        self.uav_ids = list(uav_ids)
+        self.speeds = dict(zip(uav_ids, (float(v) for v in speeds)))
+        rates = [s * v for s, v in zip(spacings, speeds)]
+        home = np.zeros(2) if home is None else np.asarray(home, float)
+        self.waypoints = dict(zip(uav_ids, plan_lawnmower(flight_area, no_fly_zones, list(spacings), home, angle,
+                                                           rates, zones=zones, margin=margin,
+                                                           clearance=clearance)))
+        self.trackers = {
+            u: SurveyTracker(LawnmowerPath(self.waypoints[u], repeat=repeat), self.speeds[u], 0.5 * s,
+                             reach_factor, reach_slack)
+            for u, s in zip(uav_ids, spacings)
+        }
+
+    def routes(self, t: float, states: dict[str, tuple[float, float]], route_horizon: float, route_step: float,
+               planning_period: float) -> tuple[dict[str, np.ndarray], list[str]]:
+        """Per UAV the route (N, 3) for the next ``route_horizon`` s at full speed, points
+        every ``route_step`` s; and the warnings of skipped waypoints. Progress may advance
+        by twice what the UAV flies in a planning period (margin for the tracking)."""
+        routes, warnings = {}, []
+        for uav_id, (x, y) in states.items():
+            v = self.speeds[uav_id]
+            routes[uav_id], warning = self.trackers[uav_id].step(t, x, y, v * route_horizon, v * route_step,
+                                                                 2.0 * v * planning_period)
+            if warning:
+                warnings.append(f"{uav_id}: {warning}")
+        return routes, warnings

@@ -2,15 +2,20 @@
 the same per-UAV outputs as the HEDAC planner (reference heading and route; no potential).
 
 When the search area (``names.SEARCH_AREA``, latched) arrives, the survey is laid out
-over the flight area minus the no-fly zones (:mod:`hedac_planner.lawnmower`): lines along
-the longest axis or ``line_angle``, spacing = across-track footprint width of the UAV's
-camera at ``goal_height`` x (1 - ``side_overlap``), serpentine from the end nearest the
-home point (the map origin). With several UAVs the area is split into bands, one per UAV,
-balanced by area rate (spacing x maximum speed). At each epoch the route is the next
-``route_horizon`` seconds of the pattern at full speed from the UAV's position (a UAV
-off the pattern, e.g. just after take-off, first flies straight to where it left it); the
-reference heading is the route's direction at the UAV. With ``repeat_pattern`` the pattern
-is flown back in reverse when done, and so on.
+(:class:`hedac_planner.lawnmower.LawnmowerSurvey`) over the search zones it carries (the
+whole flyable area when it has none), inside the fence as the controllers' safety guard
+shrinks it (``geofence_margin``, the controllers' value; no-fly zones grown by it), and
+``fence_clearance`` further in, where the guard does not brake a UAV turning at a line end: per
+zone serpentine lines along its longest axis or ``line_angle``, zones one after the other
+from the nearest; line spacing = across-track footprint width of each UAV's camera at its
+goal height (``goal_heights``, one per UAV, as the controllers fly) x (1 - ``side_overlap``).
+With several UAVs every zone is split into bands, one per UAV, balanced by area rate
+(spacing x maximum speed). At each epoch the route is the next ``route_horizon`` seconds of
+the pattern at full speed from the UAV's position (a UAV off the pattern, e.g. just after
+take-off, first flies straight to where it left it); the reference heading is the route's
+direction at the UAV. A survey point the UAV does not reach within ``reach_factor`` x the
+straight flight time + ``reach_slack`` seconds is skipped with a warning. With
+``repeat_pattern`` the pattern is flown back in reverse when done, and so on.
 """
 from __future__ import annotations
 
@@ -19,7 +24,7 @@ import sys
 
 import numpy as np
 
-from hedac_planner.lawnmower import LawnmowerPath, line_spacing, plan_lawnmower
+from hedac_planner.lawnmower import LawnmowerPath, LawnmowerSurvey, line_spacing, parse_line_angle, per_uav
 from hedac_planner.planner_base import LockstepPlanner, UavState, run
 from sar_common import names
 from sar_common.presets import camera_spec
@@ -28,77 +33,72 @@ from sar_common.ros.params import ParameterError, declare
 HOME = np.zeros(2)  # the map frame is anchored at the home point
 
 
-def parse_line_angle(text: str) -> float | None:
-    """'auto' -> None (longest axis); otherwise ENU degrees (0 = east, CCW) -> radians."""
-    text = str(text).strip().lower()
-    if text == "auto":
-        return None
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise ParameterError(f"parameter 'line_angle' must be 'auto' or an angle in degrees, got {text!r}") from exc
-    if not math.isfinite(value):
-        raise ParameterError(f"parameter 'line_angle' must be finite, got {text!r}")
-    return math.radians(value)
-
-
 class LawnmowerPlanner(LockstepPlanner):
     node_name = "lawnmower_planner"
     planner_label = "lawnmower"
 
     def __init__(self) -> None:
         super().__init__()
+        n = len(self.uav_ids)
         cameras = list(declare(self, "camera_presets", ["zenmuse_x5s"], "sar_common.presets camera name per UAV id"))
-        self.goal_height = declare(self, "goal_height", 55.0, "survey height above terrain [m]", min_value=1.0, max_value=1000.0)
+        heights = [float(h) for h in declare(self, "goal_heights", [55.0], "survey height above terrain per UAV id [m]")]
         self.side_overlap = declare(
             self, "side_overlap", 0.2, "overlap of adjacent image strips across track [0..1)", min_value=0.0, max_value=0.95
         )
-        self.line_angle = parse_line_angle(
-            declare(self, "line_angle", "auto", "survey line direction: 'auto' (longest axis) or ENU degrees")
-        )
+        line_angle = declare(self, "line_angle", "auto", "survey line direction: 'auto' (longest axis) or ENU degrees")
         self.repeat_pattern = declare(self, "repeat_pattern", True, "fly the pattern back in reverse when it is done")
-        if len(cameras) != len(self.uav_ids):
-            raise ParameterError(f"parameter 'camera_presets' has {len(cameras)} entries for {len(self.uav_ids)} UAV ids")
+        self.geofence_margin = declare(self, "geofence_margin", 5.0, "the safety guard's geofence inset [m]",
+                                       min_value=0.0, max_value=1000.0)
+        self.fence_clearance = declare(
+            self, "fence_clearance", 10.0, "survey lines stay this far inside the guard's inset fence [m]",
+            min_value=0.0, max_value=1000.0)
+        self.reach_factor = declare(self, "reach_factor", 2.0, "time bound to reach a survey point, x straight flight",
+                                    min_value=1.0, max_value=100.0)
+        self.reach_slack = declare(self, "reach_slack", 30.0, "added to the time bound to reach a survey point [s]",
+                                   min_value=0.0, max_value=3600.0)
         try:
-            self.spacings = [line_spacing(camera_spec(c), self.goal_height, self.side_overlap) for c in cameras]
-        except KeyError as exc:
+            self.line_angle = parse_line_angle(line_angle)
+            cameras, heights = per_uav("camera_presets", cameras, n), per_uav("goal_heights", heights, n)
+            if not all(math.isfinite(h) and 1.0 <= h <= 1000.0 for h in heights):
+                raise ValueError(f"parameter 'goal_heights' must be in [1, 1000] m, got {heights}")
+            self.spacings = [line_spacing(camera_spec(c), h, self.side_overlap) for c, h in zip(cameras, heights)]
+        except (KeyError, ValueError) as exc:
             raise ParameterError(str(exc).strip('"')) from exc
         self.get_logger().info(
-            "line spacing " + ", ".join(f"{u}: {s:.1f} m" for u, s in zip(self.uav_ids, self.spacings))
-            + f" at {self.goal_height:g} m, side overlap {self.side_overlap:g}"
+            "line spacing " + ", ".join(f"{u}: {s:.1f} m at {h:g} m" for u, s, h in zip(self.uav_ids, self.spacings, heights))
+            + f", side overlap {self.side_overlap:g}"
         )
-        self._paths: dict[str, LawnmowerPath] = {}
-        self._progress: dict[str, float] = {}
+        self._survey: LawnmowerSurvey | None = None
 
     def area_changed(self) -> None:
-        rates = [s * self.limits[u].horizontal_speed_max for u, s in zip(self.uav_ids, self.spacings)]
         try:
-            waypoints = plan_lawnmower(self.area, [], self.spacings, HOME, self.line_angle, rates)
+            self._survey = LawnmowerSurvey(
+                self.uav_ids, self.spacings, [self.limits[u].horizontal_speed_max for u in self.uav_ids],
+                self.flight_area, self.no_fly_zones, self.zones, self.geofence_margin, self.line_angle,
+                self.repeat_pattern, self.reach_factor, self.reach_slack, HOME, self.fence_clearance,
+            )
         except ValueError as exc:
             self.get_logger().error(f"cannot lay out the survey: {exc}")
-            self._paths = {}
+            self._survey = None
             return
-        self._paths = {u: LawnmowerPath(w, repeat=self.repeat_pattern) for u, w in zip(self.uav_ids, waypoints)}
-        self._progress = {u: 0.0 for u in self.uav_ids}
         self.get_logger().info(
-            "survey laid out: " + ", ".join(f"{u}: {len(w)} waypoints" for u, w in zip(self.uav_ids, waypoints))
+            f"survey laid out over {len(self.zones) or 'no'} zone(s) (none: the flight area): "
+            + ", ".join(f"{u}: {len(w)} waypoints, {LawnmowerPath(w, repeat=False).length / 1e3:.1f} km"
+                        for u, w in self._survey.waypoints.items())
         )
 
     def ready(self) -> bool:
-        return bool(self._paths)
+        return self._survey is not None
 
     def waiting_for(self) -> str:
         return f"the search area on {names.SEARCH_AREA}"
 
     def plan(self, epoch: int, t: float, states: dict[str, UavState]) -> None:
-        for uav_id, state in states.items():
-            speed = self.limits[uav_id].horizontal_speed_max
-            # Progress may advance by what the UAV can fly in an epoch (twice, for margin).
-            route, self._progress[uav_id] = self._paths[uav_id].route_ahead(
-                state.x, state.y, self._progress[uav_id], speed * self.route_horizon,
-                speed * self.route_step, 0.5 * self.spacings[self.uav_ids.index(uav_id)],
-                max_advance=2.0 * speed * self.planning_period,
-            )
+        routes, warnings = self._survey.routes(t, {u: (s.x, s.y) for u, s in states.items()}, self.route_horizon,
+                                               self.route_step, self.planning_period)
+        for warning in warnings:
+            self.get_logger().warning(warning)
+        for uav_id, route in routes.items():
             self.publish_reference(uav_id, t, float(route[0, 2]), (0.0, 0.0), route)
 
 

@@ -126,6 +126,9 @@ class LockstepPlanner(Node):
         self._plan_trigger = self.create_timer(0.0, self._on_plan_trigger, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._plan_trigger.cancel()
         self.area: BaseGeometry | None = None  # flight area minus no-fly zones
+        self.flight_area: np.ndarray | None = None  # (N, 2) ENU, as received
+        self.no_fly_zones: list[np.ndarray] = []
+        self.zones: list[np.ndarray] = []           # search zones (where the prior is)
         self._waiting_logged = False
         # Subscriptions log an error when a publisher's QoS cannot match (nothing would arrive).
         self.qos_events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos)
@@ -166,12 +169,16 @@ class LockstepPlanner(Node):
         try:
             flight_area = polygon_from_msg(msg.flight_area)
             no_fly = [polygon_from_msg(z) for z in msg.no_fly_zones]
+            zones = [polygon_from_msg(z.polygon) for z in msg.zones]
             self.area = search_polygon(flight_area, no_fly)
         except ValueError as exc:
             self.get_logger().error(f"ignoring malformed search area: {exc}")
             return
+        # The polygons as sent, for planners that lay out their own geometry (the lawnmower).
+        self.flight_area, self.no_fly_zones, self.zones = flight_area, no_fly, zones
         self.get_logger().info(
-            f"search area: {self.area.area / 1e6:.2f} km^2 flyable, {len(msg.no_fly_zones)} no-fly zone(s)"
+            f"search area: {self.area.area / 1e6:.2f} km^2 flyable, {len(msg.no_fly_zones)} no-fly zone(s), "
+            f"{len(zones)} search zone(s)"
         )
         self.area_changed()
         self.try_plan()

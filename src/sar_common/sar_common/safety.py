@@ -89,6 +89,24 @@ class SafetyLimits:
         object.__setattr__(self, "no_fly_zones", tuple(zones))
 
 
+def allowed_area(geofence: np.ndarray, no_fly_zones: tuple[np.ndarray, ...] | list, margin: float) -> Polygon:
+    """Where the guard lets a vehicle be: the fence shrunk by ``margin``, each no-fly zone
+    grown by it and cut out; of a fence split in parts, the largest. Planners that must
+    keep their waypoints where the guard does not intervene use this same area."""
+    outer = Polygon(np.asarray(geofence, dtype=float))
+    if not outer.is_valid:
+        outer = outer.buffer(0)  # repairs self-touching rings
+    inner = outer.buffer(-margin) if margin > 0 else outer
+    for zone in no_fly_zones:  # holes in the allowed area
+        hole = Polygon(np.asarray(zone, dtype=float))
+        inner = inner.difference(hole.buffer(margin) if margin > 0 else hole)
+    if inner.is_empty:
+        raise ValueError(f"geofence margin {margin} m leaves no flight area")
+    if inner.geom_type != "Polygon":  # keep the largest part of a split fence
+        inner = max(inner.geoms, key=lambda g: g.area)
+    return inner
+
+
 @dataclass(frozen=True)
 class GuardResult:
     velocity: np.ndarray                     # (3,) ENU [m/s], always finite
@@ -124,18 +142,7 @@ class SetpointGuard:
         self.checks = 0
         self._fence: Polygon | None = None
         if limits.geofence is not None:
-            outer = Polygon(limits.geofence)
-            if not outer.is_valid:
-                outer = outer.buffer(0)  # repairs self-touching rings
-            inner = outer.buffer(-limits.margin) if limits.margin > 0 else outer
-            for zone in limits.no_fly_zones:  # holes in the allowed area
-                hole = Polygon(zone)
-                inner = inner.difference(hole.buffer(limits.margin) if limits.margin > 0 else hole)
-            if inner.is_empty:
-                raise ValueError(f"geofence margin {limits.margin} m leaves no flight area")
-            if inner.geom_type != "Polygon":  # keep the largest part of a split fence
-                inner = max(inner.geoms, key=lambda g: g.area)
-            self._fence = inner
+            self._fence = allowed_area(limits.geofence, limits.no_fly_zones, limits.margin)
             shapely.prepare(self._fence)
 
     # --- public -----------------------------------------------------------

@@ -36,7 +36,7 @@ from coverage_tracker.coverage import CoverageState
 from coverage_tracker.recall import RecallTable
 from coverage_tracker.sensing import camera_spec_from, sense
 from hedac_planner.epochs import EpochGate
-from hedac_planner.lawnmower import search_polygon
+from hedac_planner.lawnmower import LawnmowerSurvey, line_spacing, parse_line_angle, per_uav, search_polygon
 from hedac_planner.potential import HedacPotential
 from mpc_controller.controller import MpcTrackingController, RouteController, TrackingSettings
 from mpc_controller.controller import VehicleState as ControllerState
@@ -246,6 +246,46 @@ class _Planner:
                 for u, r in references.items()}
 
 
+class _Lawnmower:
+    """lawnmower_planner: the survey laid out from /search/area, per UAV the route ahead."""
+
+    def __init__(self, params: dict[str, Any], world: SearchWorld) -> None:
+        if not params["lockstep"]:
+            raise ValueError("core loop: the planner must run in lockstep")
+        self.ids = list(params["uav_ids"])
+        n = len(self.ids)
+        limits = [presets.uav_limits(p) for p in params["uav_presets"]]
+        cameras = per_uav("camera_presets", list(params["camera_presets"]), n)
+        heights = per_uav("goal_heights", [float(h) for h in params["goal_heights"]], n)
+        spacings = [line_spacing(presets.camera_spec(c), h, float(params["side_overlap"]))
+                    for c, h in zip(cameras, heights)]
+        self.gate: EpochGate[tuple[float, float, float]] = EpochGate(self.ids, float(params["planning_period"]))
+        self.route_step = float(params["route_step"])
+        self.route_horizon = float(params["route_horizon"])
+        self.planning_period = float(params["planning_period"])
+        s = world.scenario
+        self.survey = LawnmowerSurvey(
+            self.ids, spacings, [lim.horizontal_speed_max for lim in limits], _polygon_as_received(s.flight_area),
+            [_polygon_as_received(z) for z in s.no_fly_zones], [_polygon_as_received(z.polygon) for z in s.zones],
+            float(params["geofence_margin"]), parse_line_angle(params["line_angle"]), bool(params["repeat_pattern"]),
+            float(params["reach_factor"]), float(params["reach_slack"]), clearance=float(params["fence_clearance"]))
+        self.warnings: list[str] = []
+
+    def offer(self, uav_id: str, t: float, x: float, y: float, yaw: float) -> int | None:
+        return self.gate.offer(uav_id, t, (x, y, yaw))
+
+    def plan(self, grid: GridSpec, coverage: _Coverage) -> dict[str, Route]:
+        epoch = self.gate.unplanned()
+        self.gate.mark_planned(epoch)
+        routes, warnings = self.survey.routes(self.gate.time_of(epoch),
+                                              {u: (x, y) for u, (x, y, _) in self.gate.states.items()},
+                                              self.route_horizon, self.route_step, self.planning_period)
+        self.warnings.extend(warnings)
+        return {u: Route(np.ascontiguousarray(r[:, :2], dtype=float),
+                         np.array([_yaw_as_received(float(h)) for h in r[:, 2]]))
+                for u, r in routes.items()}
+
+
 def _fields(cls: type, params: dict[str, Any], **special: Any) -> Any:
     """A config dataclass from the node parameters named like its fields, plus ``special``."""
     names = set(cls.__dataclass_fields__)
@@ -311,8 +351,8 @@ class _Controller:
 def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreLoopResult:
     """Fly ``config`` for ``duration`` simulated seconds (default: the mission's end time;
     it also ends at the mission's eta target) in this process; see the module doc."""
-    if config.autopilot != "sim" or config.planner != "hedac" or config.camera.images:
-        raise ValueError("core loop: only autopilot sim, planner hedac and no camera images are supported")
+    if config.autopilot != "sim" or config.camera.images:
+        raise ValueError("core loop: only autopilot sim and no camera images are supported")
     wall_start = time.perf_counter()
     params = mission_parameters(config)
     world = _search_world(params["terrain_server"])
@@ -320,7 +360,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
     elevation32 = _as_float32(world.terrain.elevation)
     sim = _Sim(params["sim_uav"], grid, elevation32)
     coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior))
-    planner = _Planner(params["planner"], world)
+    planner = _Planner(params["planner"], world) if config.planner == "hedac" else _Lawnmower(params["planner"], world)
     controllers = {u.id: _Controller(params[f"controller_{u.id}"], config.controller, world, grid, elevation32)
                    for u in config.uavs}
     end_ns = int(round((config.end_time() if duration is None else duration) * NS))

@@ -312,7 +312,7 @@ def node_parameters(
             "uav_presets": uav_presets,
             "camera_presets": cameras,
             "planning_period": config.planning_period,
-            "goal_height": float(config.uavs[0].goal_height),
+            "goal_heights": [float(u.goal_height) for u in config.uavs],  # the lawnmower's line spacing
         },
         "sim_uav": {
             "uav_ids": ids,
