@@ -64,8 +64,8 @@ def test_figures_account_for_the_components() -> None:
 
 def test_unsupported_missions_are_refused() -> None:
     config = default_config()
-    config.planner = "lawnmower"
-    with pytest.raises(ValueError, match="hedac"):
+    config.autopilot = "mavlink"
+    with pytest.raises(ValueError, match="autopilot sim"):
         run_core_loop(config, 1.0)
 
 

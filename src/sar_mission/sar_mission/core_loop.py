@@ -1,8 +1,8 @@
 """The mission's cores in one process, without DDS: the loop's own speed limit.
 
 :func:`run_core_loop` flies the mission the node graph flies (sim_uav in lockstep with
-the coverage node, the HEDAC planner and one controller per UAV) with the same pure
-modules the nodes call, the same parameters (package defaults < what the mission implies
+the coverage node, the HEDAC or the lawnmower planner and one controller per UAV) with the
+same pure modules the nodes call, the same parameters (package defaults < what the mission implies
 < the mission's ``nodes:``, :func:`sar_mission.mission_config.resolved_parameters`), in
 the graph's lockstep order. Per sim step ``t_k``:
 
