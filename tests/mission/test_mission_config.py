@@ -88,5 +88,6 @@ def test_node_parameters_follow_the_mission(default_data: dict, tmp_path) -> Non
     assert params["sim_uav"]["uav_presets"] == ["matrice_210_v2", "mavic_2_enterprise_dual"]
     assert params["coverage_node"]["run_id"] == "run-1"
     assert params["controller_uav1"]["goal_height"] == 60.0
+    assert params["planner"]["goal_heights"] == [55.0, 60.0]  # the lawnmower's spacing, per UAV
     assert params["controller_uav1"]["min_height_above_terrain"] == 40.0
     assert params["mcap_recorder"]["output"] == str(tmp_path / "mission.mcap")

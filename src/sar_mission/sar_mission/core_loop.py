@@ -31,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
+from shapely.geometry import Point, Polygon
 
 from coverage_tracker.coverage import CoverageState
 from coverage_tracker.recall import RecallTable
@@ -66,6 +68,7 @@ class CoreLoopResult:
     distance_flown: dict[str, float]     # [m] horizontal, per UAV (as the coverage node counts it)
     min_height_above_terrain: dict[str, float]  # [m] lowest, from the first time at the minimum on
     max_altitude: dict[str, float]       # [m] highest map z
+    max_outside_flight_area: dict[str, float]  # [m] farthest outside the flight area (0: never left it)
     limits: dict[str, float]             # the scenario's min_height_above_terrain and max_altitude [m]
     wall_time: float                     # [s] the loop, set-up excluded
     setup_time: float                    # [s] terrain, prior, solvers
@@ -368,6 +371,9 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
     lowest = {v.uav_id: math.inf for v in sim.vehicles}
     climbed = {v.uav_id: False for v in sim.vehicles}
     highest = {v.uav_id: -math.inf for v in sim.vehicles}
+    outside = {v.uav_id: 0.0 for v in sim.vehicles}
+    fence = Polygon(_polygon_as_received(world.scenario.flight_area))
+    shapely.prepare(fence)
     spent = dict.fromkeys(COMPONENTS, 0.0)
     eta_samples: list[tuple[float, float]] = []
     eta = coverage.state.eta()
@@ -406,6 +412,8 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
             if climbed[v.uav_id]:
                 lowest[v.uav_id] = min(lowest[v.uav_id], height)
             highest[v.uav_id] = max(highest[v.uav_id], v.state.z)
+            if not shapely.contains_xy(fence, v.state.x, v.state.y):
+                outside[v.uav_id] = max(outside[v.uav_id], float(fence.exterior.distance(Point(v.state.x, v.state.y))))
         t4 = clock()
         spent["sim"] += t4 - t3
         for v, t_ns, s in captures:
@@ -417,7 +425,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
         sim_time=now_ns / NS, steps=k, eta=eta, eta_samples=eta_samples,
         images=coverage.state.counters.images_total,
         distance_flown={u: f.distance_flown for u, f in coverage.state.uavs.items()},
-        min_height_above_terrain=lowest, max_altitude=highest,
+        min_height_above_terrain=lowest, max_altitude=highest, max_outside_flight_area=outside,
         limits={"min_height_above_terrain": float(h_min), "max_altitude": float(ceiling)},
         wall_time=wall, setup_time=setup_time, component_time=spent)
 
