@@ -213,7 +213,7 @@ def table(flights: list[Flight], seeds: list[int], duration: float) -> tuple[lis
             cells.append(cell)
             results["planners"][planner][f"time_to_{level}"] = times
         rows.append(f"{f'time to eta {level}':<22}" + "".join(f"{c:>34}" for c in cells))
-    for label, at in (("eta at 600 s", 600.0), (f"eta at {duration:g} s", duration)):
+    for label, at in ((("eta at 600 s", 600.0),) if duration > 600.0 else ()) + ((f"eta at {duration:g} s", duration),):
         cells = []
         for planner in PLANNERS:
             values = [by[planner, s].eta_at(at) for s in seeds]
@@ -239,10 +239,10 @@ def table(flights: list[Flight], seeds: list[int], duration: float) -> tuple[lis
         results[f"ratio_lawnmower_hedac_time_to_{level}"] = ratios
         rows.append(f"time to eta {level}, lawnmower / HEDAC: {fmt(interval(ratios), '', 2)} "
                     f"({len(ratios)}/{n} seeds where both reach it)")
-    ratios = [by["lawnmower", s].eta_at(600.0) / by["hedac", s].eta_at(600.0) for s in seeds
-              if by["hedac", s].eta_at(600.0) > 0]
-    results["ratio_lawnmower_hedac_eta_at_600"] = ratios
-    rows.append(f"eta at 600 s, lawnmower / HEDAC: {fmt(interval(ratios), '', 2)}")
+    at = min(600.0, duration)
+    ratios = [by["lawnmower", s].eta_at(at) / by["hedac", s].eta_at(at) for s in seeds if by["hedac", s].eta_at(at) > 0]
+    results[f"ratio_lawnmower_hedac_eta_at_{at:g}"] = ratios
+    rows.append(f"eta at {at:g} s, lawnmower / HEDAC: {fmt(interval(ratios), '', 2)}")
     return rows, results
 
 
