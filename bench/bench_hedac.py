@@ -148,7 +148,10 @@ def tune(lengths: list[float], duration: float) -> None:
         print(f"  HEDAC L = {length:5.0f} m: eta at 500/1000/1500 s = "
               + " / ".join(f"{e:.3f}" for e in etas) + f"   ({time.perf_counter() - t0:.1f} s)")
 
-    path = LawnmowerPath(plan_lawnmower(area, [], [line_spacing(camera, height, 0.2)], np.zeros(2))[0])
+    # The baseline over the zones (where the prior is); the closed loop with the MPC and the
+    # guard is bench/compare_planners.py.
+    path = LawnmowerPath(plan_lawnmower(area, [], [line_spacing(camera, height, 0.2)], np.zeros(2),
+                                        zones=[z.polygon for z in scenario.zones])[0])
     state = {"progress": 0.0}
 
     def lawnmower_step(m, px, py, heading):
