@@ -213,12 +213,12 @@ def table(flights: list[Flight], seeds: list[int], duration: float) -> tuple[lis
             cells.append(cell)
             results["planners"][planner][f"time_to_{level}"] = times
         rows.append(f"{f'time to eta {level}':<22}" + "".join(f"{c:>34}" for c in cells))
-    for label, at in ((("eta at 600 s", 600.0),) if duration > 600.0 else ()) + ((f"eta at {duration:g} s", duration),):
+    for label, at in ((("eta at 600 s", 600.0),) if duration > 600.0 else ()) + (("eta at the end", duration),):
         cells = []
         for planner in PLANNERS:
             values = [by[planner, s].eta_at(at) for s in seeds]
             cells.append(fmt(interval(values), "", 3))
-            results["planners"][planner][label.replace(" ", "_")] = values
+            results["planners"][planner][label.replace(" ", "_")] = values  # the end: duration or eta 0.8
         rows.append(f"{label:<22}" + "".join(f"{c:>34}" for c in cells))
     cells = []
     for planner in PLANNERS:
@@ -264,7 +264,7 @@ def plot(flights: list[Flight], duration: float, path: Path) -> None:
                         label=f"{planner}: min-max over {len(curves)} seeds")
         ax.plot(grid, curves.mean(axis=0), color=color, label=f"{planner}: mean")
     for level in LEVELS:
-        ax.axhline(level, color="grey", lw=0.7, ls="--")
+        ax.axhline(level, color="grey", lw=0.7, ls="--")  # a mission ends at 0.8: its curve stays there
     ax.set_xlabel("time [s]")
     ax.set_ylabel("eta (probability of detection)")
     ax.set_xlim(0.0, duration)
