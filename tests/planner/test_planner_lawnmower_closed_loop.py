@@ -119,6 +119,6 @@ def test_survey_of_the_default_scenario_is_the_zones() -> None:
     zones = shapely.union_all([Polygon(z.polygon) for z in s.zones])
     line = shapely.LineString(path)
     assert line.intersection(zones.buffer(1.0)).length / line.length > 0.9
-    # About zones' area / spacing of lines (1.52 km^2 / 55.7 m = 27 km), not the flight area's 37 km.
+    # About zones' area / spacing of lines (1.52 km^2 / 55.7 m = 27 km), not the flight area's (39.9 km).
     assert 25e3 < line.length < 34e3
     assert np.hypot(*path[0]) < 150.0  # starts next to home
