@@ -39,7 +39,7 @@ if [ ! -f "$stamp" ]; then
   "$PY" -m pip install --quiet --disable-pip-version-check --force-reinstall --no-deps \
     "$(grep -E '^opencv-python-headless==' "$ROOT/requirements.txt")" 2>&1 \
     | grep -v "is ignored: it is neither a file nor a directory" || true
-  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk, cv2, ultralytics, onnxruntime" \
+  "$PY" -c "import rclpy, casadi, rasterio, mcap, rosbags, pymavlink, mavsdk, cv2, ultralytics, onnxruntime, foxglove" \
     || { log "error: dependency install incomplete"; exit 1; }
   # The ROS wheels' exported CMake files name the wheel builder's Python include paths;
   # point them at this Python so CMake accepts them when building our interfaces.
@@ -77,5 +77,11 @@ if [ ! -f "$build_stamp" ]; then
   fi
   rm -f "$WS"/install/.sar-build-*
   touch "$build_stamp"
+fi
+# The live view tests' Foxglove WebSocket client: third-party npm packages pinned by
+# tests/live_view/js/package-lock.json, installed (npm ci) into .cache/live_view_js, where the
+# tests look for it (they install it themselves when it is missing); skipped without node/npm.
+if command -v npm > /dev/null && command -v node > /dev/null; then
+  "$PY" "$ROOT/tests/live_view/js_client.py" > /dev/null || { log "error: installing the Foxglove test client failed"; exit 1; }
 fi
 log "ready: source scripts/env.sh to use the workspace"

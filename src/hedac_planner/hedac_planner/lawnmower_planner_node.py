@@ -37,8 +37,8 @@ class LawnmowerPlanner(LockstepPlanner):
     node_name = "lawnmower_planner"
     planner_label = "lawnmower"
 
-    def __init__(self) -> None:
-        super().__init__()
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
         n = len(self.uav_ids)
         cameras = list(declare(self, "camera_presets", ["zenmuse_x5s"], "sar_common.presets camera name per UAV id"))
         heights = [float(h) for h in declare(self, "goal_heights", [55.0], "survey height above terrain per UAV id [m]")]
