@@ -1,8 +1,8 @@
 """The mission's cores in one process, without DDS: the loop's own speed limit.
 
 :func:`run_core_loop` flies the mission the node graph flies (sim_uav in lockstep with
-the coverage node, the HEDAC planner and one controller per UAV) with the same pure
-modules the nodes call, the same parameters (package defaults < what the mission implies
+the coverage node, the HEDAC or the lawnmower planner and one controller per UAV) with the
+same pure modules the nodes call, the same parameters (package defaults < what the mission implies
 < the mission's ``nodes:``, :func:`sar_mission.mission_config.resolved_parameters`), in
 the graph's lockstep order. Per sim step ``t_k``:
 
@@ -28,15 +28,17 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
+import shapely
+from shapely.geometry import Point, Polygon
 
 from coverage_tracker.coverage import CoverageState
 from coverage_tracker.recall import RecallTable
 from coverage_tracker.sensing import camera_spec_from, sense
 from hedac_planner.epochs import EpochGate
-from hedac_planner.lawnmower import search_polygon
+from hedac_planner.lawnmower import LawnmowerSurvey, line_spacing, parse_line_angle, per_uav, search_polygon
 from hedac_planner.potential import HedacPotential
 from mpc_controller.controller import MpcTrackingController, RouteController, TrackingSettings
 from mpc_controller.controller import VehicleState as ControllerState
@@ -66,6 +68,7 @@ class CoreLoopResult:
     distance_flown: dict[str, float]     # [m] horizontal, per UAV (as the coverage node counts it)
     min_height_above_terrain: dict[str, float]  # [m] lowest, from the first time at the minimum on
     max_altitude: dict[str, float]       # [m] highest map z
+    max_outside_flight_area: dict[str, float]  # [m] farthest outside the flight area (0: never left it)
     limits: dict[str, float]             # the scenario's min_height_above_terrain and max_altitude [m]
     wall_time: float                     # [s] the loop, set-up excluded
     setup_time: float                    # [s] terrain, prior, solvers
@@ -113,8 +116,27 @@ def _search_world(params: dict[str, Any]) -> SearchWorld:
         max_missing_fraction=float(params["max_missing_fraction"]))
 
 
+def search_world(config: MissionConfig) -> SearchWorld:
+    """The terrain, prior and scenario the mission's terrain_server serves."""
+    return _search_world(mission_parameters(config)["terrain_server"])
+
+
 def _per_uav(values: list, count: int) -> list:
     return list(values) * count if len(values) == 1 else list(values)
+
+
+@dataclass
+class CoreCapture:
+    """One capture as the coverage node receives it (camera pose in map, optical frame)."""
+
+    uav_id: str
+    t: float                 # [s]
+    position: np.ndarray     # (3,) ENU
+    orientation: np.ndarray  # (4,) quaternion (x, y, z, w) of the optical frame
+    camera: presets.CameraSpec
+
+
+CaptureCallback = Callable[[CoreCapture], None]
 
 
 @dataclass
@@ -193,16 +215,21 @@ class _Coverage:
         self.ray_step = None if float(params["ray_step"]) == 0.0 else float(params["ray_step"])
         self.clearance = float(params["clearance"])
         self.elevation = elevation32.astype(float)
-        self.state = CoverageState(grid, prior32.astype(float), run_id=str(params["run_id"]))
+        self.state = CoverageState(grid, prior32.astype(float), run_id=str(params["run_id"]),
+                                   model=str(params["coverage_model"]))
         for uav_id in params["uav_ids"]:
             self.state.uav(uav_id)
 
-    def capture(self, v: _Vehicle, t_ns: int, s: VehicleState) -> float:
-        """Account one image; eta after it."""
+    def capture(self, v: _Vehicle, t_ns: int, s: VehicleState, on_capture: CaptureCallback | None = None) -> float:
+        """Account one image; eta after it. ``on_capture`` sees the capture as the node does."""
         camera = camera_spec_from(v.camera.horizontal_fov, v.camera.vertical_fov, v.camera.image_width,
                                   v.camera.image_height, v.camera.name)
-        result = sense(self.state.grid, self.elevation, np.array([s.x, s.y, s.z], dtype=float), 0.0, camera,
-                       self.recall, orientation=np.array(frames.camera_optical_orientation(s.yaw), dtype=float),
+        position = np.array([s.x, s.y, s.z], dtype=float)
+        orientation = np.array(frames.camera_optical_orientation(s.yaw), dtype=float)
+        if on_capture is not None:
+            on_capture(CoreCapture(v.uav_id, _stamp_seconds(t_ns), position, orientation, camera))
+        result = sense(self.state.grid, self.elevation, position, 0.0, camera,
+                       self.recall, orientation=orientation,
                        occlusion=self.occlusion, ray_step=self.ray_step, clearance=self.clearance)
         self.state.add_image(v.uav_id, result.rows, result.cols, result.p, stamp=_stamp_seconds(t_ns))
         return self.state.eta()
@@ -244,6 +271,46 @@ class _Planner:
         return {u: Route(np.ascontiguousarray(r.route[:, :2], dtype=float),
                          np.array([_yaw_as_received(float(h)) for h in r.route[:, 2]]))
                 for u, r in references.items()}
+
+
+class _Lawnmower:
+    """lawnmower_planner: the survey laid out from /search/area, per UAV the route ahead."""
+
+    def __init__(self, params: dict[str, Any], world: SearchWorld) -> None:
+        if not params["lockstep"]:
+            raise ValueError("core loop: the planner must run in lockstep")
+        self.ids = list(params["uav_ids"])
+        n = len(self.ids)
+        limits = [presets.uav_limits(p) for p in params["uav_presets"]]
+        cameras = per_uav("camera_presets", list(params["camera_presets"]), n)
+        heights = per_uav("goal_heights", [float(h) for h in params["goal_heights"]], n)
+        spacings = [line_spacing(presets.camera_spec(c), h, float(params["side_overlap"]))
+                    for c, h in zip(cameras, heights)]
+        self.gate: EpochGate[tuple[float, float, float]] = EpochGate(self.ids, float(params["planning_period"]))
+        self.route_step = float(params["route_step"])
+        self.route_horizon = float(params["route_horizon"])
+        self.planning_period = float(params["planning_period"])
+        s = world.scenario
+        self.survey = LawnmowerSurvey(
+            self.ids, spacings, [lim.horizontal_speed_max for lim in limits], _polygon_as_received(s.flight_area),
+            [_polygon_as_received(z) for z in s.no_fly_zones], [_polygon_as_received(z.polygon) for z in s.zones],
+            float(params["geofence_margin"]), parse_line_angle(params["line_angle"]), bool(params["repeat_pattern"]),
+            float(params["reach_factor"]), float(params["reach_slack"]), clearance=float(params["fence_clearance"]))
+        self.warnings: list[str] = []
+
+    def offer(self, uav_id: str, t: float, x: float, y: float, yaw: float) -> int | None:
+        return self.gate.offer(uav_id, t, (x, y, yaw))
+
+    def plan(self, grid: GridSpec, coverage: _Coverage) -> dict[str, Route]:
+        epoch = self.gate.unplanned()
+        self.gate.mark_planned(epoch)
+        routes, warnings = self.survey.routes(self.gate.time_of(epoch),
+                                              {u: (x, y) for u, (x, y, _) in self.gate.states.items()},
+                                              self.route_horizon, self.route_step, self.planning_period)
+        self.warnings.extend(warnings)
+        return {u: Route(np.ascontiguousarray(r[:, :2], dtype=float),
+                         np.array([_yaw_as_received(float(h)) for h in r[:, 2]]))
+                for u, r in routes.items()}
 
 
 def _fields(cls: type, params: dict[str, Any], **special: Any) -> Any:
@@ -308,11 +375,13 @@ class _Controller:
 
 
 # --- the loop -------------------------------------------------------------------------
-def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreLoopResult:
+def run_core_loop(config: MissionConfig, duration: float | None = None,
+                  on_capture: CaptureCallback | None = None) -> CoreLoopResult:
     """Fly ``config`` for ``duration`` simulated seconds (default: the mission's end time;
-    it also ends at the mission's eta target) in this process; see the module doc."""
-    if config.autopilot != "sim" or config.planner != "hedac" or config.camera.images:
-        raise ValueError("core loop: only autopilot sim, planner hedac and no camera images are supported")
+    it also ends at the mission's eta target) in this process; see the module doc.
+    ``on_capture`` is called with every capture before it is accounted."""
+    if config.autopilot != "sim" or config.camera.images:
+        raise ValueError("core loop: only autopilot sim and no camera images are supported")
     wall_start = time.perf_counter()
     params = mission_parameters(config)
     world = _search_world(params["terrain_server"])
@@ -320,7 +389,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
     elevation32 = _as_float32(world.terrain.elevation)
     sim = _Sim(params["sim_uav"], grid, elevation32)
     coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior))
-    planner = _Planner(params["planner"], world)
+    planner = _Planner(params["planner"], world) if config.planner == "hedac" else _Lawnmower(params["planner"], world)
     controllers = {u.id: _Controller(params[f"controller_{u.id}"], config.controller, world, grid, elevation32)
                    for u in config.uavs}
     end_ns = int(round((config.end_time() if duration is None else duration) * NS))
@@ -328,6 +397,9 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
     lowest = {v.uav_id: math.inf for v in sim.vehicles}
     climbed = {v.uav_id: False for v in sim.vehicles}
     highest = {v.uav_id: -math.inf for v in sim.vehicles}
+    outside = {v.uav_id: 0.0 for v in sim.vehicles}
+    fence = Polygon(_polygon_as_received(world.scenario.flight_area))
+    shapely.prepare(fence)
     spent = dict.fromkeys(COMPONENTS, 0.0)
     eta_samples: list[tuple[float, float]] = []
     eta = coverage.state.eta()
@@ -366,10 +438,12 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
             if climbed[v.uav_id]:
                 lowest[v.uav_id] = min(lowest[v.uav_id], height)
             highest[v.uav_id] = max(highest[v.uav_id], v.state.z)
+            if not shapely.contains_xy(fence, v.state.x, v.state.y):
+                outside[v.uav_id] = max(outside[v.uav_id], float(fence.exterior.distance(Point(v.state.x, v.state.y))))
         t4 = clock()
         spent["sim"] += t4 - t3
         for v, t_ns, s in captures:
-            eta = coverage.capture(v, t_ns, s)
+            eta = coverage.capture(v, t_ns, s, on_capture)
             eta_samples.append((t_ns / NS, eta))
         spent["coverage"] += clock() - t4
     wall = clock() - loop_start
@@ -377,7 +451,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None) -> CoreL
         sim_time=now_ns / NS, steps=k, eta=eta, eta_samples=eta_samples,
         images=coverage.state.counters.images_total,
         distance_flown={u: f.distance_flown for u, f in coverage.state.uavs.items()},
-        min_height_above_terrain=lowest, max_altitude=highest,
+        min_height_above_terrain=lowest, max_altitude=highest, max_outside_flight_area=outside,
         limits={"min_height_above_terrain": float(h_min), "max_altitude": float(ceiling)},
         wall_time=wall, setup_time=setup_time, component_time=spent)
 

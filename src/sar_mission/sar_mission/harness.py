@@ -37,6 +37,7 @@ from sar_mission.mission_config import (
     process_specs,
     resolved_parameters,
     role_process_specs,
+    sensing_model,
     split_role_parameters,
     ONBOARD_RECORDER,
     SPLIT_STARTUP_TIMEOUT_S,
@@ -678,6 +679,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = load_mission(args.config or default_mission_path())
         config = _apply_cli_overrides(config, args)
+        sensing_model(config)  # a recall table that does not fit the mission stops it here
         role_process_specs(config, args.role, args.uav)  # refuses a bad --role/--uav pairing
         if args.role != "all" and args.compare:
             raise MissionConfigError("--compare runs two missions in a row on one host: use --role all")
