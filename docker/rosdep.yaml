@@ -84,6 +84,13 @@ python3-onnxruntime-pip:
   debian:
     pip:
       packages: [onnxruntime==1.32.0]
+python3-onnx-pip:
+  ubuntu:
+    pip:
+      packages: [onnx==1.23.2]
+  debian:
+    pip:
+      packages: [onnx==1.23.2]
 python3-foxglove-sdk-pip:
   ubuntu:
     pip:

@@ -23,9 +23,10 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
-  <!-- pip-only (custom rosdep keys, see docs): ultralytics 8.4.190 + torch 2.14.1, onnxruntime -->
+  <!-- pip-only (custom rosdep keys, see docs): ultralytics 8.4.190 + torch 2.14.1, onnxruntime, onnx -->
   <exec_depend>python3-ultralytics-pip</exec_depend>
   <exec_depend>python3-onnxruntime-pip</exec_depend>
+  <exec_depend>python3-onnx-pip</exec_depend>  <!-- quantize_detector -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -213,7 +213,7 @@ def test_what_if_with_the_recorded_table_reproduces_eta_exactly(live_run, tmp_pa
     _, _, run_dir = live_run
     from sar_mission.report import main as report_main
     from sar_mission.whatif import recompute_eta, coverage_parameters, load_search, recorded_eta_per_capture
-    from coverage_tracker.recall import RecallTable, default_table_path, paper_table_path
+    from coverage_tracker.recall import RecallTable, measured_table_path
 
     search = load_search(run_dir / "mission.mcap")
     params = coverage_parameters(run_dir)
@@ -221,13 +221,14 @@ def test_what_if_with_the_recorded_table_reproduces_eta_exactly(live_run, tmp_pa
     recorded = recorded_eta_per_capture(search)
     assert np.isfinite(recorded).sum() == len(search.captures) > 10
     assert np.array_equal(eta, recorded), np.max(np.abs(eta - recorded))
-    # another table: a different curve, through the CLI
-    assert report_main([str(run_dir), "--recall", str(paper_table_path()), "--out", str(tmp_path)]) == 0
+    # another table (the run used Table 1; the shipped detector's measured one): another curve, through the CLI
+    other = measured_table_path()
+    assert Path(RecallTable.load(params["recall_table"] or None).source).resolve() != other.resolve()
+    assert report_main([str(run_dir), "--recall", str(other), "--out", str(tmp_path)]) == 0
     result = json.loads((tmp_path / "whatif.json").read_text())
     assert (tmp_path / "eta_whatif.png").stat().st_size > 10000
     assert result["max_abs_diff_recorded_table"] == 0.0
-    assert result["final_eta_whatif"] != result["final_eta_recorded"]
-    assert Path(default_table_path()).name != Path(paper_table_path()).name
+    assert result["final_eta_whatif"] < result["final_eta_recorded"]  # the measured model sees less than Table 1
 
 
 def test_the_layout_reads_topics_the_run_records(live_run):
