@@ -1,6 +1,10 @@
 """Subscribes raw to the given topics of a recording (its recorded types and QoS) and writes, per
 message received, ``{"topic", "sha"}`` (sha256 of the CDR bytes) as a JSON line; exits when every
-topic has delivered as many messages as the recording holds, or after 240 s."""
+topic has delivered as many messages as the recording holds, or after 240 s.
+
+Once each of its subscriptions has matched a publisher (its side of the discovery, which
+can lag the publisher's), it subscribes to READY_TOPIC: a replay told to wait for a
+subscriber there starts only when no early message can fall between the two sides."""
 import hashlib
 import json
 import sys
@@ -8,9 +12,14 @@ import time
 
 import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Empty
 
 from mission_recorder.recorder_node import import_message_type
 from sar_live_view.replay import recorded_topics
+
+
+READY_TOPIC = "/replay_test/listener_ready"
+MATCH_TIMEOUT_S = 120.0
 
 
 def main() -> int:
@@ -19,6 +28,7 @@ def main() -> int:
     rclpy.init()
     node = rclpy.create_node("replay_test_listener")
     counts = {t: 0 for t in topics}
+    subscriptions = []
     out = open(out_path, "w", encoding="utf-8")
 
     def callback(topic, data):
@@ -31,8 +41,12 @@ def main() -> int:
                              reliability=ReliabilityPolicy.RELIABLE if info.reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if info.transient_local
                              else DurabilityPolicy.VOLATILE)
-        node.create_subscription(import_message_type(info.type_name), topic,
-                                 lambda data, t=topic: callback(t, data), profile, raw=True)
+        subscriptions.append(node.create_subscription(import_message_type(info.type_name), topic,
+                                                      lambda data, t=topic: callback(t, data), profile, raw=True))
+    matched_by = time.monotonic() + MATCH_TIMEOUT_S
+    while time.monotonic() < matched_by and any(sub.get_publisher_count() == 0 for sub in subscriptions):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.create_subscription(Empty, READY_TOPIC, lambda _msg: None, 1)
     deadline = time.monotonic() + 240.0
     while time.monotonic() < deadline and any(counts[t] < recorded[t].count for t in topics):
         rclpy.spin_once(node, timeout_sec=0.1)

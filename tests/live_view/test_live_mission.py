@@ -189,7 +189,9 @@ def test_replay_republishes_every_message_in_order(live_run, tmp_path):
     listener = subprocess.Popen([sys.executable, str(Path(__file__).parent / "raw_listener.py"), str(mcap), str(out),
                                  *chosen], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        replay = subprocess.run(["replay", str(mcap), "--rate", "20", "--wait-for-subscription", *chosen],
+        # the listener subscribes to READY_TOPIC once its own readers matched the replay's writers
+        replay = subprocess.run(["replay", str(mcap), "--rate", "20", "--wait-for-subscription", *chosen,
+                                 "/replay_test/listener_ready"],
                                 env=env, capture_output=True, text=True, timeout=300)
         assert replay.returncode == 0, replay.stdout + replay.stderr
     finally:
