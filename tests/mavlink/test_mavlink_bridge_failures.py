@@ -129,7 +129,8 @@ def test_stale_position_badsig_and_every_warning_logged(harness, tmp_path):
         fly_until(h, lambda: h.last_status().get("position_stale") == "true", 10.0, "stale position")
         assert h.status[-1].level == DiagnosticStatus.ERROR and "stale" in h.status[-1].message
         assert h.last_status()["link"] == "up"
-        assert log_has(h, "WARN", "position telemetry stale"), h.log_text()
+        # the status topic can overtake the node's log line in its log file: wait for it, bounded
+        fly_until(h, lambda: log_has(h, "WARN", "position telemetry stale"), 10.0, "the stale position logged")
         peer.position_on = True
         fly_until(h, lambda: h.last_status().get("position_stale") == "false", 10.0, "position back")
         fly_until(h, lambda: h.status[-1].level == DiagnosticStatus.OK, 5.0, "status OK again")
@@ -139,7 +140,8 @@ def test_stale_position_badsig_and_every_warning_logged(harness, tmp_path):
         fly_until(h, lambda: int(h.last_status().get("badsig_rejected", 0)) >= 5, 10.0, "badsig count")
         s = h.last_status()
         assert int(s["badsig"]) >= 5 and s["unsigned_rejected"] == "0" and int(s["goodsig"]) > 0
-        assert log_has(h, "WARN", "wrong signature"), h.log_text()
+        # the status topic can overtake the node's log line in its log file: wait for it, bounded
+        fly_until(h, lambda: log_has(h, "WARN", "wrong signature"), 10.0, "the bad signatures logged")
 
         # The controller goes silent: streaming stopped (WARN).
         h.spin_until(lambda: h.last_status().get("streaming") == "false", 5.0, "stream stop")
