@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from sar_mission.component_container import COMPONENTS, component_class, node_arguments, read_spec
-from sar_mission.mission_config import MissionConfigError, default_mission_path, load_mission, process_specs
+from sar_mission.component_container import COMPONENTS, component_class, read_spec
+from sar_mission.mission_config import (MissionConfigError, default_mission_path, load_mission, node_arguments,
+                                        process_specs)
 
 SHORT_S = 40.0
 COMPOSE_DOMAIN = 85

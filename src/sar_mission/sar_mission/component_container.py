@@ -34,6 +34,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from sar_common.ros.node_main import EXIT_BAD_PARAMETER, EXIT_FAILED, EXIT_OK, default_executor
 from sar_common.ros.params import ParameterError
+from sar_mission.harness import SETTLE_BEFORE_STOP_S  # spinning after the simulator stopped, as the harness waits
+from sar_mission.mission_config import node_arguments
 
 # (package, executable) -> "module:NodeClass": the class each entry point's main() builds
 COMPONENTS = {
@@ -52,7 +54,6 @@ COMPONENTS = {
 SIMULATOR = ("sim_uav", "sim_uav")
 RECORDER = ("mission_recorder", "mcap_recorder")
 RECORDER_READY_TIMEOUT_S = 30.0  # [wall s] for the recorder to subscribe to every topic before the simulation
-SETTLE_BEFORE_STOP_S = 2.0       # [wall s] spinning after the simulator stopped, as the harness waits
 SIMULATOR_STOP_TIMEOUT_S = 10.0  # [wall s] for the simulator thread to return after a stop request
 
 
@@ -64,14 +65,6 @@ def component_class(package: str, executable: str) -> type[Node]:
         known = ", ".join(f"{p}/{e}" for p, e in COMPONENTS)
         raise ValueError(f"{package}/{executable} cannot be composed (composable: {known})") from None
     return getattr(importlib.import_module(module_name), class_name)
-
-
-def node_arguments(params_file: str, namespace: str) -> list[str]:
-    """The node's own ``--ros-args``: those its process would get on the command line."""
-    args = ["--ros-args", "--params-file", params_file]
-    if namespace:
-        args += ["-r", f"__ns:={namespace}"]
-    return args
 
 
 def read_spec(path: Path) -> list[dict[str, str]]:

@@ -33,6 +33,7 @@ from sar_mission.mission_config import (
     default_mission_path,
     load_mission,
     mavlink_port,
+    node_arguments,
     node_parameters,
     process_specs,
     resolved_parameters,
@@ -146,9 +147,7 @@ def build_processes(config: MissionConfig, run_dir: Path, env: dict[str, str], r
         params_file = _write_params(run_dir / "params" / f"{name}.yaml", params)
         components.append({"name": name, "package": package, "executable": executable,
                            "params_file": str(params_file), "namespace": namespace})
-        command = [str(find_executable(package, executable)), "--ros-args", "--params-file", str(params_file)]
-        if namespace:
-            command += ["-r", f"__ns:={namespace}"]
+        command = [str(find_executable(package, executable)), *node_arguments(str(params_file), namespace)]
         if name == ONBOARD_RECORDER:
             command += ["-r", f"__node:={ONBOARD_RECORDER}"]
         processes.append(NodeProcess(name, command, run_dir / "logs" / f"{name}.log", env))

@@ -289,6 +289,15 @@ class ProcessSpec(NamedTuple):
     namespace: str     # "" or "/<uav id>"
 
 
+def node_arguments(params_file: str, namespace: str) -> list[str]:
+    """A node's own ``--ros-args`` (parameter file, namespace): on its process's command line,
+    or handed to its class by the component container."""
+    args = ["--ros-args", "--params-file", params_file]
+    if namespace:
+        args += ["-r", f"__ns:={namespace}"]
+    return args
+
+
 def process_specs(config: MissionConfig) -> list[ProcessSpec]:
     """The node processes of the mission, recorder first and simulator last (start order)."""
     planner_pkg, planner_exe = planner_executable(config)
