@@ -1,9 +1,10 @@
 """The MPC controller node when the planner's routes stop (the radio link to the ground is
 down): it keeps the last route, then holds (guarded), then returns home and holds there;
-a covering route ends it. A separate process over DDS, driven by this test."""
+a route planned after the one held ends it. A separate process over DDS, driven by this test."""
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -16,6 +17,26 @@ from sar_interfaces.msg import SearchArea
 from test_controller_node import Harness, odometry, route, start, stop
 
 DOMAIN = 76
+
+
+class OutputReader:
+    """The node's output line by line as it comes (the test waits for log lines, not for time)."""
+
+    def __init__(self, proc) -> None:
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc) -> None:
+        for line in proc.stdout:
+            self.lines.append(line)
+
+    def count(self, text: str) -> int:
+        return sum(text in line for line in list(self.lines))
+
+    def text(self) -> str:
+        self._thread.join(timeout=10.0)
+        return "".join(self.lines)
 
 
 def _phase(h: Harness) -> str | None:
@@ -36,6 +57,7 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
     proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", DOMAIN,
                  "-p", "link_loss_timeout:=1.0", "-p", "link_keep_route_time:=1.0", "-p", "link_hold_time:=1.0",
                  "-p", "link_return_home:=true", "-p", "link_home_radius:=15.0", "-p", "status_every_n_steps:=1")
+    output = OutputReader(proc)
     h = Harness(DOMAIN)
     try:
         grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
@@ -76,7 +98,15 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
         assert math.hypot(v[0], v[1]) < 2.0
         v = answer(4.0, 10.0, speed=0.0)
         assert _phase(h) == "link_hold_home" and math.hypot(v[0], v[1]) < 1e-9
-        # A route covering the current epoch: the link is back, the planner's routes rule again.
+        # The route held before the loss, delivered again late: still lost, answered at once.
+        h.route_pub.publish(route(0.0, 0.0))
+        v = answer(4.05, 10.0, speed=0.0)
+        assert _phase(h) == "link_hold_home" and math.hypot(v[0], v[1]) < 1e-9
+        # A route planned after the loss, though behind the aircraft (epoch 3 at t = 4.1): the link is
+        # back, and in lockstep again the odometry of epoch 4 waits for the planner to catch up.
+        h.route_pub.publish(route(3.0, 10.0))
+        assert h.spin_until(lambda: output.count("link to the planner restored") == 1, 30.0), stop(proc)
+        # (the odometry waits for the covering route: link_catch_up_time, 10 s, before a new loss)
         h.route_pub.publish(route(4.0, 10.0))
         v = answer(4.1, 10.5)
         assert _phase(h) == "normal" and v[0] > 0.0
@@ -85,9 +115,10 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
         assert proc.poll() is None
     finally:
         h.close()
-        output = stop(proc)
-    assert "Traceback" not in output, output
-    assert "link lost (#1)" in output and "link to the planner restored" in output
+        stop(proc)
+    text = output.text()
+    assert "Traceback" not in text, text
+    assert "link lost (#1)" in text and "link lost (#2)" not in text and text.count("link to the planner restored") == 1
 
 
 @pytest.mark.timeout(120)

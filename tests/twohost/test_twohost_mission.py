@@ -165,7 +165,9 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
                       if hold_start + 0.05 < sp.header.stamp.sec + 1e-9 * sp.header.stamp.nanosec < back - 1.5]
     assert hold_setpoints and all(math.hypot(s.twist.linear.x, s.twist.linear.y) < 1e-6 for s in hold_setpoints)
     ground_events = [json.loads(m.data) for _, m in onboard["/mission/events"]]
-    assert {"ground_link_lost", "ground_link_restored"} <= {e["event"] for e in ground_events}
+    # once each: the ground is not lost before it was first heard (discovery across hosts takes seconds)
+    assert [e["event"] for e in ground_events if e["event"].startswith("ground_link")] == [
+        "ground_link_lost", "ground_link_restored"]
 
     (_, terrain_msg), = onboard["/terrain/elevation"]
     (_, area_msg), = onboard["/search/area"]

@@ -51,3 +51,4 @@
     link_hold_time: 30.0              # [s] then holding position
     link_return_home: false           # then fly home (the first position seen); false: hold until the link is back
     link_home_radius: 15.0            # [m] home reached: hold there
+    link_catch_up_time: 10.0          # [wall s] after the link is back, for the planner to catch up

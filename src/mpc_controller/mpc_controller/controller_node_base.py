@@ -22,7 +22,7 @@ Link loss (``link_loss_timeout`` > 0, set by the onboard role; mpc_controller.li
 when no route covering the pending odometry's epoch comes for that many wall seconds (free
 running: no route at all), the ground is taken as unreachable and every odometry is
 answered at once: the last route is flown on, then position is held, then (parameter) the
-aircraft returns home; always through the safety guard. A covering route ends it.
+aircraft returns home; always through the safety guard. A route planned after the one held ends it.
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ from sar_common.ros.params import ParameterError, declare
 from sar_common.safety import INTERVENTIONS, SafetyLimits
 
 from mpc_controller import link_loss
-from mpc_controller.controller import Command, LockstepGate, TrackingSettings, VehicleState
+from mpc_controller.controller import EPOCH_EPS, Command, LockstepGate, TrackingSettings, VehicleState
 from mpc_controller.route_tracking import Route, Terrain
 
 
@@ -163,8 +163,15 @@ class ControllerNodeBase(Node):
             home_radius=declare(self, "link_home_radius", 15.0, "home reached within this distance [m]",
                                 min_value=0.1, max_value=1000.0),
         ))
+        self.link_catch_up_time = declare(
+            self, "link_catch_up_time", 10.0,
+            "after the link is back, wall seconds the planner has to catch up with the aircraft (the "
+            "rediscovery of every endpoint and the held captures) before a new loss can be declared",
+            min_value=0.0, max_value=600.0)
         self._waiting_since: float | None = None  # [monotonic s] the pending odometry's wait began
         self._last_route_wall: float | None = None
+        self._route_epoch_at_loss: float | None = None  # the held route's epoch when the link was lost
+        self._catch_up_until = 0.0  # [monotonic s] no new loss before this (the planner catching up)
         self._home_route_set = False
         self.controller = self.make_controller()
         self.gate = LockstepGate(self.planning_period, self.lockstep)
@@ -242,17 +249,25 @@ class ControllerNodeBase(Node):
             self.get_logger().error(f"ignoring route: {exc}")
             return
         self._last_route_wall = time.monotonic()
+        epoch = time_to_seconds(msg.header.stamp)
         if self.link.lost:
-            # the ground is back when its route covers the odometry in hand (free running: any route)
-            self.gate.set_route_epoch(time_to_seconds(msg.header.stamp))
+            # The ground is back when a route planned after the last one held arrives. It need not
+            # cover the odometry in hand: while lost the aircraft answers at once, so simulated time
+            # runs ahead of the planner, and waiting for a covering route could outlast the mission.
+            # Back in lockstep, the next odometry waits for the planner to catch up.
+            held = self._route_epoch_at_loss
+            if held is not None and epoch <= held + EPOCH_EPS:
+                return  # a route from before the loss, delivered late: keep the link-loss behaviour
             t = self.gate.pending_time if self.gate.pending_time is not None else self._last_t
-            if t is not None and not self.gate.covers(t):
-                return  # an old route delivered late: keep the link-loss behaviour
-            self.get_logger().warning(f"link to the planner restored at t={t:.3f} s: following its routes again")
+            self.get_logger().warning(
+                f"link to the planner restored at t={t if t is not None else float('nan'):.3f} s "
+                f"(route of epoch {epoch:.3f} s): following its routes again")
             self.link.restored()
             self._home_route_set = False
+            self._waiting_since = time.monotonic()  # the link timeout counts again from now
+            self._catch_up_until = self._waiting_since + self.link_catch_up_time
         self.controller.set_route(route)
-        self.gate.set_route_epoch(time_to_seconds(msg.header.stamp))
+        self.gate.set_route_epoch(epoch)
         self._try_answer()
 
     def _on_odometry(self, msg: Odometry) -> None:
@@ -280,6 +295,8 @@ class ControllerNodeBase(Node):
         if self.link.lost or not self.controller.ready:
             return
         now, timeout = time.monotonic(), self.link.settings.timeout
+        if now < self._catch_up_until:
+            return
         if self.lockstep:
             waited = self.gate.pending_time is not None and self._waiting_since is not None \
                 and now - self._waiting_since >= timeout
@@ -288,6 +305,7 @@ class ControllerNodeBase(Node):
         if not waited:
             return
         t = self.gate.pending_time if self.gate.pending_time is not None else (self._last_t or 0.0)
+        self._route_epoch_at_loss = self.gate.route_epoch
         self.link.declare_lost(t)
         self.get_logger().warning(
             f"no route from the planner for {timeout:g} s (wall) at t={t:.3f} s: link lost "

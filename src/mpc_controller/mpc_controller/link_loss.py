@@ -2,7 +2,7 @@
 
 The planner runs on the ground; over a radio link its routes may stop. The controller
 node tells :class:`LinkLossPolicy` when the link is lost (no route covering the current
-epoch for ``timeout`` wall seconds) and when a covering route arrives again; in between it
+epoch for ``timeout`` wall seconds) and when a route newer than the one held arrives; in between it
 asks, per step, which phase the aircraft is in, by vehicle time since the loss:
 
 1. ``link_keep_route`` for ``keep_route_s``: the last route held (the planner's route

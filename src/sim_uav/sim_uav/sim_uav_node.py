@@ -19,7 +19,8 @@ setpoint, capped at its current velocity, decaying with ``setpoint_decay_time``.
 Ground link (``ground_link_timeout`` > 0, set by the onboard role when the coverage node is
 on another host): an acknowledgement not come while ``/search/status`` (repeated every
 second by the coverage node) has been silent for that many wall seconds means the ground
-is unreachable. The sim then stops waiting for acknowledgements and keeps the lockstep
+is unreachable (once it has been heard: before the first status the acknowledgement waits
+are bounded by ``lockstep_timeout`` as on one host). The sim then stops waiting for acknowledgements and keeps the lockstep
 with its own controllers only, so simulated time runs on through a link cut as a real
 flight's would; the captures stay in their writers' transient-local history and reach the
 ground once the link is back. The first status heard again ends it: from then on each
@@ -341,7 +342,7 @@ class SimUav(Node):
                                  "seconds lasts as long in flight); 0 = as fast as possible", min_value=0.0,
                                  max_value=1000.0)
         self._ground_lost = False
-        self._status_wall = time.monotonic()
+        self._status_wall: float | None = None  # [monotonic s] last status; None: the ground not heard yet
         self._lost_wall, self._lost_ns = 0.0, 0
         self._decay = declare(self, "setpoint_decay_time", 1.0,
                               "time constant of the decay to hover of a setpoint not renewed in time [s]",
@@ -691,7 +692,9 @@ class SimUav(Node):
             if not missing:
                 return
             now = time.monotonic()
-            if self._link_timeout > 0.0 and now - self._status_wall >= self._link_timeout:
+            # a ground never heard is not lost: across hosts, discovery alone can take seconds
+            if self._link_timeout > 0.0 and self._status_wall is not None \
+                    and now - self._status_wall >= self._link_timeout:
                 self._ground_lost = True
                 self._lost_wall, self._lost_ns = now, self._now_ns
                 self.get_logger().warning(
