@@ -15,8 +15,7 @@ from pathlib import Path
 import rclpy
 from rclpy.context import Context
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
-from sim_uav_testpeer import Peer, start_sim, stamp_ns, stop  # noqa: E402
+from sim_uav.echo_peer import EchoPeer, start_sim, stamp_ns, stop
 
 DOMAIN = 49
 
@@ -29,7 +28,7 @@ def run(n_uavs: int, steps: int, work: Path) -> tuple[float, str]:
     rclpy.init(context=ctx, domain_id=DOMAIN)
     log = work / f"sim_{n_uavs}.log"
     proc = start_sim(params, DOMAIN, log)
-    peer = Peer(ids, context=ctx, command=lambda u, k, o: (5.0, 1.0, 0.0, 0.1))
+    peer = EchoPeer(ids, context=ctx, command=lambda u, k, o: (5.0, 1.0, 0.0, 0.1))
     marks = {}
 
     def watch() -> bool:

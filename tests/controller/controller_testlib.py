@@ -17,10 +17,7 @@ from sar_common.safety import SafetyLimits
 from mpc_controller.controller import VehicleState
 from mpc_controller.route_tracking import Route, Terrain
 
-try:  # the simulator's vehicle model
-    from sim_uav import kinematics as _kin
-except ImportError:  # pragma: no cover - only before sim_uav exists
-    _kin = None
+from sim_uav import kinematics as _kin  # the simulator's vehicle model
 
 DT = 0.1
 TAU = 0.7  # sim_uav's default velocity time constant [s]
@@ -117,27 +114,9 @@ class Trace:
 
 def _vehicle_step(limits: UavLimits, p: np.ndarray, v: np.ndarray, yaw: float, cmd: np.ndarray,
                   yaw_rate: float, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
-    if _kin is not None:
-        st = _kin.VehicleState(x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2], yaw=yaw)
-        nxt = _kin.step(st, _kin.Setpoint(cmd[0], cmd[1], cmd[2], yaw_rate), limits, dt, TAU)
-        return np.array([nxt.x, nxt.y, nxt.z]), np.array([nxt.vx, nxt.vy, nxt.vz]), nxt.yaw
-    # Minimal fallback: first-order lag, accelerations and speeds clipped per axis.
-    gain = 1.0 - math.exp(-dt / TAU)
-    a = (cmd - v) * gain / dt
-    speed = math.hypot(v[0], v[1])
-    if speed > 1e-9:
-        u = v[:2] / speed
-        a_par = float(np.clip(a[:2] @ u, limits.horizontal_accel_min, limits.horizontal_accel_max))
-        a_perp = a[:2] - (a[:2] @ u) * u
-        a[:2] = a_par * u + a_perp
-    a[2] = np.clip(a[2], limits.vertical_accel_min, limits.vertical_accel_max)
-    nv = v + a * dt
-    hs = math.hypot(nv[0], nv[1])
-    if hs > limits.horizontal_speed_max:
-        nv[:2] *= limits.horizontal_speed_max / hs
-    nv[2] = np.clip(nv[2], limits.vertical_speed_min, limits.vertical_speed_max)
-    r = float(np.clip(yaw_rate, -limits.yaw_rate_max, limits.yaw_rate_max))
-    return p + 0.5 * (v + nv) * dt, nv, math.remainder(yaw + r * dt, 2 * math.pi)
+    st = _kin.VehicleState(x=p[0], y=p[1], z=p[2], vx=v[0], vy=v[1], vz=v[2], yaw=yaw)
+    nxt = _kin.step(st, _kin.Setpoint(cmd[0], cmd[1], cmd[2], yaw_rate), limits, dt, TAU)
+    return np.array([nxt.x, nxt.y, nxt.z]), np.array([nxt.vx, nxt.vy, nxt.vz]), nxt.yaw
 
 
 def fly(controller, terrain: Terrain, route: Route, start: np.ndarray, duration: float,

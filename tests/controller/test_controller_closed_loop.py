@@ -28,10 +28,6 @@ GRID = lib.grid_for(1000.0, 10.0)
 PRESETS = ["matrice_210_v2", "mavic_2_enterprise_dual"]
 
 
-def test_vehicle_model_is_the_simulators():
-    assert lib._kin is not None, "sim_uav.kinematics should be importable"
-
-
 @pytest.mark.parametrize("preset", PRESETS)
 def test_flat_terrain_holds_goal_height_at_full_speed(preset):
     limits = uav_limits(preset)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -31,7 +32,10 @@ def client_dir() -> Path:
         subprocess.run(["npm", "ci", "--no-audit", "--no-fund", "--loglevel=error"], cwd=CACHE, check=True,
                        timeout=600, stdout=subprocess.DEVNULL)
         stamp.touch()
-    shutil.copy2(SOURCE / "client.mjs", CACHE / "client.mjs")
+    # atomically: test files running in parallel (pytest-xdist) may read it meanwhile
+    staged = CACHE / f".client.mjs.{os.getpid()}"
+    shutil.copy2(SOURCE / "client.mjs", staged)
+    os.replace(staged, CACHE / "client.mjs")
     return CACHE
 
 

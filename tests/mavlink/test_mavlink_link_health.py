@@ -68,7 +68,8 @@ def test_wrong_key_is_counted_and_logged_apart_from_unsigned(sim_factory, sessio
     assert wait_until(lambda: s.stats["badsig_rejected"] >= 3, 3.0), s.stats
     assert s.stats["unsigned_rejected"] == 0 and s.stats["bad_packets"] == 0
     assert s.signing_counters()["badsig"] >= 3
-    assert any(lv == "warn" and "wrong signature" in tx for lv, tx in s.events)
+    # (the warning is logged after the counter moves, from the session's receive thread)
+    assert wait_until(lambda: any(lv == "warn" and "wrong signature" in tx for lv, tx in list(s.events)), 3.0)
 
 
 def test_gcs_beside_the_bridge(sim_factory, session_factory):

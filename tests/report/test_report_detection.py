@@ -60,5 +60,16 @@ def test_figure14_plot(tmp_path):
     data = _data([(2.0, 0.0, 0.5, 0.0, 0.8), (4.0, 10.0, 0.0, 0.0, 0.9)])
     t, eta = np.linspace(0, 10, 11), np.linspace(0, 0.5, 11)
     ev = detection_evaluation(data, t, eta)
-    plot_figure14(ev, t, eta, 0.0, 10.0, tmp_path / "figure14.png")
+    assert (ev["tp"], ev["people"]) == (2, 3)
+    fig = plot_figure14(ev, t, eta, 0.0, 10.0, tmp_path / "figure14.png")
     assert (tmp_path / "figure14.png").stat().st_size > 10_000
+    lines = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    predicted = lines["predicted \u03b7(t) (eq. 4)"]
+    np.testing.assert_allclose(predicted.get_xdata(), t)
+    np.testing.assert_allclose(predicted.get_ydata(), eta)
+    # the detected fraction: a step from 0 at each first detection (2 s: 1 of 3, 4 s: 2 of 3) to the end
+    step = lines["people detected by YOLO (2 of 3)"]
+    np.testing.assert_allclose(step.get_xdata(), [0.0, 2.0, 4.0, 10.0])
+    np.testing.assert_allclose(step.get_ydata(), [0.0, 1 / 3, 2 / 3, 2 / 3])
+    np.testing.assert_allclose(lines["first detection of a person"].get_ydata(), [1 / 3, 2 / 3])
+    assert fig.axes[0].get_ylim()[1] == pytest.approx(1.15 * 2 / 3)

@@ -23,8 +23,17 @@ PRESETS = ["matrice_210_v2", "mavic_2_enterprise_dual"]
 EPS = 1e-9
 
 
-def test_presets_exist():
-    assert set(PRESETS) <= set(uav_names())
+@pytest.mark.parametrize("preset, v_h_max, v_up, v_down", [
+    ("matrice_210_v2", 10.0, 5.0, -3.0), ("mavic_2_enterprise_dual", 8.0, 3.0, -2.0)])  # Table 2
+def test_full_setpoints_settle_at_the_table_2_speeds(preset, v_h_max, v_up, v_down):
+    assert preset in uav_names()
+    limits = uav_limits(preset)
+    for vz_command, vz_expected in ((40.0, v_up), (-40.0, v_down)):
+        state = VehicleState(x=0.0, y=0.0, z=100.0, vx=0.0, vy=0.0, vz=0.0, yaw=0.0)
+        for _ in range(300):  # 30 s at 0.1 s
+            state = step(state, Setpoint(40.0, 30.0, vz_command, 0.0), limits, 0.1, 0.7)
+        assert math.hypot(state.vx, state.vy) == pytest.approx(v_h_max, abs=1e-6)
+        assert state.vz == pytest.approx(vz_expected, abs=1e-6)
 
 
 big = st.floats(min_value=-40.0, max_value=40.0, allow_nan=False)

@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import sys
 import time
 from pathlib import Path
 
@@ -16,8 +15,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sim_uav_testpeer import NS, Peer, start_sim, stamp_ns, stop  # noqa: E402
+from sim_uav.echo_peer import NS, EchoPeer, start_sim, stamp_ns, stop
 
 from sar_common import names  # noqa: E402
 from sar_common.presets import camera_spec, uav_limits  # noqa: E402
@@ -55,7 +53,7 @@ def run_sim(ctx, domain_id: int, params: dict, tmp_path: Path, wall_limit: float
     """Start the sim, echo until it exits at max_sim_time; return (peer, log text, rc)."""
     log_path = tmp_path / f"sim_{domain_id}_{time.monotonic_ns()}.log"
     proc = start_sim(params, domain_id, log_path)
-    peer = Peer(params["uav_ids"], ground=GROUND, context=ctx, **peer_kwargs)
+    peer = EchoPeer(params["uav_ids"], ground=GROUND, context=ctx, **peer_kwargs)
     try:
         finished = peer.spin_until(lambda: proc.poll() is not None, wall_limit)
         for _ in range(5):
@@ -224,7 +222,7 @@ def test_coverage_ack_blocks_the_clock(ros_context, tmp_path):
     }
     log_path = tmp_path / "sim_ack.log"
     proc = start_sim(params, 44, log_path)
-    peer = Peer(["uav0"], ground=GROUND, context=ctx, ack=False)
+    peer = EchoPeer(["uav0"], ground=GROUND, context=ctx, ack=False)
     try:
         assert peer.spin_until(lambda: len(peer.captures["uav0"]) == 1, 30.0), log_path.read_text()[-3000:]
         assert stamp_ns(peer.captures["uav0"][0].header.stamp) == 5 * DT_NS

@@ -1,12 +1,11 @@
 """People placement (pure) and sim_uav's camera images over DDS.
 
 The node tests run sim_uav as a separate process against the echo controller of
-sim_uav_testpeer, with ROS_DOMAIN_ID 46-48, and kill the process they start.
+sim_uav.echo_peer, with ROS_DOMAIN_ID 46-48, and kill the process they start.
 """
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -19,8 +18,7 @@ from rclpy.context import Context
 from sar_interfaces.msg import SearchArea, SearchZone
 from sensor_msgs.msg import CameraInfo, Image
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sim_uav_testpeer import Peer, start_sim, stamp_ns, stop  # noqa: E402
+from sim_uav.echo_peer import EchoPeer, start_sim, stamp_ns, stop
 
 from sar_common import names  # noqa: E402
 from sar_common.presets import camera_spec  # noqa: E402
@@ -135,7 +133,7 @@ def test_camera_info_intrinsics():
 
 
 # --------------------------------------------------------------------------- the node over DDS
-class Recorder(Peer):
+class Recorder(EchoPeer):
     """The echo peer, plus a SearchArea publisher and an image/info/ground-truth recorder that
     notes the publish time (source timestamp) of each image, info and capture."""
 

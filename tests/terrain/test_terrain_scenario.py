@@ -54,6 +54,7 @@ def test_default_scenario_matches_table5(scenario):
 
 def test_default_zones_are_close_but_disjoint(scenario):
     polys = {z.name: Polygon(z.polygon) for z in scenario.zones}
+    assert sorted(polys) == ["A", "B", "C"]  # Mission 1 searches zones A, B and C (Table 5)
     for a in polys:
         for b in polys:
             if a < b:

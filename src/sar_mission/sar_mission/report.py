@@ -1015,8 +1015,9 @@ def detection_evaluation(data: DetectionData, status_t: np.ndarray | None = None
 
 
 def plot_figure14(evaluation: dict, status_t: np.ndarray | None, status_eta: np.ndarray | None, t0: float,
-                  t_end: float, path: Path) -> None:
-    """Figure 14: predicted eta(t) and the fraction of people detected, on the same axes."""
+                  t_end: float, path: Path) -> Figure:
+    """Figure 14: predicted eta(t) and the fraction of people detected, on the same axes (saved to
+    ``path``; the figure is returned so that what it shows can be checked)."""
     fig = Figure(figsize=(8, 4.8), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()
     if status_t is not None and len(status_t):
@@ -1044,6 +1045,7 @@ def plot_figure14(evaluation: dict, status_t: np.ndarray | None, status_eta: np.
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=9)
     fig.savefig(path)
+    return fig
 
 
 def detection_report(mcap_path: Path, run: RunData, out: Path,

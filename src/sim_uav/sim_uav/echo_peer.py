@@ -1,6 +1,7 @@
 """The rest of the graph, as far as sim_uav sees it: a flat latched terrain, an echo
 controller answering each odometry with a setpoint, a recorder of clock/odom/captures,
-and optionally a coverage acknowledgement. Used by the sim tests and bench/sim_uav_steps.py.
+and optionally a coverage acknowledgement. A peer for exercising the simulator node alone,
+in its own process (``start_sim``): used by the sim tests and ``bench/sim_uav_steps.py``.
 """
 from __future__ import annotations
 
@@ -21,6 +22,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus, UavSearchStatus
 
+from ament_index_python.packages import get_package_share_directory
+
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
@@ -29,13 +32,12 @@ from sar_common.ros.conversions import raster_to_msg
 from sim_uav.fast_wait import SubscriptionWaiter
 
 NS = 1_000_000_000
-REPO = Path(__file__).resolve().parents[2]
 
 # (uav_id, step index, odometry) -> (vx, vy, vz, yaw_rate) in ENU
 Command = Callable[[str, int, Odometry], tuple[float, float, float, float]]
 
 
-def stamp_ns(stamp) -> int:
+def stamp_ns(stamp: object) -> int:
     return stamp.sec * NS + stamp.nanosec
 
 
@@ -44,11 +46,11 @@ def default_command(uav_id: str, k: int, odom: Odometry) -> tuple[float, float, 
     return (6.0 * math.cos(0.05 * k), 4.0 * math.sin(0.03 * k), 2.0 if k < 40 else 0.0, 0.3 * math.sin(0.1 * k))
 
 
-class Peer(Node):
-    """Terrain publisher, echo controller and recorder in the test process."""
+class EchoPeer(Node):
+    """Terrain publisher, echo controller and recorder in the calling process."""
 
     def __init__(self, uav_ids: list[str], ground: float = 100.0, command: Command = default_command,
-                 answer_until: float = math.inf, ack: bool = False, context=None) -> None:
+                 answer_until: float = math.inf, ack: bool = False, context: object = None) -> None:
         super().__init__("sim_test_peer", context=context, start_parameter_services=False)
         self.uav_ids = list(uav_ids)
         self.command = command
@@ -127,7 +129,8 @@ class Peer(Node):
 
 def start_sim(params: dict, domain_id: int, log_path: Path) -> subprocess.Popen:
     """sim_uav as a separate process (python -m sim_uav.sim_uav_node --ros-args --params-file ...)."""
-    defaults = yaml.safe_load((REPO / "src/sim_uav/config/sim_uav.yaml").read_text())["sim_uav"]["ros__parameters"]
+    config = Path(get_package_share_directory("sim_uav")) / "config" / "sim_uav.yaml"
+    defaults = yaml.safe_load(config.read_text())["sim_uav"]["ros__parameters"]
     defaults.update(params)
     handle = tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False, dir=log_path.parent)
     yaml.safe_dump({"sim_uav": {"ros__parameters": defaults}}, handle)

@@ -1,0 +1,39 @@
+"""Suite-wide set-up: each pytest-xdist worker runs in a network namespace of its own.
+
+The tests start real nodes over DDS and real MAVLink peers on UDP ports, each picking its
+ROS_DOMAIN_ID and ports by hand so that the tests of one process never meet. Run in
+parallel (``scripts/test.sh`` uses ``-n 2 --dist loadfile``), two workers could pick the
+same domain or port. A worker in its own network namespace (with only its loopback) shares
+no UDP, TCP or DDS traffic with the other: measured here, Fast DDS participants in two
+namespaces of one host do not discover each other, shared-memory transport included. The
+two-host tests make their own namespaces inside the worker's, as they do outside one.
+
+Needs root (CI and the development machines run as root). Without it, a parallel run stops
+at once with the reason; ``-n 0`` (or a plain ``python -m pytest``) runs serially as before.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import subprocess
+
+import pytest
+
+CLONE_NEWNET = 0x40000000
+
+
+def _own_network_namespace(worker: str) -> None:
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.unshare(CLONE_NEWNET) != 0:
+        errno = ctypes.get_errno()
+        raise pytest.UsageError(
+            f"pytest-xdist worker {worker}: cannot make its own network namespace ({os.strerror(errno)}); "
+            "the parallel suite needs root (or run it serially with -n 0)")
+    # the namespace starts with its loopback down: DDS and MAVLink on 127.0.0.1 need it up
+    subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker:
+        _own_network_namespace(worker)
