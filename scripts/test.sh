@@ -5,6 +5,6 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 set +u; source "$ROOT/scripts/env.sh"; set -u
 cd "$ROOT"
-# Test files in parallel, each worker in its own network namespace (tests/conftest.py): the
+# Test files in parallel (3 workers on 2 cores), each worker in its own network namespace (tests/conftest.py): the
 # suite waits on DDS discovery and wall-clock links for much of its time. SAR_TEST_WORKERS=0: serial.
-exec python -m pytest -n "${SAR_TEST_WORKERS:-2}" --dist loadfile "$@"
+exec python -m pytest -n "${SAR_TEST_WORKERS:-3}" --dist loadfile "$@"

@@ -2,7 +2,7 @@
 
 The tests start real nodes over DDS and real MAVLink peers on UDP ports, each picking its
 ROS_DOMAIN_ID and ports by hand so that the tests of one process never meet. Run in
-parallel (``scripts/test.sh`` uses ``-n 2 --dist loadfile``), two workers could pick the
+parallel (``scripts/test.sh`` uses ``-n 3 --dist loadfile``), two workers could pick the
 same domain or port. A worker in its own network namespace (with only its loopback) shares
 no UDP, TCP or DDS traffic with the other: measured here, Fast DDS participants in two
 namespaces of one host do not discover each other, shared-memory transport included. The

@@ -47,6 +47,14 @@ def _phase(h: Harness) -> str | None:
     return None
 
 
+def _status_stamped(h: Harness, t: float) -> bool:
+    for status in reversed(h.statuses):
+        values = {kv.key: kv.value for kv in status.values}
+        if "stamp" in values and abs(float(values["stamp"]) - t) < 1e-6:
+            return True
+    return False
+
+
 def _velocity(h: Harness, t: float) -> np.ndarray:
     sp = h.setpoint_at(t)
     return np.array([sp.twist.linear.x, sp.twist.linear.y, sp.twist.linear.z])
@@ -76,7 +84,7 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
         def answer(t: float, x: float, z: float = 60.0, speed: float = 5.0, timeout: float = 30.0) -> np.ndarray:
             h.odom_pub.publish(odometry(t, x, z, speed))
             assert h.spin_until(lambda: h.setpoint_at(t) is not None, timeout), (t, stop(proc))
-            h.spin_until(lambda: False, 0.2)  # the status of this step
+            assert h.spin_until(lambda: _status_stamped(h, t), 10.0), t  # the status of this step
             return _velocity(h, t)
 
         v = answer(0.0, 0.0)  # home: the first position

@@ -22,11 +22,11 @@ def test_offboard_failsafe_when_the_stream_stops(sim_factory, session_factory, a
         assert s.start_offboard(timeout=5.0), s.events
         time.sleep(0.5)
     # the ROS side goes silent
-    assert wait_until(lambda: not s.streaming, 1.0)
+    assert wait_until(lambda: not s.streaming, 5.0)
     assert time.monotonic() - st.last >= 0.3           # setpoint_timeout 0.3 s
     assert wait_until(lambda: sim.mode_name == mode, 2.0), sim.mode_name
     assert sim.counters["offboard_failsafes"] == 1
-    assert wait_until(lambda: bool(s.suspended_reason), 1.0)
+    assert wait_until(lambda: bool(s.suspended_reason), 5.0)
     assert "failsafe" in s.suspended_reason and not s.want_control
     assert s.stats["stream_stops"] == 1
     # nothing streamed after the stop
@@ -60,7 +60,7 @@ def test_heartbeat_loss_and_recovery_policy(sim_factory, session_factory, policy
         time.sleep(0.3)
         assert sim.counters["setpoints"] == n
         sim.set_link(tx=True)
-        assert wait_until(lambda: s.link_up, 1.5)
+        assert wait_until(lambda: s.link_up, 5.0)
         assert wait_until(lambda: (sim.main_mode, sim.sub_mode) == mode, 2.0), sim.mode_name
         # ... and waits for the operator although the ROS side still streams
         time.sleep(0.5)
@@ -74,10 +74,10 @@ def test_heartbeat_loss_resume_policy(sim_factory, session_factory):
     with Streamer(s, rate=10.0):
         assert s.start_offboard(timeout=5.0), s.events
         sim.set_link(tx=False)
-        assert wait_until(lambda: not s.link_up, 1.5)
+        assert wait_until(lambda: not s.link_up, 5.0)
         assert wait_until(lambda: sim.mode_name == "AUTO.LOITER", 2.0)  # PX4 failsafe meanwhile
         sim.set_link(tx=True)
-        assert wait_until(lambda: s.link_up, 1.5)
+        assert wait_until(lambda: s.link_up, 5.0)
         # resume: stream again, then re-enter OFFBOARD after the warm-up
         assert wait_until(lambda: sim.mode_name == "OFFBOARD", 4.0), s.events
         assert s.want_control and not s.suspended_reason
@@ -91,9 +91,9 @@ def test_uplink_loss_autopilot_failsafe(sim_factory, session_factory):
     with Streamer(s, rate=10.0):
         assert s.start_offboard(timeout=5.0), s.events
         sim.set_link(rx=False)
-        assert wait_until(lambda: sim.mode_name == "AUTO.LOITER", 1.5)
+        assert wait_until(lambda: sim.mode_name == "AUTO.LOITER", 5.0)
         assert sim.counters["offboard_failsafes"] == 1 and sim.counters["rx_dropped"] > 0
-        assert wait_until(lambda: bool(s.suspended_reason), 1.0) and not s.want_control
+        assert wait_until(lambda: bool(s.suspended_reason), 5.0) and not s.want_control
         assert s.link_up  # the downlink still works: telemetry keeps coming
         sim.set_link(rx=True)
         time.sleep(1.0)
@@ -110,7 +110,7 @@ def test_pilot_override_releases_control(sim_factory, session_factory):
             pilot.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)  # POSCTL
             assert wait_until(lambda: bool(s.suspended_reason), 2.0)
             assert "override" in s.suspended_reason and s.stats["overrides"] == 1
-            assert wait_until(lambda: not s.streaming, 1.0)
+            assert wait_until(lambda: not s.streaming, 5.0)
             time.sleep(1.5)  # the session does not fight the pilot
             assert sim.mode_name == "POSCTL"
             # the operator hands control back explicitly

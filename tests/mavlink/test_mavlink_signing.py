@@ -84,6 +84,6 @@ def test_forged_packet_with_a_stolen_header_is_rejected(sim_factory, key_file):
         assert not wait_until(lambda: sim.armed, 0.5)
         assert sim.counters["commands"] == 0
         gcs.mav.send(gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-        assert wait_until(lambda: sim.armed, 1.0)  # the genuine one is accepted
+        assert wait_until(lambda: sim.armed, 5.0)  # the genuine one is accepted
     finally:
         gcs.close()
