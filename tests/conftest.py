@@ -37,3 +37,24 @@ def pytest_configure(config: pytest.Config) -> None:
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if worker:
         _own_network_namespace(worker)
+
+
+def _time_budget(item: pytest.Item, default: float) -> float:
+    marker = item.get_closest_marker("timeout")
+    return float(marker.args[0]) if marker is not None and marker.args else default
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Test files with slow tests first, those with the largest declared time budgets (their
+    tests' timeouts) first among them; the rest in collection order. The parallel workers then
+    take the long files at the start, so the suite does not end waiting on one of them."""
+    default = float(config.getoption("timeout", 300.0) or 300.0)
+    budget: dict[object, float] = {}
+    for item in items:
+        if item.get_closest_marker("slow") is not None:
+            budget.setdefault(item.path, 0.0)
+    for item in items:
+        if item.path in budget:
+            budget[item.path] += _time_budget(item, default)
+    # stable: the order within a file stays
+    items.sort(key=lambda item: (item.path not in budget, -budget.get(item.path, 0.0)))

@@ -23,6 +23,8 @@ from mpc_controller.simple_controller import SimpleController
 
 import controller_testlib as lib
 
+pytestmark = pytest.mark.slow
+
 H_MIN = 35.0
 GRID = lib.grid_for(1000.0, 10.0)
 PRESETS = ["matrice_210_v2", "mavic_2_enterprise_dual"]

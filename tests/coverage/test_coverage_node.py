@@ -26,6 +26,8 @@ from coverage_tracker import sensing
 from coverage_tracker.coverage import CoverageState
 from coverage_tracker.recall import RecallTable
 
+pytestmark = pytest.mark.slow
+
 PARAMS = Path(__file__).resolve().parents[2] / "src" / "coverage_tracker" / "config" / "coverage_node.yaml"
 TABLE = RecallTable.load()  # the node's default table
 

@@ -16,6 +16,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from sar_common import names
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture
 def harness(tmp_path):

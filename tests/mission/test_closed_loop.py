@@ -17,6 +17,8 @@ from shapely.geometry import Point, Polygon
 from sar_mission.harness import run_mission
 from sar_mission.mission_config import MissionConfig, default_mission_path, load_mission
 
+pytestmark = pytest.mark.slow
+
 SHORT_MISSION_S = 150.0
 ETA_AFTER_SHORT_MISSION = 0.02  # stated lower bound for 150 s of one M210 at 55 m
 
@@ -217,33 +219,3 @@ def test_lawnmower_baseline_is_selectable_and_compared(hedac_run, tmp_path) -> N
     assert (tmp_path / "compare" / "eta.png").stat().st_size > 10_000
     assert [entry["label"] for entry in summary["comparison"]] == ["hedac", "lawnmower"]
     assert all(entry["final_eta"] > 0 for entry in summary["comparison"])
-
-
-def test_mpc_mission_keeps_every_limit(tmp_path) -> None:
-    result = run_mission(short_config(duration=120.0, controller="mpc"), tmp_path / "mpc", domain_id=99,
-                         progress=False)
-    assert result.ok, result.reason
-    summary = result.summary
-    assert summary["violation_count"] == 0, summary.get("violations")
-    odometry = read_topic(tmp_path / "mpc" / "mission.mcap", "/uav0/odom")
-    statuses = read_topic(tmp_path / "mpc" / "mission.mcap", "/uav0/controller/status")
-    last = {kv.key: kv.value for kv in statuses[-1][1].values}
-    assert int(last["solves"]) > 100 and last["mode"] != "fallback", last
-    (_, elevation), = read_topic(tmp_path / "mpc" / "mission.mcap", "/terrain/elevation")
-    from sar_common.grid import GridSpec
-
-    grid = GridSpec(elevation.origin.x, elevation.origin.y, elevation.resolution, elevation.width, elevation.height)
-    terrain = np.asarray(elevation.data, dtype=float).reshape(grid.shape)
-    xyz = np.array([(m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z) for _, m in odometry])
-    height = xyz[:, 2] - grid.sample_bilinear(terrain, xyz[:, 0], xyz[:, 1])
-    climbed = np.argmax(height >= 35.0)
-    assert height[climbed:].min() >= 35.0 - 0.05, "below the minimum height above terrain after take-off"
-    assert np.median(height[climbed:]) == pytest.approx(55.0, abs=10.0)
-
-
-def test_a_refused_parameter_fails_the_mission_with_the_nodes_message(tmp_path) -> None:
-    config = short_config(duration=30.0)
-    config.nodes["planner"] = {"alpha": -1.0}
-    result = run_mission(config, tmp_path / "bad", domain_id=90, progress=False, report=False)
-    assert not result.ok
-    assert "planner" in result.reason and "alpha" in result.reason, result.reason

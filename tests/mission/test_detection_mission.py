@@ -24,6 +24,8 @@ import shapely
 from sar_mission.harness import run_mission
 from sar_mission.mission_config import CameraConfig, default_mission_path, load_mission, parse_mission
 
+pytestmark = pytest.mark.slow
+
 DURATION_S = 40.0
 DOWNSCALE = 8.0
 RADIUS = 3.0  # the report's match radius

@@ -21,6 +21,8 @@ from sar_common.presets import uav_limits
 from sar_mission.harness import run_mission
 from sar_mission.mission_config import MissionConfig, MissionConfigError, default_mission_path, load_mission, parse_mission
 
+pytestmark = pytest.mark.slow
+
 MISSION_S = 60.0             # mission time of both runs [s] (wall time for the MAVLink run)
 MAVLINK_DOMAIN, SIM_DOMAIN = 94, 95
 ETA_AT_END = 0.012           # stated lower bound of eta after 60 s of one M210 at 55 m (measured: 0.023

@@ -17,10 +17,12 @@ from rclpy.context import Context
 
 from sim_uav.echo_peer import NS, EchoPeer, start_sim, stamp_ns, stop
 
-from sar_common import names  # noqa: E402
-from sar_common.presets import camera_spec, uav_limits  # noqa: E402
-from sim_uav import frames  # noqa: E402
-from sim_uav.kinematics import Setpoint, VehicleState, step  # noqa: E402
+from sar_common import names
+from sar_common.presets import camera_spec, uav_limits
+from sim_uav import frames
+from sim_uav.kinematics import Setpoint, VehicleState, step
+
+pytestmark = pytest.mark.slow
 
 DT_NS = 100_000_000
 GROUND = 100.0

@@ -20,12 +20,12 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from sim_uav.echo_peer import EchoPeer, start_sim, stamp_ns, stop
 
-from sar_common import names  # noqa: E402
-from sar_common.presets import camera_spec  # noqa: E402
-from sar_common.ros import qos  # noqa: E402
-from sim_uav import people as people_model  # noqa: E402
-from sim_uav.fast_wait import SubscriptionWaiter  # noqa: E402
-from sim_uav.sim_uav_node import camera_info  # noqa: E402
+from sar_common import names
+from sar_common.presets import camera_spec
+from sar_common.ros import qos
+from sim_uav import people as people_model
+from sim_uav.fast_wait import SubscriptionWaiter
+from sim_uav.sim_uav_node import camera_info
 
 GROUND = 100.0
 SQUARE = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]])

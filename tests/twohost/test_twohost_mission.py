@@ -1,7 +1,8 @@
 """Ground station and aircraft on separate hosts: network namespaces joined by veth links.
 
 Each host is a namespace with its own loopback; the link profile is UDP only, so nothing
-but the veth joins them. Every role is the real ``run_mission --role ...`` command.
+but the veth joins them. Every role is the real ``run_mission --role ...`` command. The
+fleet cases (two aircraft, the MAVLink autopilot) are in test_twohost_fleet.py.
 """
 from __future__ import annotations
 
@@ -14,46 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from netns_testlib import make_lone_host, make_network
-from twohost_testlib import RoleRun, mission_events, read_mcap, role_args, run_roles, wait_until
+from twohost_testlib import (DEFAULT_MISSION, RoleRun, ground_and_onboard, mission_events, read_mcap, run_roles,
+                             summary_of, wait_until)
 
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_MISSION = REPO / "src" / "sar_mission" / "config" / "default_mission.yaml"
-TWO_UAV_MISSION = REPO / "src" / "sar_mission" / "config" / "two_uav_mission.yaml"
 ONE_HOST_DOMAIN = 73  # the one-host reference, in a namespace of its own
-SPLIT_DOMAIN = 74     # inside the test's namespaces (isolated anyway)
-
-
-@pytest.fixture
-def network(request):
-    """make_network(tag, hosts, net), deleted again however the test ends."""
-    made = []
-
-    def make(tag: str | None, hosts: list[str], net: int):
-        """tag None: one lone host (its only name in ``hosts``)."""
-        made.append(make_lone_host(hosts[0]) if tag is None else make_network(tag, hosts, net))
-        return made[-1]
-
-    yield make
-    for net in made:
-        net.close()
-    leftovers = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
-    assert not any(ns in leftovers for n in made for ns in n.namespaces)
-
-
-def _summary(run_dir: Path) -> dict:
-    with open(run_dir / "summary.json", encoding="utf-8") as handle:
-        return json.load(handle)
-
-
-def _ground_and_onboard(tmp_path: Path, net, mission: Path, duration: float) -> list[RoleRun]:
-    ground, aircraft = net.hosts
-    return [
-        RoleRun(ground, role_args(mission, duration, SPLIT_DOMAIN, "ground", [aircraft.address]),
-                tmp_path / "ground", tmp_path / "ground.log"),
-        RoleRun(aircraft, role_args(mission, duration, SPLIT_DOMAIN, "onboard", [ground.address], ["uav0"]),
-                tmp_path / "onboard", tmp_path / "onboard.log"),
-    ]
 
 
 @pytest.mark.slow
@@ -70,15 +35,15 @@ def test_two_hosts_fly_the_one_host_mission(tmp_path: Path, network) -> None:
         str(find_executable("sar_mission", "run_mission")), "--config", str(DEFAULT_MISSION),
         "--duration", str(duration), "--domain-id", str(ONE_HOST_DOMAIN), "--quiet", "--out", str(one)],
         check=True, timeout=900, stdout=subprocess.DEVNULL)
-    reference = _summary(one)
+    reference = summary_of(one)
     alone.close()
 
     net = network("t13a", ["g", "a"], 11)
     before = net.hosts[1].link_bytes()
-    runs = _ground_and_onboard(tmp_path / "split", net, DEFAULT_MISSION, duration)
+    runs = ground_and_onboard(tmp_path / "split", net, DEFAULT_MISSION, duration)
     run_roles(runs, timeout=1000)
     rx, tx = (after - b for after, b in zip(net.hosts[1].link_bytes(), before))
-    split = _summary(runs[0].out)
+    split = summary_of(runs[0].out)
 
     assert runs[0].result()["ok"] and runs[1].result()["ok"]
     assert split["run"]["status_valid"] and split["images"]["total"] == reference["images"]["total"] > 0
@@ -115,7 +80,7 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
 
     duration, cut_at, cut_s = 110.0, 40.0, 15.0
     net = network("t13b", ["g", "a"], 12)
-    runs = _ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
+    runs = ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
     cut = {}
 
     def cut_link(runs: list[RoleRun]) -> None:
@@ -127,7 +92,7 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
         net.hosts[1].link_up()
 
     run_roles(runs, timeout=900, during=cut_link)
-    ground = _summary(runs[0].out)
+    ground = summary_of(runs[0].out)
     # simulated time ran on while the link was down (the aircraft's own lockstep, paced at wall time)
     assert cut["sim_at_up"] - cut["sim_before"] >= 0.5 * cut_s
 
@@ -183,55 +148,3 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
             assert height >= h_min - 0.5, (odom.header.stamp, height)
             assert _point_in_polygon(p.x, p.y, fence), (p.x, p.y)
     assert airborne
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(1200)
-def test_two_aircraft_on_two_onboard_hosts(tmp_path: Path, network) -> None:
-    """Two aircraft, each on its own host, and the ground host, joined by a bridge."""
-    duration = 60.0
-    net = network("t13c", ["g", "a", "b"], 13)
-    ground, first, second = net.hosts
-    runs = [
-        RoleRun(ground, role_args(TWO_UAV_MISSION, duration, SPLIT_DOMAIN, "ground", [first.address, second.address]),
-                tmp_path / "ground", tmp_path / "ground.log"),
-        RoleRun(first, role_args(TWO_UAV_MISSION, duration, SPLIT_DOMAIN, "onboard",
-                                 [ground.address, second.address], ["uav0"]),
-                tmp_path / "uav0", tmp_path / "uav0.log"),
-        RoleRun(second, role_args(TWO_UAV_MISSION, duration, SPLIT_DOMAIN, "onboard",
-                                  [ground.address, first.address], ["uav1"]),
-                tmp_path / "uav1", tmp_path / "uav1.log"),
-    ]
-    run_roles(runs, timeout=900)
-    summary = _summary(runs[0].out)
-    assert all(r.result()["ok"] for r in runs)
-    assert summary["run"]["status_valid"] and summary["violation_count"] == 0
-    assert summary["recording_losses"] == {"total": 0}
-    assert summary["images"]["per_uav"]["uav0"] > 0 and summary["images"]["per_uav"]["uav1"] > 0
-    assert summary["uavs"]["uav1"]["distance_flown_m"] > 100.0
-    assert summary["final_eta"] > 0.0 and summary["link"]["gap_count"] == 0
-    # each aircraft's host ran its own controller; the simulated vehicles run with the first UAV
-    assert (runs[2].out / "params" / "controller_uav1.yaml").exists()
-    assert not (runs[2].out / "params" / "sim_uav.yaml").exists()
-    assert (runs[1].out / "params" / "sim_uav.yaml").exists()
-
-
-@pytest.mark.slow
-@pytest.mark.timeout(900)
-def test_mavlink_autopilot_on_the_aircraft_host(tmp_path: Path, network) -> None:
-    """With the MAVLink autopilot the aircraft's host runs its bridge and the vehicle
-    simulator (MAVLink on the host's own loopback, inside its namespace), the ground the rest."""
-    duration = 40.0  # wall seconds since the first odometry
-    net = network("t13d", ["g", "a"], 16)
-    runs = _ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
-    for run in runs:
-        run.args += ["--autopilot", "mavlink"]
-    run_roles(runs, timeout=600)
-    summary = _summary(runs[0].out)
-    assert all(r.result()["ok"] for r in runs)
-    assert summary["run"]["status_valid"] and summary["images"]["total"] > 0 and summary["final_eta"] > 0.0
-    assert summary["violation_count"] == 0 and summary["recording_losses"] == {"total": 0}
-    assert sorted(p.name for p in (runs[1].out / "params").iterdir()) == [
-        "bridge_uav0.yaml", "controller_uav0.yaml", "onboard_recorder.yaml"]
-    assert (runs[1].out / "logs" / "vehicle_sim_uav0.log").exists()
-    assert not (runs[0].out / "logs" / "bridge_uav0.log").exists()

@@ -20,6 +20,10 @@ from typing import Any, Callable
 from netns_testlib import Host
 
 PROGRESS = re.compile(r"\[mission\] t =\s*([0-9.]+)")
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_MISSION = REPO / "src" / "sar_mission" / "config" / "default_mission.yaml"
+TWO_UAV_MISSION = REPO / "src" / "sar_mission" / "config" / "two_uav_mission.yaml"
+SPLIT_DOMAIN = 74     # inside the test's namespaces (isolated anyway)
 
 
 @dataclass
@@ -135,3 +139,18 @@ def read_mcap(path: Path, topics: set[str]) -> dict[str, list[tuple[int, Any]]]:
 
 def mission_events(path: Path) -> list[dict[str, Any]]:
     return [json.loads(msg.data) for _, msg in read_mcap(path, {"/mission/events"})["/mission/events"]]
+
+
+def summary_of(run_dir: Path) -> dict:
+    with open(run_dir / "summary.json", encoding="utf-8") as handle:
+        return json.load(handle)
+
+
+def ground_and_onboard(tmp_path: Path, net, mission: Path, duration: float) -> list[RoleRun]:
+    ground, aircraft = net.hosts
+    return [
+        RoleRun(ground, role_args(mission, duration, SPLIT_DOMAIN, "ground", [aircraft.address]),
+                tmp_path / "ground", tmp_path / "ground.log"),
+        RoleRun(aircraft, role_args(mission, duration, SPLIT_DOMAIN, "onboard", [ground.address], ["uav0"]),
+                tmp_path / "onboard", tmp_path / "onboard.log"),
+    ]
