@@ -167,22 +167,28 @@ def test_console_scripts_import(package: str) -> None:
 
 
 def test_launch_file_starts_existing_executables() -> None:
-    """The ros2 launch file (runnable only in a real ROS install) names existing executables."""
-    launch = SRC / "sar_mission" / "launch" / "search_mission.launch.py"
-    tree = ast.parse(launch.read_text(), str(launch))
-    nodes = []
-    for call in ast.walk(tree):
-        if isinstance(call, ast.Call) and getattr(call.func, "id", "") == "Node":
-            kwargs = {k.arg: k.value for k in call.keywords}
-            if isinstance(kwargs.get("package"), ast.Constant) and isinstance(kwargs.get("executable"), ast.Constant):
-                nodes.append((kwargs["package"].value, kwargs["executable"].value))
-    assert len(nodes) >= 4, "expected the recorder, terrain, coverage and simulator nodes"
-    workspace = packages()
-    for package, executable in nodes:
-        assert executable in console_scripts(workspace[package]), f"launch file starts {package}/{executable}"
+    """Every node the graph can start (mission_config.process_specs: what the launch files and
+    the harness start), for each autopilot, planner, controller and option, is an existing
+    console script of its package."""
+    import dataclasses
+
     from sar_mission import mission_config
 
-    for function in ("planner_executable", "controller_executable"):
-        config = mission_config.load_mission(mission_config.default_mission_path())
-        package, executable = getattr(mission_config, function)(config)
-        assert executable in console_scripts(workspace[package])
+    workspace = packages()
+    base = mission_config.load_mission(mission_config.default_mission_path())
+    variants = [
+        dataclasses.replace(base, autopilot=autopilot, planner=planner, controller=controller, live_view=True,
+                            camera=dataclasses.replace(base.camera, images=True, detector=True))
+        for autopilot in ("sim", "mavlink") for planner in ("hedac", "lawnmower") for controller in ("mpc", "simple")
+    ]
+    started = set()
+    for config in variants:
+        for spec in mission_config.process_specs(config):
+            assert spec.executable in console_scripts(workspace[spec.package]), f"starts {spec.package}/{spec.executable}"
+            started.add((spec.package, spec.executable))
+    assert {("mission_recorder", "mcap_recorder"), ("terrain_server", "terrain_server"), ("sim_uav", "sim_uav"),
+            ("mavlink_bridge", "mavlink_bridge"), ("yolo_detector", "yolo_detector")} <= started
+    # and the launch files take their graph from there, not from a list of their own
+    for name in ("search_mission.launch.py", "ground.launch.py", "onboard.launch.py"):
+        text = (SRC / "sar_mission" / "launch" / name).read_text()
+        assert "role_actions" in text or "role_launch_description" in text, name

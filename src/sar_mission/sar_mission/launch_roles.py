@@ -1,6 +1,7 @@
-"""The launch actions of one host's role (``ground.launch.py``, ``onboard.launch.py``).
+"""The launch actions of one host's role (``ground.launch.py``, ``onboard.launch.py``) and of
+the whole graph on one host (``search_mission.launch.py``, role ``all``).
 
-The same split as ``run_mission --role`` (mission_config.role_process_specs and
+The same graph and split as ``run_mission`` (mission_config.role_process_specs and
 split_role_parameters), for real ROS 2 Jazzy installs. The launch classes are passed in,
 so this module imports neither ``launch`` nor ``launch_ros``.
 """
@@ -61,17 +62,22 @@ def role_launch_description(role: str, launch: Any, actions: Any, substitutions:
 
 
 def role_actions(mission_file: str, run_dir: Path, role: str, uavs: list[str], peers: list[str],
-                 node: Callable[..., Any], set_environment: Callable[..., Any],
-                 default_params: Callable[[str, str], list[str]]) -> list[Any]:
+                 node: Callable[..., Any], set_environment: Callable[..., Any] | None,
+                 default_params: Callable[[str, str], list[str]], live: bool = False) -> list[Any]:
     """Environment actions for the link profile (with ``peers``), then one ``node(...)`` per
-    process of this host, parameters: package defaults < mission implied < ``nodes:``."""
+    process of this host, parameters: package defaults < mission implied < ``nodes:``.
+    The graph is mission_config's (:func:`role_process_specs`), the one the harness starts;
+    ``live`` adds the Foxglove server whatever the mission says."""
     run_dir.mkdir(parents=True, exist_ok=True)
     config = load_mission(mission_file)
+    config.live_view = config.live_view or live
     specs = role_process_specs(config, role, uavs or None)
     implied = node_parameters(config, run_dir, run_id=f"{config.name}-launch")
     split_role_parameters(config, implied, uavs if role == "onboard" else None)
     actions: list[Any] = []
     if peers:
+        if set_environment is None:
+            raise ValueError("peers need set_environment (the link profile goes into the environment)")
         profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
         actions += [set_environment(key, str(profile))
                     for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")]
