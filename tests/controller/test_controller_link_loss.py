@@ -39,6 +39,17 @@ class OutputReader:
         return "".join(self.lines)
 
 
+def _publish_world(h: Harness) -> None:
+    """Flat terrain at 5 m and a square search area (min height 40 m, ceiling 500 m)."""
+    grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
+    h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
+    area = SearchArea()
+    area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
+    area.max_altitude = 500.0
+    area.min_height_above_terrain = 40.0
+    h.area_pub.publish(area)
+
+
 def _phase(h: Harness) -> str | None:
     for status in reversed(h.statuses):
         values = {kv.key: kv.value for kv in status.values}
@@ -68,14 +79,7 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
     output = OutputReader(proc)
     h = Harness(DOMAIN)
     try:
-        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
-        h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
-        area = SearchArea()
-        area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0],
-                                                    [-900.0, 900.0]]))
-        area.max_altitude = 500.0
-        area.min_height_above_terrain = 40.0
-        h.area_pub.publish(area)
+        _publish_world(h)
         assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         h.route_pub.publish(route(0.0, 0.0))
@@ -135,8 +139,7 @@ def test_link_loss_is_off_by_default_the_node_waits() -> None:
     proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", DOMAIN + 1)
     h = Harness(DOMAIN + 1)
     try:
-        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
-        h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
+        _publish_world(h)  # (without the search area the node answers nothing: no limits, no setpoint)
         assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         h.route_pub.publish(route(0.0, 0.0))

@@ -65,8 +65,11 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
 
     # Setpoints move the aircraft: 3 m/s east.
     x0 = h.position()[0]
-    h.fly((3.0, 0.0, 0.0), 2.5)
+    deadline = time.monotonic() + 30.0  # wall time: a loaded machine delivers fewer setpoints per second
+    while h.position()[0] - x0 <= 4.0 and time.monotonic() < deadline:
+        h.fly((3.0, 0.0, 0.0), 0.5)
     assert h.position()[0] - x0 > 4.0
+    h.fly((3.0, 0.0, 0.0), 1.0)
     assert h.odom[-1].twist.twist.linear.x == pytest.approx(3.0, abs=0.5)   # base_link faces east (yaw 0)
 
     # Below h_min: a 3 m/s descent from 15 m is turned into brake-and-climb near 10 m.

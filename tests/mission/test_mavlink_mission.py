@@ -173,7 +173,7 @@ def test_uav_stays_above_the_min_height_and_inside_the_flight_area(runs):
     outside = [tuple(p[:2]) for p in odometry if not polygon.contains(Point(p[0], p[1]))]
     assert not outside, f"{len(outside)} poses outside the flight area, e.g. {outside[:3]}"
     height = odometry[:, 2] - grid.sample_bilinear(elevation, odometry[:, 0], odometry[:, 1])
-    h_min = max(area.min_height_above_terrain, mission_config("mavlink").uavs[0].min_height_above_terrain)
+    h_min = area.min_height_above_terrain  # the scenario's, the one source of the limit
     reached = np.flatnonzero(height >= h_min)
     assert reached.size, f"never climbed to {h_min} m above terrain (max {height.max():.1f} m)"
     after = height[reached[0]:]

@@ -12,6 +12,7 @@ from sar_mission.mission_config import (
     load_mission,
     node_parameters,
     parse_mission,
+    scenario_min_height,
 )
 
 
@@ -25,8 +26,8 @@ def test_default_mission_is_the_papers_flight_1(default_data: dict) -> None:
     config = parse_mission(default_data)
     assert config.planner == "hedac" and config.controller == "mpc"
     (uav,) = config.uavs
-    assert (uav.preset, uav.camera, uav.goal_height, uav.min_height_above_terrain) == (
-        "matrice_210_v2", "zenmuse_x5s", 55.0, 35.0)
+    assert (uav.preset, uav.camera, uav.goal_height) == ("matrice_210_v2", "zenmuse_x5s", 55.0)
+    assert scenario_min_height(config) == 35.0  # the scenario's, for every node (Table 4's 35 m)
     # endurance of the Matrice preset caps the simulated time
     assert config.end_time() == min(config.end_sim_time, 1500.0)
 
@@ -60,7 +61,11 @@ def test_bad_uavs_are_refused(default_data: dict) -> None:
         parse_mission(data)
     data = copy.deepcopy(default_data)
     data["mission"]["uavs"][0]["goal_height"] = 20.0
-    with pytest.raises(MissionConfigError, match="below min_height_above_terrain"):
+    with pytest.raises(MissionConfigError, match="below the scenario's minimum height above terrain 35"):
+        parse_mission(data)
+    data = copy.deepcopy(default_data)  # the minimum has one source, the scenario
+    data["mission"]["uavs"][0]["min_height_above_terrain"] = 40.0
+    with pytest.raises(MissionConfigError, match="is the scenario's"):
         parse_mission(data)
     data = copy.deepcopy(default_data)
     data["mission"]["uavs"].append(dict(data["mission"]["uavs"][0]))
@@ -81,7 +86,7 @@ def test_node_parameters_follow_the_mission(default_data: dict, tmp_path) -> Non
     data = copy.deepcopy(default_data)
     data["mission"]["uavs"].append(
         {"id": "uav1", "preset": "mavic_2_enterprise_dual", "camera": "mavic_2_enterprise_dual",
-         "goal_height": 60.0, "min_height_above_terrain": 40.0})
+         "goal_height": 60.0})
     config = parse_mission(data)
     params = node_parameters(config, tmp_path, "run-1")
     assert params["sim_uav"]["uav_ids"] == ["uav0", "uav1"]
@@ -89,5 +94,5 @@ def test_node_parameters_follow_the_mission(default_data: dict, tmp_path) -> Non
     assert params["coverage_node"]["run_id"] == "run-1"
     assert params["controller_uav1"]["goal_height"] == 60.0
     assert params["planner"]["goal_heights"] == [55.0, 60.0]  # the lawnmower's spacing, per UAV
-    assert params["controller_uav1"]["min_height_above_terrain"] == 40.0
+    assert all("min_height_above_terrain" not in params[f"controller_{u}"] for u in ("uav0", "uav1"))
     assert params["mcap_recorder"]["output"] == str(tmp_path / "mission.mcap")

@@ -73,6 +73,9 @@ class Scenario:
     height_amp: float     # uav1 height oscillation amplitude [m]
     with_potential: bool
     eta_time_constant: float  # eta = 1 - exp(-t / T) [s]
+    # uav1's controller/status reports the search area as known and this effective minimum
+    # height above terrain [m] (None: it reports neither, as a run recorded without them)
+    uav1_status_min_height: float | None = None
 
     @property
     def period(self) -> float:
@@ -208,6 +211,9 @@ def write_run(path: Path, s: Scenario) -> None:
             diag1 = DiagnosticStatus(level=DiagnosticStatus.OK, name="uav1/mpc", values=[
                 KeyValue(key="solves", value=str(k // 10)), KeyValue(key="solver_status", value="ok"),
             ])
+            if s.uav1_status_min_height is not None:
+                diag1.values += [KeyValue(key="search_area", value="yes"),
+                                 KeyValue(key="min_height_above_terrain", value=f"{s.uav1_status_min_height:.2f}")]
             out.write("/uav1/controller/status", diag1, log(t))
         if k % 200 == 0 or k == s.steps:
             n_fields += 1

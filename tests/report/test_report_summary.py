@@ -12,7 +12,7 @@ import pytest
 import yaml
 from report_testlib import (
     BAD, DT, LINE_SPEED, MIN_HEIGHT, NOMINAL, PLANE, RADIUS, STATUS_PERIOD, WALL_PER_SIM, WOBBLE_PERIOD,
-    Z_CIRCLE,
+    Z_CIRCLE, write_run,
 )
 from matplotlib.image import imread
 
@@ -276,7 +276,7 @@ def test_report_reads_harness_mission_yaml(runs, tmp_path):
     from sar_mission.mission_config import load_mission
 
     config = load_mission(Path(__file__).resolve().parents[2] / "src/sar_mission/config/two_uav_mission.yaml")
-    config.uavs[1] = dataclasses.replace(config.uavs[1], goal_height=50.0, min_height_above_terrain=42.0)
+    config.uavs[1] = dataclasses.replace(config.uavs[1], goal_height=50.0)
     run_dir = tmp_path / "hedac"
     run_dir.mkdir()
     shutil.copy(runs["nominal"], run_dir / "mission.mcap")
@@ -287,12 +287,11 @@ def test_report_reads_harness_mission_yaml(runs, tmp_path):
                                   wall_time_s=12.5)
     assert summary["uavs"]["uav0"]["height_above_terrain_m"]["goal"] == config.uavs[0].goal_height
     h1 = summary["uavs"]["uav1"]["height_above_terrain_m"]
+    # the goal from the YAML; the minimum from the recording (its /search/area: 35 m), not the YAML
     assert h1 | {"min": None, "mean": None, "mean_minus_goal": None} == {
-        "min": None, "mean": None, "mean_minus_goal": None, "limit_min": 42.0, "goal": 50.0}
+        "min": None, "mean": None, "mean_minus_goal": None, "limit_min": MIN_HEIGHT, "goal": 50.0}
     assert h1["mean_minus_goal"] == pytest.approx(h1["mean"] - 50.0)
-    # the nominal uav1 dips to 40 m: below this mission's 42 m minimum
-    assert [(v["uav"], v["quantity"]) for v in summary["violations"]] == [("uav1", "height_above_terrain")]
-    assert summary["violation_count"] == 1
+    assert summary["violations"] == [] and summary["violation_count"] == 0
     assert summary["final_eta"] == summary["eta"]["final"]
     assert summary["time_to_eta_0.5"] == summary["eta"]["time_to_0_5_s"]
     assert summary["real_time_factor"] == pytest.approx(NOMINAL.duration / 12.5)
@@ -386,3 +385,20 @@ def test_report_mean_height_against_goal_and_sensing_model(nominal, tmp_path):
                                                        "fraction_beyond_table": pytest.approx(1 / 3)}
     # a recording without the record (another recorder): no sensing model
     assert report.sensing_summary(nominal.path, nominal) is None
+
+
+def test_report_takes_the_minimum_height_the_controller_flew_under(tmp_path):
+    """The effective minimum of a UAV is its controller's, as controller/status recorded it
+    (search area known), over /search/area's; a mission.yaml beside the run does not change it."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    write_run(run_dir / "mission.mcap", dataclasses.replace(NOMINAL, uav1_status_min_height=42.0))
+    (run_dir / "mission.yaml").write_text(yaml.safe_dump(
+        {"uavs": [{"id": "uav0", "preset": "matrice_210_v2", "min_height_above_terrain": 10.0},
+                  {"id": "uav1", "preset": "mavic_2_enterprise_dual", "min_height_above_terrain": 10.0}]}))
+    summary = report.write_report(run_dir / "mission.mcap", run_dir, {"*": "matrice_210_v2"})
+    assert summary["uavs"]["uav0"]["height_above_terrain_m"]["limit_min"] == MIN_HEIGHT  # no status key: the area's
+    assert summary["uavs"]["uav1"]["height_above_terrain_m"]["limit_min"] == 42.0
+    # the nominal uav1 dips to 40 m: below the 42 m it flew under
+    assert [(v["uav"], v["quantity"], v["limit"]) for v in summary["violations"]] == [
+        ("uav1", "height_above_terrain", 42.0)]

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from sar_common.grid import GridSpec
 from sar_common.presets import UavLimits
-from sar_common.safety import GuardResult, SafetyLimits, SetpointGuard
+from sar_common.safety import GuardResult, SafetyLimits, SetpointGuard, limits_from_search_area
 
 NO_LIMITS = "no_limits"        # dropped: search area or terrain not received yet
 
@@ -59,6 +59,11 @@ class SetpointGate:
         return self._guard is not None and (not self.require_limits or self.has_terrain)
 
     @property
+    def limits(self) -> SafetyLimits | None:
+        """The guard's limits (from the search area), None before it arrived."""
+        return None if self._guard is None else self._guard.limits
+
+    @property
     def total_interventions(self) -> int:
         return int(sum(v for k, v in self.counts.items() if k != NO_LIMITS))
 
@@ -67,15 +72,13 @@ class SetpointGate:
         no_fly_zones: tuple[np.ndarray, ...] = (),
     ) -> None:
         """Geofence polygon (N, 2) ENU, ceiling (map z; <= 0 or inf: none), min height [m], no-fly polygons."""
-        fence = np.asarray(flight_area, dtype=float).reshape(-1, 2)
-        ceiling = float(max_altitude) if math.isfinite(max_altitude) and max_altitude > 0 else math.inf
-        # SafetyLimits validates (>= 3 finite vertices, h_min >= 0); errors go to the caller.
-        limits = SafetyLimits(
-            min_height_above_terrain=float(min_height_above_terrain), max_altitude=ceiling,
-            geofence=fence, margin=self.margin, no_fly_zones=tuple(no_fly_zones),
-        )
+        # the controller's rule (one function); it validates, errors go to the caller
+        limits = limits_from_search_area(flight_area, max_altitude, min_height_above_terrain, tuple(no_fly_zones),
+                                         self.margin)
+        if limits.geofence is None:
+            raise ValueError("the search area has no flight area: the bridge flies only inside a geofence")
         guard = SetpointGuard(limits, self.terrain_height, self.uav_limits, horizon_s=self.horizon_s)
-        self._area = (fence, ceiling, float(min_height_above_terrain))
+        self._area = (limits.geofence, limits.max_altitude, limits.min_height_above_terrain)
         self._guard = guard
 
     def set_terrain(self, grid: GridSpec, elevation: np.ndarray) -> None:

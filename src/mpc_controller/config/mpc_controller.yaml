@@ -5,8 +5,8 @@
     use_sim_time: true
     uav_id: uav0
     uav_preset: matrice_210_v2        # sar_common presets (Table 2)
-    goal_height: 55.0                 # flight height goal above terrain [m] (Table 4)
-    min_height_above_terrain: 35.0    # hard minimum [m]; effective = max(this, SearchArea's)
+    goal_height: 55.0                 # flight height goal above terrain [m] (Table 4); the minimum (35 m)
+                                      # and the geofence come only from /search/area (the scenario)
     planning_period: 1.0              # must match the planner's [s sim time]
     lockstep: true                    # false: answer every odometry at once with the latest route (wall time, MAVLink bridge)
     # MPC (paper section 3.2, Table 2: N = 5 steps of 3 s)

@@ -5,8 +5,8 @@
     use_sim_time: true
     uav_id: uav0
     uav_preset: matrice_210_v2        # sar_common presets (Table 2)
-    goal_height: 55.0                 # flight height above terrain [m]
-    min_height_above_terrain: 35.0    # hard minimum [m]; effective = max(this, SearchArea's)
+    goal_height: 55.0                 # flight height above terrain [m]; the minimum (35 m) and the
+                                      # geofence come only from /search/area (the scenario)
     planning_period: 1.0              # must match the planner's [s sim time]
     lockstep: true                    # false: answer every odometry at once with the latest route (wall time, MAVLink bridge)
     cruise_speed: -1.0                # [m/s]; < 0 = the vehicle's maximum

@@ -42,10 +42,10 @@ from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 from sar_common import names
 from sar_common.presets import UavLimits, uav_limits, uav_names
 from sar_common.ros import qos
-from sar_common.ros.conversions import polygon_from_msg, raster_from_msg, time_to_seconds
+from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
-from sar_common.safety import INTERVENTIONS, SafetyLimits
+from sar_common.safety import INTERVENTIONS
 
 from mpc_controller import link_loss
 from mpc_controller.controller import EPOCH_EPS, Command, LockstepGate, TrackingSettings, VehicleState
@@ -98,11 +98,6 @@ class ControllerNodeBase(Node):
         self.uav: UavLimits = uav_limits(preset)
         self.goal_height = declare(self, "goal_height", 55.0, "flight height goal above terrain [m]",
                                    min_value=0.0, max_value=1000.0)
-        self.min_height_param = declare(self, "min_height_above_terrain", 35.0,
-                                        "hard minimum height above terrain [m]; the search area's is used if higher",
-                                        min_value=0.0, max_value=1000.0)
-        if self.goal_height < self.min_height_param:
-            raise ParameterError(f"goal_height {self.goal_height} < min_height_above_terrain {self.min_height_param}")
         self.planning_period = declare(self, "planning_period", 1.0,
                                        "planner epoch [s sim time]; must match the planner's",
                                        min_value=1e-3, max_value=3600.0)
@@ -197,8 +192,8 @@ class ControllerNodeBase(Node):
         if self.link.settings.enabled:
             self.create_timer(0.1, self._check_link, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
-            f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {self.goal_height:.0f} m, "
-            f"min {self.min_height_param:.0f} m above terrain, planning period {self.planning_period:g} s, "
+            f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {self.goal_height:.0f} m above terrain "
+            f"(the minimum comes with {names.SEARCH_AREA}), planning period {self.planning_period:g} s, "
             f"{'lockstep' if self.lockstep else 'free running'}")
 
     # --- subclass interface -------------------------------------------------------------
@@ -220,23 +215,23 @@ class ControllerNodeBase(Node):
         self._try_answer()
 
     def _on_area(self, msg: SearchArea) -> None:
+        """The flight limits (minimum height above terrain, geofence, ceiling) come only from the
+        search area, by the rule the MAVLink bridge's guard uses too (safety_limits_from_msg)."""
         try:
-            fence = polygon_from_msg(msg.flight_area)
-            ceiling = float(msg.max_altitude)
-            if not (math.isfinite(ceiling) and ceiling > 0.0):
-                self.get_logger().warning(f"search area max_altitude {ceiling} is not a ceiling: none used")
-                ceiling = math.inf
-            area_min = float(msg.min_height_above_terrain)
-            h_min = max(self.min_height_param, area_min if math.isfinite(area_min) else 0.0)
-            no_fly = tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones)
-            limits = SafetyLimits(h_min, ceiling, fence if len(fence) >= 3 else None, self.geofence_margin, no_fly)
+            limits = safety_limits_from_msg(msg, self.geofence_margin)
             self.controller.set_safety(limits)
         except ValueError as exc:
             self.get_logger().error(f"ignoring search area: {exc}")
             return
         self._area_received = True
-        self.get_logger().info(
-            f"search area: geofence {len(fence)} vertices, ceiling {ceiling:g} m, min height {h_min:g} m")
+        fence = 0 if limits.geofence is None else len(limits.geofence)
+        self.get_logger().info(f"search area: geofence {fence} vertices, ceiling {limits.max_altitude:g} m, "
+                               f"min height {limits.min_height_above_terrain:g} m")
+        if self.goal_height < limits.min_height_above_terrain:
+            self.get_logger().warning(
+                f"goal_height {self.goal_height:g} m is below the search area's minimum height above terrain "
+                f"{limits.min_height_above_terrain:g} m: flying at the minimum")
+        self._try_answer()
 
     def _on_heading(self, msg: HeadingReference) -> None:
         if math.isfinite(msg.heading):
@@ -292,7 +287,7 @@ class ControllerNodeBase(Node):
     def _check_link(self) -> None:
         """Steady-clock timer: declare the link lost when the pending odometry (free running:
         the last route) has waited ``link_loss_timeout`` wall seconds."""
-        if self.link.lost or not self.controller.ready:
+        if self.link.lost or not self.controller.ready or not self._area_received:
             return
         now, timeout = time.monotonic(), self.link.settings.timeout
         if now < self._catch_up_until:
@@ -344,12 +339,15 @@ class ControllerNodeBase(Node):
 
     # --- answering ----------------------------------------------------------------------
     def _try_answer(self) -> None:
-        ready = self.gate.ready(self.controller.ready)
+        # no setpoint before the flight limits are known (the search area)
+        ready = self.gate.ready(self.controller.ready and self._area_received)
         if ready is None:
             t = self.gate.pending_time
             if t is not None and self._waiting_logged_for != t:
                 self._waiting_logged_for = t
-                what = "terrain" if self.controller.terrain is None else "a route covering its epoch"
+                what = ("terrain" if self.controller.terrain is None else
+                        f"the search area on {names.SEARCH_AREA}" if not self._area_received else
+                        "a route covering its epoch")
                 self.get_logger().debug(f"odometry t={t:.3f} s waits for {what}")
             return
         _, (stamp, state) = ready

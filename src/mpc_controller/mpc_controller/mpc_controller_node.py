@@ -36,7 +36,7 @@ class MpcControllerNode(ControllerNodeBase):
                 substeps=declare(self, "substeps", 6, "terrain-constraint sub-points per MPC step",
                                  min_value=1, max_value=100),
                 goal_height=self.goal_height,
-                min_height=self.min_height_param,
+                min_height=0.0,  # replaced by the search area's before the first setpoint (set_safety)
                 plan_margin=declare(self, "plan_margin", 5.0, "soft clearance planned above the minimum [m]",
                                     min_value=0.0, max_value=100.0),
                 terrain_slope=declare(self, "terrain_slope", 1.0, "slope of the terrain envelope [m/m]",

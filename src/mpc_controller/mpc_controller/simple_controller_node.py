@@ -24,7 +24,7 @@ class SimpleControllerNode(ControllerNodeBase):
         try:
             config = SimpleConfig(
                 goal_height=self.goal_height,
-                min_height=self.min_height_param,
+                min_height=0.0,  # replaced by the search area's before the first setpoint (set_safety)
                 cruise_speed=None if cruise < 0 else cruise,
                 height_gain=declare(self, "height_gain", 0.5, "height P gain [1/s]", min_value=1e-3, max_value=100.0),
                 lookahead_time=declare(self, "terrain_lookahead_time", 10.0,

@@ -89,6 +89,24 @@ class SafetyLimits:
         object.__setattr__(self, "no_fly_zones", tuple(zones))
 
 
+def limits_from_search_area(flight_area: np.ndarray, max_altitude: float, min_height_above_terrain: float,
+                            no_fly_zones: tuple[np.ndarray, ...] = (), margin: float = 0.0) -> SafetyLimits:
+    """The guard's limits from a search area (the fields of ``sar_interfaces/SearchArea``): the
+    one rule of every guard of the stack (the controller's and the MAVLink bridge's). The
+    scenario is the only source of these limits; they travel in /search/area. A ceiling that
+    is not finite and positive means none; an empty flight area means no fence (a fence of one
+    or two vertices is an error, as are bad values: SafetyLimits validates)."""
+    fence = np.asarray(flight_area, dtype=float).reshape(-1, 2)
+    ceiling = float(max_altitude)
+    return SafetyLimits(
+        min_height_above_terrain=float(min_height_above_terrain),
+        max_altitude=ceiling if math.isfinite(ceiling) and ceiling > 0.0 else math.inf,
+        geofence=fence if len(fence) else None,
+        margin=float(margin),
+        no_fly_zones=tuple(no_fly_zones),
+    )
+
+
 def allowed_area(geofence: np.ndarray, no_fly_zones: tuple[np.ndarray, ...] | list, margin: float) -> Polygon:
     """Where the guard lets a vehicle be: the fence shrunk by ``margin``, each no-fly zone
     grown by it and cut out; of a fence split in parts, the largest. Planners that must

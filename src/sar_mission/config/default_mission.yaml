@@ -1,5 +1,6 @@
 # The built-in default scenario: the paper's Mission 1 / Flight 1 setup (Table 4) on the
-# built-in karst terrain: one Matrice 210 v2 with a Zenmuse X5S, min/goal height 35/55 m,
+# built-in karst terrain: one Matrice 210 v2 with a Zenmuse X5S, goal height 55 m (the
+# scenario's minimum height above terrain, 35 m, holds for every node),
 # zones A, B and C (Table 5), HEDAC + MPC.
 mission:
   name: default
@@ -22,7 +23,6 @@ mission:
       preset: matrice_210_v2
       camera: zenmuse_x5s
       goal_height: 55.0
-      min_height_above_terrain: 35.0
 terrain:
   dem_path: ""              # "" = built-in karst terrain
   scenario_path: ""         # "" = default zones A, B, C (Table 5)

@@ -16,22 +16,18 @@ mission:
       preset: matrice_210_v2
       camera: zenmuse_x5s
       goal_height: 55.0
-      min_height_above_terrain: 35.0
     - id: uav1
       preset: mavic_2_enterprise_dual
       camera: mavic_2_enterprise_dual
       goal_height: 55.0
-      min_height_above_terrain: 35.0
     - id: uav2
       preset: matrice_210_v2
       camera: zenmuse_x5s
       goal_height: 60.0
-      min_height_above_terrain: 35.0
     - id: uav3
       preset: mavic_2_enterprise_dual
       camera: mavic_2_enterprise_dual
       goal_height: 60.0
-      min_height_above_terrain: 35.0
 terrain:
   dem_path: ""
   scenario_path: ""

@@ -47,7 +47,7 @@ from mpc_controller.route_tracking import Route, Terrain
 from mpc_controller.simple_controller import SimpleConfig, SimpleController
 from sar_common import presets
 from sar_common.grid import GridSpec
-from sar_common.safety import SafetyLimits
+from sar_common.safety import limits_from_search_area
 from sar_mission.mission_config import MissionConfig, node_parameters, process_specs, resolved_parameters
 from sim_uav import frames
 from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
@@ -328,28 +328,25 @@ class _Controller:
             raise ValueError("core loop: the controllers must run in lockstep")
         uav = presets.uav_limits(params["uav_preset"])
         settings = _fields(TrackingSettings, params, replan_period=float(params.get("replan_period", 0.0)))
-        goal, h_param = float(params["goal_height"]), float(params["min_height_above_terrain"])
+        goal = float(params["goal_height"])
         guard_horizon = float(params["guard_horizon"])
         self.controller: RouteController
-        if kind == "mpc":
-            config = _fields(MpcConfig, params, goal_height=goal, min_height=h_param)
+        if kind == "mpc":  # min_height 0: replaced by the search area's below, as in the nodes
+            config = _fields(MpcConfig, params, goal_height=goal, min_height=0.0)
             self.controller = MpcTrackingController(uav, config, settings, guard_horizon)
         else:
             cruise = float(params["cruise_speed"])
-            config = SimpleConfig(goal_height=goal, min_height=h_param, cruise_speed=None if cruise < 0 else cruise,
+            config = SimpleConfig(goal_height=goal, min_height=0.0, cruise_speed=None if cruise < 0 else cruise,
                                   height_gain=float(params["height_gain"]),
                                   lookahead_time=float(params["terrain_lookahead_time"]),
                                   clearance_margin=float(params["clearance_margin"]))
             self.controller = SimpleController(uav, config, settings, guard_horizon)
         self.controller.set_terrain(Terrain(grid, elevation32))
-        # the limits controller_node_base._on_area takes from /search/area
+        # the limits controller_node_base._on_area takes from /search/area, by the same rule
         s = world.scenario
-        ceiling = float(s.max_altitude) if math.isfinite(s.max_altitude) and s.max_altitude > 0 else math.inf
-        fence = _polygon_as_received(s.flight_area)
-        self.controller.set_safety(SafetyLimits(
-            max(h_param, float(s.min_height_above_terrain) if math.isfinite(s.min_height_above_terrain) else 0.0),
-            ceiling, fence if len(fence) >= 3 else None, float(params["geofence_margin"]),
-            tuple(_polygon_as_received(z) for z in s.no_fly_zones)))
+        self.controller.set_safety(limits_from_search_area(
+            _polygon_as_received(s.flight_area), float(s.max_altitude), float(s.min_height_above_terrain),
+            tuple(_polygon_as_received(z) for z in s.no_fly_zones), float(params["geofence_margin"])))
         self.default_dt = float(params["sim_step"])
         self._last_t: float | None = None
         self._dt = self.default_dt

@@ -37,8 +37,7 @@ class UavConfig:
     id: str
     preset: str
     camera: str
-    goal_height: float
-    min_height_above_terrain: float
+    goal_height: float  # [m] above terrain; the minimum is the scenario's (scenario_min_height)
 
 
 @dataclass(frozen=True)
@@ -205,10 +204,12 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
         if camera not in presets.camera_names():
             raise MissionConfigError(f"{item}: unknown camera {camera!r}; known: {presets.camera_names()}")
         goal = _positive(entry.get("goal_height", 55.0), f"{item}.goal_height")
-        h_min = _positive(entry.get("min_height_above_terrain", 35.0), f"{item}.min_height_above_terrain")
-        if goal < h_min:
-            raise MissionConfigError(f"{item}: goal_height {goal} is below min_height_above_terrain {h_min}")
-        uavs.append(UavConfig(uav_id, preset, camera, goal, h_min))
+        if "min_height_above_terrain" in entry:
+            raise MissionConfigError(
+                f"{item}.min_height_above_terrain: the minimum height above terrain is the scenario's "
+                "(min_height_above_terrain of its home feature, terrain.scenario_path), the one source every "
+                "node takes from /search/area; remove it here")
+        uavs.append(UavConfig(uav_id, preset, camera, goal))
     ids = [u.id for u in uavs]
     if len(set(ids)) != len(ids):
         raise MissionConfigError(f"{where}: duplicate UAV ids in {ids}")
@@ -224,6 +225,12 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     nodes = data.get("nodes", {}) or {}
     if not isinstance(nodes, dict):
         raise MissionConfigError(f"{where}: 'nodes' must map node names to parameter overrides")
+    terrain = dict(data.get("terrain", {}) or {})
+    h_min = _scenario(terrain, where).min_height_above_terrain
+    for index, uav in enumerate(uavs):
+        if uav.goal_height < h_min:
+            raise MissionConfigError(f"{where}: mission.uavs[{index}].goal_height {uav.goal_height} is below the "
+                                     f"scenario's minimum height above terrain {h_min}")
     return MissionConfig(
         name=str(mission.get("name", "mission")),
         seed=int(mission.get("seed", 1)),
@@ -235,7 +242,7 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
         end_eta_target=eta_target,
         end_endurance=bool(end.get("endurance", True)),
         uavs=uavs,
-        terrain=dict(data.get("terrain", {}) or {}),
+        terrain=terrain,
         nodes={str(k): dict(v or {}) for k, v in nodes.items()},
         source=source,
         autopilot=autopilot,
@@ -244,6 +251,22 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
         live_view=live_view,
         live_view_port=live_view_port,
     )
+
+
+def _scenario(terrain: dict[str, Any], where: str) -> Any:
+    from terrain_server.scenario import ScenarioError, default_scenario_path, load_scenario
+
+    path = str(terrain.get("scenario_path", "") or "") or default_scenario_path()
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        raise MissionConfigError(f"{where}: terrain.scenario_path: {exc}") from exc
+
+
+def scenario_min_height(config: MissionConfig) -> float:
+    """The minimum height above terrain of the mission's scenario [m]: the one limit every node
+    (controller, MAVLink bridge, report) takes from /search/area."""
+    return float(_scenario(config.terrain, config.source).min_height_above_terrain)
 
 
 def load_mission(path: Path | str) -> MissionConfig:
@@ -459,7 +482,6 @@ def node_parameters(
             "uav_id": uav.id,
             "uav_preset": uav.preset,
             "goal_height": uav.goal_height,
-            "min_height_above_terrain": uav.min_height_above_terrain,
             "planning_period": config.planning_period,
         }
     sensing = sensing_model(config)
@@ -516,17 +538,18 @@ def recall_table_for(config: MissionConfig) -> tuple[Path, str]:
 
 
 def mission_gsd_range(config: MissionConfig) -> dict[str, tuple[float, float]]:
-    """Nadir GSD [cm/px] per UAV at its minimum and goal heights above the terrain, at the
+    """Nadir GSD [cm/px] per UAV at the scenario's minimum and its goal height above the terrain, at the
     resolution the coverage model is told (the rendered one when images are rendered)."""
     from coverage_tracker.sensing import gsd_cm
     from sim_uav.camera_render import scaled_spec
 
     out = {}
+    h_min = scenario_min_height(config)
     for uav in config.uavs:
         spec = presets.camera_spec(uav.camera)
         if config.camera.images:
             spec = scaled_spec(spec, config.camera.downscale)
-        out[uav.id] = (float(gsd_cm(spec, uav.min_height_above_terrain)), float(gsd_cm(spec, uav.goal_height)))
+        out[uav.id] = (float(gsd_cm(spec, h_min)), float(gsd_cm(spec, uav.goal_height)))
     return out
 
 

@@ -201,6 +201,21 @@ def _per_uav(values: dict[str, float], uav: str, default: float | None = None) -
     return values.get(uav, values.get("*", default))
 
 
+def recorded_min_height(run: RunData, uav: str) -> float | None:
+    """The minimum height above terrain ``uav`` flew under, from the recording: its controller's
+    limit as ``controller/status`` published it once the search area was known, else the
+    recorded /search/area's (the scenario's: the one source of the limit), else None."""
+    series = run.controllers.get(uav)
+    if series is not None and series.last.get("search_area") == "yes":
+        try:
+            value = float(series.last.get("min_height_above_terrain", "nan"))
+        except ValueError:
+            value = math.nan
+        if math.isfinite(value):
+            return value
+    return float(run.area.min_height_above_terrain) if run.area else None
+
+
 def _tol(limit: float, kind: str) -> float:
     return max(TOLERANCE_REL * abs(limit), TOLERANCE_ABS[kind])
 
@@ -299,7 +314,8 @@ def summarize(
     """The run's summary (see the module docstring); ``limits`` maps UAV ids to presets.
 
     ``goal_heights`` and ``min_heights`` map UAV ids (or ``"*"``) to the MPC goal height
-    and the minimum height above terrain [m]; the minimum defaults to /search/area's.
+    and the minimum height above terrain [m]; the minimum defaults to the recorded one
+    (:func:`recorded_min_height`), an override only for runs recorded without it.
     """
     goal_heights = goal_heights or {}
     min_heights = min_heights or {}
@@ -336,7 +352,6 @@ def summarize(
     violations = _Violations()
     uavs: dict[str, Any] = {}
     motions: dict[str, Motion] = {}
-    area_h_min = run.area.min_height_above_terrain if run.area else None
     max_alt = run.area.max_altitude if run.area and run.area.max_altitude > 0 else None
     for uav in run.uav_ids:
         lim = limits.get(uav)
@@ -358,7 +373,7 @@ def summarize(
         m = motion(track, run.terrain)
         motions[uav] = m
         g = _per_uav(goal_heights, uav)
-        h_min = _per_uav(min_heights, uav, area_h_min)
+        h_min = _per_uav(min_heights, uav, recorded_min_height(run, uav))
         entry.update({
             "odometry_samples": len(track),
             "distance_flown_m": m.distance_h,
@@ -717,9 +732,9 @@ def write_report(
     ``uav_presets`` maps UAV ids to Table 2 preset names (key ``"*"``: every other UAV).
     ``labels`` names the run and then each ``compare_with`` run in eta.png.
     ``goal_heights`` / ``min_heights`` map UAV ids (or ``"*"``) to the MPC goal height and
-    the minimum height above terrain [m]; left as None, they are read from the
-    ``mission.yaml`` beside the MCAP when there is one (the minimum otherwise comes from
-    /search/area).
+    the minimum height above terrain [m]. Goal heights left as None are read from the
+    ``mission.yaml`` beside the MCAP when there is one; the minimum comes from the recording
+    (:func:`recorded_min_height`: the controller's status, else /search/area), never from YAML.
     """
     mcap_path = Path(mcap_path)
     out = Path(out_dir)
@@ -731,10 +746,8 @@ def write_report(
         if preset:
             limits[uav] = uav_limits(preset)
     beside = mcap_path.parent / "mission.yaml"
-    if (goal_heights is None or min_heights is None) and beside.is_file():
-        _, yaml_goals, yaml_mins = read_mission_yaml(beside)
-        goal_heights = yaml_goals if goal_heights is None else goal_heights
-        min_heights = yaml_mins if min_heights is None else min_heights
+    if goal_heights is None and beside.is_file():
+        _, goal_heights = read_mission_yaml(beside)
     goal_heights = dict(goal_heights or {})
     min_heights = dict(min_heights or {})
     summary = summarize(run, limits, wall_time_s, goal_heights, min_heights)
@@ -770,12 +783,12 @@ def write_report(
     plot_trajectories(run, out / "trajectories.png")
     plot_eta(curves, out / "eta.png")
     plot_fields(run, out / "fields.png")
-    area_h_min = run.area.min_height_above_terrain if run.area else None
     for uav in run.uav_ids:
         track = run.tracks.get(uav)
         if track is None or len(track) < 3:
             continue
-        plot_motion(uav, motion(track, run.terrain), limits.get(uav), _per_uav(min_heights, uav, area_h_min),
+        h_min = _per_uav(min_heights, uav, recorded_min_height(run, uav))
+        plot_motion(uav, motion(track, run.terrain), limits.get(uav), h_min,
                     _per_uav(goal_heights, uav), out / f"motion_{uav}.png", run.t_start)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary
@@ -798,11 +811,12 @@ def _find_key(obj: Any, key: str) -> Any:
     return None
 
 
-def read_mission_yaml(path: Path) -> tuple[dict[str, str], dict[str, float], dict[str, float]]:
-    """UAV presets, goal heights and minimum heights above terrain from a mission.yaml.
+def read_mission_yaml(path: Path) -> tuple[dict[str, str], dict[str, float]]:
+    """UAV presets and goal heights from a mission.yaml (the flight limits come from the
+    recording: :func:`recorded_min_height`).
 
-    The ``uavs`` list ({id, preset, camera, goal_height?, min_height_above_terrain?})
-    may sit at the top level or under ``mission:`` (the harness's resolved file).
+    The ``uavs`` list ({id, preset, camera, goal_height?}) may sit at the top level or under
+    ``mission:`` (the harness's resolved file).
     """
     doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     if not isinstance(doc, dict):
@@ -813,23 +827,21 @@ def read_mission_yaml(path: Path) -> tuple[dict[str, str], dict[str, float], dic
         raise ValueError(f"{path}: expected a 'uavs' list of {{id, preset, camera}} (top level or under 'mission')")
     presets: dict[str, str] = {}
     goals: dict[str, float] = {}
-    mins: dict[str, float] = {}
     for entry in uavs:
         if not isinstance(entry, dict) or "id" not in entry:
             raise ValueError(f"{path}: every 'uavs' entry needs an 'id', got {entry!r}")
         uav = str(entry["id"])
         if entry.get("preset"):
             presets[uav] = str(entry["preset"])
-        for key, target in (("goal_height", goals), ("min_height_above_terrain", mins)):
-            if entry.get(key) is not None:
-                target[uav] = float(entry[key])
+        if entry.get("goal_height") is not None:
+            goals[uav] = float(entry["goal_height"])
     # A shared goal height elsewhere (e.g. a controller's parameters) applies to the rest.
     shared = _find_key({k: v for k, v in doc.items() if k != "uavs" and v is not section}, "goal_height")
     if shared is None and section is not doc:
         shared = _find_key({k: v for k, v in section.items() if k != "uavs"}, "goal_height")
     if shared is not None:
         goals["*"] = float(shared)
-    return presets, goals, mins
+    return presets, goals
 
 
 def _parse_pairs(items: list[str], what: str, convert) -> dict:
@@ -887,14 +899,12 @@ def main(argv: list[str] | None = None) -> int:
         goals: dict[str, float] = {}
         mission_yaml = run_dir / "mission.yaml"
         if mission_yaml.is_file():
-            presets, goals, mins = read_mission_yaml(mission_yaml)
-        else:
-            mins = {}
+            presets, goals = read_mission_yaml(mission_yaml)
         presets.update(_parse_pairs(args.uav_preset, "--uav-preset", str))
         goals.update(_parse_pairs(args.goal_height, "--goal-height", float))
         compare = [_resolve_mcap(p)[0] for p in args.compare]
         out = args.out or run_dir / "report"
-        summary = write_report(mcap_path, out, presets, args.wall_time, compare, args.labels, goals, mins)
+        summary = write_report(mcap_path, out, presets, args.wall_time, compare, args.labels, goals)
     except (FileNotFoundError, ValueError, KeyError) as err:
         print(f"mission_report: error: {err}", file=sys.stderr)
         return 2

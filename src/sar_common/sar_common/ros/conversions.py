@@ -7,16 +7,20 @@ a thousand times faster, so every node uses these helpers.
 from __future__ import annotations
 
 import array
+from typing import TYPE_CHECKING
 
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Point32, Polygon
 from sar_interfaces.msg import GeoAnchor as GeoAnchorMsg
-from sar_interfaces.msg import RasterField
+from sar_interfaces.msg import RasterField, SearchArea
 
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.names import MAP_FRAME
+
+if TYPE_CHECKING:
+    from sar_common.safety import SafetyLimits
 
 
 def float32_sequence(values: np.ndarray) -> array.array:
@@ -97,3 +101,11 @@ def seconds_to_time(seconds: float) -> Time:
 
 def time_to_seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def safety_limits_from_msg(msg: SearchArea, margin: float) -> SafetyLimits:
+    """The guard's limits carried by a SearchArea (:func:`sar_common.safety.limits_from_search_area`)."""
+    from sar_common.safety import limits_from_search_area  # shapely: only for the nodes that guard
+
+    return limits_from_search_area(polygon_from_msg(msg.flight_area), msg.max_altitude, msg.min_height_above_terrain,
+                                   tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones), margin)
