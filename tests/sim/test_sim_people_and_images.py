@@ -25,7 +25,6 @@ from sar_common.presets import camera_spec  # noqa: E402
 from sar_common.ros import qos  # noqa: E402
 from sim_uav import people as people_model  # noqa: E402
 from sim_uav.fast_wait import SubscriptionWaiter  # noqa: E402
-from sim_uav.sim_uav_node import camera_info  # noqa: E402
 
 GROUND = 100.0
 SQUARE = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]])
@@ -115,23 +114,6 @@ def test_walking_is_slow_and_bounded():
         people_model.place_people([people_model.ZoneSpec("nan", np.array([[0, 0], [1, np.nan], [2, 0]]), 1.0)])
 
 
-def test_camera_info_intrinsics():
-    spec = camera_spec("zenmuse_x5s")
-    from sim_uav.camera_render import scaled_spec
-
-    small = scaled_spec(spec, 8.0)
-    assert (small.image_width, small.image_height) == (660, 371)
-    info = camera_info(small, "uav0/camera_optical")
-    fx, fy = info.k[0], info.k[4]
-    # same FOV as the full sensor: fx scales with the width, so the GSD is 8 x the preset's
-    assert fx == pytest.approx(330.0 / math.tan(spec.horizontal_fov / 2))
-    assert fy == pytest.approx(185.5 / math.tan(spec.vertical_fov / 2))
-    full_fx = 2640.0 / math.tan(spec.horizontal_fov / 2)
-    assert full_fx / fx == pytest.approx(8.0)
-    assert (info.k[2], info.k[5]) == (329.5, 185.0)
-    assert list(info.p) == [fx, 0.0, info.k[2], 0.0, 0.0, fy, info.k[5], 0.0, 0.0, 0.0, 1.0, 0.0]
-
-
 # --------------------------------------------------------------------------- the node over DDS
 class Recorder(EchoPeer):
     """The echo peer, plus a SearchArea publisher and an image/info/ground-truth recorder that
@@ -216,6 +198,7 @@ def test_images_and_info_before_each_capture(tmp_path):
         # intrinsics of the downscaled image, same FOV as the capture reports
         assert info.k[0] == pytest.approx((img.width / 2) / math.tan(cap.horizontal_fov / 2))
         assert info.k[4] == pytest.approx((img.height / 2) / math.tan(cap.vertical_fov / 2))
+        assert (info.k[2], info.k[5]) == ((img.width - 1) / 2, (img.height - 1) / 2)  # pixel centres on integers
         assert cap.horizontal_fov == pytest.approx(spec.horizontal_fov)
         # the capture reports the image actually taken: the coverage model's GSD is the detector's
         assert (cap.image_width, cap.image_height) == (img.width, img.height)

@@ -6,8 +6,8 @@ same pure modules the nodes call, the same parameters (package defaults < what t
 < the mission's ``nodes:``, :func:`sar_mission.mission_config.resolved_parameters`), in
 the graph's lockstep order. Per sim step ``t_k``:
 
-1. every vehicle advances to ``t_k`` with its held setpoint (:mod:`sim_uav.kinematics`,
-   ground from :mod:`sim_uav.world`);
+1. every vehicle advances to ``t_k`` with its held setpoint (sim_uav's own world,
+   :class:`sim_uav.world.SimWorld`);
 2. the captures due in ``(t_{k-1}, t_k]`` update the coverage (the sim waits for each
    acknowledgement before it publishes the state);
 3. the state at ``t_k``: the coverage adds the distance flown; at an epoch
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -50,8 +50,8 @@ from sar_common.grid import GridSpec
 from sar_common.safety import SafetyLimits
 from sar_mission.mission_config import MissionConfig, node_parameters, process_specs, resolved_parameters
 from sim_uav import frames
-from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
-from sim_uav.world import due_captures, ground_height, terrain_block_max
+from sim_uav.kinematics import VehicleState
+from sim_uav.world import Capture, SimWorld
 from terrain_server.terrain import SearchWorld, build_search_world
 
 NS = 1_000_000_000
@@ -121,10 +121,6 @@ def search_world(config: MissionConfig) -> SearchWorld:
     return _search_world(mission_parameters(config)["terrain_server"])
 
 
-def _per_uav(values: list, count: int) -> list:
-    return list(values) * count if len(values) == 1 else list(values)
-
-
 @dataclass
 class CoreCapture:
     """One capture as the coverage node receives it (camera pose in map, optical frame)."""
@@ -139,71 +135,17 @@ class CoreCapture:
 CaptureCallback = Callable[[CoreCapture], None]
 
 
-@dataclass
-class _Vehicle:
-    uav_id: str
-    limits: presets.UavLimits
-    camera: presets.CameraSpec
-    interval_ns: int
-    state: VehicleState
-    prev_state: VehicleState
-    held: Setpoint = HOVER
-    next_capture: int = 1
-
-
-class _Sim:
-    """sim_uav's stepping: kinematics, ground contact and the capture schedule."""
-
-    def __init__(self, params: dict[str, Any], grid: GridSpec, elevation: np.ndarray) -> None:
-        for name, wanted in (("lockstep", True), ("wait_for_coverage_ack", True), ("odometry_noise_std", 0.0),
-                             ("publish_images", False)):
-            if params[name] != wanted:
-                raise ValueError(f"core loop: sim_uav parameter {name} = {params[name]!r} is not supported "
-                                 f"(only {wanted!r})")
-        self.grid, self.elevation = grid, elevation
-        self.block_max = terrain_block_max(elevation)
-        self.dt_ns = int(round(float(params["dt"]) * NS))
-        self.tau = float(params["velocity_time_constant"])
-        ids = list(params["uav_ids"])
-        n = len(ids)
-        offsets = [float(o) for o in params["start_offsets"]]
-        self.vehicles: list[_Vehicle] = []
-        for i, (uav_id, preset, cam, interval) in enumerate(zip(
-                ids, _per_uav(params["uav_presets"], n), _per_uav(params["camera_presets"], n),
-                _per_uav(params["capture_interval"], n))):
-            camera = presets.camera_spec(cam)
-            interval = float(interval) if float(interval) > 0.0 else camera.capture_interval
-            x, y = (offsets[2 * i], offsets[2 * i + 1]) if 2 * i + 1 < len(offsets) \
-                else (i * float(params["start_spacing"]), 0.0)
-            ground = self.ground(x, y)
-            start = VehicleState(x=x, y=y, z=(ground if math.isfinite(ground) else 0.0) + float(params["start_height"]),
-                                 yaw=float(params["start_yaw"]), t=0.0)
-            self.vehicles.append(_Vehicle(uav_id, presets.uav_limits(preset), camera, int(round(interval * NS)),
-                                          start, start))
-
-    def ground(self, x: float, y: float, z: float = math.inf) -> float:
-        return ground_height(self.grid, self.elevation, self.block_max, x, y, z)
-
-    def advance(self, now_ns: int) -> list[tuple[_Vehicle, int, VehicleState]]:
-        """Step every vehicle to ``now_ns``; the captures that fell due, in the sim's order."""
-        dt, t = self.dt_ns / NS, now_ns / NS
-        for v in self.vehicles:
-            v.prev_state = v.state
-            nxt = step(v.state, v.held, v.limits, dt, self.tau, self.ground(v.state.x, v.state.y, v.state.z))
-            v.state = replace(nxt, t=t)  # time from the integer step count, as the sim's
-        captures = []
-        for v in self.vehicles:
-            for index in due_captures(v.next_capture, v.interval_ns, now_ns):
-                t_ns = index * v.interval_ns
-                v.next_capture = index + 1
-                captures.append((v, t_ns, interpolate(v.prev_state, v.state, t_ns / NS)))
-        return captures
-
-    @staticmethod
-    def hold(v: _Vehicle, velocity: np.ndarray, yaw_rate: float) -> None:
-        """The controller's setpoint, as the sim takes it from setpoint/velocity (frame map)."""
-        v.held = sanitize_setpoint(Setpoint(float(velocity[0]), float(velocity[1]), float(velocity[2]),
-                                            float(yaw_rate)))[0]
+def _sim_world(params: dict[str, Any], grid: GridSpec, elevation: np.ndarray) -> SimWorld:
+    """sim_uav's world (:class:`sim_uav.world.SimWorld`) on the terrain, its vehicles at the start."""
+    for name, wanted in (("lockstep", True), ("wait_for_coverage_ack", True), ("odometry_noise_std", 0.0),
+                         ("publish_images", False)):
+        if params[name] != wanted:
+            raise ValueError(f"core loop: sim_uav parameter {name} = {params[name]!r} is not supported "
+                             f"(only {wanted!r})")
+    world = SimWorld.from_parameters(params)
+    world.set_terrain(grid, elevation)
+    world.start()
+    return world
 
 
 class _Coverage:
@@ -220,18 +162,19 @@ class _Coverage:
         for uav_id in params["uav_ids"]:
             self.state.uav(uav_id)
 
-    def capture(self, v: _Vehicle, t_ns: int, s: VehicleState, on_capture: CaptureCallback | None = None) -> float:
+    def capture(self, c: Capture, on_capture: CaptureCallback | None = None) -> float:
         """Account one image; eta after it. ``on_capture`` sees the capture as the node does."""
+        v, s = c.vehicle, c.state
         camera = camera_spec_from(v.camera.horizontal_fov, v.camera.vertical_fov, v.camera.image_width,
                                   v.camera.image_height, v.camera.name)
         position = np.array([s.x, s.y, s.z], dtype=float)
-        orientation = np.array(frames.camera_optical_orientation(s.yaw), dtype=float)
+        orientation = np.array(c.orientation, dtype=float)
         if on_capture is not None:
-            on_capture(CoreCapture(v.uav_id, _stamp_seconds(t_ns), position, orientation, camera))
+            on_capture(CoreCapture(v.uav_id, _stamp_seconds(c.t_ns), position, orientation, camera))
         result = sense(self.state.grid, self.elevation, position, 0.0, camera,
                        self.recall, orientation=orientation,
                        occlusion=self.occlusion, ray_step=self.ray_step, clearance=self.clearance)
-        self.state.add_image(v.uav_id, result.rows, result.cols, result.p, stamp=_stamp_seconds(t_ns))
+        self.state.add_image(v.uav_id, result.rows, result.cols, result.p, stamp=_stamp_seconds(c.t_ns))
         return self.state.eta()
 
     def undetected(self) -> np.ndarray:
@@ -387,7 +330,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
     world = _search_world(params["terrain_server"])
     grid = world.terrain.grid
     elevation32 = _as_float32(world.terrain.elevation)
-    sim = _Sim(params["sim_uav"], grid, elevation32)
+    sim = _sim_world(params["sim_uav"], grid, elevation32)
     coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior))
     planner = _Planner(params["planner"], world) if config.planner == "hedac" else _Lawnmower(params["planner"], world)
     controllers = {u.id: _Controller(params[f"controller_{u.id}"], config.controller, world, grid, elevation32)
@@ -406,7 +349,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
     clock = time.perf_counter
     loop_start = clock()
     setup_time = loop_start - wall_start
-    k, now_ns = 0, 0
+    now_ns = 0
     while True:
         # the state at now_ns goes out: coverage, planner at epochs, controllers
         t0 = clock()
@@ -421,17 +364,17 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
             for uav_id, route in planner.plan(grid, coverage).items():
                 controllers[uav_id].controller.set_route(route)
         t2 = clock()
-        for v in sim.vehicles:
-            sim.hold(v, *controllers[v.uav_id].answer(v.state, t))
+        for v in sim.vehicles:  # each setpoint as the sim takes it from setpoint/velocity (frame map)
+            velocity, yaw_rate = controllers[v.uav_id].answer(v.state, t)
+            sim.accept_setpoint(v, now_ns, float(velocity[0]), float(velocity[1]), float(velocity[2]), yaw_rate)
         t3 = clock()
         spent["coverage"] += t1 - t0
         spent["planner"] += t2 - t1
         spent["controller"] += t3 - t2
         if now_ns >= end_ns or eta >= config.end_eta_target:
             break
-        k += 1
-        now_ns = k * sim.dt_ns
-        captures = sim.advance(now_ns)
+        captures = sim.advance()
+        now_ns = sim.now_ns
         for v in sim.vehicles:  # limits, measured on the sim's own terrain
             height = v.state.z - float(grid.sample_bilinear(elevation32, v.state.x, v.state.y))
             climbed[v.uav_id] = climbed[v.uav_id] or height >= h_min
@@ -442,13 +385,13 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
                 outside[v.uav_id] = max(outside[v.uav_id], float(fence.exterior.distance(Point(v.state.x, v.state.y))))
         t4 = clock()
         spent["sim"] += t4 - t3
-        for v, t_ns, s in captures:
-            eta = coverage.capture(v, t_ns, s, on_capture)
-            eta_samples.append((t_ns / NS, eta))
+        for c in captures:
+            eta = coverage.capture(c, on_capture)
+            eta_samples.append((c.t_ns / NS, eta))
         spent["coverage"] += clock() - t4
     wall = clock() - loop_start
     return CoreLoopResult(
-        sim_time=now_ns / NS, steps=k, eta=eta, eta_samples=eta_samples,
+        sim_time=now_ns / NS, steps=sim.step_count, eta=eta, eta_samples=eta_samples,
         images=coverage.state.counters.images_total,
         distance_flown={u: f.distance_flown for u, f in coverage.state.uavs.items()},
         min_height_above_terrain=lowest, max_altitude=highest, max_outside_flight_area=outside,

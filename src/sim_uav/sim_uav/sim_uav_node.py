@@ -1,8 +1,10 @@
 """sim_uav: N simulated multirotors in one process, the graph's lockstep time source.
 
-One step of ``dt`` (docs/ARCHITECTURE.md, "Simulated time and lockstep"):
+The world (vehicles, ground, capture schedule, setpoint braking, people) is
+:class:`sim_uav.world.SimWorld`; this node wires it to topics. One step of ``dt``
+(docs/ARCHITECTURE.md, "Simulated time and lockstep"):
 
-1. advance every vehicle to ``t_k`` with the setpoint it holds (:mod:`sim_uav.kinematics`);
+1. advance every vehicle to ``t_k`` with the setpoint it holds;
 2. publish the camera captures that fell due in ``(t_{k-1}, t_k]`` (stamps: exact
    multiples of the capture interval, pose interpolated exactly inside the step) and, with
    ``wait_for_coverage_ack``, wait until ``/search/status`` reports ``images >=`` the
@@ -12,8 +14,8 @@ One step of ``dt`` (docs/ARCHITECTURE.md, "Simulated time and lockstep"):
    arrived; older stamps are ignored, newer ones are errors (logged once).
 
 Every wait is bounded by ``lockstep_timeout`` wall seconds; on a timeout the missing
-party is logged and counted and the vehicle brakes towards hover: it keeps its last
-setpoint, capped at its current velocity, decaying with ``setpoint_decay_time``. Without ``lockstep`` the sim runs free, paced by
+party is logged and counted and the vehicle brakes towards hover
+(:meth:`~sim_uav.world.SimWorld.decay_held`). Without ``lockstep`` the sim runs free, paced by
 ``real_time_factor`` (0: as fast as it can), flying the latest setpoint of each UAV.
 
 Ground link (``ground_link_timeout`` > 0, set by the onboard role when the coverage node is
@@ -67,7 +69,6 @@ import json
 import math
 import sys
 import time
-from dataclasses import replace
 
 import numpy as np
 import rclpy
@@ -91,17 +92,16 @@ from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
 from sar_common.ros.params import ParameterError, declare
 from sim_uav import frames
 from sim_uav import people as people_model
-from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
+from sim_uav import world as sim_world
 from sim_uav.camera_render import scaled_spec
-from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
-from sim_uav.world import due_captures, ground_height, terrain_block_max
+from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
     from tf2_msgs.msg import TFMessage
 except ImportError:  # pragma: no cover - depends on the installation
     TFMessage = None
 
-NS = 1_000_000_000
+NS = sim_world.NS
 LOG_FIRST = 5          # log this many of each kind of repeated fault, then every LOG_EVERY-th
 LOG_EVERY = 100
 # After the controllers matched, let discovery finish in the other direction too
@@ -116,95 +116,42 @@ def _ns_to_time(ns: int) -> Time:
     return Time(sec=ns // NS, nanosec=ns % NS)
 
 
-def _stamp_ns(stamp: Time) -> int:
-    return stamp.sec * NS + stamp.nanosec
-
-
-def _per_uav(values: list, count: int, what: str) -> list:
-    """A list given once for all UAVs or once per UAV."""
-    if len(values) == 1:
-        return list(values) * count
-    if len(values) != count:
-        raise ParameterError(f"parameter '{what}': give 1 value or one per UAV ({count}), got {len(values)}")
-    return list(values)
-
-
 def _should_log(count: int) -> bool:
     return count <= LOG_FIRST or count % LOG_EVERY == 0
 
 
-class _Vehicle:
-    """Everything the sim keeps for one UAV."""
-
-    def __init__(self, uav_id: str, limits: presets.UavLimits, camera: presets.CameraSpec,
-                 interval_ns: int, offset: tuple[float, float]) -> None:
-        self.uav_id = uav_id
-        self.limits = limits
-        self.camera = camera
-        self.interval_ns = interval_ns
-        self.offset = offset
-        self.base_link = names.uav_frame(uav_id, names.BASE_LINK)
-        self.camera_frame = names.uav_frame(uav_id, names.CAMERA_OPTICAL_FRAME)
-        self.state = VehicleState()
-        self.prev_state = VehicleState()
-        self.held = HOVER                 # setpoint flown over the next step
-        self.answered_ns = -1             # stamp of the last accepted setpoint
-        self.answered_wall = 0.0
-        self.captures_sent = 0
-        self.images_acked = 0
-        self.images_rendered = 0
-        self.next_capture = 1             # index j of the next capture at j * interval
-        # counters
-        self.setpoint_timeouts = 0
-        self.ack_timeouts = 0
-        self.rejected_setpoints = 0
-        self.stale_setpoints = 0
-        self.future_setpoints = 0
-        self.bad_frame_setpoints = 0
-        # ROS entities, set by the node
-        self.odom_pub = None
-        self.pose_pub = None
-        self.capture_pub = None
-        self.image_pub = None
-        self.info_pub = None
-        self.setpoint_sub = None
-        self.odom_msg = Odometry()
-        self.pose_msg = PoseStamped()
-        self.tf_msg = TransformStamped()
-
-    def counters(self) -> dict:
-        return {
-            "captures": self.captures_sent,
-            "images_rendered": self.images_rendered,
-            "images_acked": self.images_acked,
-            "setpoint_timeouts": self.setpoint_timeouts,
-            "ack_timeouts": self.ack_timeouts,
-            "rejected_setpoints": self.rejected_setpoints,
-            "stale_setpoints": self.stale_setpoints,
-            "future_setpoints": self.future_setpoints,
-            "bad_frame_setpoints": self.bad_frame_setpoints,
-        }
-
-
 def camera_info(spec: presets.CameraSpec, frame_id: str) -> CameraInfo:
-    """CameraInfo of an ideal pinhole ``spec`` (the rendered, possibly downscaled camera).
-
-    ROS (OpenCV) pixel coordinates put pixel centres on integers, so the centred principal
-    point is at ``((w - 1) / 2, (h - 1) / 2)``; ``fx = (w / 2) / tan(hfov / 2)``.
-    """
-    w, h = int(spec.image_width), int(spec.image_height)
-    fx = (w / 2.0) / math.tan(spec.horizontal_fov / 2.0)
-    fy = (h / 2.0) / math.tan(spec.vertical_fov / 2.0)
-    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    """CameraInfo of an ideal pinhole ``spec`` (:func:`sim_uav.world.camera_intrinsics`)."""
+    fx, fy, cx, cy = sim_world.camera_intrinsics(spec)
     info = CameraInfo()
     info.header.frame_id = frame_id
-    info.width, info.height = w, h
+    info.width, info.height = int(spec.image_width), int(spec.image_height)
     info.distortion_model = "plumb_bob"
     info.d = [0.0] * 5
     info.k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
     info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
     info.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     return info
+
+
+class _Io:
+    """One vehicle's topics and reused messages."""
+
+    def __init__(self, node: SimUav, v: sim_world.SimVehicle, images: bool) -> None:
+        self.v = v
+        self.camera_frame = names.uav_frame(v.uav_id, names.CAMERA_OPTICAL_FRAME)
+        topic = lambda relative: names.uav_topic(v.uav_id, relative)  # noqa: E731
+        self.odom_pub = node.create_publisher(Odometry, topic(names.ODOMETRY), qos.RELIABLE)
+        self.pose_pub = node.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
+        self.capture_pub = node.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
+        self.image_pub = node.create_publisher(Image, topic(names.CAMERA_IMAGE), qos.RELIABLE) if images else None
+        self.info_pub = node.create_publisher(CameraInfo, topic(names.CAMERA_INFO), qos.RELIABLE) if images else None
+        self.setpoint_sub = node.create_subscription(TwistStamped, topic(names.SETPOINT),
+                                                     lambda msg: node._on_setpoint(self, msg), qos.RELIABLE)
+        self.answered_wall = 0.0          # [monotonic s] last accepted setpoint
+        self.odom_msg, self.pose_msg, self.tf_msg = Odometry(), PoseStamped(), TransformStamped()
+        self.odom_msg.header.frame_id = self.pose_msg.header.frame_id = self.tf_msg.header.frame_id = names.MAP_FRAME
+        self.odom_msg.child_frame_id = self.tf_msg.child_frame_id = v.base_link
 
 
 class SimUav(Node):
@@ -221,12 +168,10 @@ class SimUav(Node):
         overrides.append(Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False))
         super().__init__("sim_uav", parameter_overrides=overrides, **kwargs)
         self._read_parameters()
-        self._terrain = None              # (GridSpec, values)
-        self._terrain_revision = None
-        self._block_max: list[list[float]] = [[math.inf]]
-        self._now_ns = 0
-        self._step = 0
         self._phases = {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0}  # [wall s] summed over steps
+        self._ground_lost = False
+        self._status_wall: float | None = None  # [monotonic s] last status; None: the ground not heard yet
+        self._lost_wall, self._lost_ns = 0.0, 0
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.RELIABLE)
         self._events_pub = self.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
@@ -237,404 +182,309 @@ class SimUav(Node):
             else:
                 self._tf_pub = self.create_publisher(TFMessage, "/tf", qos.RELIABLE)
                 self._tf_static_pub = self.create_publisher(TFMessage, "/tf_static", qos.LATCHED)
-
         self._status_sub = self.create_subscription(SearchStatus, names.SEARCH_STATUS, self._on_status, qos.RELIABLE)
-        self._people: list = []
-        self._people_placed = False
-        self._walking = False
-        self._gt_next_ns = 0
         self._gt_pub = self.create_publisher(PoseArray, names.PEOPLE_GROUND_TRUTH, qos.LATCHED)
-        subs = [
-            self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED),
-            self._status_sub,
-            self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED),
-        ]
-        for v in self._vehicles:
-            v.odom_pub = self.create_publisher(Odometry, names.uav_topic(v.uav_id, names.ODOMETRY), qos.RELIABLE)
-            v.pose_pub = self.create_publisher(PoseStamped, names.uav_topic(v.uav_id, names.POSE), qos.RELIABLE)
-            v.capture_pub = self.create_publisher(
-                CameraCapture, names.uav_topic(v.uav_id, names.CAMERA_CAPTURE), qos.CAPTURES)
-            if self._images:
-                v.image_pub = self.create_publisher(Image, names.uav_topic(v.uav_id, names.CAMERA_IMAGE), qos.RELIABLE)
-                v.info_pub = self.create_publisher(
-                    CameraInfo, names.uav_topic(v.uav_id, names.CAMERA_INFO), qos.RELIABLE)
-            v.setpoint_sub = self.create_subscription(
-                TwistStamped, names.uav_topic(v.uav_id, names.SETPOINT),
-                lambda msg, vehicle=v: self._on_setpoint(vehicle, msg), qos.RELIABLE)
-            subs.append(v.setpoint_sub)
-            v.odom_msg.header.frame_id = names.MAP_FRAME
-            v.odom_msg.child_frame_id = v.base_link
-            v.pose_msg.header.frame_id = names.MAP_FRAME
-            v.tf_msg.header.frame_id = names.MAP_FRAME
-            v.tf_msg.child_frame_id = v.base_link
+        subs = [self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED),
+                self._status_sub,
+                self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)]
+        self._io = [_Io(self, v, self._images) for v in self._world.vehicles]
+        self._io_of = {io.v.uav_id: io for io in self._io}
+        subs += [io.setpoint_sub for io in self._io]
         self._waiter = SubscriptionWaiter(self, subs)
         self._clock_msg = Clock()
         self.get_logger().info(
-            f"{len(self._vehicles)} UAV(s) {[v.uav_id for v in self._vehicles]}, dt {self._dt_ns / NS} s, "
+            f"{len(self._io)} UAV(s) {[io.v.uav_id for io in self._io]}, dt {self._world.dt_ns / NS} s, "
             f"lockstep {self._lockstep} (timeout {self._timeout} s), coverage ack {self._wait_ack}, "
             f"max sim time {self._max_ns / NS or 'unlimited'}; waiting for {names.TERRAIN_ELEVATION}")
 
     # ------------------------------------------------------------------ parameters
     def _read_parameters(self) -> None:
-        ids = list(declare(self, "uav_ids", ["uav0"], "UAV ids (namespaces), one vehicle each"))
-        if not ids:
-            raise ParameterError("parameter 'uav_ids' is empty")
-        for uav in ids:
-            try:
-                names.uav_namespace(uav)
-            except ValueError as exc:
-                raise ParameterError(f"parameter 'uav_ids': {exc}") from exc
-        if len(set(ids)) != len(ids):
-            raise ParameterError(f"parameter 'uav_ids' has duplicates: {ids}")
-        n = len(ids)
-        uav_presets = _per_uav(list(declare(
-            self, "uav_presets", ["matrice_210_v2"], "UAV presets (Table 2), one for all or one per UAV")),
-            n, "uav_presets")
-        cam_presets = _per_uav(list(declare(
-            self, "camera_presets", ["zenmuse_x5s"], "camera presets (Table 3), one for all or one per UAV")),
-            n, "camera_presets")
-        intervals = _per_uav(list(declare(
-            self, "capture_interval", [0.0],
-            "seconds between images, one for all or one per UAV; <= 0 takes the camera preset's")),
-            n, "capture_interval")
-        offsets = [float(o) for o in declare(
-            self, "start_offsets", [0.0, 0.0],
-            "start (dx, dy) of each UAV from the home point [m], flat list; UAVs without a pair "
-            "start at (i * start_spacing, 0)")]
-        if len(offsets) % 2:
-            raise ParameterError(f"parameter 'start_offsets' needs (dx, dy) pairs, got {len(offsets)} values")
-        spacing = declare(self, "start_spacing", 5.0, "east spacing of UAVs without a start offset [m]",
-                          min_value=0.0, max_value=1e4)
-        self._start_height = declare(self, "start_height", 0.0,
-                                     "start height above the ground at each start point [m] (0: on the ground)",
-                                     min_value=0.0, max_value=5000.0)
-        self._start_yaw = declare(self, "start_yaw", 0.0, "start heading, ENU yaw [rad]",
-                                  min_value=-math.pi, max_value=math.pi)
-        dt = declare(self, "dt", 0.1, "simulation step [s]", min_value=1e-3, max_value=1.0)
-        self._dt_ns = int(round(dt * NS))
-        self._tau = declare(self, "velocity_time_constant", 0.7,
-                            "first-order time constant of the velocity response [s]", min_value=0.05, max_value=10.0)
-        self._seed = declare(self, "seed", 0, "seed of the odometry noise generator", min_value=0)
-        self._noise_std = declare(self, "odometry_noise_std", 0.0,
-                                  "std of the position noise added to odom/pose only (not the camera) [m]",
-                                  min_value=0.0, max_value=100.0)
-        self._lockstep = declare(self, "lockstep", True, "wait for every controller's setpoint each step")
-        self._timeout = declare(self, "lockstep_timeout", 10.0,
-                                "longest wait for a setpoint or a coverage acknowledgement [wall s]",
-                                min_value=1e-3, max_value=3600.0)
-        self._startup_timeout = declare(self, "startup_timeout", 30.0,
-                                        "longest wait for the controllers to appear before the first step [wall s]",
-                                        min_value=0.0, max_value=3600.0)
-        self._rtf = declare(self, "real_time_factor", 0.0,
-                            "pace of the free-running sim (lockstep false): 0 = as fast as possible",
-                            min_value=0.0, max_value=1e6)
-        max_time = declare(self, "max_sim_time", 0.0, "stop after this simulated time [s] (0: unlimited)",
-                           min_value=0.0, max_value=1e7)
-        self._max_ns = int(round(max_time * NS))
-        self._wait_ack = declare(self, "wait_for_coverage_ack", True,
-                                 "after each capture wait until /search/status acknowledges it")
-        self._link_timeout = declare(self, "ground_link_timeout", 0.0,
-                                     "wall seconds of /search/status silence, while an acknowledgement is awaited, "
-                                     "that mean the ground is unreachable (then only the local lockstep); 0 = off",
-                                     min_value=0.0, max_value=600.0)
-        self._lost_rtf = declare(self, "ground_link_loss_real_time_factor", 1.0,
-                                 "pace of simulated time while the ground is unreachable (a cut of so many wall "
-                                 "seconds lasts as long in flight); 0 = as fast as possible", min_value=0.0,
-                                 max_value=1000.0)
-        self._ground_lost = False
-        self._status_wall: float | None = None  # [monotonic s] last status; None: the ground not heard yet
-        self._lost_wall, self._lost_ns = 0.0, 0
-        self._decay = declare(self, "setpoint_decay_time", 1.0,
-                              "time constant of the decay to hover of a setpoint not renewed in time [s]",
-                              min_value=0.0, max_value=1e3)
-        self._publish_tf = declare(self, "publish_tf", True, "publish /tf and /tf_static")
-        self._images = declare(self, "publish_images", False,
-                               "render and publish camera/image_raw + camera_info at each capture")
-        self._downscale = declare(self, "image_downscale", 8.0,
-                                  "rendered resolution = camera preset's / this (same FOV, GSD x this)",
-                                  min_value=1.0, max_value=256.0)
-        self._people_total = declare(self, "people_total", people_model.DEFAULT_TOTAL,
-                                     "people spread over the zones in proportion to their expected people",
-                                     min_value=0, max_value=100_000)
-        self._operators = declare(self, "people_operators", people_model.DEFAULT_OPERATORS,
-                                  "operators standing at the home point", min_value=0, max_value=100)
-        self._people_seed = declare(self, "people_seed", 0, "seed of the people placement and the ground texture",
-                                    min_value=0)
-        self._walk_speed = declare(self, "people_walk_speed", 0.0,
-                                   "largest walking speed of the people [m/s] (0: still)",
-                                   min_value=0.0, max_value=3.0)
-        self._image_reader = declare(self, "wait_for_image_subscriber", "",
-                                     "before the first step, wait (startup_timeout) for a node of this name "
-                                     "to subscribe to every UAV's images ('' = do not wait)")
-        self._recorder = declare(self, "wait_for_recorder", "",
-                                 "before the first step, wait (startup_timeout) for a node of this name to "
-                                 "subscribe to the clock and every UAV's odometry, pose and captures, so that "
-                                 "a recording starts with step 0 ('' = do not wait)")
-        self._gt_period = declare(self, "ground_truth_period", 5.0,
-                                  "sim seconds between ground-truth updates while people walk",
-                                  min_value=0.1, max_value=3600.0)
+        def d(name, default, text, lo=None, hi=None):
+            return declare(self, name, default, text, min_value=lo, max_value=hi)
+
+        w = {  # the world's parameters (sim_uav.world.SimWorld.from_parameters)
+            "uav_ids": d("uav_ids", ["uav0"], "UAV ids (namespaces), one vehicle each"),
+            "uav_presets": d("uav_presets", ["matrice_210_v2"], "UAV presets (Table 2), one for all or one per UAV"),
+            "camera_presets": d("camera_presets", ["zenmuse_x5s"],
+                                "camera presets (Table 3), one for all or one per UAV"),
+            "capture_interval": d("capture_interval", [0.0], "seconds between images, one for all or one per UAV; "
+                                  "<= 0 takes the camera preset's"),
+            "start_offsets": d("start_offsets", [0.0, 0.0], "start (dx, dy) of each UAV from the home point [m], "
+                               "flat list; UAVs without a pair start at (i * start_spacing, 0)"),
+            "start_spacing": d("start_spacing", 5.0, "east spacing of UAVs without a start offset [m]", 0.0, 1e4),
+            "start_height": d("start_height", 0.0, "start height above the ground at each start point [m] "
+                              "(0: on the ground)", 0.0, 5000.0),
+            "start_yaw": d("start_yaw", 0.0, "start heading, ENU yaw [rad]", -math.pi, math.pi),
+            "dt": d("dt", 0.1, "simulation step [s]", 1e-3, 1.0),
+            "velocity_time_constant": d("velocity_time_constant", 0.7,
+                                        "first-order time constant of the velocity response [s]", 0.05, 10.0),
+            "seed": d("seed", 0, "seed of the odometry noise generator", 0),
+            "odometry_noise_std": d("odometry_noise_std", 0.0, "std of the position noise added to odom/pose only "
+                                    "(not the camera) [m]", 0.0, 100.0),
+            "lockstep": d("lockstep", True, "wait for every controller's setpoint each step"),
+            "setpoint_decay_time": d("setpoint_decay_time", 1.0, "time constant of the decay to hover of a "
+                                     "setpoint not renewed in time [s]", 0.0, 1e3),
+            "people_total": d("people_total", people_model.DEFAULT_TOTAL,
+                              "people spread over the zones in proportion to their expected people", 0, 100_000),
+            "people_operators": d("people_operators", people_model.DEFAULT_OPERATORS,
+                                  "operators standing at the home point", 0, 100),
+            "people_seed": d("people_seed", 0, "seed of the people placement and the ground texture", 0),
+            "people_walk_speed": d("people_walk_speed", 0.0, "largest walking speed of the people [m/s] (0: still)",
+                                   0.0, 3.0),
+            "ground_truth_period": d("ground_truth_period", 5.0,
+                                     "sim seconds between ground-truth updates while people walk", 0.1, 3600.0),
+        }
+        self._lockstep = w["lockstep"]
+        self._timeout = d("lockstep_timeout", 10.0, "longest wait for a setpoint or a coverage acknowledgement "
+                          "[wall s]", 1e-3, 3600.0)
+        self._startup_timeout = d("startup_timeout", 30.0, "longest wait for the controllers to appear before the "
+                                  "first step [wall s]", 0.0, 3600.0)
+        self._rtf = d("real_time_factor", 0.0, "pace of the free-running sim (lockstep false): 0 = as fast as "
+                      "possible", 0.0, 1e6)
+        self._max_ns = int(round(d("max_sim_time", 0.0, "stop after this simulated time [s] (0: unlimited)",
+                                   0.0, 1e7) * NS))
+        self._wait_ack = d("wait_for_coverage_ack", True, "after each capture wait until /search/status "
+                           "acknowledges it")
+        self._link_timeout = d("ground_link_timeout", 0.0, "wall seconds of /search/status silence, while an "
+                               "acknowledgement is awaited, that mean the ground is unreachable (then only the "
+                               "local lockstep); 0 = off", 0.0, 600.0)
+        self._lost_rtf = d("ground_link_loss_real_time_factor", 1.0, "pace of simulated time while the ground is "
+                           "unreachable (a cut of so many wall seconds lasts as long in flight); 0 = as fast as "
+                           "possible", 0.0, 1000.0)
+        self._publish_tf = d("publish_tf", True, "publish /tf and /tf_static")
+        self._images = d("publish_images", False, "render and publish camera/image_raw + camera_info at each capture")
+        self._downscale = d("image_downscale", 8.0, "rendered resolution = camera preset's / this (same FOV, GSD "
+                            "x this)", 1.0, 256.0)
+        self._image_reader = d("wait_for_image_subscriber", "", "before the first step, wait (startup_timeout) for "
+                               "a node of this name to subscribe to every UAV's images ('' = do not wait)")
+        self._recorder = d("wait_for_recorder", "", "before the first step, wait (startup_timeout) for a node of "
+                           "this name to subscribe to the clock and every UAV's odometry, pose and captures, so that "
+                           "a recording starts with step 0 ('' = do not wait)")
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
-
-        self._vehicles: list[_Vehicle] = []
-        for i, uav in enumerate(ids):
-            try:
-                limits = presets.uav_limits(uav_presets[i])
-                camera = presets.camera_spec(cam_presets[i])
-            except KeyError as exc:
-                raise ParameterError(f"UAV {uav}: {exc.args[0]}") from exc
-            interval = float(intervals[i]) if float(intervals[i]) > 0.0 else camera.capture_interval
-            interval_ns = int(round(interval * NS))
-            if interval_ns <= 0 or not math.isfinite(interval):
-                raise ParameterError(f"UAV {uav}: capture interval must be positive, got {interval}")
-            offset = (offsets[2 * i], offsets[2 * i + 1]) if 2 * i + 1 < len(offsets) else (i * spacing, 0.0)
-            if not all(math.isfinite(o) for o in offset):
-                raise ParameterError(f"UAV {uav}: start offset must be finite, got {offset}")
-            self._vehicles.append(_Vehicle(uav, limits, camera, interval_ns, offset))
-        self._rng = np.random.default_rng(self._seed)
+        try:
+            self._world = sim_world.SimWorld.from_parameters(w)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from exc
 
     # ------------------------------------------------------------------ callbacks
     def _on_terrain(self, msg: RasterField) -> None:
         try:
             grid, values = raster_from_msg(msg)
+            self._world.set_terrain(grid, values)
         except ValueError as exc:
-            self.get_logger().error(f"ignoring malformed terrain: {exc}")
+            self.get_logger().error(f"ignoring terrain: {exc}")
             return
-        if not np.isfinite(values).any():
-            self.get_logger().error("ignoring terrain without a single finite cell")
-            return
-        self._terrain = (grid, values)
-        self._terrain_revision = msg.revision
-        self._block_max = terrain_block_max(values)
         self.get_logger().info(
             f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
 
     def _on_area(self, msg: SearchArea) -> None:
         """Place the people in the zones (once; a re-sent area does not move them)."""
-        if self._people_placed:
+        if self._world.people_placed:
             return
         try:
-            zones = [people_model.ZoneSpec(z.name, polygon_from_msg(z.polygon), float(z.people)) for z in msg.zones]
-            placed = people_model.place_people(zones, self._people_total, self._operators, self._people_seed,
-                                               self._walk_speed)
+            placed = self._world.place_people(
+                [people_model.ZoneSpec(z.name, polygon_from_msg(z.polygon), float(z.people)) for z in msg.zones])
         except ValueError as exc:
             self.get_logger().error(f"cannot place people in {names.SEARCH_AREA}: {exc}; no people simulated")
             return
-        self._people, self._people_placed = placed, True
-        self._walking = people_model.any_walking(placed)
-        counts = {}
+        counts: dict[str, int] = {}
         for p in placed:
             counts[p.zone] = counts.get(p.zone, 0) + 1
-        self.get_logger().info(f"{len(placed)} people placed (seed {self._people_seed}): {counts}")
-        if self._terrain is not None:
+        self.get_logger().info(f"{len(placed)} people placed (seed {self._world.config.people_seed}): {counts}")
+        if self._world.has_terrain:
             self._publish_ground_truth()
-
-    def _publish_ground_truth(self) -> None:
-        """All people at the current sim time, z on the terrain (NaN where there is none)."""
-        msg = PoseArray()
-        msg.header.stamp = _ns_to_time(self._now_ns)
-        msg.header.frame_id = names.MAP_FRAME
-        t = self._now_ns / NS
-        for x, y in people_model.positions(self._people, t):
-            pose = Pose()
-            pose.position.x, pose.position.y = float(x), float(y)
-            z = self._ground(float(x), float(y)) if self._terrain is not None else math.nan
-            pose.position.z = z if math.isfinite(z) else math.nan
-            pose.orientation.w = 1.0
-            msg.poses.append(pose)
-        self._gt_pub.publish(msg)
-        self._gt_next_ns = self._now_ns + int(round(self._gt_period * NS))
-
-    def _publish_image(self, v: _Vehicle, t_ns: int, position: tuple[float, float, float], q) -> None:
-        """Render the capture's view and publish Image and CameraInfo stamped ``t_ns``."""
-        from sim_uav.camera_render import render_image
-
-        grid, values = self._terrain
-        stamp = _ns_to_time(t_ns)
-        try:
-            result = render_image(grid, values, position, v.camera, orientation=q, people=self._people,
-                                  time=t_ns / NS, seed=self._people_seed, downscale=self._downscale)
-        except ValueError as exc:
-            self.get_logger().error(f"{v.uav_id}: image at t={t_ns / NS:.3f} s not rendered: {exc}")
-            return
-        image = np.ascontiguousarray(result.image, dtype=np.uint8)
-        h, w = image.shape[:2]
-        img = Image()
-        img.header.stamp = stamp
-        img.header.frame_id = v.camera_frame
-        img.height, img.width = h, w
-        img.encoding = "rgb8"
-        img.step = 3 * w
-        data = array.array("B")
-        data.frombytes(image.tobytes())
-        img.data = data
-        info = camera_info(result.spec, v.camera_frame)
-        info.header.stamp = stamp
-        v.image_pub.publish(img)
-        v.info_pub.publish(info)
-        v.images_rendered += 1
 
     def _on_status(self, msg: SearchStatus) -> None:
         self._status_wall = time.monotonic()
         if self._ground_lost:
             self._ground_lost = False
-            self.get_logger().warning(f"ground link restored at t={self._now_ns / NS:.3f} s: waiting for the "
+            self.get_logger().warning(f"ground link restored at t={self._world.now_ns / NS:.3f} s: waiting for the "
                                       "coverage acknowledgements again (the held captures included)")
-            self._event("ground_link_restored", captures_sent={v.uav_id: v.captures_sent for v in self._vehicles},
+            self._event("ground_link_restored", captures_sent={v.uav_id: v.captures_sent for v in self._world.vehicles},
                         acknowledged={e.uav_id: int(e.images) for e in msg.uavs})
         for entry in msg.uavs:
-            for v in self._vehicles:
-                if v.uav_id == entry.uav_id:
-                    v.images_acked = int(entry.images)
+            v = self._world.by_id.get(entry.uav_id)
+            if v is not None:
+                v.images_acked = int(entry.images)
 
-    def _on_setpoint(self, v: _Vehicle, msg: TwistStamped) -> None:
-        stamp = _stamp_ns(msg.header.stamp)
-        if self._lockstep:
-            if stamp < self._now_ns:
-                v.stale_setpoints += 1
-                return
-            if stamp > self._now_ns:
-                v.future_setpoints += 1
-                if v.future_setpoints == 1:
-                    self.get_logger().error(
-                        f"{v.uav_id}: setpoint stamped {stamp / NS:.3f} s is ahead of the sim "
-                        f"({self._now_ns / NS:.3f} s): ignored (logged once; is an old run still publishing?)")
-                return
-        lin, ang = msg.twist.linear, msg.twist.angular
-        setpoint = Setpoint(lin.x, lin.y, lin.z, ang.z)
-        frame = msg.header.frame_id
-        if frame == v.base_link:
-            vx, vy = frames.body_to_map_velocity(lin.x, lin.y, v.state.yaw)
-            setpoint = replace(setpoint, vx=vx, vy=vy)
-        elif frame not in ("", names.MAP_FRAME):
-            v.bad_frame_setpoints += 1
-            if _should_log(v.bad_frame_setpoints):
-                self.get_logger().error(
-                    f"{v.uav_id}: setpoint in frame '{frame}' (expected '{names.MAP_FRAME}' or "
-                    f"'{v.base_link}'): flying hover ({v.bad_frame_setpoints} so far)")
-            setpoint = HOVER
-        setpoint, rejected = sanitize_setpoint(setpoint)
-        if rejected:
-            v.rejected_setpoints += 1
-            if _should_log(v.rejected_setpoints):
-                self.get_logger().error(
-                    f"{v.uav_id}: non-finite setpoint at t={stamp / NS:.3f} s: flying hover "
-                    f"({v.rejected_setpoints} so far)")
-        v.held = setpoint
-        v.answered_ns = stamp
-        v.answered_wall = time.monotonic()
+    def _on_setpoint(self, io: _Io, msg: TwistStamped) -> None:
+        v, stamp = io.v, msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        lin = msg.twist.linear
+        outcome = self._world.accept_setpoint(v, stamp, lin.x, lin.y, lin.z, msg.twist.angular.z, msg.header.frame_id)
+        if outcome is sim_world.ACCEPTED:
+            io.answered_wall = time.monotonic()
+            return
+        log = self.get_logger()
+        if outcome is sim_world.FUTURE and v.future_setpoints == 1:
+            log.error(f"{v.uav_id}: setpoint stamped {stamp / NS:.3f} s is ahead of the sim "
+                      f"({self._world.now_ns / NS:.3f} s): ignored (logged once; is an old run still publishing?)")
+        if outcome in (sim_world.STALE, sim_world.FUTURE):
+            return
+        io.answered_wall = time.monotonic()
+        if outcome is sim_world.BAD_FRAME and _should_log(v.bad_frame_setpoints):
+            log.error(f"{v.uav_id}: setpoint in frame '{msg.header.frame_id}' (expected '{names.MAP_FRAME}' or "
+                      f"'{v.base_link}'): flying hover ({v.bad_frame_setpoints} so far)")
+        elif outcome is sim_world.NON_FINITE and _should_log(v.rejected_setpoints):
+            log.error(f"{v.uav_id}: non-finite setpoint at t={stamp / NS:.3f} s: flying hover "
+                      f"({v.rejected_setpoints} so far)")
 
-    # ------------------------------------------------------------------ helpers
-    def _ground(self, x: float, y: float, z: float = math.inf) -> float:
-        """Terrain height under (x, y) (:func:`sim_uav.world.ground_height`)."""
-        grid, values = self._terrain
-        return ground_height(grid, values, self._block_max, x, y, z)
-
+    # ------------------------------------------------------------------ publishing
     def _event(self, event: str, **fields) -> None:
-        payload = {"source": "sim_uav", "event": event, "t": self._now_ns / NS, **fields}
+        payload = {"source": "sim_uav", "event": event, "t": self._world.now_ns / NS, **fields}
         self._events_pub.publish(String(data=json.dumps(payload, sort_keys=True)))
 
-    def phase_means(self) -> dict[str, float]:
-        """Mean wall seconds per step in each phase of the loop so far: ``work`` (stepping and
-        publishing), ``wait_ack`` (coverage acknowledgements), ``wait_setpoints``."""
-        steps = max(self._step, 1)
-        return {name: total / steps for name, total in self._phases.items()}
-
-    def counters(self) -> dict:
-        """Fault counters per UAV (captures, timeouts, rejected setpoints, ...)."""
-        return {v.uav_id: v.counters() for v in self._vehicles}
-
-    def _decay_held(self, v: _Vehicle) -> None:
-        """A step without a fresh setpoint: brake towards hover.
-
-        The held setpoint decays with ``setpoint_decay_time``; it is first capped at the
-        current velocity, so a vehicle that was still accelerating towards its last
-        command does not speed up any further.
-        """
-        if self._decay <= 0.0:
-            v.held = HOVER
-            return
-        f = math.exp(-(self._dt_ns / NS) / self._decay)
-        h, s = v.held, v.state
-        hx, hy = h.vx, h.vy
-        if math.hypot(hx, hy) > s.horizontal_speed:
-            hx, hy = s.vx, s.vy
-        hz = h.vz if abs(h.vz) <= abs(s.vz) else s.vz
-        v.held = Setpoint(hx * f, hy * f, hz * f, h.yaw_rate * f)
-
-    # ------------------------------------------------------------------ the loop
-    def _wait_for_terrain(self) -> None:
-        last_log = time.monotonic()
-        while self._terrain is None:
-            self._waiter.spin_once(0.5)
-            if time.monotonic() - last_log > 10.0:
-                last_log = time.monotonic()
-                self.get_logger().info(f"still waiting for {names.TERRAIN_ELEVATION} (latched RasterField)")
-
-    def _wait_for_area(self) -> None:
-        """Images need the people, hence the zones: wait for /search/area (bounded)."""
-        deadline = time.monotonic() + self._startup_timeout
-        while not self._people_placed and time.monotonic() < deadline:
-            self._waiter.spin_once(min(0.5, max(deadline - time.monotonic(), 0.0)))
-        if not self._people_placed:
-            self.get_logger().warning(f"no usable {names.SEARCH_AREA} within {self._startup_timeout} s: "
-                                      "images show no people until it arrives")
-
-    def _initialise_vehicles(self) -> None:
-        for v in self._vehicles:
-            x, y = v.offset
-            ground = self._ground(x, y)
-            if not math.isfinite(ground):
-                self.get_logger().error(f"{v.uav_id}: no terrain height at the start point ({x}, {y}); using z = 0")
-                ground = 0.0
-            v.state = VehicleState(x=x, y=y, z=ground + self._start_height, yaw=self._start_yaw, t=0.0)
-            v.prev_state = v.state
-            self.get_logger().info(f"{v.uav_id} ({v.limits.name}, {v.camera.name}, image every "
-                                   f"{v.interval_ns / NS} s) starts at ({x:.1f}, {y:.1f}, {v.state.z:.1f})")
+    def _publish_ground_truth(self) -> None:
+        """All people at the current sim time, z on the terrain (NaN where there is none)."""
+        msg = PoseArray()
+        msg.header.stamp = _ns_to_time(self._world.now_ns)
+        msg.header.frame_id = names.MAP_FRAME
+        for x, y, z in self._world.ground_truth().tolist():
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = x, y, z
+            pose.orientation.w = 1.0
+            msg.poses.append(pose)
+        self._gt_pub.publish(msg)
 
     def _publish_static_tf(self) -> None:
         if self._tf_static_pub is None:
             return
-        transforms = []
         odom = TransformStamped()
-        odom.header.frame_id = names.MAP_FRAME
-        odom.child_frame_id = names.ODOM_FRAME
+        odom.header.frame_id, odom.child_frame_id = names.MAP_FRAME, names.ODOM_FRAME
         odom.transform.rotation.w = 1.0
-        transforms.append(odom)
-        for v in self._vehicles:
+        transforms = [odom]
+        for io in self._io:
             cam = TransformStamped()
-            cam.header.frame_id = v.base_link
-            cam.child_frame_id = v.camera_frame
-            q = frames.BODY_TO_CAMERA_OPTICAL
-            cam.transform.rotation.x, cam.transform.rotation.y = q[0], q[1]
-            cam.transform.rotation.z, cam.transform.rotation.w = q[2], q[3]
+            cam.header.frame_id, cam.child_frame_id = io.v.base_link, io.camera_frame
+            r = cam.transform.rotation
+            r.x, r.y, r.z, r.w = frames.BODY_TO_CAMERA_OPTICAL
             transforms.append(cam)
         self._tf_static_pub.publish(TFMessage(transforms=transforms))
 
-    def _wait_for_peers(self) -> None:
-        """Give the controllers (and the coverage node) a chance to be discovered, so that
+    def _publish_image(self, io: _Io, capture: sim_world.Capture) -> None:
+        """Render the capture's view and publish Image and CameraInfo with its stamp."""
+        try:
+            result = self._world.render(capture, self._downscale)
+        except ValueError as exc:
+            self.get_logger().error(f"{io.v.uav_id}: image at t={capture.t_ns / NS:.3f} s not rendered: {exc}")
+            return
+        image = np.ascontiguousarray(result.image, dtype=np.uint8)
+        img = Image()
+        img.header.stamp = stamp = _ns_to_time(capture.t_ns)
+        img.header.frame_id = io.camera_frame
+        img.height, img.width = image.shape[:2]
+        img.encoding = "rgb8"
+        img.step = 3 * img.width
+        data = array.array("B")
+        data.frombytes(image.tobytes())
+        img.data = data
+        info = camera_info(result.spec, io.camera_frame)
+        info.header.stamp = stamp
+        io.image_pub.publish(img)
+        io.info_pub.publish(info)
+
+    def _publish_captures(self, captures: list[sim_world.Capture]) -> list[sim_world.SimVehicle]:
+        """The step's captures (each image before its capture); the vehicles that took one."""
+        due: list[sim_world.SimVehicle] = []
+        for c in captures:
+            v, io, s = c.vehicle, self._io_of[c.vehicle.uav_id], c.state
+            if self._images:  # the image goes out before its capture event
+                self._publish_image(io, c)
+            msg = CameraCapture()
+            msg.header.stamp = _ns_to_time(c.t_ns)
+            msg.header.frame_id = names.MAP_FRAME
+            msg.uav_id, msg.sequence = v.uav_id, c.sequence
+            p = msg.camera_pose
+            p.position.x, p.position.y, p.position.z = s.x, s.y, s.z
+            p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = c.orientation
+            msg.camera_model = v.camera.name
+            msg.horizontal_fov, msg.vertical_fov = v.camera.horizontal_fov, v.camera.vertical_fov
+            # the resolution of the image actually taken: with rendered images that is the
+            # downscaled one, so the coverage model's GSD is the one the detector sees
+            taken = scaled_spec(v.camera, self._downscale) if self._images else v.camera
+            msg.image_width, msg.image_height = taken.image_width, taken.image_height
+            io.capture_pub.publish(msg)
+            if v not in due:
+                due.append(v)
+        return due
+
+    def _publish_state(self) -> None:
+        stamp = _ns_to_time(self._world.now_ns)
+        self._clock_msg.clock = stamp
+        self._clock_pub.publish(self._clock_msg)
+        transforms = []
+        position = self._world.odometry_position
+        for io in self._io:
+            s = io.v.state
+            px, py, pz = position(s)
+            qx, qy, qz, qw = frames.yaw_quaternion(s.yaw)
+            bvx, bvy = frames.map_to_body_velocity(s.vx, s.vy, s.yaw)
+            odom = io.odom_msg
+            odom.header.stamp = stamp
+            pose = odom.pose.pose
+            pose.position.x, pose.position.y, pose.position.z = px, py, pz
+            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
+            tw = odom.twist.twist
+            tw.linear.x, tw.linear.y, tw.linear.z = bvx, bvy, s.vz
+            tw.angular.z = s.yaw_rate
+            io.odom_pub.publish(odom)
+            ps = io.pose_msg
+            ps.header.stamp = stamp
+            ps.pose = pose
+            io.pose_pub.publish(ps)
+            if self._tf_pub is not None:
+                tf = io.tf_msg
+                tf.header.stamp = stamp
+                tr = tf.transform.translation
+                tr.x, tr.y, tr.z = px, py, pz
+                tf.transform.rotation = pose.orientation
+                transforms.append(tf)
+        if self._tf_pub is not None:
+            self._tf_pub.publish(TFMessage(transforms=transforms))
+
+    # ------------------------------------------------------------------ waits
+    def _wait_for_startup(self) -> None:
+        """The terrain (for ever), with images the people's zones (bounded), then a chance for
+        the controllers, the coverage node and any recorder to be discovered, so that
         neither step 0 nor the first capture is lost."""
+        last_log = time.monotonic()
+        while not self._world.has_terrain:
+            self._waiter.spin_once(0.5)
+            if time.monotonic() - last_log > 10.0:
+                last_log = time.monotonic()
+                self.get_logger().info(f"still waiting for {names.TERRAIN_ELEVATION} (latched RasterField)")
+        for uav in self._world.start():
+            self.get_logger().error(f"{uav}: no terrain height at the start point; using z = 0")
+        for v in self._world.vehicles:
+            self.get_logger().info(f"{v.uav_id} ({v.limits.name}, {v.camera.name}, image every "
+                                   f"{v.interval_ns / NS} s) starts at ({v.state.x:.1f}, {v.state.y:.1f}, "
+                                   f"{v.state.z:.1f})")
+        self._publish_static_tf()
+        deadline = time.monotonic() + self._startup_timeout
+        while self._images and not self._world.people_placed and time.monotonic() < deadline:
+            self._waiter.spin_once(min(0.5, max(deadline - time.monotonic(), 0.0)))
+        if self._images and not self._world.people_placed:
+            self.get_logger().warning(f"no usable {names.SEARCH_AREA} within {self._startup_timeout} s: "
+                                      "images show no people until it arrives")
+        if self._world.people_placed:
+            self._publish_ground_truth()
         deadline = time.monotonic() + self._startup_timeout
         while True:
-            missing = [f"controller of {v.uav_id}" for v in self._vehicles
-                       if v.setpoint_sub.get_publisher_count() == 0 or v.odom_pub.get_subscription_count() == 0]
+            missing = [f"controller of {io.v.uav_id}" for io in self._io
+                       if io.setpoint_sub.get_publisher_count() == 0 or io.odom_pub.get_subscription_count() == 0]
             if self._wait_ack and self._status_sub.get_publisher_count() == 0:
                 missing.append(f"coverage node ({names.SEARCH_STATUS} publisher)")
             if self._images and self._image_reader:
-                missing += [f"{self._image_reader} of {v.uav_id}" for v in self._vehicles
-                            if not any(i.node_name == self._image_reader
-                                       for i in self.get_subscriptions_info_by_topic(v.image_pub.topic_name))]
+                missing += [f"{self._image_reader} of {io.v.uav_id}" for io in self._io
+                            if not self._subscribed(self._image_reader, io.image_pub.topic_name)]
             if self._recorder:
-                recorded = [self._clock_pub] + [p for v in self._vehicles for p in (v.odom_pub, v.pose_pub, v.capture_pub)]
-                topics = [p.topic_name for p in recorded]
+                topics = [p.topic_name for p in [self._clock_pub]
+                          + [p for io in self._io for p in (io.odom_pub, io.pose_pub, io.capture_pub)]]
                 if self._wait_ack:  # the coverage node may be on another host: its status must be recorded too
                     topics.append(names.SEARCH_STATUS)
-                missing += [f"{self._recorder} on {t}" for t in topics
-                            if not any(i.node_name == self._recorder for i in self.get_subscriptions_info_by_topic(t))]
+                missing += [f"{self._recorder} on {t}" for t in topics if not self._subscribed(self._recorder, t)]
             if not missing:
-                settle = time.monotonic() + DISCOVERY_SETTLE
-                while time.monotonic() < settle:
-                    self._waiter.spin_once(settle - time.monotonic())
+                self._spin_until(time.monotonic() + DISCOVERY_SETTLE)
                 return
             if time.monotonic() >= deadline:
                 self.get_logger().warning(
@@ -642,51 +492,18 @@ class SimUav(Node):
                 return
             self._waiter.spin_once(0.05)
 
-    def _advance(self) -> None:
-        dt = self._dt_ns / NS
-        t = self._now_ns / NS
-        for v in self._vehicles:
-            v.prev_state = v.state
-            ground = self._ground(v.state.x, v.state.y, v.state.z)
-            nxt = step(v.state, v.held, v.limits, dt, self._tau, ground)
-            v.state = replace(nxt, t=t)  # time from the integer step count: no drift
+    def _subscribed(self, node_name: str, topic: str) -> bool:
+        return any(i.node_name == node_name for i in self.get_subscriptions_info_by_topic(topic))
 
-    def _publish_captures(self) -> list[_Vehicle]:
-        due = []
-        for v in self._vehicles:
-            for index in due_captures(v.next_capture, v.interval_ns, self._now_ns):
-                t_ns = index * v.interval_ns
-                v.next_capture = index + 1
-                s = interpolate(v.prev_state, v.state, t_ns / NS)
-                v.captures_sent += 1
-                msg = CameraCapture()
-                msg.header.stamp = _ns_to_time(t_ns)
-                msg.header.frame_id = names.MAP_FRAME
-                msg.uav_id = v.uav_id
-                msg.sequence = v.captures_sent
-                p = msg.camera_pose
-                p.position.x, p.position.y, p.position.z = s.x, s.y, s.z
-                q = frames.camera_optical_orientation(s.yaw)
-                p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = q
-                if self._images:  # the image goes out before its capture event
-                    self._publish_image(v, t_ns, (s.x, s.y, s.z), q)
-                msg.camera_model = v.camera.name
-                msg.horizontal_fov = v.camera.horizontal_fov
-                msg.vertical_fov = v.camera.vertical_fov
-                # the resolution of the image actually taken: with rendered images that is the
-                # downscaled one, so the coverage model's GSD is the one the detector sees
-                taken = scaled_spec(v.camera, self._downscale) if self._images else v.camera
-                msg.image_width = taken.image_width
-                msg.image_height = taken.image_height
-                v.capture_pub.publish(msg)
-                if v not in due:
-                    due.append(v)
-        return due
+    def _spin_until(self, wall: float) -> None:
+        while (remaining := wall - time.monotonic()) > 0.0:
+            self._waiter.spin_once(remaining)
 
-    def _wait_for_acks(self, due: list[_Vehicle]) -> None:
+    def _wait_for_acks(self, due: list[sim_world.SimVehicle]) -> None:
         if self._ground_lost:
             return  # the captures wait in their writers' history; the local lockstep goes on
         deadline = time.monotonic() + self._timeout
+        t = self._world.now_ns / NS
         while True:
             missing = [v for v in due if v.images_acked < v.captures_sent]
             if not missing:
@@ -696,13 +513,13 @@ class SimUav(Node):
             if self._link_timeout > 0.0 and self._status_wall is not None \
                     and now - self._status_wall >= self._link_timeout:
                 self._ground_lost = True
-                self._lost_wall, self._lost_ns = now, self._now_ns
+                self._lost_wall, self._lost_ns = now, self._world.now_ns
                 self.get_logger().warning(
-                    f"ground link lost at t={self._now_ns / NS:.3f} s: no {names.SEARCH_STATUS} for "
+                    f"ground link lost at t={t:.3f} s: no {names.SEARCH_STATUS} for "
                     f"{now - self._status_wall:.1f} s; going on in lockstep with the onboard controllers, "
                     "the captures are held for the ground")
                 self._event("ground_link_lost", unacknowledged={v.uav_id: v.captures_sent - v.images_acked
-                                                                for v in self._vehicles})
+                                                                for v in self._world.vehicles})
                 return
             remaining = deadline - now
             if remaining <= 0.0:
@@ -711,7 +528,7 @@ class SimUav(Node):
                     if _should_log(v.ack_timeouts):
                         self.get_logger().warning(
                             f"lockstep: coverage node did not acknowledge {v.uav_id}'s image #{v.captures_sent} "
-                            f"(status reports {v.images_acked}) within {self._timeout} s at t={self._now_ns / NS:.3f} s "
+                            f"(status reports {v.images_acked}) within {self._timeout} s at t={t:.3f} s "
                             f"(timeout #{v.ack_timeouts}); going on")
                 return
             self._waiter.spin_once(min(remaining, 0.25) if self._link_timeout > 0.0 else remaining)
@@ -721,67 +538,28 @@ class SimUav(Node):
         times the wall clock (the lockstep alone would run it far faster than a flight)."""
         if not self._ground_lost or self._lost_rtf <= 0.0:
             return
-        target = self._lost_wall + (self._now_ns - self._lost_ns) / NS / self._lost_rtf
+        target = self._lost_wall + (self._world.now_ns - self._lost_ns) / NS / self._lost_rtf
         while self._ground_lost:
             remaining = target - time.monotonic()
             if remaining <= 0.0:
                 return
             self._waiter.spin_once(min(remaining, 0.1))
 
-    def _publish_state(self) -> None:
-        stamp = _ns_to_time(self._now_ns)
-        self._clock_msg.clock = stamp
-        self._clock_pub.publish(self._clock_msg)
-        transforms = []
-        for v in self._vehicles:
-            s = v.state
-            px, py, pz = s.x, s.y, s.z
-            if self._noise_std > 0.0:
-                nx, ny, nz = self._rng.normal(0.0, self._noise_std, 3)
-                px, py, pz = px + float(nx), py + float(ny), pz + float(nz)
-            qx, qy, qz, qw = frames.yaw_quaternion(s.yaw)
-            bvx, bvy = frames.map_to_body_velocity(s.vx, s.vy, s.yaw)
-
-            odom = v.odom_msg
-            odom.header.stamp = stamp
-            pose = odom.pose.pose
-            pose.position.x, pose.position.y, pose.position.z = px, py, pz
-            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
-            tw = odom.twist.twist
-            tw.linear.x, tw.linear.y, tw.linear.z = bvx, bvy, s.vz
-            tw.angular.z = s.yaw_rate
-            v.odom_pub.publish(odom)
-
-            ps = v.pose_msg
-            ps.header.stamp = stamp
-            ps.pose = pose
-            v.pose_pub.publish(ps)
-
-            if self._tf_pub is not None:
-                tf = v.tf_msg
-                tf.header.stamp = stamp
-                tr = tf.transform.translation
-                tr.x, tr.y, tr.z = px, py, pz
-                tf.transform.rotation = pose.orientation
-                transforms.append(tf)
-        if self._tf_pub is not None:
-            self._tf_pub.publish(TFMessage(transforms=transforms))
-
     def _wait_for_setpoints(self) -> None:
         deadline = time.monotonic() + self._timeout
+        now_ns = self._world.now_ns
         while True:
-            missing = [v for v in self._vehicles if v.answered_ns != self._now_ns]
+            missing = [v for v in self._world.vehicles if v.answered_ns != now_ns]
             if not missing:
                 return
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 for v in missing:
-                    v.setpoint_timeouts += 1
-                    self._decay_held(v)
+                    self._world.miss_setpoint(v)
                     if _should_log(v.setpoint_timeouts):
                         self.get_logger().warning(
                             f"lockstep: no {names.uav_topic(v.uav_id, names.SETPOINT)} stamped "
-                            f"{self._now_ns / NS:.3f} s within {self._timeout} s (timeout #{v.setpoint_timeouts}); "
+                            f"{now_ns / NS:.3f} s within {self._timeout} s (timeout #{v.setpoint_timeouts}); "
                             f"{v.uav_id} brakes towards hover")
                     if v.setpoint_timeouts == 1:
                         self._event("lockstep_timeout", uav_id=v.uav_id, party="controller")
@@ -791,30 +569,26 @@ class SimUav(Node):
     def _pace(self, wall_start: float) -> None:
         """Free-running mode: keep the real-time factor, take in the latest setpoints."""
         if self._rtf > 0.0:
-            target = wall_start + (self._now_ns / NS) / self._rtf
-            while True:
-                remaining = target - time.monotonic()
-                if remaining <= 0.0:
-                    break
-                self._waiter.spin_once(remaining)
+            self._spin_until(wall_start + (self._world.now_ns / NS) / self._rtf)
         while self._waiter.drain():
             pass
         now = time.monotonic()
-        for v in self._vehicles:
-            if now - v.answered_wall > self._timeout:
-                self._decay_held(v)
+        for io in self._io:
+            if now - io.answered_wall > self._timeout:
+                self._world.decay_held(io.v)
+
+    # ------------------------------------------------------------------ the loop
+    def phase_means(self) -> dict[str, float]:
+        """Mean wall seconds per step in each phase of the loop so far: ``work`` (stepping and
+        publishing), ``wait_ack`` (coverage acknowledgements), ``wait_setpoints``."""
+        steps = max(self._world.step_count, 1)
+        return {name: total / steps for name, total in self._phases.items()}
 
     def run(self) -> None:
         """Simulate until ``max_sim_time`` (or forever); returns on shutdown or the end."""
-        self._wait_for_terrain()
-        self._initialise_vehicles()
-        self._publish_static_tf()
-        if self._images:
-            self._wait_for_area()
-        if self._people_placed:
-            self._publish_ground_truth()
-        self._wait_for_peers()
-        self._event("started", uav_ids=[v.uav_id for v in self._vehicles], dt=self._dt_ns / NS,
+        world = self._world
+        self._wait_for_startup()
+        self._event("started", uav_ids=[v.uav_id for v in world.vehicles], dt=world.dt_ns / NS,
                     lockstep=self._lockstep)
         self._publish_state()
         wall_start = wall_log = time.monotonic()
@@ -832,14 +606,11 @@ class SimUav(Node):
                 self._pace(wall_start)
             t1 = clock()
             phases["wait_setpoints"] += t1 - t0
-            if self._max_ns and self._now_ns >= self._max_ns:
+            if self._max_ns and world.now_ns >= self._max_ns:
                 break
             self._pace_without_ground()
-            self._step += 1
-            self._now_ns = self._step * self._dt_ns
-            self._advance()
-            due = self._publish_captures()
-            if self._walking and self._now_ns >= self._gt_next_ns:
+            due = self._publish_captures(world.advance())
+            if world.ground_truth_due():
                 self._publish_ground_truth()
             t2 = clock()
             if due and self._wait_ack:
@@ -848,28 +619,26 @@ class SimUav(Node):
             self._publish_state()
             phases["work"] += clock() - t3 + t2 - t1
             phases["wait_ack"] += t3 - t2
-            if self._step % PHASE_EVENT_STEPS == 0:
-                self._event("phases", steps=self._step, wall_s_per_step=self.phase_means())
+            if world.step_count % PHASE_EVENT_STEPS == 0:
+                self._event("phases", steps=world.step_count, wall_s_per_step=self.phase_means())
             now = time.monotonic()
             if now - wall_log >= 30.0:
-                rate = (self._step - steps_at_log) / (now - wall_log)
+                rate = (world.step_count - steps_at_log) / (now - wall_log)
                 self.get_logger().info(
-                    f"t={self._now_ns / NS:.1f} s, {rate:.0f} steps/s (x{rate * self._dt_ns / NS:.0f} real time), "
-                    f"counters {self.counters()}")
-                wall_log, steps_at_log = now, self._step
+                    f"t={world.now_ns / NS:.1f} s, {rate:.0f} steps/s (x{rate * world.dt_ns / NS:.0f} real time), "
+                    f"counters {world.counters()}")
+                wall_log, steps_at_log = now, world.step_count
         if not self._lockstep:
-            linger = time.monotonic() + 0.2  # let reliable data reach the subscribers before exiting
-            while time.monotonic() < linger:
-                self._waiter.spin_once(linger - time.monotonic())
+            self._spin_until(time.monotonic() + 0.2)  # let reliable data reach the subscribers before exiting
         wall = time.monotonic() - wall_start
         busy = wall - (self._waiter.blocked_time - blocked_start)
         cpu = time.process_time() - cpu_start
-        steps = max(self._step, 1)
+        steps = max(world.step_count, 1)
         self.get_logger().info(
-            f"max_sim_time reached: {self._step} steps in {wall:.2f} s wall "
-            f"({self._step / max(wall, 1e-9):.0f} steps/s, sim's own work {1e6 * busy / steps:.0f} us/step, "
-            f"process CPU {1e6 * cpu / steps:.0f} us/step); counters {self.counters()}")
-        self._event("finished", steps=self._step, counters=self.counters())
+            f"max_sim_time reached: {world.step_count} steps in {wall:.2f} s wall "
+            f"({world.step_count / max(wall, 1e-9):.0f} steps/s, sim's own work {1e6 * busy / steps:.0f} us/step, "
+            f"process CPU {1e6 * cpu / steps:.0f} us/step); counters {world.counters()}")
+        self._event("finished", steps=world.step_count, counters=world.counters())
 
     def request_stop(self) -> None:
         """Stop :meth:`run` from another thread (it returns by ShutdownRequested)."""

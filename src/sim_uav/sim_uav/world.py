@@ -1,19 +1,40 @@
-"""What the simulated vehicles meet in the world, without ROS: the ground under them and
-the camera's capture schedule. sim_uav's node and the in-process core loop
-(:mod:`sar_mission.core_loop`) both step the vehicles with these.
+"""The simulated world without ROS: N vehicles stepped on the terrain, their cameras'
+capture schedule, the setpoints they fly (accepted, rejected, decayed when missing), the
+people on the ground and the fault counters.
+
+:class:`SimWorld` is everything sim_uav simulates; the node (:mod:`sim_uav.sim_uav_node`)
+only wires it to topics and waits for its peers, and the in-process core loop
+(:mod:`sar_mission.core_loop`) steps the very same object. Nothing here reads the wall
+clock: simulated time is the integer step count times ``dt_ns``, so a given seed and
+sequence of setpoints give bit-identical trajectories.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from sar_common import names, presets
 from sar_common.grid import GridSpec
+from sim_uav import frames
+from sim_uav import people as people_model
+from sim_uav.camera_render import Person, RenderResult, render_image
+from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
 
+NS = 1_000_000_000
 # Ground contact is only sampled when a vehicle is near the highest terrain of its
 # neighbourhood (blocks of TERRAIN_BLOCK cells): sampling every step costs more than a step.
 TERRAIN_BLOCK = 8
 GROUND_MARGIN = 20.0     # [m] far more than one step of the fastest descent
+
+# What became of a setpoint (SimWorld.accept_setpoint)
+ACCEPTED = "accepted"
+STALE = "stale"            # lockstep: stamped before the current step, ignored
+FUTURE = "future"          # lockstep: stamped after the current step, ignored
+BAD_FRAME = "bad_frame"    # neither map nor the UAV's base_link: flies hover
+NON_FINITE = "non_finite"  # NaN/inf: flies hover
 
 
 def terrain_block_max(values: np.ndarray) -> list[list[float]]:
@@ -48,3 +69,342 @@ def due_captures(next_capture: int, interval_ns: int, now_ns: int) -> range:
     """Indices j of the captures due by ``now_ns``, from ``next_capture`` on: the camera
     exposes at the exact multiples ``j * interval_ns`` (integer nanoseconds, no drift)."""
     return range(next_capture, now_ns // interval_ns + 1)
+
+
+def camera_intrinsics(spec: presets.CameraSpec) -> tuple[float, float, float, float]:
+    """``(fx, fy, cx, cy)`` [px] of an ideal pinhole ``spec`` in ROS (OpenCV) pixel
+    coordinates, which put pixel centres on integers: the centred principal point is at
+    ``((w - 1) / 2, (h - 1) / 2)`` and ``fx = (w / 2) / tan(hfov / 2)``."""
+    w, h = int(spec.image_width), int(spec.image_height)
+    fx = (w / 2.0) / math.tan(spec.horizontal_fov / 2.0)
+    fy = (h / 2.0) / math.tan(spec.vertical_fov / 2.0)
+    return fx, fy, (w - 1) / 2.0, (h - 1) / 2.0
+
+
+def per_uav(values: Sequence, count: int, what: str) -> list:
+    """A parameter given once for all UAVs or once per UAV, as one entry per UAV."""
+    if len(values) == 1:
+        return list(values) * count
+    if len(values) != count:
+        raise ValueError(f"parameter '{what}': give 1 value or one per UAV ({count}), got {len(values)}")
+    return list(values)
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One simulated UAV: its limits (Table 2), camera (Table 3), capture interval and
+    start offset from home."""
+
+    uav_id: str
+    limits: presets.UavLimits
+    camera: presets.CameraSpec
+    interval_ns: int
+    offset: tuple[float, float]
+
+
+def vehicle_specs(uav_ids: Sequence[str], uav_presets: Sequence[str], camera_presets: Sequence[str],
+                  capture_interval: Sequence[float], start_offsets: Sequence[float],
+                  start_spacing: float) -> list[VehicleSpec]:
+    """The vehicles of sim_uav's parameters of these names; ValueError names the bad one."""
+    ids = list(uav_ids)
+    if not ids:
+        raise ValueError("parameter 'uav_ids' is empty")
+    for uav in ids:
+        try:
+            names.uav_namespace(uav)
+        except ValueError as exc:
+            raise ValueError(f"parameter 'uav_ids': {exc}") from exc
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"parameter 'uav_ids' has duplicates: {ids}")
+    n = len(ids)
+    uav_presets = per_uav(list(uav_presets), n, "uav_presets")
+    camera_presets = per_uav(list(camera_presets), n, "camera_presets")
+    intervals = per_uav(list(capture_interval), n, "capture_interval")
+    offsets = [float(o) for o in start_offsets]
+    if len(offsets) % 2:
+        raise ValueError(f"parameter 'start_offsets' needs (dx, dy) pairs, got {len(offsets)} values")
+    specs = []
+    for i, uav in enumerate(ids):
+        try:
+            limits = presets.uav_limits(uav_presets[i])
+            camera = presets.camera_spec(camera_presets[i])
+        except KeyError as exc:
+            raise ValueError(f"UAV {uav}: {exc.args[0]}") from exc
+        interval = float(intervals[i]) if float(intervals[i]) > 0.0 else camera.capture_interval
+        interval_ns = int(round(interval * NS)) if math.isfinite(interval) else 0
+        if interval_ns <= 0:
+            raise ValueError(f"UAV {uav}: capture interval must be positive, got {interval}")
+        offset = (offsets[2 * i], offsets[2 * i + 1]) if 2 * i + 1 < len(offsets) else (i * float(start_spacing), 0.0)
+        if not all(math.isfinite(o) for o in offset):
+            raise ValueError(f"UAV {uav}: start offset must be finite, got {offset}")
+        specs.append(VehicleSpec(uav, limits, camera, interval_ns, offset))
+    return specs
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The world's share of sim_uav's parameters (same names, ``dt`` in integer ns)."""
+
+    dt_ns: int = 100_000_000
+    velocity_time_constant: float = 0.7      # [s]
+    setpoint_decay_time: float = 1.0         # [s] 0: a missed setpoint is hover at once
+    start_height: float = 0.0                # [m] above the ground at the start point
+    start_yaw: float = 0.0                   # [rad]
+    lockstep: bool = True                    # setpoints must be stamped with the current step
+    seed: int = 0                            # odometry noise
+    odometry_noise_std: float = 0.0          # [m]
+    people_total: int = people_model.DEFAULT_TOTAL
+    people_operators: int = people_model.DEFAULT_OPERATORS
+    people_seed: int = 0                     # placement and ground texture
+    people_walk_speed: float = 0.0           # [m/s]
+    ground_truth_period: float = 5.0         # [s] between ground-truth updates while people walk
+
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, Any]) -> WorldConfig:
+        """From parameters of these names (``dt`` in s), each as its field's type."""
+        fields = {k: type(f.default)(params[k]) for k, f in cls.__dataclass_fields__.items() if k != "dt_ns"}
+        return cls(dt_ns=int(round(float(params["dt"]) * NS)), **fields)
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One camera exposure: at ``t_ns`` exactly, ``state`` interpolated inside the step,
+    ``orientation`` the optical frame's quaternion (x, y, z, w) in map."""
+
+    vehicle: SimVehicle
+    sequence: int                                # 1, 2, ... per UAV
+    t_ns: int
+    state: VehicleState
+    orientation: tuple[float, float, float, float]
+
+
+class SimVehicle:
+    """One UAV's state, the setpoint it holds and its counters."""
+
+    def __init__(self, spec: VehicleSpec) -> None:
+        self.spec = spec
+        self.uav_id = spec.uav_id
+        self.limits = spec.limits
+        self.camera = spec.camera
+        self.interval_ns = spec.interval_ns
+        self.base_link = names.uav_frame(spec.uav_id, names.BASE_LINK)
+        self.state = VehicleState()
+        self.prev_state = VehicleState()
+        self.held = HOVER                 # setpoint flown over the next step
+        self.answered_ns = -1             # stamp of the last accepted setpoint
+        self.next_capture = 1             # index j of the next capture at j * interval
+        self.captures_sent = 0
+        self.images_acked = 0
+        self.images_rendered = 0
+        self.setpoint_timeouts = 0
+        self.ack_timeouts = 0
+        self.rejected_setpoints = 0
+        self.stale_setpoints = 0
+        self.future_setpoints = 0
+        self.bad_frame_setpoints = 0
+
+    def counters(self) -> dict[str, int]:
+        return {
+            "captures": self.captures_sent,
+            "images_rendered": self.images_rendered,
+            "images_acked": self.images_acked,
+            "setpoint_timeouts": self.setpoint_timeouts,
+            "ack_timeouts": self.ack_timeouts,
+            "rejected_setpoints": self.rejected_setpoints,
+            "stale_setpoints": self.stale_setpoints,
+            "future_setpoints": self.future_setpoints,
+            "bad_frame_setpoints": self.bad_frame_setpoints,
+        }
+
+
+class SimWorld:
+    """The vehicles, the terrain under them and the people; :meth:`advance` is one step.
+
+    Use: :meth:`set_terrain`, :meth:`start`, then per step the setpoints
+    (:meth:`accept_setpoint`, or :meth:`miss_setpoint` when none came) and :meth:`advance`.
+    """
+
+    def __init__(self, specs: Sequence[VehicleSpec], config: WorldConfig = WorldConfig()) -> None:
+        if not specs:
+            raise ValueError("a world needs at least one vehicle")
+        self.config = config
+        self.dt_ns = config.dt_ns
+        self._dt = config.dt_ns / NS
+        self._tau = config.velocity_time_constant
+        self.vehicles = [SimVehicle(s) for s in specs]
+        self.by_id = {v.uav_id: v for v in self.vehicles}
+        self.step_count = 0
+        self.now_ns = 0
+        self.grid: GridSpec | None = None
+        self.elevation: np.ndarray | None = None
+        self._block_max: list[list[float]] = [[math.inf]]
+        self._rng = np.random.default_rng(config.seed)
+        self.people: list[Person] = []
+        self.people_placed = False
+        self._walking = False
+        self._ground_truth_next_ns = 0
+
+    @classmethod
+    def from_parameters(cls, params: Mapping[str, Any]) -> SimWorld:
+        """The world of sim_uav's parameters (names as in its YAML); ValueError on bad ones."""
+        specs = vehicle_specs(params["uav_ids"], params["uav_presets"], params["camera_presets"],
+                              params["capture_interval"], params["start_offsets"], params["start_spacing"])
+        return cls(specs, WorldConfig.from_parameters(params))
+
+    # ------------------------------------------------------------------ the ground
+    def set_terrain(self, grid: GridSpec, values: np.ndarray) -> None:
+        """The elevation the vehicles fly over (replaces any earlier one)."""
+        if not np.isfinite(values).any():
+            raise ValueError("terrain without a single finite cell")
+        self.grid, self.elevation = grid, values
+        self._block_max = terrain_block_max(values)
+
+    @property
+    def has_terrain(self) -> bool:
+        return self.grid is not None
+
+    def ground(self, x: float, y: float, z: float = math.inf) -> float:
+        """Terrain height under (x, y) (:func:`ground_height`; needs the terrain)."""
+        return ground_height(self.grid, self.elevation, self._block_max, x, y, z)
+
+    def start(self) -> list[str]:
+        """Every vehicle at rest at its start point, ``start_height`` above the ground, at
+        t = 0; the UAVs whose start point has no terrain (they start at z = start_height)."""
+        unknown = []
+        for v in self.vehicles:
+            x, y = v.spec.offset
+            ground = self.ground(x, y)
+            if not math.isfinite(ground):
+                unknown.append(v.uav_id)
+                ground = 0.0
+            v.state = VehicleState(x=x, y=y, z=ground + self.config.start_height, yaw=self.config.start_yaw, t=0.0)
+            v.prev_state = v.state
+        return unknown
+
+    # ------------------------------------------------------------------ setpoints
+    def accept_setpoint(self, v: SimVehicle, stamp_ns: int, vx: float, vy: float, vz: float, yaw_rate: float,
+                        frame_id: str = "") -> str:
+        """Take a setpoint/velocity for ``v`` (ENU in ``map`` or ``""``, or in its base_link);
+        returns one of ACCEPTED, STALE, FUTURE (ignored), BAD_FRAME, NON_FINITE (hover held)."""
+        if self.config.lockstep:
+            if stamp_ns < self.now_ns:
+                v.stale_setpoints += 1
+                return STALE
+            if stamp_ns > self.now_ns:
+                v.future_setpoints += 1
+                return FUTURE
+        outcome = ACCEPTED
+        if frame_id == v.base_link:
+            vx, vy = frames.body_to_map_velocity(vx, vy, v.state.yaw)
+            setpoint = Setpoint(vx, vy, vz, yaw_rate)
+        elif frame_id in ("", names.MAP_FRAME):
+            setpoint = Setpoint(vx, vy, vz, yaw_rate)
+        else:
+            v.bad_frame_setpoints += 1
+            setpoint, outcome = HOVER, BAD_FRAME
+        setpoint, rejected = sanitize_setpoint(setpoint)
+        if rejected:
+            v.rejected_setpoints += 1
+            outcome = NON_FINITE
+        v.held = setpoint
+        v.answered_ns = stamp_ns
+        return outcome
+
+    def decay_held(self, v: SimVehicle) -> None:
+        """A step without a fresh setpoint: brake towards hover.
+
+        The held setpoint decays with ``setpoint_decay_time``; it is first capped at the
+        current velocity, so a vehicle that was still accelerating towards its last
+        command does not speed up any further.
+        """
+        decay = self.config.setpoint_decay_time
+        if decay <= 0.0:
+            v.held = HOVER
+            return
+        f = math.exp(-self._dt / decay)
+        h, s = v.held, v.state
+        hx, hy = h.vx, h.vy
+        if math.hypot(hx, hy) > s.horizontal_speed:
+            hx, hy = s.vx, s.vy
+        hz = h.vz if abs(h.vz) <= abs(s.vz) else s.vz
+        v.held = Setpoint(hx * f, hy * f, hz * f, h.yaw_rate * f)
+
+    def miss_setpoint(self, v: SimVehicle) -> None:
+        """The lockstep waited in vain for ``v``'s setpoint: count it and brake."""
+        v.setpoint_timeouts += 1
+        self.decay_held(v)
+
+    # ------------------------------------------------------------------ stepping
+    def advance(self) -> list[Capture]:
+        """One step: every vehicle to ``now_ns + dt_ns`` with the setpoint it holds; the
+        captures that fell due in the step, per vehicle in order."""
+        self.step_count += 1
+        now_ns = self.now_ns = self.step_count * self.dt_ns
+        dt, tau, t = self._dt, self._tau, now_ns / NS
+        ground = self.ground
+        for v in self.vehicles:
+            s = v.prev_state = v.state
+            # time from the integer step count: no drift
+            v.state = replace(step(s, v.held, v.limits, dt, tau, ground(s.x, s.y, s.z)), t=t)
+        captures: list[Capture] = []
+        for v in self.vehicles:
+            for index in due_captures(v.next_capture, v.interval_ns, now_ns):
+                t_ns = index * v.interval_ns
+                v.next_capture = index + 1
+                s = interpolate(v.prev_state, v.state, t_ns / NS)
+                v.captures_sent += 1
+                captures.append(Capture(v, v.captures_sent, t_ns, s, frames.camera_optical_orientation(s.yaw)))
+        return captures
+
+    def odometry_position(self, s: VehicleState) -> tuple[float, float, float]:
+        """The position odometry reports: ``s``'s plus ``odometry_noise_std`` noise (the
+        camera poses stay exact)."""
+        std = self.config.odometry_noise_std
+        if std <= 0.0:
+            return s.x, s.y, s.z
+        nx, ny, nz = self._rng.normal(0.0, std, 3)
+        return s.x + float(nx), s.y + float(ny), s.z + float(nz)
+
+    def render(self, capture: Capture, downscale: float) -> RenderResult:
+        """The capture's image (:func:`sim_uav.camera_render.render_image`, the people at
+        its time); ValueError where it cannot be rendered."""
+        s = capture.state
+        v = capture.vehicle
+        result = render_image(self.grid, self.elevation, (s.x, s.y, s.z), v.camera, orientation=capture.orientation,
+                              people=self.people, time=capture.t_ns / NS, seed=self.config.people_seed,
+                              downscale=downscale)
+        v.images_rendered += 1
+        return result
+
+    # ------------------------------------------------------------------ people
+    def place_people(self, zones: Sequence[people_model.ZoneSpec]) -> list[Person]:
+        """Place the people in ``zones`` (:func:`sim_uav.people.place_people`), once: later
+        calls keep them where they are. ValueError where they cannot be placed."""
+        if not self.people_placed:
+            c = self.config
+            self.people = people_model.place_people(zones, c.people_total, c.people_operators, c.people_seed,
+                                                    c.people_walk_speed)
+            self.people_placed = True
+            self._walking = people_model.any_walking(self.people)
+        return self.people
+
+    def ground_truth_due(self) -> bool:
+        """Walking people and a ground-truth period passed since the last :meth:`ground_truth`."""
+        return self._walking and self.now_ns >= self._ground_truth_next_ns
+
+    def ground_truth(self) -> np.ndarray:
+        """(n, 3) positions of the people now, z on the terrain (NaN where there is none)."""
+        xy = people_model.positions(self.people, self.now_ns / NS)
+        out = np.full((len(xy), 3), math.nan)
+        for i, (x, y) in enumerate(xy):
+            out[i, 0], out[i, 1] = float(x), float(y)
+            if self.has_terrain:
+                out[i, 2] = self.ground(float(x), float(y))  # -inf where unknown
+        out[~np.isfinite(out[:, 2]), 2] = math.nan
+        self._ground_truth_next_ns = self.now_ns + int(round(self.config.ground_truth_period * NS))
+        return out
+
+    # ------------------------------------------------------------------ counters
+    def counters(self) -> dict[str, dict[str, int]]:
+        """Fault counters per UAV (captures, timeouts, rejected setpoints, ...)."""
+        return {v.uav_id: v.counters() for v in self.vehicles}
