@@ -1,6 +1,8 @@
 """Lockstep throughput of sim_uav alone: the sim as its own process, a trivial echo
 controller (answers every odometry at once) in this one. Prints steps/s, the real-time
-factor at dt 0.1 s, and the sim's own work per step (its loop time minus its waits).
+factor at dt 0.1 s, and the sim's own work per step (its loop time minus its waits); then
+the simulated world's share of it: :class:`sim_uav.world.SimWorld` alone in this process
+(setpoints, step, odometry positions; no DDS), on the echo peer's terrain.
 
     source scripts/env.sh && python bench/sim_uav_steps.py [steps] [uav counts...]
 """
@@ -12,10 +14,15 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import rclpy
+import yaml
+from ament_index_python.packages import get_package_share_directory
 from rclpy.context import Context
 
+from sar_common.grid import GridSpec
 from sim_uav.echo_peer import EchoPeer, start_sim, stamp_ns, stop
+from sim_uav.world import SimWorld
 
 DOMAIN = 49
 
@@ -49,6 +56,25 @@ def run(n_uavs: int, steps: int, work: Path) -> tuple[float, str]:
     return rate, log.read_text()
 
 
+def world_us_per_step(n_uavs: int, steps: int) -> float:
+    """Wall us per step of the world alone, with the bench's parameters and setpoints."""
+    config = Path(get_package_share_directory("sim_uav")) / "config" / "sim_uav.yaml"
+    params = yaml.safe_load(config.read_text())["sim_uav"]["ros__parameters"]
+    params.update(uav_ids=[f"uav{i}" for i in range(n_uavs)], start_height=40.0)
+    world = SimWorld.from_parameters(params)
+    grid = GridSpec(-500.0, -500.0, 10.0, 100, 100)  # EchoPeer's flat ground, as the sim receives it
+    world.set_terrain(grid, np.full(grid.shape, 100.0, np.float32))
+    world.start()
+    position = world.odometry_position
+    start = time.perf_counter()
+    for _ in range(steps):
+        for v in world.vehicles:
+            position(v.state)
+            world.accept_setpoint(v, world.now_ns, 5.0, 1.0, 0.0, 0.1)
+        world.advance()
+    return 1e6 * (time.perf_counter() - start) / steps
+
+
 def main() -> None:
     steps = int(sys.argv[1]) if len(sys.argv) > 1 else 3000
     counts = [int(a) for a in sys.argv[2:]] or [1, 2, 4]
@@ -61,6 +87,8 @@ def main() -> None:
             print(f"{n} UAV(s): {rate:.0f} steps/s seen by the controller (x{rate * 0.1:.0f} real time at dt 0.1 s); "
                   f"sim's loop {sim_rate} steps/s, its own work {busy} us/step wall, {cpu} us/step CPU "
                   f"(sim process, DDS threads included)")
+        for n in counts:
+            print(f"{n} UAV(s): the world alone {world_us_per_step(n, steps):.1f} us/step (SimWorld, no DDS)")
 
 
 if __name__ == "__main__":
