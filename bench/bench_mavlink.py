@@ -57,7 +57,7 @@ def _percentiles(samples: list[float]) -> tuple[float, float]:
 
 def _sim(port: int, log: Path) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "mavlink_bridge.vehicle_sim", "--listen", f"udpin:127.0.0.1:{port}",
+        [sys.executable, "-m", "sim_uav.px4_sim", "--listen", f"udpin:127.0.0.1:{port}",
          "--home", str(HOME.latitude), str(HOME.longitude), str(HOME.altitude), "--start-height", "30",
          "--rate", str(PHYSICS_HZ), "--telemetry-rate", str(TELEMETRY_HZ), "--duration", "300"],
         stdout=open(log, "w"), stderr=subprocess.STDOUT)
@@ -157,7 +157,7 @@ def bench_ros(steps: int, period: float, logdir: Path) -> list[float]:
 
 
 def bench_direct(steps: int, period: float, logdir: Path) -> list[float]:
-    from mavlink_bridge.protocol import AutopilotSession, SessionConfig
+    from mavlink_bridge.session import AutopilotSession, SessionConfig
 
     sim = _sim(PORT_DIRECT, logdir / "bench_sim_direct.log")
     cfg = SessionConfig(telemetry_rate=TELEMETRY_HZ)

@@ -3,14 +3,13 @@
 <package format="3">
   <name>mavlink_bridge</name>
   <version>0.1.0</version>
-  <description>MAVLink bridge between the UAV SAR stack and PX4 / ArduPilot autopilots (setpoints out, telemetry in, geofence and terrain guard, link-loss handling, signing), and a PX4-like MAVLink vehicle simulator.</description>
+  <description>MAVLink bridge between the UAV SAR stack and PX4 / ArduPilot autopilots (setpoints out, telemetry in, geofence and terrain guard, link-loss handling, signing).</description>
   <maintainer email="maintainers@uav-sar.org">UAV SAR maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sar_interfaces</exec_depend>
   <exec_depend>sar_common</exec_depend>
-  <exec_depend>sim_uav</exec_depend>
   <exec_depend>coverage_tracker</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -17,12 +17,11 @@ setup(
     zip_safe=True,
     maintainer="UAV SAR maintainers",
     maintainer_email="maintainers@uav-sar.org",
-    description="MAVLink bridge to PX4 / ArduPilot autopilots and a PX4-like MAVLink vehicle simulator.",
+    description="MAVLink bridge to PX4 / ArduPilot autopilots.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "mavlink_bridge = mavlink_bridge.bridge_node:main",
-            "mavlink_vehicle_sim = mavlink_bridge.vehicle_sim:main",
         ],
     },
 )

@@ -23,6 +23,8 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- px4_sim (mavlink_vehicle_sim): the MAVLink dialect, fence and terrain file of the bridge -->
+  <exec_depend>mavlink_bridge</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

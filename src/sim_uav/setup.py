@@ -23,6 +23,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_uav = sim_uav.sim_uav_node:main",
+            "mavlink_vehicle_sim = sim_uav.px4_sim:main",
         ],
     },
 )

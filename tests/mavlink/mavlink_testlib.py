@@ -9,8 +9,8 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from mavlink_bridge.protocol import AutopilotSession, SessionConfig  # noqa: E402
-from mavlink_bridge.vehicle_sim import VehicleSim  # noqa: E402
+from mavlink_bridge.session import AutopilotSession, SessionConfig  # noqa: E402
+from sim_uav.px4_sim import VehicleSim  # noqa: E402
 
 HOST = "127.0.0.1"
 

@@ -14,7 +14,8 @@ import time
 
 from pymavlink import mavutil
 
-from mavlink_bridge.protocol import mavlink, px4_custom_mode
+from mavlink_bridge.dialect import px4_custom_mode
+from mavlink_bridge.link import mavlink
 
 HOST = "127.0.0.1"
 LOITER, OFFBOARD = (4, 3), (6, 0)

@@ -21,7 +21,7 @@ from bridge_testlib import HOME, PARAMS, TAKEOFF, UAV, Harness, scene
 from diagnostic_msgs.msg import DiagnosticStatus
 from scripted_px4 import ScriptedPX4
 
-from mavlink_bridge.protocol import mavlink
+from mavlink_bridge.link import mavlink
 
 FAST = ["-p", "heartbeat_period:=0.2", "-p", "status_period:=0.2", "-p", "command_timeout:=0.3",
         "-p", "home_request_period:=0.5", "-p", "autopilot_fence:=false"]

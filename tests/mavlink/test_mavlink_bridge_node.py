@@ -28,7 +28,7 @@ def harness(tmp_path):
 
 def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
     h = harness
-    h.spawn("sim", [sys.executable, "-m", "mavlink_bridge.vehicle_sim", "--listen", f"udpin:127.0.0.1:{h.port}",
+    h.spawn("sim", [sys.executable, "-m", "sim_uav.px4_sim", "--listen", f"udpin:127.0.0.1:{h.port}",
                     "--home", str(HOME.latitude), str(HOME.longitude), str(HOME.altitude),
                     "--param", "MPC_TKO_SPEED=4.0", "--duration", "120"])
     h.spawn("bridge", [sys.executable, "-m", "mavlink_bridge.bridge_node", "--ros-args", "--params-file", str(PARAMS),

@@ -11,7 +11,7 @@ import pytest
 from mavlink_testlib import FAST, HOST, wait_until
 
 from mavlink_bridge import frames
-from mavlink_bridge.vehicle_sim import _ned_frd_quaternion
+from sim_uav.px4_sim import _ned_frd_quaternion
 from sar_common.geodesy import PAPER_HOME
 
 PORT = 14690  # below the mission harness's 14700-14999

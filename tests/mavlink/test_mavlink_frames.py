@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavlink_bridge import frames
-from mavlink_bridge.protocol import mavlink
+from mavlink_bridge.link import mavlink
 from sar_common.geodesy import GeoAnchor
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
@@ -121,7 +121,7 @@ def test_geodetic_round_trip_and_scale():
 
 
 def test_enu_state_from_telemetry():
-    from mavlink_bridge.protocol import VehicleTelemetry
+    from mavlink_bridge.telemetry import VehicleTelemetry
 
     anchor = GeoAnchor(45.0, 14.0, 100.0)
     geo = frames.GeoFrame(anchor)

@@ -9,7 +9,7 @@ from mavlink_testlib import FAST, HOST, wait_until
 from pymavlink import mavutil
 
 from mavlink_bridge.link_health import StalenessMonitor, TimeSync
-from mavlink_bridge.protocol import mavlink
+from mavlink_bridge.link import mavlink
 
 
 def test_staleness_monitor():

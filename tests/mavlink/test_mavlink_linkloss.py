@@ -9,8 +9,8 @@ import pytest
 from mavlink_testlib import HOST, Streamer, engaged, wait_until
 from pymavlink import mavutil
 
-from mavlink_bridge.protocol import mavlink
-from mavlink_bridge.vehicle_sim import PX4_MAIN_AUTO, SUB_LOITER, SUB_RTL
+from mavlink_bridge.link import mavlink
+from sim_uav.px4_sim import PX4_MAIN_AUTO, SUB_LOITER, SUB_RTL
 
 
 @pytest.mark.parametrize("action, mode", [(5, "AUTO.LOITER"), (4, "AUTO.LAND")])

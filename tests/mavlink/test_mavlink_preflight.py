@@ -7,7 +7,7 @@ from scripted_px4 import ScriptedPX4
 
 from mavlink_bridge import preflight
 from mavlink_bridge.offboard_policy import OffboardAttempts, RetryPolicy
-from mavlink_bridge.protocol import mavlink
+from mavlink_bridge.link import mavlink
 
 LIMITS = preflight.PreflightLimits(max_failsafe_delay=5.0, ardupilot_refresh=1.0, source_system=1)
 GPS_OK = (preflight.SENSOR_GPS | preflight.SENSOR_PREARM_CHECK,) * 3

@@ -11,7 +11,8 @@ from mavlink_testlib import FAST, HOST, home_known, Streamer, engaged, wait_unti
 from pymavlink import mavutil
 
 from mavlink_bridge import frames
-from mavlink_bridge.protocol import Dialect, Mode, mavlink, px4_custom_mode
+from mavlink_bridge.dialect import Dialect, Mode, px4_custom_mode
+from mavlink_bridge.link import mavlink
 
 def test_arm_with_ack_and_takeoff(sim_factory, session_factory):
     sim = sim_factory(14601)
@@ -197,7 +198,7 @@ def test_ardupilot_guided_rules(session_factory):
 
 
 def test_px4_mode_encoding():
-    from mavlink_bridge.protocol import mode_from_custom, set_mode_params
+    from mavlink_bridge.dialect import mode_from_custom, set_mode_params
 
     assert px4_custom_mode(6) == 6 << 16
     assert mode_from_custom(Dialect.PX4, px4_custom_mode(4, 5)) is Mode.RETURN

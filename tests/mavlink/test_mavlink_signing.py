@@ -7,7 +7,7 @@ import pytest
 from mavlink_testlib import HOST, wait_until
 from pymavlink import mavutil
 
-from mavlink_bridge.protocol import load_signing_key, mavlink
+from mavlink_bridge.link import load_signing_key, mavlink
 
 FAST = dict(heartbeat_period=0.2, heartbeat_timeout=0.6, command_timeout=0.2, command_retries=1)
 

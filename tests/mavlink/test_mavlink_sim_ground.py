@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from mavlink_bridge.ground import TerrainGround, load_terrain, save_terrain
-from mavlink_bridge.protocol import PX4_MAIN_AUTO
-from mavlink_bridge.vehicle_sim import SUB_LAND, VehicleSim
+from mavlink_bridge.dialect import PX4_MAIN_AUTO
+from sim_uav.px4_sim import SUB_LAND, VehicleSim
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sim_uav.kinematics import VehicleState

@@ -10,7 +10,7 @@ from mavlink_testlib import HOST, wait_until
 from pymavlink import mavutil
 
 from mavlink_bridge import frames
-from mavlink_bridge.protocol import mavlink
+from mavlink_bridge.link import mavlink
 
 
 def _gcs(port, sysid=200, comp=190):
@@ -69,7 +69,7 @@ def test_sys_status_reports_prearm_checks_passed(sim_factory):
 def test_routes_between_its_links(sim_factory):
     """A companion on one link and a GCS on the other hear each other through it, as
     through PX4; a command for the autopilot itself is not forwarded."""
-    from mavlink_bridge.vehicle_sim import VehicleSim
+    from sim_uav.px4_sim import VehicleSim
 
     sim = VehicleSim([f"udpin:{HOST}:14652", f"udpin:{HOST}:14653"], telemetry_rate=10.0).start()
     companion, gcs = _gcs(14652, 1, 191), _gcs(14653, 255, 190)

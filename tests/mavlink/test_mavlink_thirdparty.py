@@ -12,7 +12,7 @@ import threading
 import pytest
 from mavlink_testlib import HOST, home_known, wait_until
 
-from mavlink_bridge.protocol import Mode
+from mavlink_bridge.dialect import Mode
 
 
 
@@ -35,7 +35,7 @@ def test_mavsdk_reads_position_arms_and_starts_offboard_on_the_simulator(tmp_pat
     home = (45.2368, 14.2031, 312.0)
     log = open(tmp_path / "sim.log", "w")
     sim = subprocess.Popen(
-        [sys.executable, "-m", "mavlink_bridge.vehicle_sim", "--listen", f"udpout:{HOST}:14640",
+        [sys.executable, "-m", "sim_uav.px4_sim", "--listen", f"udpout:{HOST}:14640",
          "--home", *map(str, home), "--duration", "60"],
         stdout=log, stderr=subprocess.STDOUT)
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))

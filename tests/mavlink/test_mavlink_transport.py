@@ -8,8 +8,8 @@ import threading
 import pytest
 from mavlink_testlib import HOST
 
-from mavlink_bridge.protocol import open_connection
-from mavlink_bridge.vehicle_sim import VehicleSim
+from mavlink_bridge.link import open_connection
+from sim_uav.px4_sim import VehicleSim
 
 
 def test_tcp_client(session_factory):

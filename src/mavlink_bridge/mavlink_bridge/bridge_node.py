@@ -2,7 +2,7 @@
 
 One node per UAV. It turns the controller's setpoints into MAVLink and the autopilot's
 telemetry into the topics sim_uav publishes, so every other node runs unchanged against
-a real aircraft. The protocol lives in :mod:`mavlink_bridge.protocol`, the frame maths in
+a real aircraft. The protocol lives in :mod:`mavlink_bridge.session`, the frame maths in
 :mod:`mavlink_bridge.frames`, the safety check in :mod:`mavlink_bridge.setpoint_gate`.
 
 Inputs (``/<uav_id>/...`` unless absolute):
@@ -72,19 +72,14 @@ from std_srvs.srv import SetBool, Trigger
 
 from mavlink_bridge import fence, frames, preflight
 from mavlink_bridge.clock_sync import BootClockSync
-from mavlink_bridge.protocol import (
-    AutopilotSession,
-    Dialect,
-    Mode,
-    SessionConfig,
-    load_signing_key,
-    mavlink,
-)
+from mavlink_bridge.dialect import Dialect, Mode
+from mavlink_bridge.link import load_signing_key, mavlink
+from mavlink_bridge.session import AutopilotSession, SessionConfig
 from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
 from coverage_tracker.sensing import nadir_optical_quaternion
 from sar_common import names, presets
 from sar_common.geodesy import GeoAnchor
-from sar_common.rate_limit import TokenBucket
+from sar_common.rate_limit import TokenBucket, should_log
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, raster_from_msg, seconds_to_time
 from sar_common.ros.node_main import run_node
@@ -95,26 +90,8 @@ try:  # tf2_msgs is part of every ROS install but not of every wheel set
 except ImportError:  # pragma: no cover
     TFMessage = None
 
-# TODO(lead): move these per-UAV names into sar_common.names.
-GPS_FIX = "gps/fix"                    # sensor_msgs/NavSatFix
-BATTERY = "battery"                    # sensor_msgs/BatteryState
-MAVLINK_STATUS = "mavlink/status"      # diagnostic_msgs/DiagnosticStatus
-TF = "/tf"                             # tf2_msgs/TFMessage
-SRV_ARM = "mavlink/arm"                # std_srvs/SetBool
-SRV_TAKEOFF = "mavlink/takeoff"        # std_srvs/Trigger
-SRV_LAND = "mavlink/land"
-SRV_HOLD = "mavlink/hold"
-SRV_RETURN = "mavlink/return"
-SRV_ENGAGE = "mavlink/engage"
-
-LOG_FIRST = 5
-LOG_EVERY = 100
 STATE_MAX_AGE = 1.0      # [s] older telemetry is no position for the guard
 CAPTURE_CLOCK_TOLERANCE = 10.0  # [s] an exposure time further from our clock is not trusted
-
-
-def _should_log(count: int) -> bool:
-    return count <= LOG_FIRST or count % LOG_EVERY == 0
 
 
 class MavlinkBridge(Node):
@@ -150,13 +127,13 @@ class MavlinkBridge(Node):
         topic = lambda rel: names.uav_topic(self._uav, rel)  # noqa: E731
         self._odom_pub = self.create_publisher(Odometry, topic(names.ODOMETRY), qos.RELIABLE)
         self._pose_pub = self.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
-        self._fix_pub = self.create_publisher(NavSatFix, topic(GPS_FIX), qos.RELIABLE)
-        self._battery_pub = self.create_publisher(BatteryState, topic(BATTERY), qos.RELIABLE)
-        self._status_pub = self.create_publisher(DiagnosticStatus, topic(MAVLINK_STATUS), qos.RELIABLE)
+        self._fix_pub = self.create_publisher(NavSatFix, topic(names.GPS_FIX), qos.RELIABLE)
+        self._battery_pub = self.create_publisher(BatteryState, topic(names.BATTERY), qos.RELIABLE)
+        self._status_pub = self.create_publisher(DiagnosticStatus, topic(names.MAVLINK_STATUS), qos.RELIABLE)
         self._capture_pub = self.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
         self._tf_pub = None
         if self._publish_tf and TFMessage is not None:
-            self._tf_pub = self.create_publisher(TFMessage, TF, qos.RELIABLE)
+            self._tf_pub = self.create_publisher(TFMessage, names.TF, qos.RELIABLE)
         self._odom = Odometry()
         self._odom.header.frame_id = names.MAP_FRAME
         self._odom.child_frame_id = base
@@ -170,9 +147,10 @@ class MavlinkBridge(Node):
         self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
 
         services = MutuallyExclusiveCallbackGroup()
-        self.create_service(SetBool, topic(SRV_ARM), self._srv_arm, callback_group=services)
-        for name, fn in ((SRV_TAKEOFF, self._srv_takeoff), (SRV_LAND, self._srv_land), (SRV_HOLD, self._srv_hold),
-                         (SRV_RETURN, self._srv_return), (SRV_ENGAGE, self._srv_engage)):
+        self.create_service(SetBool, topic(names.SRV_MAVLINK_ARM), self._srv_arm, callback_group=services)
+        for name, fn in ((names.SRV_MAVLINK_TAKEOFF, self._srv_takeoff), (names.SRV_MAVLINK_LAND, self._srv_land),
+                         (names.SRV_MAVLINK_HOLD, self._srv_hold), (names.SRV_MAVLINK_RETURN, self._srv_return),
+                         (names.SRV_MAVLINK_ENGAGE, self._srv_engage)):
             self.create_service(Trigger, topic(name), fn, callback_group=services)
 
         self._session = AutopilotSession.open(self._url, self._config, self._on_session_event, self._baud)
@@ -355,7 +333,7 @@ class MavlinkBridge(Node):
             return
         for kind in result.interventions:
             n = self._gate.counts[kind]
-            if _should_log(n):
+            if should_log(n):
                 self.get_logger().warning(
                     f"guard '{kind}' (#{n}): setpoint {np.round(v, 2).tolist()} / {yaw_rate:.2f} -> "
                     f"{np.round(result.velocity, 2).tolist()} / {result.yaw_rate:.2f} at "
@@ -369,7 +347,7 @@ class MavlinkBridge(Node):
     def _drop(self, why: str) -> None:
         self._counts["setpoints_dropped"] += 1
         n = self._log_counts[why] = self._log_counts.get(why, 0) + 1
-        if _should_log(n):
+        if should_log(n):
             self.get_logger().warning(f"setpoint dropped (#{n}): {why}")
 
     # ------------------------------------------------------------------ engagement
@@ -668,7 +646,7 @@ class MavlinkBridge(Node):
     def _drop_capture(self, why: str) -> None:
         self._counts["captures_dropped"] += 1
         n = self._log_counts[why] = self._log_counts.get(why, 0) + 1
-        if _should_log(n):
+        if should_log(n):
             self.get_logger().warning(f"capture not published (#{n}): {why}")
 
     def _on_image(self, msg) -> None:

@@ -291,7 +291,7 @@ class EnuState:
 
 
 def enu_state(telemetry, geo: GeoFrame) -> EnuState | None:
-    """ENU state from a :class:`mavlink_bridge.protocol.VehicleTelemetry` (position from
+    """ENU state from a :class:`mavlink_bridge.telemetry.VehicleTelemetry` (position from
     GLOBAL_POSITION_INT through the anchor, attitude from ATTITUDE; without ATTITUDE, level
     with GLOBAL_POSITION_INT's heading, or east if that is unknown too). None until a
     global position has arrived."""

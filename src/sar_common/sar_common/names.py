@@ -33,6 +33,7 @@ AREA_MARKERS = "/search/area_markers"           # visualization_msgs/MarkerArray
 ROUTE_MARKERS = "/planner/route_markers"        # visualization_msgs/MarkerArray (every UAV's route)
 DETECTION_MARKERS = "/search/detection_markers"  # visualization_msgs/MarkerArray (ground positions)
 LIVE_VIEW_STATUS = "/live_view/status"          # diagnostic_msgs/DiagnosticStatus (clients, drops)
+TF = "/tf"                                      # tf2_msgs/TFMessage (map -> <uav>/base_link)
 
 # --- services ----------------------------------------------------------------
 GET_HEIGHT = "/terrain/get_height"              # sar_interfaces/GetHeight
@@ -50,6 +51,16 @@ REFERENCE_ROUTE = "planner/route"               # nav_msgs/Path
 SETPOINT = "setpoint/velocity"                  # geometry_msgs/TwistStamped, ENU, frame map
 CONTROLLER_STATUS = "controller/status"         # diagnostic_msgs/DiagnosticStatus
 GNSS_FIX = "fix"                                # sensor_msgs/NavSatFix from the odometry (viz_node)
+# mavlink_bridge (a real aircraft's autopilot)
+GPS_FIX = "gps/fix"                             # sensor_msgs/NavSatFix of the autopilot (AMSL altitude)
+BATTERY = "battery"                             # sensor_msgs/BatteryState
+MAVLINK_STATUS = "mavlink/status"               # diagnostic_msgs/DiagnosticStatus (link, mode, counters)
+SRV_MAVLINK_ARM = "mavlink/arm"                 # std_srvs/SetBool
+SRV_MAVLINK_TAKEOFF = "mavlink/takeoff"         # std_srvs/Trigger
+SRV_MAVLINK_LAND = "mavlink/land"               # std_srvs/Trigger
+SRV_MAVLINK_HOLD = "mavlink/hold"               # std_srvs/Trigger
+SRV_MAVLINK_RETURN = "mavlink/return"           # std_srvs/Trigger
+SRV_MAVLINK_ENGAGE = "mavlink/engage"           # std_srvs/Trigger
 
 
 def uav_namespace(uav_id: str) -> str:

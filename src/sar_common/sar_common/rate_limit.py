@@ -1,4 +1,5 @@
-"""A token-bucket rate limit for republishing a jittery stream (no rclpy here).
+"""Rate limits (no rclpy here): a token bucket for republishing a jittery stream, and
+:func:`should_log` for logging a repeated event.
 
 A limit of "at least one period since the last one passed" halves a stream that arrives at
 about the limit with jitter (intervals of 0.04 s and 0.06 s against 0.05 s pass only every
@@ -32,3 +33,13 @@ class TokenBucket:
             self._tokens = max(0.0, self._tokens - 1.0)
             return True
         return False
+
+
+LOG_FIRST = 5     # log this many of a repeated event ...
+LOG_EVERY = 100   # ... then every LOG_EVERY-th
+
+
+def should_log(count: int) -> bool:
+    """Whether to log the ``count``-th (1, 2, ...) of a repeated event: the first few, then
+    every LOG_EVERY-th, so a fault that repeats at the stream rate does not flood the log."""
+    return count <= LOG_FIRST or count % LOG_EVERY == 0

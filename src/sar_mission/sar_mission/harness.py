@@ -187,7 +187,7 @@ def _vehicle_sim_processes(config: MissionConfig, run_dir: Path, env: dict[str, 
     for index, uav in enumerate(config.uavs):
         lim = uav_limits(uav.preset)
         command = [
-            str(find_executable("mavlink_bridge", "mavlink_vehicle_sim")),
+            str(find_executable("sim_uav", "mavlink_vehicle_sim")),
             "--listen", f"udpin:127.0.0.1:{mavlink_port(domain_id, index)}",
             "--uav", uav.preset, "--camera", uav.camera, "--system-id", "1",
             # take off as fast as sim_uav climbs: the eta of both autopilots stays comparable

@@ -1,27 +1,18 @@
 """A MAVLink session with one autopilot: the bridge's protocol layer, with no ROS in it.
 
-:class:`AutopilotSession` owns a pymavlink connection (UDP, TCP or serial) and runs
+:class:`AutopilotSession` owns a pymavlink connection (UDP, TCP or serial,
+:mod:`mavlink_bridge.link`) and runs
 
-- an I/O thread: receives and decodes every message, keeps :class:`VehicleTelemetry`
-  current, matches COMMAND_ACKs, sends our HEARTBEAT, watches the autopilot's HEARTBEAT
-  (link loss / recovery), and streams the current setpoint;
+- an I/O thread: receives every message, keeps :class:`VehicleTelemetry` current
+  (:mod:`mavlink_bridge.telemetry`), matches COMMAND_ACKs, sends our HEARTBEAT, watches
+  the autopilot's HEARTBEAT (link loss / recovery), and streams the current setpoint;
 - a worker thread for the slow, blocking jobs the I/O thread must not wait on
   (entering OFFBOARD after the warm-up stream, the recovery policy, stream requests).
 
-Dialects. PX4 and ArduPilot copter differ in what the bridge relies on:
-
-- modes: PX4 packs ``main << 16 | sub << 24`` into ``custom_mode`` (OFFBOARD is main
-  mode 6); ArduPilot copter uses a plain number (GUIDED is 4). :class:`Mode` names the
-  role ("offboard" = the mode in which the bridge flies the aircraft) and the tables
-  below give each dialect's numbers;
-- PX4 accepts OFFBOARD only after it has seen a setpoint stream (> 2 Hz, about 1 s), and
-  leaves OFFBOARD (its failsafe) when the stream stops for COM_OF_LOSS_T: the bridge
-  streams at ``setpoint_rate`` (>= 10 Hz) and enters OFFBOARD after ``offboard_warmup``;
-- ArduPilot accepts GUIDED at any time and drops a velocity target after about 3 s
-  (GUID_TIMEOUT): the bridge re-sends the current target at least every
-  ``ardupilot_refresh`` seconds (and at once whenever it changes);
-- take-off: PX4 flies MAV_CMD_NAV_TAKEOFF in AUTO.TAKEOFF with an AMSL altitude;
-  ArduPilot takes off in GUIDED with an altitude relative to home.
+Dialects (:mod:`mavlink_bridge.dialect`): the session streams at ``setpoint_rate``
+(>= 10 Hz) and enters PX4's OFFBOARD after ``offboard_warmup``; it re-sends the current
+ArduPilot target at least every ``ardupilot_refresh`` seconds (and at once whenever it
+changes), below ArduPilot's GUIDED velocity timeout.
 
 Link loss. The stream stops when the caller's target is older than
 ``setpoint_timeout`` (the ROS side went silent): the autopilot's own failsafe then takes
@@ -48,203 +39,55 @@ bytewise integers decoded), :meth:`AutopilotSession.set_param`, and the fence tr
 (:meth:`AutopilotSession.upload_fence`, :meth:`AutopilotSession.download_fence`,
 :mod:`mavlink_bridge.fence`).
 
-GCS beside the bridge: with ``gcs_url`` every packet from the autopilot is forwarded
-unchanged to a second MAVLink endpoint (QGroundControl, MAVProxy), and every packet from
-there to the autopilot, except those addressed to the bridge itself.
-
-Signing. With a key the session signs everything it sends and rejects every packet
-that is unsigned or wrongly signed (``allow_unsigned_callback`` always says no); the two
-are counted apart (``unsigned_rejected``, ``badsig_rejected``) and reported.
+With ``gcs_url`` the session relays between the autopilot and a GCS
+(:class:`mavlink_bridge.link.GcsRelay`). With a signing key it signs everything it sends
+and rejects every unsigned or wrongly signed packet (:class:`mavlink_bridge.link.SignedLink`),
+counted apart (``unsigned_rejected``, ``badsig_rejected``) and reported.
 """
 from __future__ import annotations
 
 import math
-import os
 import queue
-import select
-import struct
 import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
 from enum import Enum
-from pathlib import Path
 from typing import Callable
 
-# MAVLink 2 from the first byte: signing needs it, and pymavlink's automatic v1 -> v2
-# switch re-creates its parser and would drop the signing state.
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
-
-if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # imported earlier without MAVLINK20
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect(mavutil.current_dialect)
-mavlink = mavutil.mavlink
-
-from mavlink_bridge import fence as fence_mod  # noqa: E402
-from mavlink_bridge import frames  # noqa: E402
-from mavlink_bridge.link_health import StalenessMonitor, TimeSync  # noqa: E402
-from mavlink_bridge.offboard_policy import OffboardAttempts, RetryPolicy  # noqa: E402
-
-
-class Dialect(str, Enum):
-    PX4 = "px4"
-    ARDUPILOT = "ardupilot"
+from mavlink_bridge import fence as fence_mod
+from mavlink_bridge import frames
+from mavlink_bridge import telemetry as telemetry_mod
+from mavlink_bridge.dialect import (
+    ARDUPILOT_VELOCITY_TIMEOUT,
+    Dialect,
+    Mode,
+    dialect_of,
+    param_from_wire,
+    param_to_wire,
+    set_mode_params,
+)
+from mavlink_bridge.link import (
+    READ_BURST,
+    GcsRelay,
+    SignedLink,
+    check_url,
+    mavlink,
+    mavutil,
+    open_connection,
+    signing_counters,
+    wait_readable,
+)
+from mavlink_bridge.link_health import StalenessMonitor, TimeSync
+from mavlink_bridge.offboard_policy import OffboardAttempts, RetryPolicy
+from mavlink_bridge.telemetry import VehicleTelemetry
+from sar_common.rate_limit import should_log
 
 
 class RecoveryPolicy(str, Enum):
     HOLD = "hold"
     RETURN = "return"
     RESUME = "resume"
-
-
-class Mode(str, Enum):
-    """Flight modes by role; each dialect maps them to its own numbers."""
-
-    OFFBOARD = "offboard"    # PX4 OFFBOARD, ArduPilot GUIDED: the bridge flies the aircraft
-    HOLD = "hold"            # PX4 AUTO.LOITER, ArduPilot LOITER
-    RETURN = "return"        # PX4 AUTO.RTL, ArduPilot RTL
-    LAND = "land"            # PX4 AUTO.LAND, ArduPilot LAND
-    TAKEOFF = "takeoff"      # PX4 AUTO.TAKEOFF (ArduPilot takes off in GUIDED)
-    MISSION = "mission"      # PX4 AUTO.MISSION, ArduPilot AUTO
-    POSITION = "position"    # PX4 POSCTL, ArduPilot POSHOLD
-    ALTITUDE = "altitude"    # PX4 ALTCTL, ArduPilot ALT_HOLD
-    MANUAL = "manual"        # PX4 MANUAL, ArduPilot STABILIZE
-    UNKNOWN = "unknown"
-
-
-# PX4 (main mode, sub mode); px4_custom_mode() packs them as PX4's commander does.
-PX4_MODES: dict[Mode, tuple[int, int]] = {
-    Mode.MANUAL: (1, 0),
-    Mode.ALTITUDE: (2, 0),
-    Mode.POSITION: (3, 0),
-    Mode.TAKEOFF: (4, 2),
-    Mode.HOLD: (4, 3),
-    Mode.MISSION: (4, 4),
-    Mode.RETURN: (4, 5),
-    Mode.LAND: (4, 6),
-    Mode.OFFBOARD: (6, 0),
-}
-PX4_MAIN_AUTO = 4
-PX4_MAIN_OFFBOARD = 6
-
-# ArduPilot copter custom modes (ArduCopter mode.h).
-ARDUPILOT_COPTER_MODES: dict[Mode, int] = {
-    Mode.MANUAL: 0,     # STABILIZE
-    Mode.ALTITUDE: 2,   # ALT_HOLD
-    Mode.MISSION: 3,    # AUTO
-    Mode.OFFBOARD: 4,   # GUIDED
-    Mode.HOLD: 5,       # LOITER
-    Mode.RETURN: 6,     # RTL
-    Mode.LAND: 9,       # LAND
-    Mode.POSITION: 16,  # POSHOLD
-}
-
-# ArduPilot drops a GUIDED velocity target after this long without a new one.
-ARDUPILOT_VELOCITY_TIMEOUT = 3.0
-# PX4 needs more than 2 Hz as proof of life of the offboard stream.
-PX4_MIN_STREAM_RATE = 2.0
-# MAV_PARAM_TYPE values that hold integers (PX4 sends them bytewise in the float field).
-INT_PARAM_TYPES = {1, 2, 3, 4, 5, 6}
-LOG_FIRST = 5
-LOG_EVERY = 100
-
-
-def should_log(count: int) -> bool:
-    """Log the first few of a repeated event, then every LOG_EVERY-th."""
-    return count <= LOG_FIRST or count % LOG_EVERY == 0
-
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (int(main) & 0xFF) << 16 | (int(sub) & 0xFF) << 24
-
-
-def px4_decode_mode(custom_mode: int) -> tuple[int, int]:
-    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
-
-
-def mode_from_custom(dialect: Dialect, custom_mode: int) -> Mode:
-    """The role of a HEARTBEAT ``custom_mode`` in a dialect (UNKNOWN if not in the table)."""
-    if dialect is Dialect.PX4:
-        main, sub = px4_decode_mode(custom_mode)
-        for mode, (m, s) in PX4_MODES.items():
-            if m == main and (s == sub or m != PX4_MAIN_AUTO):
-                return mode
-        return Mode.UNKNOWN
-    for mode, number in ARDUPILOT_COPTER_MODES.items():
-        if number == int(custom_mode):
-            return mode
-    return Mode.UNKNOWN
-
-
-def set_mode_params(dialect: Dialect, mode: Mode) -> tuple[float, float, float]:
-    """MAV_CMD_DO_SET_MODE (param1, param2, param3) for a mode role."""
-    custom = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-    if dialect is Dialect.PX4:
-        if mode not in PX4_MODES:
-            raise ValueError(f"PX4 has no mode for {mode.value}")
-        main, sub = PX4_MODES[mode]
-        return custom, float(main), float(sub)
-    if mode not in ARDUPILOT_COPTER_MODES:
-        raise ValueError(f"ArduPilot copter has no mode for {mode.value} (it takes off in GUIDED)")
-    return custom, float(ARDUPILOT_COPTER_MODES[mode]), 0.0
-
-
-def load_signing_key(path: str | os.PathLike) -> bytes:
-    """A MAVLink 2 signing key: a file with 32 raw bytes or 64 hex digits.
-
-    (MAVProxy's ``signing setup <passphrase>`` uses sha256(passphrase): write its hex
-    digest to the file to share a key with it.)
-    """
-    data = Path(path).read_bytes()
-    text = data.strip()
-    try:
-        if len(text) == 64:
-            key = bytes.fromhex(text.decode("ascii"))
-            return key
-    except (UnicodeDecodeError, ValueError):
-        pass
-    if len(data) == 32:
-        return data
-    raise ValueError(
-        f"signing key file {path}: expected 32 raw bytes or 64 hex digits, got {len(data)} bytes"
-    )
-
-
-def check_url(url: str, baud: int = 57600) -> tuple[str, int]:
-    """(pymavlink device, baud) of a connection URL; ValueError with the accepted forms."""
-    if not isinstance(url, str) or not url:
-        raise ValueError("empty MAVLink connection URL")
-    device = url
-    if url.startswith("serial:"):
-        rest = url[len("serial:"):]
-        if ":" in rest:
-            rest, baud_text = rest.rsplit(":", 1)
-            if not baud_text.isdigit():
-                raise ValueError(f"serial URL {url!r}: baud rate {baud_text!r} is not a number")
-            baud = int(baud_text)
-        device = rest
-    elif not (url.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "COM"))):
-        raise ValueError(
-            f"unsupported MAVLink URL {url!r}: use udpin:HOST:PORT, udpout:HOST:PORT, "
-            "tcp:HOST:PORT, tcpin:HOST:PORT or serial:/dev/DEVICE:BAUD"
-        )
-    return device, baud
-
-
-def open_connection(url: str, source_system: int, source_component: int, baud: int = 57600):
-    """A pymavlink connection from a URL: ``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT``,
-    ``tcp:HOST:PORT`` (client, reconnecting), ``tcpin:HOST:PORT``, or a serial device
-    ``serial:/dev/ttyACM0:921600`` / ``/dev/ttyUSB0`` (with ``baud``)."""
-    device, baud = check_url(url, baud)
-    return mavutil.mavlink_connection(
-        device,
-        baud=baud,
-        source_system=source_system,
-        source_component=source_component,
-        autoreconnect=device.startswith("tcp:"),
-        robust_parsing=True,
-    )
 
 
 @dataclass
@@ -324,60 +167,6 @@ class SessionConfig:
     def retry_policy(self) -> RetryPolicy:
         return RetryPolicy(int(self.offboard_attempts), float(self.offboard_backoff), 2.0,
                            float(self.offboard_backoff_max), float(self.engage_timeout))
-
-
-@dataclass
-class VehicleTelemetry:
-    """Latest telemetry of the autopilot; ``*_time`` are receipt times (monotonic s)."""
-
-    system_id: int = 0
-    component_id: int = 0
-    autopilot: int = 0
-    vehicle_type: int = 0
-    base_mode: int = 0
-    custom_mode: int = 0
-    system_status: int = 0
-    armed: bool = False
-    mode: Mode = Mode.UNKNOWN
-    heartbeat_time: float | None = None
-    # GLOBAL_POSITION_INT
-    latitude: float | None = None          # [deg]
-    longitude: float | None = None         # [deg]
-    altitude_amsl: float | None = None     # [m]
-    relative_altitude: float | None = None # [m] above home
-    velocity_ned: tuple[float, float, float] | None = None  # [m/s]
-    heading: float | None = None           # NED yaw [rad] (GLOBAL_POSITION_INT.hdg)
-    global_time: float | None = None
-    time_boot_ms: int = 0
-    # LOCAL_POSITION_NED (autopilot's local origin)
-    local_position_ned: tuple[float, float, float] | None = None
-    local_velocity_ned: tuple[float, float, float] | None = None
-    local_time: float | None = None
-    local_time_boot_ms: int = -1
-    # ATTITUDE (FRD in NED)
-    roll: float | None = None
-    pitch: float | None = None
-    yaw: float | None = None
-    body_rates_frd: tuple[float, float, float] | None = None
-    attitude_time: float | None = None
-    # HOME_POSITION
-    home_latitude: float | None = None
-    home_longitude: float | None = None
-    home_altitude: float | None = None
-    home_local_ned: tuple[float, float, float] | None = None  # home in the local frame [m]
-    home_time: float | None = None
-    # battery (BATTERY_STATUS, else SYS_STATUS)
-    battery_voltage: float | None = None   # [V]
-    battery_current: float | None = None   # [A]
-    battery_remaining: float | None = None # [0, 1]
-    battery_time: float | None = None
-    # EXTENDED_SYS_STATE, GPS_RAW_INT
-    landed_state: int = 0                  # MAV_LANDED_STATE
-    gps_fix_type: int | None = None        # None: no GPS_RAW_INT received
-    satellites: int = 0
-    # SYS_STATUS onboard_control_sensors (present, enabled, health); None: none received
-    sensors: tuple[int, int, int] | None = None
-    last_status_text: str = ""
 
 
 @dataclass(frozen=True)
@@ -474,11 +263,9 @@ class AutopilotSession:
         self._param_cond = threading.Condition()
         self._mission_rx: queue.Queue = queue.Queue()
         self._mission_lock = threading.Lock()
-        self._badsig_seen = 0
-        self._gcs = None
+        self._gcs: GcsRelay | None = None
         if self.config.gcs_url:
-            self._gcs = open_connection(self.config.gcs_url, self.config.source_system,
-                                        self.config.source_component)
+            self._gcs = GcsRelay(self.config.gcs_url, self.config.source_system, self.config.source_component)
         self._dialect: Dialect | None = (
             None if self.config.dialect == "auto" else Dialect(self.config.dialect)
         )
@@ -516,11 +303,7 @@ class AutopilotSession:
         self._worker = threading.Thread(target=self._work_loop, name="mavlink-worker", daemon=True)
         self._event_thread = threading.Thread(target=self._event_loop, name="mavlink-events", daemon=True)
         if self.config.signing_key is not None:
-            self._conn.setup_signing(
-                self.config.signing_key,
-                sign_outgoing=True,
-                allow_unsigned_callback=self._reject_unsigned,
-            )
+            SignedLink(self._conn, self.config.signing_key, self._on_rejected)
 
     # --- construction, lifetime --------------------------------------------------
     @classmethod
@@ -553,12 +336,12 @@ class AutopilotSession:
         for thread in (self._io_thread, self._worker, self._event_thread):
             if thread.is_alive() and thread is not threading.current_thread():
                 thread.join(timeout=2.0)
-        for conn in (self._conn, self._gcs):
-            try:
-                if conn is not None:
-                    conn.close()
-            except (OSError, AttributeError):  # pymavlink's TCP link may have no socket left
-                pass
+        try:
+            self._conn.close()
+        except (OSError, AttributeError):  # pymavlink's TCP link may have no socket left
+            pass
+        if self._gcs is not None:
+            self._gcs.close()
 
     def __enter__(self) -> "AutopilotSession":
         return self.start()
@@ -633,13 +416,8 @@ class AutopilotSession:
         return math.inf if t is None else self._clock() - t
 
     def signing_counters(self) -> dict[str, int]:
-        """pymavlink's signing counters: good and bad signatures, packets rejected (unsigned
-        or badly signed), unsigned accepted (always 0: the session accepts none)."""
-        s = self._conn.mav.signing
-        return {
-            "goodsig": s.goodsig_count, "badsig": s.badsig_count,
-            "rejected": s.reject_count, "unsigned_accepted": s.unsigned_count,
-        }
+        """pymavlink's signing counters (:func:`mavlink_bridge.link.signing_counters`)."""
+        return signing_counters(self._conn)
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float, poll: float = 0.02) -> bool:
         deadline = self._clock() + timeout
@@ -800,9 +578,7 @@ class AutopilotSession:
         """PARAM_SET and wait for the autopilot's PARAM_VALUE; the value it reports (None:
         no answer). Integers go bytewise to PX4, as a plain float to ArduPilot."""
         ptype = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
-        wire = float(value)
-        if integer and self._dialect is Dialect.PX4:
-            wire = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        wire = param_to_wire(self._dialect, value, integer)
         for _ in range(self.config.command_retries + 1):
             if not self._link_up or self._target_ids is None:
                 return None
@@ -821,9 +597,7 @@ class AutopilotSession:
     def _on_param_value(self, msg) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
         name = name.rstrip("\x00")
-        value = float(msg.param_value)
-        if int(msg.param_type) in INT_PARAM_TYPES and self._dialect is Dialect.PX4:
-            value = float(struct.unpack("<i", struct.pack("<f", msg.param_value))[0])
+        value = param_from_wire(self._dialect, msg.param_value, msg.param_type)
         with self._param_cond:
             self._params[name] = value
             self._param_cond.notify_all()
@@ -1155,24 +929,19 @@ class AutopilotSession:
                 print(f"mavlink session: event callback failed on ({item[0]}) {item[1]!r}: {exc!r}",
                       file=sys.stderr, flush=True)
 
-    def _reject_unsigned(self, mav, msg_id: int) -> bool:
-        """pymavlink calls this for every packet whose signature did not verify: unsigned
-        ones and (after counting them in badsig_count) wrongly signed ones. Count and
-        report them apart: a wrong key is a configuration error or an attack."""
-        bad = mav.signing.badsig_count
-        if bad > self._badsig_seen:
-            self._badsig_seen = bad
-            self.stats["badsig_rejected"] += 1
-            n = self.stats["badsig_rejected"]
-            if should_log(n):
-                self._event("warn", f"rejected a packet with a wrong signature (message {msg_id}, #{n}): "
-                                    "the sender has another key, or the packet is forged")
+    def _on_rejected(self, kind: str, msg_id: int) -> None:
+        """A packet whose signature did not verify (:class:`SignedLink`): counted and
+        reported apart, a wrong key is a configuration error or an attack."""
+        key = "badsig_rejected" if kind == "badsig" else "unsigned_rejected"
+        self.stats[key] += 1
+        n = self.stats[key]
+        if not should_log(n):
+            return
+        if kind == "badsig":
+            self._event("warn", f"rejected a packet with a wrong signature (message {msg_id}, #{n}): "
+                                "the sender has another key, or the packet is forged")
         else:
-            self.stats["unsigned_rejected"] += 1
-            n = self.stats["unsigned_rejected"]
-            if should_log(n):
-                self._event("warn", f"rejected an unsigned packet (message {msg_id}, #{n}): signing is on")
-        return False
+            self._event("warn", f"rejected an unsigned packet (message {msg_id}, #{n}): signing is on")
 
     # --- internals: threads --------------------------------------------------------
     def _work_loop(self) -> None:
@@ -1193,16 +962,8 @@ class AutopilotSession:
                 self._send_heartbeat()
                 next_hb = now + self.config.heartbeat_period
             wait = min(next_hb - now, 0.5 / self.config.setpoint_rate, 0.05)
-            fds = [fd for fd in (getattr(c, "fd", None) for c in (self._conn, self._gcs) if c is not None)
-                   if fd is not None and fd >= 0]
-            try:
-                if fds:
-                    select.select(fds, [], [], max(wait, 0.0))
-                else:
-                    time.sleep(max(wait, 0.001))
-            except (OSError, ValueError):
-                time.sleep(max(wait, 0.001))
-            for _ in range(500):
+            wait_readable((self._conn, self._gcs and self._gcs.connection), wait)
+            for _ in range(READ_BURST):
                 try:
                     msg = self._conn.recv_msg()
                 except (OSError, mavutil.mavlink.MAVError) as exc:
@@ -1211,11 +972,13 @@ class AutopilotSession:
                     break
                 if msg is None:
                     break
-                if self._gcs is not None and msg.get_type() != "BAD_DATA":
-                    self._to_gcs(msg)
+                if self._gcs is not None:
+                    self._gcs.to_gcs(msg)
                 self._handle(msg)
             if self._gcs is not None:
-                self._from_gcs()
+                self._gcs.from_gcs(self._write_raw)
+                self.stats["autopilot_to_gcs"] = self._gcs.to_gcs_count
+                self.stats["gcs_to_autopilot"] = self._gcs.to_autopilot_count
             now = self._clock()
             if self._link_up and self._telemetry.heartbeat_time is not None:
                 if now - self._telemetry.heartbeat_time > self.config.heartbeat_timeout:
@@ -1249,34 +1012,9 @@ class AutopilotSession:
             ts1 = self._timesync.request(int(now * 1e9))
             self._send(lambda mav: mav.timesync_send(0, ts1))
 
-    def _to_gcs(self, msg) -> None:
-        try:
-            self._gcs.write(bytes(msg.get_msgbuf()))
-            self.stats["autopilot_to_gcs"] += 1
-        except OSError:
-            pass
-
-    def _from_gcs(self) -> None:
-        """Forward the GCS's packets to the autopilot unchanged (not those addressed to us)."""
-        me = (self.config.source_system, self.config.source_component)
-        for _ in range(500):
-            try:
-                msg = self._gcs.recv_msg()
-            except (OSError, mavutil.mavlink.MAVError):
-                break
-            if msg is None:
-                break
-            if msg.get_type() == "BAD_DATA":
-                continue
-            target = (getattr(msg, "target_system", None), getattr(msg, "target_component", None))
-            if target == me:
-                continue
-            with self._send_lock:
-                try:
-                    self._conn.write(bytes(msg.get_msgbuf()))
-                    self.stats["gcs_to_autopilot"] += 1
-                except OSError:
-                    pass
+    def _write_raw(self, packet: bytes) -> None:
+        with self._send_lock:
+            self._conn.write(packet)
 
     def _on_left_offboard(self, new_mode: Mode) -> None:
         """The autopilot left OFFBOARD while we fly. With the stream running that is a
@@ -1300,7 +1038,7 @@ class AutopilotSession:
     def _handle(self, msg) -> None:
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
-            if "signature" not in str(getattr(msg, "reason", "")).lower():  # counted in _reject_unsigned
+            if "signature" not in str(getattr(msg, "reason", "")).lower():  # counted in _on_rejected
                 self.stats["bad_packets"] += 1
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -1321,50 +1059,8 @@ class AutopilotSession:
                 if pending is not None:
                     pending.result = msg.result
                     pending.event.set()
-            elif mtype == "GLOBAL_POSITION_INT":
-                t.latitude = msg.lat * 1e-7
-                t.longitude = msg.lon * 1e-7
-                t.altitude_amsl = msg.alt * 1e-3
-                t.relative_altitude = msg.relative_alt * 1e-3
-                t.velocity_ned = (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)
-                t.heading = None if msg.hdg == 65535 else math.radians(msg.hdg * 0.01)
-                t.time_boot_ms = msg.time_boot_ms
-                t.global_time = now
-            elif mtype == "LOCAL_POSITION_NED":
-                t.local_position_ned = (msg.x, msg.y, msg.z)
-                t.local_velocity_ned = (msg.vx, msg.vy, msg.vz)
-                t.local_time = now
-                t.local_time_boot_ms = msg.time_boot_ms
-            elif mtype == "ATTITUDE":
-                t.roll, t.pitch, t.yaw = msg.roll, msg.pitch, msg.yaw
-                t.body_rates_frd = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
-                t.attitude_time = now
-            elif mtype == "HOME_POSITION":
-                t.home_latitude = msg.latitude * 1e-7
-                t.home_longitude = msg.longitude * 1e-7
-                t.home_altitude = msg.altitude * 1e-3
-                t.home_local_ned = (msg.x, msg.y, msg.z)
-                t.home_time = now
-            elif mtype == "EXTENDED_SYS_STATE":
-                t.landed_state = msg.landed_state
-            elif mtype == "BATTERY_STATUS":
-                cells = [c for c in msg.voltages if c != 65535]
-                t.battery_voltage = sum(cells) * 1e-3 if cells else None
-                t.battery_current = None if msg.current_battery < 0 else msg.current_battery * 0.01
-                t.battery_remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
-                t.battery_time = now
-            elif mtype == "SYS_STATUS":
-                if t.battery_time is None or now - t.battery_time > 5.0:
-                    t.battery_voltage = None if msg.voltage_battery == 65535 else msg.voltage_battery * 1e-3
-                    t.battery_current = None if msg.current_battery < 0 else msg.current_battery * 0.01
-                    t.battery_remaining = None if msg.battery_remaining < 0 else msg.battery_remaining / 100.0
-                t.sensors = (msg.onboard_control_sensors_present, msg.onboard_control_sensors_enabled,
-                             msg.onboard_control_sensors_health)
-            elif mtype == "GPS_RAW_INT":
-                t.gps_fix_type = msg.fix_type
-                t.satellites = msg.satellites_visible
-            elif mtype == "STATUSTEXT":
-                t.last_status_text = msg.text
+            else:
+                telemetry_mod.apply(t, telemetry_mod.decode(msg, now, t))
         if mtype == "STATUSTEXT":
             self._event("info", f"autopilot: {msg.text}")
         elif mtype == "PARAM_VALUE":
@@ -1385,8 +1081,8 @@ class AutopilotSession:
                 self._event("error", f"message callback failed on {mtype}: {exc!r}")
 
     def _on_heartbeat(self, msg, src: tuple[int, int], now: float) -> None:
-        if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
-            return  # ground stations, companions, cameras: not the autopilot
+        if not telemetry_mod.is_autopilot_heartbeat(msg):
+            return
         if src == (self.config.source_system, self.config.source_component):
             return
         with self._lock:
@@ -1396,22 +1092,14 @@ class AutopilotSession:
             if src != self._target_ids:
                 return
             if self._dialect is None:
-                if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-                    self._dialect = Dialect.PX4
-                elif msg.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
-                    self._dialect = Dialect.ARDUPILOT
-                else:
+                self._dialect = dialect_of(msg.autopilot)
+                if self._dialect is None:
                     self._event("error", f"autopilot type {msg.autopilot} is neither PX4 nor ArduPilot: set dialect")
                     return
                 self._event("info", f"dialect {self._dialect.value}")
             t = self._telemetry
             old_mode = t.mode
-            t.system_id, t.component_id = src
-            t.autopilot, t.vehicle_type = msg.autopilot, msg.type
-            t.base_mode, t.custom_mode, t.system_status = msg.base_mode, msg.custom_mode, msg.system_status
-            t.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            t.mode = mode_from_custom(self._dialect, msg.custom_mode)
-            t.heartbeat_time = now
+            telemetry_mod.apply(t, telemetry_mod.heartbeat(msg, src, self._dialect, now))
             self.stats["heartbeats_rx"] += 1
             left_offboard = self._want_control and self._offboard_seen and t.mode is not Mode.OFFBOARD
             if t.mode is Mode.OFFBOARD and self._want_control:

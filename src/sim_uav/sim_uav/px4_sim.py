@@ -46,7 +46,6 @@ import math
 import os
 import select
 import signal
-import struct
 import sys
 import threading
 import time
@@ -56,15 +55,15 @@ from typing import Callable
 os.environ.setdefault("MAVLINK20", "1")
 from mavlink_bridge import fence, frames  # noqa: E402
 from mavlink_bridge.ground import load_terrain  # noqa: E402
-from mavlink_bridge.protocol import (  # noqa: E402
+from mavlink_bridge.dialect import (  # noqa: E402
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
     PX4_MIN_STREAM_RATE,
-    load_signing_key,
-    mavlink,
-    mavutil,
     px4_custom_mode,
+    px4_int_from_wire,
+    px4_int_to_wire,
 )
+from mavlink_bridge.link import load_signing_key, mavlink, mavutil  # noqa: E402
 from sar_common.geodesy import PAPER_HOME, GeoAnchor  # noqa: E402
 from sar_common.presets import camera_spec, uav_limits  # noqa: E402
 from sim_uav.kinematics import Setpoint, VehicleState, step, wrap_angle  # noqa: E402
@@ -363,7 +362,7 @@ class VehicleSim:
             if self._for_me(msg) and msg.param_id in self.params:
                 value = msg.param_value
                 if msg.param_id in INT_PARAMS:
-                    value = struct.unpack("<i", struct.pack("<f", value))[0]
+                    value = px4_int_from_wire(value)
                 self.set_param(msg.param_id, value)
                 self._send_param(link, msg.param_id)
         elif mtype == "TIMESYNC":
@@ -474,7 +473,7 @@ class VehicleSim:
     def _send_param(self, link: _Link, name: str) -> None:
         value = self.params[name]
         if name in INT_PARAMS:
-            encoded = struct.unpack("<f", struct.pack("<i", int(value)))[0]
+            encoded = px4_int_to_wire(int(value))
             ptype = mavlink.MAV_PARAM_TYPE_INT32
         else:
             encoded, ptype = float(value), mavlink.MAV_PARAM_TYPE_REAL32
