@@ -47,9 +47,9 @@ class Harness:
         self.batteries: list[BatteryState] = []
         t = lambda rel: names.uav_topic(UAV, rel)  # noqa: E731
         self.node.create_subscription(Odometry, t(names.ODOMETRY), self.odom.append, qos.RELIABLE)
-        self.node.create_subscription(DiagnosticStatus, t("mavlink/status"), self.status.append, qos.RELIABLE)
-        self.node.create_subscription(NavSatFix, t("gps/fix"), self.fixes.append, qos.RELIABLE)
-        self.node.create_subscription(BatteryState, t("battery"), self.batteries.append, qos.RELIABLE)
+        self.node.create_subscription(DiagnosticStatus, t(names.MAVLINK_STATUS), self.status.append, qos.RELIABLE)
+        self.node.create_subscription(NavSatFix, t(names.GPS_FIX), self.fixes.append, qos.RELIABLE)
+        self.node.create_subscription(BatteryState, t(names.BATTERY), self.batteries.append, qos.RELIABLE)
         self.setpoint_pub = self.node.create_publisher(TwistStamped, t(names.SETPOINT), qos.RELIABLE)
         self.area_pub = self.node.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
         self.terrain_pub = self.node.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)

@@ -73,6 +73,7 @@ from std_srvs.srv import SetBool, Trigger
 from mavlink_bridge import fence, frames, preflight
 from mavlink_bridge.clock_sync import BootClockSync
 from mavlink_bridge.dialect import Dialect, Mode
+from mavlink_bridge.engage import EngageConfig, EngageSequence, Step, VehicleView
 from mavlink_bridge.link import load_signing_key, mavlink
 from mavlink_bridge.session import AutopilotSession, SessionConfig
 from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
@@ -92,6 +93,7 @@ except ImportError:  # pragma: no cover
 
 STATE_MAX_AGE = 1.0      # [s] older telemetry is no position for the guard
 CAPTURE_CLOCK_TOLERANCE = 10.0  # [s] an exposure time further from our clock is not trusted
+ENGAGE_POLL = 0.02       # [s] between ticks of the engage sequence while it waits
 
 
 class MavlinkBridge(Node):
@@ -104,8 +106,6 @@ class MavlinkBridge(Node):
         self._state: frames.EnuState | None = None
         self._state_time = -math.inf
         self._last_setpoint = -math.inf
-        self._launching = False
-        self._last_launch = -math.inf
         self._counts = {"setpoints_received": 0, "setpoints_forwarded": 0, "setpoints_dropped": 0,
                         "bad_frame": 0, "launch_failures": 0, "captures_published": 0,
                         "captures_dropped": 0, "images_missed": 0}
@@ -249,11 +249,15 @@ class MavlinkBridge(Node):
                                        min_value=0.1, max_value=60.0),
             ardupilot_refresh=cfg.ardupilot_refresh, source_system=cfg.source_system,
             require_autopilot_fence=self._autopilot_fence)
-        self._auto_takeoff = declare(self, "auto_takeoff", True, "take off first when on the ground")
-        self._takeoff_height = declare(self, "takeoff_height", 20.0, "take-off height above home [m]",
-                                       min_value=1.0, max_value=500.0)
-        self._takeoff_timeout = declare(self, "takeoff_timeout", 60.0, "take-off must end within [s]",
-                                        min_value=1.0, max_value=600.0)
+        self._engage = EngageSequence(EngageConfig(
+            auto_engage=self._auto_engage,
+            auto_takeoff=declare(self, "auto_takeoff", True, "take off first when on the ground"),
+            takeoff_height=declare(self, "takeoff_height", 20.0, "take-off height above home [m]",
+                                   min_value=1.0, max_value=500.0),
+            takeoff_timeout=declare(self, "takeoff_timeout", 60.0, "take-off must end within [s]",
+                                    min_value=1.0, max_value=600.0),
+            engage_timeout=cfg.engage_timeout, uav=self._uav))
+        self._engage_lock = threading.Lock()
         self._orientation = declare(self, "orientation", "yaw", "base_link: heading only (as sim_uav) or full",
                                     choices=["yaw", "full"])
         self._publish_tf = declare(self, "publish_tf", True, "publish map -> <uav>/base_link on /tf")
@@ -351,15 +355,19 @@ class MavlinkBridge(Node):
             self.get_logger().warning(f"setpoint dropped (#{n}): {why}")
 
     # ------------------------------------------------------------------ engagement
-    def _maybe_launch(self) -> None:
+    def _vehicle_view(self) -> VehicleView:
         s = self._session
-        now = time.monotonic()
-        if (not self._auto_engage or self._launching or s.want_control or s.suspended_reason
-                or s.control_error or not s.link_up or now - self._last_launch < 5.0):
-            return  # after a give-up (control_error) only the operator's engage starts again
-        self._launching = True
-        self._last_launch = now
-        threading.Thread(target=self._launch, name="mavlink-launch", daemon=True).start()
+        t = s.telemetry()
+        return VehicleView(
+            link_up=s.link_up, dialect=s.dialect.value if s.dialect else None, armed=t.armed,
+            on_ground=self._on_ground(), relative_altitude=t.relative_altitude, in_offboard=s.in_offboard,
+            want_control=s.want_control, suspended=bool(s.suspended_reason), control_error=bool(s.control_error))
+
+    def _maybe_launch(self) -> None:
+        with self._engage_lock:
+            started = self._engage.trigger(time.monotonic(), self._vehicle_view())
+        if started:
+            threading.Thread(target=self._drive_engage, name="mavlink-launch", daemon=True).start()
 
     def _on_ground(self) -> bool:
         t = self._session.telemetry()
@@ -367,40 +375,47 @@ class MavlinkBridge(Node):
             return t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
         return t.relative_altitude is not None and t.relative_altitude < 0.5
 
-    def _launch(self) -> None:
+    def _drive_engage(self) -> str:
+        """Run the arm / take-off / engage sequence to its end (blocking: the session's
+        calls wait for the autopilot); its outcome."""
+        while True:
+            with self._engage_lock:
+                step = self._engage.tick(time.monotonic(), self._vehicle_view())
+                busy = self._engage.busy
+                outcome = self._engage.outcome
+                log = self._engage.drain_log()
+            self._log_engage(log)
+            if not busy:
+                return outcome
+            if step is None:
+                time.sleep(ENGAGE_POLL)
+                continue
+            ok, detail = self._run_step(step)
+            with self._engage_lock:
+                self._engage.done(step, time.monotonic(), ok, detail)
+
+    def _run_step(self, step: Step) -> tuple[bool, str]:
         s = self._session
-        log = self.get_logger()
-        try:
-            t = s.telemetry()
-            if s.dialect is None:
-                return
-            on_ground = self._on_ground()
-            if on_ground and not self._auto_takeoff:
-                log.warning("on the ground and auto_takeoff is false: waiting (call mavlink/takeoff)")
-                return
-            if not t.armed:
-                if not self._preflight_ok():
-                    return
-                if s.dialect is Dialect.ARDUPILOT:
-                    s.set_mode(Mode.OFFBOARD)  # ArduPilot arms and takes off in GUIDED
-                result = s.arm()
-                if not result.accepted:
-                    self._counts["launch_failures"] += 1
-                    log.error(f"arming failed: {result.describe()}")
-                    return
-                log.info("armed")
-            if on_ground:
-                if not self._takeoff():
-                    return
+        if step is Step.PREFLIGHT:
+            return self._preflight_ok(), ""
+        if step is Step.SET_GUIDED:
+            s.set_mode(Mode.OFFBOARD)  # ArduPilot arms and takes off in GUIDED
+            return True, ""
+        if step is Step.ENGAGE:
             s.engage()
-            if s.wait_for(lambda: s.in_offboard or bool(s.suspended_reason), self._config.engage_timeout + 1.0):
-                if s.in_offboard:
-                    log.info(f"in {Mode.OFFBOARD.value}: the stack flies {self._uav}")
-            else:
-                self._counts["launch_failures"] += 1
-                log.error("did not get into offboard")
-        finally:
-            self._launching = False
+            return True, ""
+        result = s.arm() if step is Step.ARM else s.takeoff(self._engage.config.takeoff_height)
+        return result.accepted, result.describe()
+
+    def _log_engage(self, entries: list[tuple[str, str]]) -> None:
+        for level, text in entries:
+            self._log(level, text)
+
+    def _abort_engage(self, reason: str) -> None:
+        with self._engage_lock:
+            self._engage.abort(reason)
+            log = self._engage.drain_log()
+        self._log_engage(log)
 
     def _preflight_ok(self) -> bool:
         """Run the pre-arm checks (reads the failsafe parameters); log and keep the reasons."""
@@ -484,21 +499,6 @@ class MavlinkBridge(Node):
             self._fence_busy = False
             self._publish_status()
 
-    def _takeoff(self) -> bool:
-        s = self._session
-        h = self._takeoff_height
-        result = s.takeoff(h)
-        if not result.accepted:
-            self._counts["launch_failures"] += 1
-            self.get_logger().error(f"take-off failed: {result.describe()}")
-            return False
-        self.get_logger().info(f"taking off to {h:.1f} m")
-        ok = s.wait_for(lambda: (s.telemetry().relative_altitude or 0.0) >= 0.95 * h, self._takeoff_timeout)
-        if not ok:
-            self._counts["launch_failures"] += 1
-            self.get_logger().error(f"take-off did not reach {0.95 * h:.1f} m in {self._takeoff_timeout} s")
-        return ok
-
     # ------------------------------------------------------------------ services
     def _answer(self, response, result, what: str):
         response.success = bool(result.accepted) if hasattr(result, "accepted") else bool(result)
@@ -509,17 +509,27 @@ class MavlinkBridge(Node):
         return self._answer(response, self._session.arm() if request.data else self._session.disarm(), "arm")
 
     def _srv_takeoff(self, _request, response):
-        response.success = self._takeoff()
+        with self._engage_lock:
+            started = self._engage.begin(time.monotonic(), takeoff_only=True)
+            phase = self._engage.phase.value
+        if not started:
+            response.success = False
+            response.message = f"the arm / take-off / engage sequence is running ({phase})"
+            return response
+        response.success = self._drive_engage() == "took_off"
         response.message = "took off" if response.success else "take-off failed (see log)"
         return response
 
     def _srv_land(self, _request, response):
+        self._abort_engage("land commanded")
         return self._answer(response, self._session.land(), "land")
 
     def _srv_hold(self, _request, response):
+        self._abort_engage("hold commanded")
         return self._answer(response, self._session.set_mode(Mode.HOLD), "hold")
 
     def _srv_return(self, _request, response):
+        self._abort_engage("return commanded")
         return self._answer(response, self._session.return_to_launch(), "return")
 
     def _srv_engage(self, _request, response):
@@ -529,9 +539,9 @@ class MavlinkBridge(Node):
         return response
 
     # ------------------------------------------------------------------ telemetry out
-    def _on_session_event(self, level: str, text: str) -> None:
-        # One call site per severity: rclpy refuses a call site whose severity changes
-        # ("Logger severity cannot be changed between calls").
+    def _log(self, level: str, text: str) -> None:
+        """Log at level error | warn | info. One call site per severity: rclpy refuses a
+        call site whose severity changes ("Logger severity cannot be changed between calls")."""
         log = self.get_logger()
         if level == "error":
             log.error(text)
@@ -539,6 +549,9 @@ class MavlinkBridge(Node):
             log.warning(text)
         else:
             log.info(text)
+
+    def _on_session_event(self, level: str, text: str) -> None:
+        self._log(level, text)
         if level != "info" or "mode" in text or "back" in text:
             self._publish_status()
 
@@ -774,6 +787,7 @@ class MavlinkBridge(Node):
         sig = s.signing_counters()  # pymavlink's own: badsig = packets whose signature failed
         values.update({"goodsig": str(sig["goodsig"]), "badsig": str(sig["badsig"]),
                        "signing_rejected": str(sig["rejected"])})
+        self._counts["launch_failures"] = self._engage.failures
         values.update({k: str(v) for k, v in self._counts.items()})
         values.update({f"guard_{k}": str(v) for k, v in sorted(self._gate.counts.items()) if k != NO_LIMITS})
         values.update({k: str(v) for k, v in s.stats.items()})
@@ -789,6 +803,7 @@ class MavlinkBridge(Node):
                 self.get_logger().error(f"status publish failed: {exc!r}")
 
     def close(self) -> None:
+        self._abort_engage("shutting down")
         self._session.close()
 
 

@@ -56,7 +56,7 @@ from enum import Enum
 from typing import Callable
 
 from mavlink_bridge import fence as fence_mod
-from mavlink_bridge import frames
+from mavlink_bridge import setpoints
 from mavlink_bridge import telemetry as telemetry_mod
 from mavlink_bridge.dialect import (
     ARDUPILOT_VELOCITY_TIMEOUT,
@@ -191,20 +191,6 @@ class CommandResult:
 
 
 @dataclass
-class _Target:
-    kind: str                   # "velocity" | "global"
-    stamp: float                # monotonic time the caller set it
-    seq: int
-    velocity_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_rate_ned: float = 0.0
-    lat_e7: int = 0
-    lon_e7: int = 0
-    alt_amsl: float = 0.0
-    yaw_ned: float | None = None
-    mask: int = frames.MASK_VELOCITY_YAW_RATE
-
-
-@dataclass
 class _Pending:
     command: int
     event: threading.Event = field(default_factory=threading.Event)
@@ -236,7 +222,7 @@ class AutopilotSession:
         self._command_lock = threading.Lock()
         self._pending: dict[int, _Pending] = {}
         self._telemetry = VehicleTelemetry()
-        self._target: _Target | None = None
+        self._target: setpoints.Target | None = None
         self._target_seq = 0
         self._sent_seq = -1
         self._stream_since: float | None = None
@@ -626,15 +612,9 @@ class AutopilotSession:
         """The velocity (NED, m/s) and yaw rate (rad/s, positive clockwise seen from above)
         to stream from now on; the stream stops by itself when not refreshed within
         ``setpoint_timeout``."""
-        v = tuple(float(c) for c in velocity_ned)
-        if len(v) != 3 or not all(math.isfinite(c) for c in v) or not math.isfinite(yaw_rate_ned):
-            raise ValueError(f"velocity target must be 3 finite numbers and a finite yaw rate, got {velocity_ned}, {yaw_rate_ned}")
         with self._lock:
-            self._target_seq += 1
-            self._target = _Target(
-                "velocity", self._clock(), self._target_seq, velocity_ned=v,
-                yaw_rate_ned=float(yaw_rate_ned), mask=frames.MASK_VELOCITY_YAW_RATE,
-            )
+            target = setpoints.velocity_target(velocity_ned, yaw_rate_ned, self._clock(), self._target_seq + 1)
+            self._target_seq, self._target = target.seq, target
         self._stream(self._clock())  # send at once: no stream-period latency
 
     def set_global_position_target(
@@ -643,16 +623,10 @@ class AutopilotSession:
     ) -> None:
         """A geodetic position target (SET_POSITION_TARGET_GLOBAL_INT, AMSL), optionally
         with a velocity feed-forward and a yaw."""
-        if not (math.isfinite(alt_amsl) and abs(lat_e7) <= 900_000_000 and abs(lon_e7) <= 1_800_000_000):
-            raise ValueError("global position target out of range")
-        v = (0.0, 0.0, 0.0) if velocity_ned is None else tuple(float(c) for c in velocity_ned)
-        mask = frames.type_mask(position=True, velocity=velocity_ned is not None, yaw=yaw_ned is not None)
         with self._lock:
-            self._target_seq += 1
-            self._target = _Target(
-                "global", self._clock(), self._target_seq, velocity_ned=v, lat_e7=int(lat_e7),
-                lon_e7=int(lon_e7), alt_amsl=float(alt_amsl), yaw_ned=yaw_ned, mask=mask,
-            )
+            target = setpoints.global_target(lat_e7, lon_e7, alt_amsl, velocity_ned, yaw_ned,
+                                             self._clock(), self._target_seq + 1)
+            self._target_seq, self._target = target.seq, target
         self._stream(self._clock())
 
     def clear_target(self) -> None:
@@ -699,26 +673,10 @@ class AutopilotSession:
             lambda mav: mav.heartbeat_send(mav_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
         )
 
-    def _send_target(self, target: _Target) -> None:
+    def _send_target(self, target: setpoints.Target) -> None:
         ts, tc = self._target_ids
         boot = self._boot_ms()
-        if target.kind == "velocity":
-            vx, vy, vz = target.velocity_ned
-            self._send(
-                lambda mav: mav.set_position_target_local_ned_send(
-                    boot, ts, tc, mavlink.MAV_FRAME_LOCAL_NED, target.mask,
-                    0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, target.yaw_rate_ned,
-                )
-            )
-        else:
-            vx, vy, vz = target.velocity_ned
-            yaw = 0.0 if target.yaw_ned is None else target.yaw_ned
-            self._send(
-                lambda mav: mav.set_position_target_global_int_send(
-                    boot, ts, tc, mavlink.MAV_FRAME_GLOBAL_INT, target.mask,
-                    target.lat_e7, target.lon_e7, target.alt_amsl, vx, vy, vz, 0.0, 0.0, 0.0, yaw, 0.0,
-                )
-            )
+        self._send(lambda mav: setpoints.send_target(mav, target, boot, ts, tc))
         self.stats["setpoints_sent"] += 1
 
     def _stream(self, now: float) -> None:
@@ -739,11 +697,8 @@ class AutopilotSession:
                             "the autopilot's offboard-loss failsafe takes over",
                         )
                 return
-            if self._dialect is Dialect.ARDUPILOT:
-                due = target.seq != self._sent_seq or now - self._last_stream_send >= self.config.ardupilot_refresh
-            else:
-                due = target.seq != self._sent_seq or now - self._last_stream_send >= 1.0 / self.config.setpoint_rate
-            if not due:
+            period = setpoints.resend_period(self._dialect, self.config.setpoint_rate, self.config.ardupilot_refresh)
+            if not setpoints.due(target, self._sent_seq, now, self._last_stream_send, period):
                 return
             if self._stream_since is None:
                 self._stream_since = now
