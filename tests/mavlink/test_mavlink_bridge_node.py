@@ -2,7 +2,8 @@
 the bridge arms, takes off and enters OFFBOARD on the first setpoints; setpoints move the
 simulated aircraft and odometry comes back in map; a setpoint below the minimum height or
 out of the geofence is clamped and counted in mavlink/status, a NaN one replaced by a
-hover; when the setpoints stop the bridge stops streaming and the autopilot holds."""
+hover; when the setpoints stop the bridge stops streaming and the autopilot holds. Without
+auto_engage the operator's arm / take-off / engage / land services fly it."""
 from __future__ import annotations
 
 import math
@@ -103,3 +104,55 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
     s = h.last_status()
     assert s["stream_stops"] == "1" and s["in_control"] == "false" and "failsafe" in s["suspended_reason"]
     assert h.status[-1].level == DiagnosticStatus.WARN
+
+
+def _call(h, srv_type, name: str, request, timeout: float, while_waiting=None):
+    """Call a bridge service; ``while_waiting`` (e.g. playing the controller) runs between spins."""
+    client = h.node.create_client(srv_type, names.uav_topic(UAV, name))
+    h.spin_until(client.service_is_ready, 10.0, f"service {name}")
+    future = client.call_async(request)
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        if while_waiting is not None:
+            while_waiting()
+        else:
+            h.executor.spin_once(timeout_sec=0.02)
+    assert future.done(), f"{name}: no answer in {timeout} s\n{h.log_text()}"
+    return future.result()
+
+
+def test_operator_services_without_auto_engage(tmp_path):
+    """auto_engage off: setpoints alone do not arm; the operator's arm, take-off (the same
+    state machine, take-off only) and engage services fly it; land lets go."""
+    from std_srvs.srv import SetBool, Trigger
+
+    h = Harness(74, 14670, tmp_path)
+    try:
+        h.spawn("sim", [sys.executable, "-m", "sim_uav.px4_sim", "--listen", f"udpin:127.0.0.1:{h.port}",
+                        "--home", str(HOME.latitude), str(HOME.longitude), str(HOME.altitude),
+                        "--param", "MPC_TKO_SPEED=4.0", "--duration", "120"])
+        h.spawn("bridge", [sys.executable, "-m", "mavlink_bridge.bridge_node", "--ros-args", "--params-file",
+                           str(PARAMS), "-p", f"uav_id:={UAV}", "-p", f"connection_url:=udpout:127.0.0.1:{h.port}",
+                           "-p", f"takeoff_height:={TAKEOFF}", "-p", "heartbeat_period:=0.2",
+                           "-p", "status_period:=0.2", "-p", "auto_engage:=false"])
+        scene(h)
+        h.spin_until(lambda: h.odom and h.last_status().get("home_known") == "true", 20.0, "odometry and home")
+        h.fly((0.0, 0.0, 0.0), 1.0)
+        assert h.last_status()["armed"] == "false" and h.last_status()["in_control"] == "false"
+
+        assert _call(h, SetBool, names.SRV_MAVLINK_ARM, SetBool.Request(data=True), 10.0).success
+        answer = _call(h, Trigger, names.SRV_MAVLINK_TAKEOFF, Trigger.Request(), 40.0)
+        assert answer.success and answer.message == "took off", h.log_text()
+        h.spin_until(lambda: h.position()[2] > 0.95 * TAKEOFF, 5.0, "take-off height in odometry")
+        assert h.last_status()["in_control"] == "false"   # take-off only: no engage
+
+        answer = _call(h, Trigger, names.SRV_MAVLINK_ENGAGE, Trigger.Request(), 20.0,
+                       while_waiting=lambda: h.fly((0.0, 0.0, 0.0), 0.1))
+        assert answer.success, h.log_text()
+        h.spin_until(lambda: h.last_status().get("in_control") == "true", 5.0, "in control")
+
+        assert _call(h, Trigger, names.SRV_MAVLINK_LAND, Trigger.Request(), 10.0).success
+        h.spin_until(lambda: h.last_status().get("mode") == "land", 5.0, "landing")
+        assert h.last_status()["launch_failures"] == "0"
+    finally:
+        h.close()
