@@ -2,7 +2,7 @@
 
 One node per UAV. It turns the controller's setpoints into MAVLink and the autopilot's
 telemetry into the topics sim_uav publishes, so every other node runs unchanged against
-a real aircraft. The protocol lives in :mod:`mavlink_bridge.protocol`, the frame maths in
+a real aircraft. The protocol lives in :mod:`mavlink_bridge.session`, the frame maths in
 :mod:`mavlink_bridge.frames`, the safety check in :mod:`mavlink_bridge.setpoint_gate`.
 
 Inputs (``/<uav_id>/...`` unless absolute):
@@ -72,19 +72,15 @@ from std_srvs.srv import SetBool, Trigger
 
 from mavlink_bridge import fence, frames, preflight
 from mavlink_bridge.clock_sync import BootClockSync
-from mavlink_bridge.protocol import (
-    AutopilotSession,
-    Dialect,
-    Mode,
-    SessionConfig,
-    load_signing_key,
-    mavlink,
-)
+from mavlink_bridge.dialect import Dialect, Mode
+from mavlink_bridge.engage import EngageConfig, EngageSequence, Step, VehicleView
+from mavlink_bridge.link import load_signing_key, mavlink
+from mavlink_bridge.session import AutopilotSession, SessionConfig
 from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
 from coverage_tracker.sensing import nadir_optical_quaternion
 from sar_common import names, presets
 from sar_common.geodesy import GeoAnchor
-from sar_common.rate_limit import TokenBucket
+from sar_common.rate_limit import TokenBucket, should_log
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, raster_from_msg, seconds_to_time
 from sar_common.ros.node_main import run_node
@@ -95,26 +91,9 @@ try:  # tf2_msgs is part of every ROS install but not of every wheel set
 except ImportError:  # pragma: no cover
     TFMessage = None
 
-# TODO(lead): move these per-UAV names into sar_common.names.
-GPS_FIX = "gps/fix"                    # sensor_msgs/NavSatFix
-BATTERY = "battery"                    # sensor_msgs/BatteryState
-MAVLINK_STATUS = "mavlink/status"      # diagnostic_msgs/DiagnosticStatus
-TF = "/tf"                             # tf2_msgs/TFMessage
-SRV_ARM = "mavlink/arm"                # std_srvs/SetBool
-SRV_TAKEOFF = "mavlink/takeoff"        # std_srvs/Trigger
-SRV_LAND = "mavlink/land"
-SRV_HOLD = "mavlink/hold"
-SRV_RETURN = "mavlink/return"
-SRV_ENGAGE = "mavlink/engage"
-
-LOG_FIRST = 5
-LOG_EVERY = 100
 STATE_MAX_AGE = 1.0      # [s] older telemetry is no position for the guard
 CAPTURE_CLOCK_TOLERANCE = 10.0  # [s] an exposure time further from our clock is not trusted
-
-
-def _should_log(count: int) -> bool:
-    return count <= LOG_FIRST or count % LOG_EVERY == 0
+ENGAGE_POLL = 0.02       # [s] between ticks of the engage sequence while it waits
 
 
 class MavlinkBridge(Node):
@@ -127,8 +106,6 @@ class MavlinkBridge(Node):
         self._state: frames.EnuState | None = None
         self._state_time = -math.inf
         self._last_setpoint = -math.inf
-        self._launching = False
-        self._last_launch = -math.inf
         self._counts = {"setpoints_received": 0, "setpoints_forwarded": 0, "setpoints_dropped": 0,
                         "bad_frame": 0, "launch_failures": 0, "captures_published": 0,
                         "captures_dropped": 0, "images_missed": 0}
@@ -150,13 +127,13 @@ class MavlinkBridge(Node):
         topic = lambda rel: names.uav_topic(self._uav, rel)  # noqa: E731
         self._odom_pub = self.create_publisher(Odometry, topic(names.ODOMETRY), qos.RELIABLE)
         self._pose_pub = self.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
-        self._fix_pub = self.create_publisher(NavSatFix, topic(GPS_FIX), qos.RELIABLE)
-        self._battery_pub = self.create_publisher(BatteryState, topic(BATTERY), qos.RELIABLE)
-        self._status_pub = self.create_publisher(DiagnosticStatus, topic(MAVLINK_STATUS), qos.RELIABLE)
+        self._fix_pub = self.create_publisher(NavSatFix, topic(names.GPS_FIX), qos.RELIABLE)
+        self._battery_pub = self.create_publisher(BatteryState, topic(names.BATTERY), qos.RELIABLE)
+        self._status_pub = self.create_publisher(DiagnosticStatus, topic(names.MAVLINK_STATUS), qos.RELIABLE)
         self._capture_pub = self.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
         self._tf_pub = None
         if self._publish_tf and TFMessage is not None:
-            self._tf_pub = self.create_publisher(TFMessage, TF, qos.RELIABLE)
+            self._tf_pub = self.create_publisher(TFMessage, names.TF, qos.RELIABLE)
         self._odom = Odometry()
         self._odom.header.frame_id = names.MAP_FRAME
         self._odom.child_frame_id = base
@@ -170,9 +147,10 @@ class MavlinkBridge(Node):
         self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
 
         services = MutuallyExclusiveCallbackGroup()
-        self.create_service(SetBool, topic(SRV_ARM), self._srv_arm, callback_group=services)
-        for name, fn in ((SRV_TAKEOFF, self._srv_takeoff), (SRV_LAND, self._srv_land), (SRV_HOLD, self._srv_hold),
-                         (SRV_RETURN, self._srv_return), (SRV_ENGAGE, self._srv_engage)):
+        self.create_service(SetBool, topic(names.SRV_MAVLINK_ARM), self._srv_arm, callback_group=services)
+        for name, fn in ((names.SRV_MAVLINK_TAKEOFF, self._srv_takeoff), (names.SRV_MAVLINK_LAND, self._srv_land),
+                         (names.SRV_MAVLINK_HOLD, self._srv_hold), (names.SRV_MAVLINK_RETURN, self._srv_return),
+                         (names.SRV_MAVLINK_ENGAGE, self._srv_engage)):
             self.create_service(Trigger, topic(name), fn, callback_group=services)
 
         self._session = AutopilotSession.open(self._url, self._config, self._on_session_event, self._baud)
@@ -271,11 +249,15 @@ class MavlinkBridge(Node):
                                        min_value=0.1, max_value=60.0),
             ardupilot_refresh=cfg.ardupilot_refresh, source_system=cfg.source_system,
             require_autopilot_fence=self._autopilot_fence)
-        self._auto_takeoff = declare(self, "auto_takeoff", True, "take off first when on the ground")
-        self._takeoff_height = declare(self, "takeoff_height", 20.0, "take-off height above home [m]",
-                                       min_value=1.0, max_value=500.0)
-        self._takeoff_timeout = declare(self, "takeoff_timeout", 60.0, "take-off must end within [s]",
-                                        min_value=1.0, max_value=600.0)
+        self._engage = EngageSequence(EngageConfig(
+            auto_engage=self._auto_engage,
+            auto_takeoff=declare(self, "auto_takeoff", True, "take off first when on the ground"),
+            takeoff_height=declare(self, "takeoff_height", 20.0, "take-off height above home [m]",
+                                   min_value=1.0, max_value=500.0),
+            takeoff_timeout=declare(self, "takeoff_timeout", 60.0, "take-off must end within [s]",
+                                    min_value=1.0, max_value=600.0),
+            engage_timeout=cfg.engage_timeout, uav=self._uav))
+        self._engage_lock = threading.Lock()
         self._orientation = declare(self, "orientation", "yaw", "base_link: heading only (as sim_uav) or full",
                                     choices=["yaw", "full"])
         self._publish_tf = declare(self, "publish_tf", True, "publish map -> <uav>/base_link on /tf")
@@ -355,7 +337,7 @@ class MavlinkBridge(Node):
             return
         for kind in result.interventions:
             n = self._gate.counts[kind]
-            if _should_log(n):
+            if should_log(n):
                 self.get_logger().warning(
                     f"guard '{kind}' (#{n}): setpoint {np.round(v, 2).tolist()} / {yaw_rate:.2f} -> "
                     f"{np.round(result.velocity, 2).tolist()} / {result.yaw_rate:.2f} at "
@@ -369,19 +351,23 @@ class MavlinkBridge(Node):
     def _drop(self, why: str) -> None:
         self._counts["setpoints_dropped"] += 1
         n = self._log_counts[why] = self._log_counts.get(why, 0) + 1
-        if _should_log(n):
+        if should_log(n):
             self.get_logger().warning(f"setpoint dropped (#{n}): {why}")
 
     # ------------------------------------------------------------------ engagement
-    def _maybe_launch(self) -> None:
+    def _vehicle_view(self) -> VehicleView:
         s = self._session
-        now = time.monotonic()
-        if (not self._auto_engage or self._launching or s.want_control or s.suspended_reason
-                or s.control_error or not s.link_up or now - self._last_launch < 5.0):
-            return  # after a give-up (control_error) only the operator's engage starts again
-        self._launching = True
-        self._last_launch = now
-        threading.Thread(target=self._launch, name="mavlink-launch", daemon=True).start()
+        t = s.telemetry()
+        return VehicleView(
+            link_up=s.link_up, dialect=s.dialect.value if s.dialect else None, armed=t.armed,
+            on_ground=self._on_ground(), relative_altitude=t.relative_altitude, in_offboard=s.in_offboard,
+            want_control=s.want_control, suspended=bool(s.suspended_reason), control_error=bool(s.control_error))
+
+    def _maybe_launch(self) -> None:
+        with self._engage_lock:
+            started = self._engage.trigger(time.monotonic(), self._vehicle_view())
+        if started:
+            threading.Thread(target=self._drive_engage, name="mavlink-launch", daemon=True).start()
 
     def _on_ground(self) -> bool:
         t = self._session.telemetry()
@@ -389,40 +375,47 @@ class MavlinkBridge(Node):
             return t.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
         return t.relative_altitude is not None and t.relative_altitude < 0.5
 
-    def _launch(self) -> None:
+    def _drive_engage(self) -> str:
+        """Run the arm / take-off / engage sequence to its end (blocking: the session's
+        calls wait for the autopilot); its outcome."""
+        while True:
+            with self._engage_lock:
+                step = self._engage.tick(time.monotonic(), self._vehicle_view())
+                busy = self._engage.busy
+                outcome = self._engage.outcome
+                log = self._engage.drain_log()
+            self._log_engage(log)
+            if not busy:
+                return outcome
+            if step is None:
+                time.sleep(ENGAGE_POLL)
+                continue
+            ok, detail = self._run_step(step)
+            with self._engage_lock:
+                self._engage.done(step, time.monotonic(), ok, detail)
+
+    def _run_step(self, step: Step) -> tuple[bool, str]:
         s = self._session
-        log = self.get_logger()
-        try:
-            t = s.telemetry()
-            if s.dialect is None:
-                return
-            on_ground = self._on_ground()
-            if on_ground and not self._auto_takeoff:
-                log.warning("on the ground and auto_takeoff is false: waiting (call mavlink/takeoff)")
-                return
-            if not t.armed:
-                if not self._preflight_ok():
-                    return
-                if s.dialect is Dialect.ARDUPILOT:
-                    s.set_mode(Mode.OFFBOARD)  # ArduPilot arms and takes off in GUIDED
-                result = s.arm()
-                if not result.accepted:
-                    self._counts["launch_failures"] += 1
-                    log.error(f"arming failed: {result.describe()}")
-                    return
-                log.info("armed")
-            if on_ground:
-                if not self._takeoff():
-                    return
+        if step is Step.PREFLIGHT:
+            return self._preflight_ok(), ""
+        if step is Step.SET_GUIDED:
+            s.set_mode(Mode.OFFBOARD)  # ArduPilot arms and takes off in GUIDED
+            return True, ""
+        if step is Step.ENGAGE:
             s.engage()
-            if s.wait_for(lambda: s.in_offboard or bool(s.suspended_reason), self._config.engage_timeout + 1.0):
-                if s.in_offboard:
-                    log.info(f"in {Mode.OFFBOARD.value}: the stack flies {self._uav}")
-            else:
-                self._counts["launch_failures"] += 1
-                log.error("did not get into offboard")
-        finally:
-            self._launching = False
+            return True, ""
+        result = s.arm() if step is Step.ARM else s.takeoff(self._engage.config.takeoff_height)
+        return result.accepted, result.describe()
+
+    def _log_engage(self, entries: list[tuple[str, str]]) -> None:
+        for level, text in entries:
+            self._log(level, text)
+
+    def _abort_engage(self, reason: str) -> None:
+        with self._engage_lock:
+            self._engage.abort(reason)
+            log = self._engage.drain_log()
+        self._log_engage(log)
 
     def _preflight_ok(self) -> bool:
         """Run the pre-arm checks (reads the failsafe parameters); log and keep the reasons."""
@@ -506,21 +499,6 @@ class MavlinkBridge(Node):
             self._fence_busy = False
             self._publish_status()
 
-    def _takeoff(self) -> bool:
-        s = self._session
-        h = self._takeoff_height
-        result = s.takeoff(h)
-        if not result.accepted:
-            self._counts["launch_failures"] += 1
-            self.get_logger().error(f"take-off failed: {result.describe()}")
-            return False
-        self.get_logger().info(f"taking off to {h:.1f} m")
-        ok = s.wait_for(lambda: (s.telemetry().relative_altitude or 0.0) >= 0.95 * h, self._takeoff_timeout)
-        if not ok:
-            self._counts["launch_failures"] += 1
-            self.get_logger().error(f"take-off did not reach {0.95 * h:.1f} m in {self._takeoff_timeout} s")
-        return ok
-
     # ------------------------------------------------------------------ services
     def _answer(self, response, result, what: str):
         response.success = bool(result.accepted) if hasattr(result, "accepted") else bool(result)
@@ -531,17 +509,27 @@ class MavlinkBridge(Node):
         return self._answer(response, self._session.arm() if request.data else self._session.disarm(), "arm")
 
     def _srv_takeoff(self, _request, response):
-        response.success = self._takeoff()
+        with self._engage_lock:
+            started = self._engage.begin(time.monotonic(), takeoff_only=True)
+            phase = self._engage.phase.value
+        if not started:
+            response.success = False
+            response.message = f"the arm / take-off / engage sequence is running ({phase})"
+            return response
+        response.success = self._drive_engage() == "took_off"
         response.message = "took off" if response.success else "take-off failed (see log)"
         return response
 
     def _srv_land(self, _request, response):
+        self._abort_engage("land commanded")
         return self._answer(response, self._session.land(), "land")
 
     def _srv_hold(self, _request, response):
+        self._abort_engage("hold commanded")
         return self._answer(response, self._session.set_mode(Mode.HOLD), "hold")
 
     def _srv_return(self, _request, response):
+        self._abort_engage("return commanded")
         return self._answer(response, self._session.return_to_launch(), "return")
 
     def _srv_engage(self, _request, response):
@@ -551,9 +539,9 @@ class MavlinkBridge(Node):
         return response
 
     # ------------------------------------------------------------------ telemetry out
-    def _on_session_event(self, level: str, text: str) -> None:
-        # One call site per severity: rclpy refuses a call site whose severity changes
-        # ("Logger severity cannot be changed between calls").
+    def _log(self, level: str, text: str) -> None:
+        """Log at level error | warn | info. One call site per severity: rclpy refuses a
+        call site whose severity changes ("Logger severity cannot be changed between calls")."""
         log = self.get_logger()
         if level == "error":
             log.error(text)
@@ -561,6 +549,9 @@ class MavlinkBridge(Node):
             log.warning(text)
         else:
             log.info(text)
+
+    def _on_session_event(self, level: str, text: str) -> None:
+        self._log(level, text)
         if level != "info" or "mode" in text or "back" in text:
             self._publish_status()
 
@@ -668,7 +659,7 @@ class MavlinkBridge(Node):
     def _drop_capture(self, why: str) -> None:
         self._counts["captures_dropped"] += 1
         n = self._log_counts[why] = self._log_counts.get(why, 0) + 1
-        if _should_log(n):
+        if should_log(n):
             self.get_logger().warning(f"capture not published (#{n}): {why}")
 
     def _on_image(self, msg) -> None:
@@ -796,6 +787,7 @@ class MavlinkBridge(Node):
         sig = s.signing_counters()  # pymavlink's own: badsig = packets whose signature failed
         values.update({"goodsig": str(sig["goodsig"]), "badsig": str(sig["badsig"]),
                        "signing_rejected": str(sig["rejected"])})
+        self._counts["launch_failures"] = self._engage.failures
         values.update({k: str(v) for k, v in self._counts.items()})
         values.update({f"guard_{k}": str(v) for k, v in sorted(self._gate.counts.items()) if k != NO_LIMITS})
         values.update({k: str(v) for k, v in s.stats.items()})
@@ -811,6 +803,7 @@ class MavlinkBridge(Node):
                 self.get_logger().error(f"status publish failed: {exc!r}")
 
     def close(self) -> None:
+        self._abort_engage("shutting down")
         self._session.close()
 
 
