@@ -34,6 +34,7 @@ ROUTE_MARKERS = "/planner/route_markers"        # visualization_msgs/MarkerArray
 DETECTION_MARKERS = "/search/detection_markers"  # visualization_msgs/MarkerArray (ground positions)
 LIVE_VIEW_STATUS = "/live_view/status"          # diagnostic_msgs/DiagnosticStatus (clients, drops)
 TF = "/tf"                                      # tf2_msgs/TFMessage (map -> <uav>/base_link)
+TF_STATIC = "/tf_static"                        # tf2_msgs/TFMessage, latched (base_link -> camera frames)
 
 # --- services ----------------------------------------------------------------
 GET_HEIGHT = "/terrain/get_height"              # sar_interfaces/GetHeight

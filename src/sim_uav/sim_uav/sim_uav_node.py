@@ -181,7 +181,7 @@ class SimUav(Node):
                 self.get_logger().warning("tf2_msgs is not installed: /tf and /tf_static are not published")
             else:
                 self._tf_pub = self.create_publisher(TFMessage, names.TF, qos.RELIABLE)
-                self._tf_static_pub = self.create_publisher(TFMessage, "/tf_static", qos.LATCHED)
+                self._tf_static_pub = self.create_publisher(TFMessage, names.TF_STATIC, qos.LATCHED)
         self._status_sub = self.create_subscription(SearchStatus, names.SEARCH_STATUS, self._on_status, qos.RELIABLE)
         self._gt_pub = self.create_publisher(PoseArray, names.PEOPLE_GROUND_TRUTH, qos.LATCHED)
         subs = [self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED),
