@@ -156,11 +156,14 @@ def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -
     recorded_odometry = [(m.header.stamp.sec, m.header.stamp.nanosec, m.pose.pose.position.x,
                           m.pose.pose.position.y, m.pose.pose.position.z)
                          for _, m in read_topic(run_dir / "mission.mcap", "/uav0/odom")]
-    # reliable: from the first message the listener got (its discovery, in this process, may come
-    # after the mission starts on a loaded machine) it got every one the recorder got, in order
+    # What the listener saw, in its order, is in the recording with the same values. How much it
+    # saw depends on the machine: its discovery (in this process) may come after the start, and a
+    # keep-last reader that falls behind drops the oldest; the recorder's completeness is the
+    # check below (every step, and no sequence gap counted by the recorder itself).
     assert len(listener.odometry) >= 100
-    first = recorded_odometry.index(listener.odometry[0])
-    assert listener.odometry == recorded_odometry[first:first + len(listener.odometry)]  # none missed between
+    index = {sample: k for k, sample in enumerate(recorded_odometry)}
+    positions = [index[sample] for sample in listener.odometry]  # KeyError: a value not recorded
+    assert positions == sorted(positions)
     steps = np.array([sec * 10 + round(nsec / 1e8) for sec, nsec, *_ in recorded_odometry])
     np.testing.assert_array_equal(steps, np.arange(len(steps)))  # from step 0, none missing
     # and the recorder, counting publisher sequence gaps itself, reports nothing lost
