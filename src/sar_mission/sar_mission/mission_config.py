@@ -467,6 +467,8 @@ def node_parameters(
             "seed": config.seed,
             "lockstep": True,
             "wait_for_recorder": "mcap_recorder",
+            # the lockstep's readers of step 0's odometry: the planner and the controllers
+            "wait_for_odometry_readers": ",".join([planner_executable(config)[1], controller_executable(config)[1]]),
             "max_sim_time": config.end_time() + 1.0,
         },
         "mcap_recorder": {

@@ -260,6 +260,12 @@ class SimUav(Node):
         self._recorder = d("wait_for_recorder", "", "before the first step, wait (startup_timeout) for a node of "
                            "this name to subscribe to the clock and every UAV's odometry, pose and captures, so that "
                            "a recording starts with step 0 ('' = do not wait)")
+        # the odometry of a step is volatile: a lockstep reader matched after step 0 would miss it
+        # and the lockstep would time out, so the first step waits for each of these nodes
+        readers = d("wait_for_odometry_readers", "", "before the first step, wait (startup_timeout) for nodes of "
+                    "these names (comma separated, e.g. the planner and the controller) to subscribe to every "
+                    "UAV's odometry ('' = only for some subscriber)")
+        self._odometry_readers = [name.strip() for name in readers.split(",") if name.strip()]
         if self.get_parameter("use_sim_time").value:
             self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
         try:
@@ -472,6 +478,8 @@ class SimUav(Node):
         while True:
             missing = [f"controller of {io.v.uav_id}" for io in self._io
                        if io.setpoint_sub.get_publisher_count() == 0 or io.odom_pub.get_subscription_count() == 0]
+            missing += [f"{reader} on {io.odom_pub.topic_name}" for io in self._io for reader in self._odometry_readers
+                        if not self._subscribed(reader, io.odom_pub.topic_name)]
             if self._wait_ack and self._status_sub.get_publisher_count() == 0:
                 missing.append(f"coverage node ({names.SEARCH_STATUS} publisher)")
             if self._images and self._image_reader:
