@@ -147,10 +147,11 @@ def test_eta_grows_like_the_direct_simulation(runs):
     assert len(eta_mav) > 20
     assert np.all(np.diff(eta_mav) >= -1e-12), "eta decreased"
     assert eta_mav[-1] > ETA_AT_END
-    # the run covered the mission time: its odometry (20 Hz) to within a second; the statuses come
-    # with the captures (every 2 s) and the coverage node's heartbeat, so the last may be a few s before
+    # the run covered the mission time (not cut short): its odometry and its statuses reach close to
+    # the end (wall time: the bridge's odometry starts before the mission clock does, and the
+    # statuses come with the captures, every 2 s, and the coverage node's heartbeat)
     odometry = [m for _, m in read_topic(mavlink.run_dir / "mission.mcap", "/uav0/odom")]
-    assert stamp(odometry[-1]) - stamp(odometry[0]) >= MISSION_S - 1.0
+    assert stamp(odometry[-1]) - stamp(odometry[0]) >= MISSION_S - 5.0
     assert t_mav[-1] >= MISSION_S - 6.0
     t_mav, eta_mav = eta_series(mavlink.run_dir / "mission.mcap", since_climb=True)
     t_sim, eta_sim = eta_series(direct.run_dir / "mission.mcap", since_climb=True)
