@@ -1,6 +1,7 @@
 """Subscribes raw to the given topics of a recording (its recorded types and QoS) and writes, per
 message received, ``{"topic", "sha"}`` (sha256 of the CDR bytes) as a JSON line; exits when every
-topic has delivered as many messages as the recording holds, or after 240 s.
+topic has delivered as many messages as the recording holds, or once nothing has come for
+IDLE_EXIT_S (so a short topic shows up as a count, not as a hung listener).
 
 Once each of its subscriptions has matched a publisher (its side of the discovery, which
 can lag the publisher's), it subscribes to READY_TOPIC: a replay told to wait for a
@@ -20,6 +21,8 @@ from sar_live_view.replay import recorded_topics
 
 READY_TOPIC = "/replay_test/listener_ready"
 MATCH_TIMEOUT_S = 120.0
+FIRST_MESSAGE_TIMEOUT_S = 120.0
+IDLE_EXIT_S = 20.0
 
 
 def main() -> int:
@@ -31,7 +34,10 @@ def main() -> int:
     subscriptions = []
     out = open(out_path, "w", encoding="utf-8")
 
+    last_message = [None]
+
     def callback(topic, data):
+        last_message[0] = time.monotonic()
         counts[topic] += 1
         out.write(json.dumps({"topic": topic, "sha": hashlib.sha256(data).hexdigest()}) + "\n")
 
@@ -47,8 +53,13 @@ def main() -> int:
     while time.monotonic() < matched_by and any(sub.get_publisher_count() == 0 for sub in subscriptions):
         rclpy.spin_once(node, timeout_sec=0.05)
     node.create_subscription(Empty, READY_TOPIC, lambda _msg: None, 1)
-    deadline = time.monotonic() + 240.0
-    while time.monotonic() < deadline and any(counts[t] < recorded[t].count for t in topics):
+    first_by = time.monotonic() + FIRST_MESSAGE_TIMEOUT_S
+
+    def waiting() -> bool:
+        now = time.monotonic()
+        return now < first_by if last_message[0] is None else now < last_message[0] + IDLE_EXIT_S
+
+    while waiting() and any(counts[t] < recorded[t].count for t in topics):
         rclpy.spin_once(node, timeout_sec=0.1)
     out.close()
     print(counts, {t: recorded[t].count for t in topics}, flush=True)

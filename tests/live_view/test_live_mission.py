@@ -190,13 +190,15 @@ def test_replay_republishes_every_message_in_order(live_run, tmp_path):
                                  *chosen], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         # the listener subscribes to READY_TOPIC once its own readers matched the replay's writers
-        replay = subprocess.run(["replay", str(mcap), "--rate", "20", "--wait-for-subscription", *chosen,
-                                 "/replay_test/listener_ready"],
+        # latched topics keep their recorded depth 1: waiting for the acks is what makes 20x lossless
+        replay = subprocess.run(["replay", str(mcap), "--rate", "20", "--wait-for-acks", "5000",
+                                 "--wait-for-subscription", *chosen, "/replay_test/listener_ready"],
                                 env=env, capture_output=True, text=True, timeout=300)
         assert replay.returncode == 0, replay.stdout + replay.stderr
     finally:
         listener_out, _ = listener.communicate(timeout=120)
     assert listener.returncode == 0, listener_out
+    assert " 0 not acknowledged" in replay.stdout, replay.stdout
     got: dict[str, list[str]] = {t: [] for t in chosen}
     for line in out.read_text().splitlines():
         item = json.loads(line)

@@ -6,7 +6,11 @@ with the recording's own ``/clock`` (or, for a recording without one, a ``/clock
 from the log times), so nodes under ``use_sim_time`` run against it. Each topic gets the
 QoS its recorded publishers offered (latched topics stay latched). ``--live`` serves the
 replay to Foxglove (the live view node, in this process), with the visualisation node
-too when the recording lacks its topics.
+too when the recording lacks its topics. ``--wait-for-acks MS`` makes the replay lossless
+for reliable readers: a latched topic keeps its recorded depth (often 1), so at a high rate
+a slow reader could otherwise miss a sample its writer had already replaced. The replay
+waits only when a writer's history is full (every message of a depth-1 topic, every
+thousandth of a volatile one): a wait per message would follow the DDS heartbeat period.
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ import time
 from pathlib import Path
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -43,16 +48,22 @@ def publisher_profile(topic: RecordedTopic, depth: int) -> QoSProfile:
 class ReplayNode(Node):
     """One raw publisher per recorded topic (and /clock when the recording has none)."""
 
-    def __init__(self, topics: dict[str, RecordedTopic], depth: int = 1000) -> None:
+    def __init__(self, topics: dict[str, RecordedTopic], depth: int = 1000, ack_timeout_s: float = 0.0) -> None:
         super().__init__(NODE_NAME)
+        self.ack_timeout = Duration(nanoseconds=int(ack_timeout_s * 1e9)) if ack_timeout_s > 0 else None
+        self.unacknowledged = 0  # writer histories still unacknowledged after ack_timeout (samples may be lost)
         self.publishers_by_topic = {}
+        self._history_depth: dict[str, int] = {}
+        self._since_acked: dict[str, int] = {}  # samples published since the topic's readers last acknowledged all
         for topic, info in sorted(topics.items()):
             try:
                 msg_class = import_message_type(info.type_name)
             except ImportError as exc:
                 self.get_logger().error(f"not replaying {topic}: {exc}")
                 continue
-            self.publishers_by_topic[topic] = self.create_publisher(msg_class, topic, publisher_profile(info, depth))
+            profile = publisher_profile(info, depth)
+            self.publishers_by_topic[topic] = self.create_publisher(msg_class, topic, profile)
+            self._history_depth[topic], self._since_acked[topic] = profile.depth, 0
         self.own_clock = None
         if names.CLOCK not in topics:
             self.own_clock = self.create_publisher(Clock, names.CLOCK, 10)
@@ -63,8 +74,23 @@ class ReplayNode(Node):
             msg.clock.sec, msg.clock.nanosec = divmod(int(log_time_ns), 1_000_000_000)
             self.own_clock.publish(msg)
         publisher = self.publishers_by_topic.get(topic)
-        if publisher is not None:
-            publisher.publish(data)  # bytes: published as serialized, untouched
+        if publisher is None:
+            return
+        if self.ack_timeout is not None and self._since_acked[topic] >= self._history_depth[topic]:
+            # the next sample replaces one a reader may still lack (best-effort writers answer at once)
+            if not publisher.wait_for_all_acked(self.ack_timeout):
+                self.unacknowledged += 1
+            self._since_acked[topic] = 0
+        publisher.publish(data)  # bytes: published as serialized, untouched
+        self._since_acked[topic] += 1
+
+    def wait_for_all_acked(self) -> None:
+        """At the end: every topic's last samples acknowledged (or ack_timeout per topic)."""
+        if self.ack_timeout is None:
+            return
+        for topic, publisher in self.publishers_by_topic.items():
+            if self._since_acked[topic] and not publisher.wait_for_all_acked(self.ack_timeout):
+                self.unacknowledged += 1
 
     def wait_for_subscriptions(self, topics: list[str], timeout: float) -> list[str]:
         """Topics among ``topics`` still without a subscriber after ``timeout`` s."""
@@ -118,12 +144,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--qos-depth", type=int, default=1000, help="keep-last depth of volatile topics")
     parser.add_argument("--wait-for-subscription", nargs="*", default=[], metavar="TOPIC",
                         help=f"start once each TOPIC has a subscriber (at most {WAIT_TIMEOUT_S:.0f} s)")
+    parser.add_argument("--wait-for-acks", type=float, default=0.0, metavar="MS",
+                        help="after each message on a reliable topic, wait up to MS ms for its readers to "
+                             "acknowledge it (lossless for slow readers; the pace follows them)")
     parser.add_argument("--linger", type=float, default=2.0,
                         help="wall s to stay up after the last message (reliable delivery, late latched readers)")
     args = parser.parse_args(argv)
     path = args.mcap / "mission.mcap" if args.mcap.is_dir() else args.mcap
-    if args.rate < 0 or args.qos_depth < 1:
-        print("replay: --rate must be >= 0 and --qos-depth >= 1", file=sys.stderr)
+    if args.rate < 0 or args.qos_depth < 1 or args.wait_for_acks < 0:
+        print("replay: --rate and --wait-for-acks must be >= 0 and --qos-depth >= 1", file=sys.stderr)
         return 2
     try:
         topics = recorded_topics(path)
@@ -141,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     live = None
     node = None
     try:
-        node = ReplayNode(topics, args.qos_depth)
+        node = ReplayNode(topics, args.qos_depth, args.wait_for_acks * 1e-3)
         if args.live:
             live = _spin_live(path, topics, args.live_port, stop)
         missing = node.wait_for_subscriptions(args.wait_for_subscription, WAIT_TIMEOUT_S)
@@ -159,7 +188,9 @@ def main(argv: list[str] | None = None) -> int:
                 break
             node.publish(message.topic, message.data, message.log_time_ns)
             sent += 1
-        print(f"[replay] published {sent} of {total} messages", flush=True)
+        node.wait_for_all_acked()
+        unacknowledged = f", {node.unacknowledged} not acknowledged in time" if node.ack_timeout else ""
+        print(f"[replay] published {sent} of {total} messages{unacknowledged}", flush=True)
         end = time.monotonic() + args.linger
         while time.monotonic() < end and rclpy.ok():
             time.sleep(0.05)
