@@ -88,7 +88,7 @@ class Harness:
         self.terrain_pub = n.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
         self.area_pub = n.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
         self.route_pub = n.create_publisher(Path, NS + "/" + names.REFERENCE_ROUTE, qos.LATEST)
-        self.odom_pub = n.create_publisher(Odometry, NS + "/" + names.ODOMETRY, qos.RELIABLE)
+        self.odom_pub = n.create_publisher(Odometry, NS + "/" + names.ODOMETRY, qos.ODOMETRY)
         self.setpoints: list[TwistStamped] = []
         self.statuses: list[DiagnosticStatus] = []
         n.create_subscription(TwistStamped, NS + "/" + names.SETPOINT, self.setpoints.append, qos.RELIABLE)

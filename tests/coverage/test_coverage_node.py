@@ -95,7 +95,7 @@ class Harness:
         self.capture_pubs: dict = {}
         self.renew_capture_publishers()
         self.odom_pubs = {
-            u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.RELIABLE) for u in uavs
+            u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.ODOMETRY) for u in uavs
         }
         self.proc: subprocess.Popen | None = None
         self.logs: list[Path] = []

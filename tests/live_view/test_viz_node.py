@@ -94,7 +94,7 @@ def test_viz_node_converts_fields_area_detections_and_odometry(graph):
         "m": node.create_publisher(type(raster_to_msg(grid, np.zeros(grid.shape), "m", "1", anchor)),
                                    names.UNDETECTED_DENSITY, qos.LATEST),
         "det": node.create_publisher(DetectionArray, names.uav_topic("uav0", names.DETECTIONS), qos.RELIABLE),
-        "odom": node.create_publisher(Odometry, names.uav_topic("uav0", names.ODOMETRY), qos.RELIABLE),
+        "odom": node.create_publisher(Odometry, names.uav_topic("uav0", names.ODOMETRY), qos.ODOMETRY),
     }
     assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in pub.values()), 60.0), "viz_node not up"
     elevation = np.arange(12, dtype=float).reshape(grid.shape) + 100.0

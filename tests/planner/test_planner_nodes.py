@@ -89,7 +89,7 @@ class Driver:
                                           self.routes[u].append, qos.RELIABLE)
         self.m_pub = self.node.create_publisher(RasterField, names.UNDETECTED_DENSITY, qos.LATEST)
         self.area_pub = self.node.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
-        self.odom_pubs = {u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.RELIABLE)
+        self.odom_pubs = {u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.ODOMETRY)
                           for u in UAVS}
         self.proc: subprocess.Popen | None = None
         self.log = tmp_path / "node.log"
@@ -331,6 +331,23 @@ def test_lawnmower_node_routes_without_potential(driver_factory):
     d.publish_odom("uav1", 1.0, -100.0, -100.0, 0.0)
     d.spin_until(lambda: len(d.routes["uav0"]) > n, 10.0, "lawnmower epoch 1")
     check_route(d.routes["uav0"][-1], 1.0, p.x, p.y, PRESETS[0], horizon=60.0)
+
+
+def test_planner_gets_the_boundary_odometry_sent_before_it_joined(driver_factory):
+    """A ground station matched again after a radio cut is a late joiner: the odometry of the
+    latest epoch boundary, sent before its reader matched, still reaches it (ODOMETRY keeps
+    5 s of history), so the lockstep planner plans that epoch without a new boundary."""
+    d = driver_factory(37)
+    d.publish_area()
+    for t in (1.0, 1.1, 1.2):
+        for u in UAVS:
+            d.publish_odom(u, t, -100.0, -100.0, 0.0)
+    d.spin_for(0.2)
+    d.start("hedac_planner.lawnmower_planner_node", CONFIG / "lawnmower_planner.yaml",
+            "-p", "camera_presets:=[zenmuse_x5s,mavic_2_enterprise_dual]")
+    d.spin_until(lambda: all(d.routes[u] for u in UAVS), 30.0, "routes of epoch 1 from the history")
+    for u in UAVS:
+        assert [time_to_seconds(r.header.stamp) for r in d.routes[u]] == [pytest.approx(1.0)]
 
 
 def test_hedac_node_free_running_plans_on_a_timer(driver_factory):

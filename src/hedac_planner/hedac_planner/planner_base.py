@@ -137,7 +137,7 @@ class LockstepPlanner(Node):
         for uav_id in self.uav_ids:
             self.create_subscription(
                 Odometry, names.uav_topic(uav_id, names.ODOMETRY),
-                lambda msg, u=uav_id: self._on_odometry(u, msg), qos.RELIABLE, event_callbacks=self.qos_events,
+                lambda msg, u=uav_id: self._on_odometry(u, msg), qos.ODOMETRY, event_callbacks=self.qos_events,
             )
             self._heading_pubs[uav_id] = self.create_publisher(
                 HeadingReference, names.uav_topic(uav_id, names.REFERENCE_HEADING), qos.LATEST

@@ -141,7 +141,7 @@ class _Io:
         self.v = v
         self.camera_frame = names.uav_frame(v.uav_id, names.CAMERA_OPTICAL_FRAME)
         topic = lambda relative: names.uav_topic(v.uav_id, relative)  # noqa: E731
-        self.odom_pub = node.create_publisher(Odometry, topic(names.ODOMETRY), qos.RELIABLE)
+        self.odom_pub = node.create_publisher(Odometry, topic(names.ODOMETRY), qos.ODOMETRY)
         self.pose_pub = node.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
         self.capture_pub = node.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
         self.image_pub = node.create_publisher(Image, topic(names.CAMERA_IMAGE), qos.RELIABLE) if images else None

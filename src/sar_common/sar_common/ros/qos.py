@@ -35,3 +35,15 @@ CAPTURES = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+# Odometry: reliable, and transient local with a few seconds of history (50 steps, 5 s at
+# 10 Hz: more than one planning epoch). A ground station matched again after a radio cut
+# longer than the DDS lease gets the steps published before its side of the match
+# completed, the latest epoch boundary among them, so the lockstep planner can catch up.
+# Volatile readers (controller, coverage, viz) match it as well.
+ODOMETRY = QoSProfile(
+    depth=50,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
