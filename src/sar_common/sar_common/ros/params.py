@@ -3,6 +3,8 @@
 Every node declares its parameters through :func:`declare` so that each carries a
 description and, for numbers, a range that rclpy enforces at declaration (values from
 YAML files and ``--ros-args -p``) and on every later ``set_parameters``.
+:func:`declare_dataclass` declares the fields of a pure config dataclass that carry
+:func:`sar_common.parameters.param` metadata: the parameter's one declaration.
 """
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ from typing import Any
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.node import Node
+
+from sar_common.parameters import build, parameter_fields
 
 
 class ParameterError(ValueError):
@@ -58,3 +62,20 @@ def declare(
     if choices and value not in choices:
         raise ParameterError(f"parameter '{name}' = {value!r} is not one of {choices}")
     return value
+
+
+def declare_dataclass(node: Node, cls: type, prefix: str = "", **others: Any) -> Any:
+    """Declare every parameter field of the config dataclass ``cls`` (its default, description
+    and range from the field, :mod:`sar_common.parameters`) and return the dataclass built
+    from the values; ``others`` fill its fields that are not parameters."""
+    values = {}
+    for item in parameter_fields(cls, prefix):
+        spec = item.spec
+        values[item.field_name] = declare(node, item.name, item.default, spec.description,
+                                          min_value=spec.min_value, max_value=spec.max_value,
+                                          read_only=spec.read_only,
+                                          choices=list(spec.choices) if spec.choices else None)
+    try:
+        return build(cls, values, **others)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{cls.__name__}: {exc}") from exc
