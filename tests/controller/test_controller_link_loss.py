@@ -9,11 +9,6 @@ import threading
 import numpy as np
 import pytest
 
-from sar_common import names
-from sar_common.geodesy import PAPER_HOME
-from sar_common.grid import GridSpec
-from sar_common.ros.conversions import polygon_to_msg, raster_to_msg
-from sar_interfaces.msg import SearchArea
 from test_controller_node import Harness, odometry, route, start, stop
 
 DOMAIN = 76
@@ -37,17 +32,6 @@ class OutputReader:
     def text(self) -> str:
         self._thread.join(timeout=10.0)
         return "".join(self.lines)
-
-
-def _publish_world(h: Harness) -> None:
-    """Flat terrain at 5 m and a square search area (min height 40 m, ceiling 500 m)."""
-    grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
-    h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
-    area = SearchArea()
-    area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
-    area.max_altitude = 500.0
-    area.min_height_above_terrain = 40.0
-    h.area_pub.publish(area)
 
 
 def _phase(h: Harness) -> str | None:
@@ -79,7 +63,7 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
     output = OutputReader(proc)
     h = Harness(DOMAIN)
     try:
-        _publish_world(h)
+        h.publish_world()
         assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         h.route_pub.publish(route(0.0, 0.0))
@@ -139,7 +123,7 @@ def test_link_loss_is_off_by_default_the_node_waits() -> None:
     proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", DOMAIN + 1)
     h = Harness(DOMAIN + 1)
     try:
-        _publish_world(h)  # (without the search area the node answers nothing: no limits, no setpoint)
+        h.publish_world()  # (without the search area the node answers nothing: no limits, no setpoint)
         assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         h.route_pub.publish(route(0.0, 0.0))

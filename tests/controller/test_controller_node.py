@@ -94,6 +94,16 @@ class Harness:
         n.create_subscription(TwistStamped, NS + "/" + names.SETPOINT, self.setpoints.append, qos.RELIABLE)
         n.create_subscription(DiagnosticStatus, NS + "/" + names.CONTROLLER_STATUS, self.statuses.append, qos.RELIABLE)
 
+    def publish_world(self) -> None:
+        """Flat terrain at 5 m and a square search area (min height 40 m, ceiling 500 m)."""
+        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
+        self.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
+        area = SearchArea()
+        area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
+        area.max_altitude = 500.0
+        area.min_height_above_terrain = 40.0
+        self.area_pub.publish(area)
+
     def spin_until(self, predicate, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -123,13 +133,7 @@ def test_node_answers_odometry_in_lockstep(module, config, domain):
     proc = start(module, config, domain)
     h = Harness(domain)
     try:
-        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
-        h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
-        area = SearchArea()
-        area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
-        area.max_altitude = 500.0
-        area.min_height_above_terrain = 40.0
-        h.area_pub.publish(area)
+        h.publish_world()
         assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         # Epoch 0: route then odometry -> a setpoint stamped exactly t = 0.
@@ -240,13 +244,7 @@ def test_free_running_node_answers_odometry_at_once():
                  "-p", "use_sim_time:=false")
     h = Harness(domain)
     try:
-        grid = GridSpec(-1000.0, -1000.0, 10.0, 200, 200)
-        h.terrain_pub.publish(raster_to_msg(grid, np.full(grid.shape, 5.0), "elevation", "m", PAPER_HOME))
-        area = SearchArea()
-        area.flight_area = polygon_to_msg(np.array([[-900.0, -900.0], [900.0, -900.0], [900.0, 900.0], [-900.0, 900.0]]))
-        area.max_altitude = 500.0
-        area.min_height_above_terrain = 40.0
-        h.area_pub.publish(area)
+        h.publish_world()
         assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         # No route yet: no answer.
