@@ -1,12 +1,17 @@
 """Suite-wide set-up: each pytest-xdist worker runs in a network namespace of its own.
 
-The tests start real nodes over DDS and real MAVLink peers on UDP ports, each picking its
-ROS_DOMAIN_ID and ports by hand so that the tests of one process never meet. Run in
+The tests start real nodes over DDS and real MAVLink peers on UDP ports, each on a
+ROS_DOMAIN_ID of its own (the fixtures below) and ports picked by hand, so that the tests
+of one process never meet. Run in
 parallel (``scripts/test.sh`` uses ``-n 3 --dist loadfile``), two workers could pick the
 same domain or port. A worker in its own network namespace (with only its loopback) shares
 no UDP, TCP or DDS traffic with the other: measured here, Fast DDS participants in two
 namespaces of one host do not discover each other, shared-memory transport included. The
 two-host tests make their own namespaces inside the worker's, as they do outside one.
+
+The ``ros_domain`` fixture hands each test a ROS_DOMAIN_ID of its own (``new_ros_domain``
+one more for module fixtures and tests that need several), so that a node a previous test
+left behind in the same worker cannot reach the next test's.
 
 Needs root (CI and the development machines run as root). Without it, a parallel run stops
 at once with the reason; ``-n 0`` (or a plain ``python -m pytest``) runs serially as before.
@@ -31,6 +36,28 @@ def _own_network_namespace(worker: str) -> None:
             "the parallel suite needs root (or run it serially with -n 0)")
     # the namespace starts with its loopback down: DDS and MAVLink on 127.0.0.1 need it up
     subprocess.run(["ip", "link", "set", "lo", "up"], check=True)
+
+
+FIRST_DOMAIN, LAST_DOMAIN = 1, 232  # Fast DDS's port formula ends at domain 232
+_next_domain = [FIRST_DOMAIN]
+
+
+def _allocate_domain() -> int:
+    domain = _next_domain[0]
+    _next_domain[0] = domain + 1 if domain < LAST_DOMAIN else FIRST_DOMAIN
+    return domain
+
+
+@pytest.fixture
+def ros_domain() -> int:
+    """A ROS domain id no other test of this process has had (they cycle after 232)."""
+    return _allocate_domain()
+
+
+@pytest.fixture(scope="session")
+def new_ros_domain():
+    """For module fixtures and tests that need several: call it for each new domain id."""
+    return _allocate_domain
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -11,9 +11,6 @@ import pytest
 
 from test_controller_node import Harness, odometry, route, start, stop
 
-DOMAIN = 76
-
-
 class OutputReader:
     """The node's output line by line as it comes (the test waits for log lines, not for time)."""
 
@@ -56,23 +53,23 @@ def _velocity(h: Harness, t: float) -> np.ndarray:
 
 
 @pytest.mark.timeout(300)
-def test_routes_stop_keep_route_hold_return_home_hold() -> None:
-    proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", DOMAIN,
+def test_routes_stop_keep_route_hold_return_home_hold(ros_domain: int) -> None:
+    proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", ros_domain,
                  "-p", "link_loss_timeout:=1.0", "-p", "link_keep_route_time:=1.0", "-p", "link_hold_time:=1.0",
                  "-p", "link_return_home:=true", "-p", "link_home_radius:=15.0", "-p", "status_every_n_steps:=1")
     output = OutputReader(proc)
-    h = Harness(DOMAIN)
+    h = Harness(ros_domain)
     try:
         h.publish_world()
-        assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
+        assert h.poll_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         h.route_pub.publish(route(0.0, 0.0))
-        assert h.spin_until(lambda: h.route_pub.get_subscription_count() > 0, 10.0)
+        assert h.poll_until(lambda: h.route_pub.get_subscription_count() > 0, 10.0)
 
         def answer(t: float, x: float, z: float = 60.0, speed: float = 5.0, timeout: float = 30.0) -> np.ndarray:
             h.odom_pub.publish(odometry(t, x, z, speed))
-            assert h.spin_until(lambda: h.setpoint_at(t) is not None, timeout), (t, stop(proc))
-            assert h.spin_until(lambda: _status_stamped(h, t), 10.0), t  # the status of this step
+            assert h.poll_until(lambda: h.setpoint_at(t) is not None, timeout), (t, stop(proc))
+            assert h.poll_until(lambda: _status_stamped(h, t), 10.0), t  # the status of this step
             return _velocity(h, t)
 
         v = answer(0.0, 0.0)  # home: the first position
@@ -101,7 +98,7 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
         # A route planned after the loss, though behind the aircraft (epoch 3 at t = 4.1): the link is
         # back, and in lockstep again the odometry of epoch 4 waits for the planner to catch up.
         h.route_pub.publish(route(3.0, 10.0))
-        assert h.spin_until(lambda: output.count("link to the planner restored") == 1, 30.0), stop(proc)
+        assert h.poll_until(lambda: output.count("link to the planner restored") == 1, 30.0), stop(proc)
         # (the odometry waits for the covering route: link_catch_up_time, 10 s, before a new loss)
         h.route_pub.publish(route(4.0, 10.0))
         v = answer(4.1, 10.5)
@@ -118,19 +115,19 @@ def test_routes_stop_keep_route_hold_return_home_hold() -> None:
 
 
 @pytest.mark.timeout(120)
-def test_link_loss_is_off_by_default_the_node_waits() -> None:
+def test_link_loss_is_off_by_default_the_node_waits(ros_domain: int) -> None:
     """On one host (link_loss_timeout 0) a missing route is waited for, never flown around."""
-    proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", DOMAIN + 1)
-    h = Harness(DOMAIN + 1)
+    proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", ros_domain)
+    h = Harness(ros_domain)
     try:
         h.publish_world()  # (without the search area the node answers nothing: no limits, no setpoint)
-        assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
+        assert h.poll_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         h.route_pub.publish(route(0.0, 0.0))
         h.odom_pub.publish(odometry(0.0, 0.0, 60.0, 5.0))
-        assert h.spin_until(lambda: h.setpoint_at(0.0) is not None, 30.0), stop(proc)
+        assert h.poll_until(lambda: h.setpoint_at(0.0) is not None, 30.0), stop(proc)
         h.odom_pub.publish(odometry(1.0, 5.0, 60.0, 5.0))
-        h.spin_until(lambda: False, 3.0)
+        h.spin_for(3.0)
         assert h.setpoint_at(1.0) is None
     finally:
         h.close()

@@ -8,19 +8,16 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path as FsPath
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry, Path
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from sar_interfaces.msg import RasterField, SearchArea
 
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import PAPER_HOME
 from sar_common.grid import GridSpec
@@ -77,13 +74,9 @@ def route(epoch: float, x0: float) -> Path:
     return path
 
 
-class Harness:
+class Harness(RosSession):
     def __init__(self, domain: int) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain)
-        self.node = rclpy.create_node("controller_node_test", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        super().__init__(domain, "controller_node_test")
         n = self.node
         self.terrain_pub = n.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
         self.area_pub = n.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
@@ -104,42 +97,30 @@ class Harness:
         area.min_height_above_terrain = 40.0
         self.area_pub.publish(area)
 
-    def spin_until(self, predicate, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return predicate()
-
     def setpoint_at(self, t: float) -> TwistStamped | None:
         for msg in self.setpoints:
             if abs(time_to_seconds(msg.header.stamp) - t) < 1e-9:
                 return msg
         return None
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
-
-@pytest.mark.parametrize("module,config,domain", [
-    ("mpc_controller.mpc_controller_node", "mpc_controller.yaml", 52),
-    ("mpc_controller.simple_controller_node", "simple_controller.yaml", 53),
+@pytest.mark.parametrize("module,config", [
+    ("mpc_controller.mpc_controller_node", "mpc_controller.yaml"),
+    ("mpc_controller.simple_controller_node", "simple_controller.yaml"),
 ])
-def test_node_answers_odometry_in_lockstep(module, config, domain):
+def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
+    domain = ros_domain
     limits = uav_limits("matrice_210_v2")
     proc = start(module, config, domain)
     h = Harness(domain)
     try:
         h.publish_world()
-        assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
+        assert h.poll_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         # Epoch 0: route then odometry -> a setpoint stamped exactly t = 0.
         h.route_pub.publish(route(0.0, 0.0))
         h.odom_pub.publish(odometry(0.0, 0.0, 60.0, 5.0))
-        assert h.spin_until(lambda: h.setpoint_at(0.0) is not None, 30.0), stop(proc)
+        assert h.poll_until(lambda: h.setpoint_at(0.0) is not None, 30.0), stop(proc)
         sp = h.setpoint_at(0.0)
         assert sp.header.frame_id == names.MAP_FRAME
         v = np.array([sp.twist.linear.x, sp.twist.linear.y, sp.twist.linear.z])
@@ -148,21 +129,21 @@ def test_node_answers_odometry_in_lockstep(module, config, domain):
         assert limits.vertical_speed_min <= v[2] <= limits.vertical_speed_max
         # A later step of the same epoch is answered at once.
         h.odom_pub.publish(odometry(0.1, 0.5, 60.0, 5.0))
-        assert h.spin_until(lambda: h.setpoint_at(0.1) is not None, 10.0), stop(proc)
+        assert h.poll_until(lambda: h.setpoint_at(0.1) is not None, 10.0), stop(proc)
         # Epoch 1 without its route: no answer (the node waits) ...
         h.odom_pub.publish(odometry(1.0, 5.0, 60.0, 5.0))
-        h.spin_until(lambda: False, 1.5)
+        h.poll_until(lambda: False, 1.5)
         assert h.setpoint_at(1.0) is None
         # ... until the epoch-1 route arrives.
         h.route_pub.publish(route(1.0, 5.0))
-        assert h.spin_until(lambda: h.setpoint_at(1.0) is not None, 10.0), stop(proc)
+        assert h.poll_until(lambda: h.setpoint_at(1.0) is not None, 10.0), stop(proc)
         # NaN odometry: a hover setpoint (never NaN), at once.
         h.odom_pub.publish(odometry(1.1, 0.0, 60.0, 5.0, nan=True))
-        assert h.spin_until(lambda: h.setpoint_at(1.1) is not None, 10.0), stop(proc)
+        assert h.poll_until(lambda: h.setpoint_at(1.1) is not None, 10.0), stop(proc)
         hover = h.setpoint_at(1.1)
         assert [hover.twist.linear.x, hover.twist.linear.y, hover.twist.linear.z, hover.twist.angular.z] == [0.0] * 4
         # Status: solver and guard counters, the search area's higher minimum height in force.
-        assert h.spin_until(lambda: any(s.values and dict((kv.key, kv.value) for kv in s.values).get("nan_odometry") == "1"
+        assert h.poll_until(lambda: any(s.values and dict((kv.key, kv.value) for kv in s.values).get("nan_odometry") == "1"
                                         for s in h.statuses), 10.0)
         last = {kv.key: kv.value for kv in h.statuses[-1].values}
         assert h.statuses[-1].hardware_id == "uav0"
@@ -236,27 +217,27 @@ def test_free_running_gate_answers_every_odometry_with_the_latest_route():
     assert LockstepGate(1.0).lockstep               # lockstep stays the default
 
 
-def test_free_running_node_answers_odometry_at_once():
+def test_free_running_node_answers_odometry_at_once(ros_domain):
     """lockstep false (wall time, MAVLink bridge): odometry far past the route's epoch is
     answered at once with the latest route; the lockstep node would wait for its epoch."""
-    domain = 95
+    domain = ros_domain
     proc = start("mpc_controller.simple_controller_node", "simple_controller.yaml", domain, "-p", "lockstep:=false",
                  "-p", "use_sim_time:=false")
     h = Harness(domain)
     try:
         h.publish_world()
-        assert h.spin_until(lambda: h.odom_pub.get_subscription_count() > 0 and
+        assert h.poll_until(lambda: h.odom_pub.get_subscription_count() > 0 and
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         # No route yet: no answer.
         h.odom_pub.publish(odometry(1000.0, 0.0, 60.0, 5.0))
-        h.spin_until(lambda: False, 1.0)
+        h.poll_until(lambda: False, 1.0)
         assert h.setpoint_at(1000.0) is None
         # A route of epoch 0 answers odometry stamped 1000.3 s, 1007.55 s, ... at once.
         h.route_pub.publish(route(0.0, 0.0))
-        h.spin_until(lambda: False, 0.5)
+        h.poll_until(lambda: False, 0.5)
         for t in (1000.3, 1007.55, 1031.0):
             h.odom_pub.publish(odometry(t, 0.0, 60.0, 5.0))
-            assert h.spin_until(lambda: h.setpoint_at(t) is not None, 10.0), stop(proc)
+            assert h.poll_until(lambda: h.setpoint_at(t) is not None, 10.0), stop(proc)
             sp = h.setpoint_at(t)
             assert sp.twist.linear.x > 4.0 and abs(sp.twist.linear.y) < 0.5  # east, along the route
         # A new route (heading north) is used at once for the next odometry.
@@ -265,9 +246,9 @@ def test_free_running_node_answers_odometry_at_once():
             ps.pose.position.x, ps.pose.position.y = 0.0, 5.0 * k
             ps.pose.orientation.z, ps.pose.orientation.w = math.sin(math.pi / 4), math.cos(math.pi / 4)
         h.route_pub.publish(north)
-        h.spin_until(lambda: False, 0.5)
+        h.poll_until(lambda: False, 0.5)
         h.odom_pub.publish(odometry(1031.1, 0.0, 60.0, 5.0))
-        assert h.spin_until(lambda: h.setpoint_at(1031.1) is not None, 10.0), stop(proc)
+        assert h.poll_until(lambda: h.setpoint_at(1031.1) is not None, 10.0), stop(proc)
         sp = h.setpoint_at(1031.1)
         before = h.setpoint_at(1031.0)
         assert abs(before.twist.angular.z) < 0.1 and sp.twist.angular.z > 0.5, f"not turning north: {sp.twist}"

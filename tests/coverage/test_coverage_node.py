@@ -10,11 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from nav_msgs.msg import Odometry
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus
 
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import PAPER_HOME
 from sar_common.grid import GridSpec
@@ -76,16 +75,12 @@ def _expected(grid, elev, prior, captures):
     return state
 
 
-class Harness:
-    """Test-side DDS participant in its own ROS domain, and the node process."""
+class Harness(RosSession):
+    """Test-side DDS participant in its own ROS domain, and the node process (restarted at will)."""
 
     def __init__(self, domain: int, uavs: list[str], tmp_path: Path):
+        super().__init__(domain, "coverage_test_driver")
         self.domain, self.uavs, self.tmp = domain, uavs, tmp_path
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("coverage_test_driver", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
         self.status: list[SearchStatus] = []
         self.undetected: list[RasterField] = []
         self.node.create_subscription(SearchStatus, names.SEARCH_STATUS, self.status.append, qos.RELIABLE)
@@ -98,7 +93,7 @@ class Harness:
             u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.ODOMETRY) for u in uavs
         }
         self.proc: subprocess.Popen | None = None
-        self.logs: list[Path] = []
+        self.node_logs: list[Path] = []
 
     def renew_capture_publishers(self) -> None:
         """New capture writers, with empty histories: captures are transient local (qos.CAPTURES),
@@ -117,8 +112,8 @@ class Harness:
         for key, value in params.items():
             args += ["-p", f"{key}:={value}"]
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain))
-        log = self.tmp / f"node_{len(self.logs)}.log"
-        self.logs.append(log)
+        log = self.tmp / f"node_{len(self.node_logs)}.log"
+        self.node_logs.append(log)
         self.proc = subprocess.Popen(args, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
         pubs = list(self.capture_pubs.values()) + list(self.odom_pubs.values())
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20.0, "node's subscriptions")
@@ -148,20 +143,10 @@ class Harness:
                         10.0, "node to leave the graph")
 
     def log_text(self) -> str:
-        return "\n".join(p.read_text() for p in self.logs if p.exists())
+        """Every node process's log (what a failed wait shows)."""
+        return "\n".join(p.read_text() for p in self.node_logs if p.exists())
 
-    def spin_until(self, predicate, timeout: float, what: str):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            self.executor.spin_once(timeout_sec=0.05)
-        raise AssertionError(f"timed out waiting for {what}\n--- node log ---\n{self.log_text()}")
-
-    def spin_for(self, seconds: float):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
+    logs = log_text
 
     def publish_scene(self, grid, elev, prior):
         self.terrain_pub.publish(raster_to_msg(grid, elev, "elevation", "m", PAPER_HOME, revision=1))
@@ -189,16 +174,15 @@ class Harness:
                 self.proc.kill()
                 self.proc.wait()
         finally:
-            self.node.destroy_node()
-            rclpy.shutdown(context=self.ctx)
+            super().close()
 
 
 @pytest.fixture
-def harness_factory(tmp_path):
+def harness_factory(tmp_path, ros_domain):
     made = []
 
-    def make(domain, uavs):
-        h = Harness(domain, uavs, tmp_path)
+    def make(uavs):
+        h = Harness(ros_domain, uavs, tmp_path)
         made.append(h)
         return h
 
@@ -209,7 +193,7 @@ def harness_factory(tmp_path):
 
 def test_coverage_node_eta_matches_pure_computation(harness_factory):
     grid, elev, prior = _scenario()
-    h = harness_factory(21, ["uav0", "uav1"])
+    h = harness_factory(["uav0", "uav1"])
     h.start_node(run_id="eta_test")
     z = lambda x, y: float(grid.sample_bilinear(elev, x, y))  # noqa: E731
     caps = [
@@ -271,7 +255,7 @@ def test_coverage_node_eta_matches_pure_computation(harness_factory):
 
 def test_coverage_node_restart_without_checkpoint_is_invalid(harness_factory):
     grid, elev, prior = _scenario()
-    h = harness_factory(22, ["uav0"])
+    h = harness_factory(["uav0"])
     h.publish_scene(grid, elev, prior)
     h.start_node(run_id="r1")
     h.capture_pubs["uav0"].publish(_capture("uav0", 1, (-60, 0, 70), 0.0, 2.0))
@@ -295,7 +279,7 @@ def test_coverage_node_restart_without_checkpoint_is_invalid(harness_factory):
 def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path):
     grid, elev, prior = _scenario()
     ckpt = tmp_path / "coverage.npz"
-    h = harness_factory(23, ["uav0"])
+    h = harness_factory(["uav0"])
     h.publish_scene(grid, elev, prior)
     caps = [_capture("uav0", k + 1, (-60 + 20 * k, 5 * k, 70), 0.2 * k, 2.0 * (k + 1)) for k in range(4)]
     # A long checkpoint period: only the first image and the shutdown write the file, so the

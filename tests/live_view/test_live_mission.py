@@ -29,8 +29,6 @@ from sar_mission.mission_config import default_mission_path, load_mission
 
 pytestmark = pytest.mark.slow
 
-DOMAIN_ID = 32
-REPLAY_DOMAIN_ID = 33
 MISSION_S = 240.0  # long enough that the stalled client stalls while the mission flies
 STALL_S = 10.0
 REPO = Path(__file__).resolve().parents[2]
@@ -64,7 +62,7 @@ def read_topic(mcap: Path, topic: str) -> list[tuple[int, object]]:
 
 
 @pytest.fixture(scope="module")
-def live_run(tmp_path_factory):
+def live_run(tmp_path_factory, new_ros_domain):
     run_dir = tmp_path_factory.mktemp("live") / "run"
     config = load_mission(default_mission_path())
     config.end_sim_time = MISSION_S
@@ -72,8 +70,9 @@ def live_run(tmp_path_factory):
     config.live_view_port = free_port()
     url = f"ws://127.0.0.1:{config.live_view_port}"
     holder: dict = {}
+    domain = new_ros_domain()
     thread = threading.Thread(
-        target=lambda: holder.update(result=run_mission(config, run_dir, domain_id=DOMAIN_ID, progress=False)),
+        target=lambda: holder.update(result=run_mission(config, run_dir, domain_id=domain, progress=False)),
         daemon=True)
     thread.start()
     clients = {}
@@ -176,7 +175,7 @@ def test_slow_client_loses_messages_and_they_are_counted(live_run):
     assert counted >= 1, last
 
 
-def test_replay_republishes_every_message_in_order(live_run, tmp_path):
+def test_replay_republishes_every_message_in_order(live_run, tmp_path, ros_domain):
     _, _, run_dir = live_run
     mcap = run_dir / "mission.mcap"
     from sar_live_view.replay import recorded_messages, recorded_topics
@@ -185,7 +184,7 @@ def test_replay_republishes_every_message_in_order(live_run, tmp_path):
     chosen = [names.CLOCK, names.uav_topic("uav0", names.ODOMETRY), names.SEARCH_STATUS, names.UNDETECTED_DENSITY,
               names.SEARCH_AREA]
     out = tmp_path / "received.jsonl"
-    env = {**__import__("os").environ, "ROS_DOMAIN_ID": str(REPLAY_DOMAIN_ID)}
+    env = {**__import__("os").environ, "ROS_DOMAIN_ID": str(ros_domain)}
     listener = subprocess.Popen([sys.executable, str(Path(__file__).parent / "raw_listener.py"), str(mcap), str(out),
                                  *chosen], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -253,12 +252,12 @@ def test_the_layout_reads_topics_the_run_records(live_run):
     assert set(leaves(layout["layout"])) == set(panels)
 
 
-def test_replay_live_serves_the_recording_to_foxglove(live_run):
+def test_replay_live_serves_the_recording_to_foxglove(live_run, ros_domain):
     _, _, run_dir = live_run
     import os
 
     port = free_port()
-    env = {**os.environ, "ROS_DOMAIN_ID": str(REPLAY_DOMAIN_ID)}
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
     replay = subprocess.Popen(["replay", str(run_dir), "--rate", "2", "--live", "--live-port", str(port),
                                "--linger", "0"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 
 pytestmark = pytest.mark.slow
 
-DOMAIN_ID = 35
 REPO = Path(__file__).resolve().parents[2]
 EXECUTABLE = REPO / "ros2_ws" / "install" / "sar_live_view" / "lib" / "sar_live_view" / "viz_node"
 
@@ -31,25 +31,18 @@ def wait_until(condition, timeout: float) -> bool:
 
 
 @pytest.fixture()
-def graph():
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    env = {**os.environ, "ROS_DOMAIN_ID": str(DOMAIN_ID)}
+def graph(ros_domain):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
     process = subprocess.Popen([str(EXECUTABLE), "--ros-args", "-p", "uav_ids:=[uav0]", "-p", "rate_hz:=5.0",
                                 "-p", "fix_period:=0.0"], env=env, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
-    context = Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    node = rclpy.create_node("viz_test", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    session = RosSession(ros_domain, "viz_test")
+    node = session.node
     stop = threading.Event()
 
-    def spin():
+    def spin():  # the test waits on its own thread (wait_until), the executor spins here
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            session.executor.spin_once(timeout_sec=0.05)
 
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
@@ -58,8 +51,7 @@ def graph():
     thread.join(timeout=5)
     process.terminate()
     out, _ = process.communicate(timeout=30)
-    node.destroy_node()
-    rclpy.shutdown(context=context)
+    session.close()
     assert process.returncode == 0, out
 
 

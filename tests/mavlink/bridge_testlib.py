@@ -11,14 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import SingleThreadedExecutor
 from sar_interfaces.msg import RasterField, SearchArea
 from sensor_msgs.msg import BatteryState, NavSatFix
 
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
@@ -33,14 +32,13 @@ H_MIN = 10.0          # min height above terrain [m]
 TAKEOFF = 15.0
 
 
-class Harness:
+class Harness(RosSession):
+    """The test's ROS participant and the processes it spawns (the bridge, MAVLink peers),
+    which may exit on purpose (lost links): a failed wait shows all their logs."""
+
     def __init__(self, domain: int, port: int, tmp: Path):
+        super().__init__(domain, "mavlink_bridge_test_driver")
         self.domain, self.port, self.tmp = domain, port, tmp
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("mavlink_bridge_test_driver", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
         self.odom: list[Odometry] = []
         self.status: list[DiagnosticStatus] = []
         self.fixes: list[NavSatFix] = []
@@ -54,26 +52,20 @@ class Harness:
         self.area_pub = self.node.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
         self.terrain_pub = self.node.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
         self.procs: list[subprocess.Popen] = []
-        self.logs: list[Path] = []
+        self.log_paths: list[Path] = []
 
     def spawn(self, name: str, args: list[str]) -> subprocess.Popen:
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain))
         log = self.tmp / f"{name}.log"
-        self.logs.append(log)
+        self.log_paths.append(log)
         proc = subprocess.Popen(args, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
         self.procs.append(proc)
         return proc
 
     def log_text(self) -> str:
-        return "\n".join(f"--- {p.name} ---\n{p.read_text()}" for p in self.logs if p.exists())
+        return "\n".join(f"--- {p.name} ---\n{p.read_text()}" for p in self.log_paths if p.exists())
 
-    def spin_until(self, predicate, timeout: float, what: str):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            self.executor.spin_once(timeout_sec=0.02)
-        raise AssertionError(f"timed out waiting for {what}\n{self.log_text()}")
+    logs = log_text
 
     def fly(self, velocity, seconds: float, rate: float = 10.0):
         """Play the controller: publish an ENU velocity setpoint at `rate` for `seconds`."""
@@ -108,8 +100,7 @@ class Harness:
                     proc.kill()
                     proc.wait()
         finally:
-            self.node.destroy_node()
-            rclpy.shutdown(context=self.ctx)
+            super().close()
 
 
 def scene(h: Harness):

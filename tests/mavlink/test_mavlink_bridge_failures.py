@@ -50,11 +50,11 @@ def fly_until(h: Harness, predicate, timeout: float, what: str):
 
 
 @pytest.fixture
-def harness(tmp_path):
+def harness(tmp_path, ros_domain):
     made = []
 
-    def make(domain: int, port: int) -> Harness:
-        made.append(Harness(domain, port, tmp_path))
+    def make(port: int) -> Harness:
+        made.append(Harness(ros_domain, port, tmp_path))
         return made[-1]
 
     yield make
@@ -63,7 +63,7 @@ def harness(tmp_path):
 
 
 def test_late_home_then_offboard_denied(harness):
-    h = harness(72, 14650)
+    h = harness(14650)
     peer = ScriptedPX4(h.port, (HOME.latitude, HOME.longitude, HOME.altitude), release_home=False,
                        deny_offboard=True)
     try:
@@ -113,7 +113,7 @@ def test_late_home_then_offboard_denied(harness):
 
 
 def test_stale_position_badsig_and_every_warning_logged(harness, tmp_path):
-    h = harness(73, 14651)
+    h = harness(14651)
     key_file = tmp_path / "key"
     key_file.write_text(hashlib.sha256(b"issue 11").hexdigest())
     peer = ScriptedPX4(h.port, (HOME.latitude, HOME.longitude, HOME.altitude), armed_in_air=20.0,

@@ -21,8 +21,8 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture
-def harness(tmp_path):
-    h = Harness(71, 14660, tmp_path)
+def harness(tmp_path, ros_domain):
+    h = Harness(ros_domain, 14660, tmp_path)
     yield h
     h.close()
 
@@ -124,12 +124,12 @@ def _call(h, srv_type, name: str, request, timeout: float, while_waiting=None):
     return future.result()
 
 
-def test_operator_services_without_auto_engage(tmp_path):
+def test_operator_services_without_auto_engage(tmp_path, ros_domain):
     """auto_engage off: setpoints alone do not arm; the operator's arm, take-off (the same
     state machine, take-off only) and engage services fly it; land lets go."""
     from std_srvs.srv import SetBool, Trigger
 
-    h = Harness(74, 14670, tmp_path)
+    h = Harness(ros_domain, 14670, tmp_path)
     try:
         h.spawn("sim", [sys.executable, "-m", "sim_uav.px4_sim", "--listen", f"udpin:127.0.0.1:{h.port}",
                         "--home", str(HOME.latitude), str(HOME.longitude), str(HOME.altitude),

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
 
+from ros_testlib import RosSession
 from sar_mission.harness import run_mission
 from sar_mission.mission_config import MissionConfig, default_mission_path, load_mission
 
@@ -48,22 +49,17 @@ def read_topic(mcap: Path, topic: str) -> list[tuple[int, object]]:
         return [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(connections=connections)]
 
 
-class LiveListener:
+class LiveListener(RosSession):
     """Subscribes, in this test process, to what the graph publishes, for comparison with the MCAP."""
 
     def __init__(self, domain_id: int) -> None:
-        import rclpy
         from nav_msgs.msg import Odometry
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from sar_interfaces.msg import SearchStatus
 
         from sar_common import names
         from sar_common.ros import qos
 
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node("test_listener", context=self.context)
+        super().__init__(domain_id, "test_listener")
         self.status: list[tuple[int, int, float, int]] = []
         self.odometry: list[tuple[int, int, float, float, float]] = []
         self.node.create_subscription(
@@ -75,30 +71,23 @@ class LiveListener:
             lambda m: self.odometry.append((m.header.stamp.sec, m.header.stamp.nanosec, m.pose.pose.position.x,
                                             m.pose.pose.position.y, m.pose.pose.position.z)),
             qos.RELIABLE)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)  # the mission runs in the test's thread
         self.thread.start()
 
     def _spin(self) -> None:
-        while self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:
-                break
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
 
     def close(self) -> None:
-        import rclpy
-
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
-        self.thread.join(timeout=2.0)
+        self._stop.set()
+        self.thread.join(timeout=5.0)
+        super().close()
 
 
 @pytest.fixture(scope="module")
-def hedac_run(tmp_path_factory) -> tuple[Path, LiveListener, object]:
-    domain_id = 91
+def hedac_run(tmp_path_factory, new_ros_domain) -> tuple[Path, LiveListener, object]:
+    domain_id = new_ros_domain()
     listener = LiveListener(domain_id)
     run_dir = tmp_path_factory.mktemp("closed_loop") / "run"
     try:
@@ -185,9 +174,9 @@ def _trajectory(run_dir: Path) -> np.ndarray:
                      for _, m in read_topic(run_dir / "mission.mcap", "/uav0/odom")])
 
 
-def test_same_seed_same_trajectory(hedac_run, tmp_path) -> None:
+def test_same_seed_same_trajectory(hedac_run, tmp_path, ros_domain) -> None:
     first_dir, _, _ = hedac_run
-    again = run_mission(short_config(), tmp_path / "again", domain_id=92, progress=False, report=False)
+    again = run_mission(short_config(), tmp_path / "again", domain_id=ros_domain, progress=False, report=False)
     assert again.ok, again.reason
     first, second = _trajectory(first_dir), _trajectory(tmp_path / "again")
     n = min(len(first), len(second))
@@ -195,13 +184,13 @@ def test_same_seed_same_trajectory(hedac_run, tmp_path) -> None:
     np.testing.assert_array_equal(first[:n], second[:n])
 
 
-def test_two_uavs_cover_more_than_one(hedac_run, tmp_path) -> None:
+def test_two_uavs_cover_more_than_one(hedac_run, tmp_path, ros_domain) -> None:
     _, _, single = hedac_run
     config = short_config()
     config.uavs = [copy.deepcopy(config.uavs[0])]
     two = load_mission(default_mission_path().parent / "two_uav_mission.yaml")
     config.uavs = two.uavs
-    result = run_mission(config, tmp_path / "two", domain_id=93, progress=False, report=False)
+    result = run_mission(config, tmp_path / "two", domain_id=ros_domain, progress=False, report=False)
     assert result.ok, result.reason
     statuses = read_topic(tmp_path / "two" / "mission.mcap", "/search/status")
     last = statuses[-1][1]
@@ -210,11 +199,11 @@ def test_two_uavs_cover_more_than_one(hedac_run, tmp_path) -> None:
     assert last.eta > single.eta * 1.3, f"two UAVs: eta {last.eta:.4f}, one UAV: {single.eta:.4f}"
 
 
-def test_lawnmower_baseline_is_selectable_and_compared(hedac_run, tmp_path) -> None:
+def test_lawnmower_baseline_is_selectable_and_compared(hedac_run, tmp_path, ros_domain) -> None:
     from sar_mission.report import write_report
 
     hedac_dir, _, _ = hedac_run
-    result = run_mission(short_config(planner="lawnmower"), tmp_path / "lawnmower", domain_id=98,
+    result = run_mission(short_config(planner="lawnmower"), tmp_path / "lawnmower", domain_id=ros_domain,
                          progress=False, report=False)
     assert result.ok, result.reason
     headings = read_topic(tmp_path / "lawnmower" / "mission.mcap", "/uav0/planner/heading")

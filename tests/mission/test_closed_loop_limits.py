@@ -12,8 +12,8 @@ from test_closed_loop import read_topic, short_config
 pytestmark = pytest.mark.slow
 
 
-def test_mpc_mission_keeps_every_limit(tmp_path) -> None:
-    result = run_mission(short_config(duration=120.0, controller="mpc"), tmp_path / "mpc", domain_id=99,
+def test_mpc_mission_keeps_every_limit(tmp_path, ros_domain) -> None:
+    result = run_mission(short_config(duration=120.0, controller="mpc"), tmp_path / "mpc", domain_id=ros_domain,
                          progress=False)
     assert result.ok, result.reason
     summary = result.summary
@@ -34,9 +34,9 @@ def test_mpc_mission_keeps_every_limit(tmp_path) -> None:
     assert np.median(height[climbed:]) == pytest.approx(55.0, abs=10.0)
 
 
-def test_a_refused_parameter_fails_the_mission_with_the_nodes_message(tmp_path) -> None:
+def test_a_refused_parameter_fails_the_mission_with_the_nodes_message(tmp_path, ros_domain) -> None:
     config = short_config(duration=30.0)
     config.nodes["planner"] = {"alpha": -1.0}
-    result = run_mission(config, tmp_path / "bad", domain_id=90, progress=False, report=False)
+    result = run_mission(config, tmp_path / "bad", domain_id=ros_domain, progress=False, report=False)
     assert not result.ok
     assert "planner" in result.reason and "alpha" in result.reason, result.reason

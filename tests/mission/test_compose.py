@@ -11,7 +11,6 @@ from sar_mission.mission_config import (MissionConfigError, default_mission_path
                                         process_specs)
 
 SHORT_S = 40.0
-COMPOSE_DOMAIN = 85
 
 
 def default_config():
@@ -52,7 +51,7 @@ def test_mavlink_missions_are_not_composed(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_composed_mission_computes_what_the_cores_compute_and_records_it(tmp_path: Path) -> None:
+def test_composed_mission_computes_what_the_cores_compute_and_records_it(tmp_path: Path, ros_domain: int) -> None:
     """One process: the same eta at every capture as the in-process cores (hence as the
     process-per-node graph, tests/mission/test_core_loop.py), every topic in the MCAP."""
     from rosbags.highlevel import AnyReader
@@ -64,7 +63,7 @@ def test_composed_mission_computes_what_the_cores_compute_and_records_it(tmp_pat
 
     config = default_config()
     run_dir = tmp_path / "run"
-    result = run_mission(config, run_dir, domain_id=COMPOSE_DOMAIN, progress=False, compose=True)
+    result = run_mission(config, run_dir, domain_id=ros_domain, progress=False, compose=True)
     assert result.ok, result.reason
     assert result.exit_codes == {COMPOSED_PROCESS: 0}
     assert set(result.cpu_ms_per_sim_s) == {COMPOSED_PROCESS}

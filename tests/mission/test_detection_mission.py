@@ -9,7 +9,6 @@ zones are hundreds of metres away, so the people found are the operators. The sh
 model scores such small people at about 0.4-0.6, so the test runs it at confidence 0.35.
 
 Everything is checked from the MCAP with rosbags, independently of the report's code.
-ROS_DOMAIN_ID 96.
 """
 from __future__ import annotations
 
@@ -46,7 +45,7 @@ def stamp(msg) -> float:
 
 
 @pytest.fixture(scope="module")
-def detection_run(tmp_path_factory):
+def detection_run(tmp_path_factory, new_ros_domain):
     config = load_mission(default_mission_path())
     config.end_sim_time = DURATION_S
     config.end_eta_target = 1.0
@@ -54,7 +53,7 @@ def detection_run(tmp_path_factory):
     config.camera = CameraConfig(images=True, downscale=DOWNSCALE, detector=True)
     config.nodes = {"detector_uav0": {"backend": "onnxruntime", "confidence": 0.35}}
     run_dir = tmp_path_factory.mktemp("detection")
-    result = run_mission(config, run_dir, domain_id=96, progress=False)
+    result = run_mission(config, run_dir, domain_id=new_ros_domain(), progress=False)
     return run_dir, result
 
 

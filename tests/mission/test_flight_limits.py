@@ -31,7 +31,7 @@ def read_topic(mcap: Path, topic: str) -> list:
 
 
 @pytest.fixture(scope="module")
-def raised_run(tmp_path_factory) -> Path:
+def raised_run(tmp_path_factory, new_ros_domain) -> Path:
     from terrain_server.scenario import default_scenario_path
 
     base = tmp_path_factory.mktemp("flight_limits")
@@ -44,7 +44,7 @@ def raised_run(tmp_path_factory) -> Path:
     config.terrain["scenario_path"] = str(path)
     config.end_sim_time, config.end_eta_target = MISSION_S, 1.0
     assert scenario_min_height(config) == RAISED_MIN_HEIGHT
-    result = run_mission(config, base / "run", domain_id=87, progress=False)
+    result = run_mission(config, base / "run", domain_id=new_ros_domain(), progress=False)
     assert result.ok, result.reason
     return base / "run"
 

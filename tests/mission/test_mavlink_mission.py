@@ -24,7 +24,6 @@ from sar_mission.mission_config import MissionConfig, MissionConfigError, defaul
 pytestmark = pytest.mark.slow
 
 MISSION_S = 60.0             # mission time of both runs [s] (wall time for the MAVLink run)
-MAVLINK_DOMAIN, SIM_DOMAIN = 94, 95
 ETA_AT_END = 0.012           # stated lower bound of eta after 60 s of one M210 at 55 m (measured: 0.023
                              # over MAVLink, 0.025 direct)
 ETA_FACTOR = 1.5             # eta(MAVLink) / eta(direct sim) at the same mission time within [1/F, F]
@@ -89,11 +88,11 @@ def eta_at(times: np.ndarray, etas: np.ndarray, t: float) -> float:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
+def runs(tmp_path_factory, new_ros_domain):
     base = tmp_path_factory.mktemp("mavlink_mission")
-    mavlink = run_mission(mission_config("mavlink"), base / "mavlink", domain_id=MAVLINK_DOMAIN, progress=False)
+    mavlink = run_mission(mission_config("mavlink"), base / "mavlink", domain_id=new_ros_domain(), progress=False)
     assert mavlink.ok, mavlink.reason
-    direct = run_mission(mission_config("sim"), base / "sim", domain_id=SIM_DOMAIN, progress=False, report=False)
+    direct = run_mission(mission_config("sim"), base / "sim", domain_id=new_ros_domain(), progress=False, report=False)
     assert direct.ok, direct.reason
     return mavlink, direct
 

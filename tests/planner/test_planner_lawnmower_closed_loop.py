@@ -41,11 +41,11 @@ def stamp(msg) -> float:
 
 
 @pytest.mark.slow
-def test_lawnmower_covers_the_zones_over_dds(tmp_path) -> None:
+def test_lawnmower_covers_the_zones_over_dds(tmp_path, ros_domain) -> None:
     from sar_mission.harness import run_mission
 
     config = lawnmower_config()
-    result = run_mission(config, tmp_path / "run", domain_id=20, progress=False)
+    result = run_mission(config, tmp_path / "run", domain_id=ros_domain, progress=False)
     assert result.ok, result.reason
     assert result.summary["violation_count"] == 0, result.summary.get("violations")
     mcap = tmp_path / "run" / "mission.mcap"

@@ -18,12 +18,12 @@ def node_command(*args: str) -> list[str]:
             "--params-file", str(CONFIG), *args]
 
 
-def test_goal_heights_per_uav_set_the_line_spacing(tmp_path) -> None:
+def test_goal_heights_per_uav_set_the_line_spacing(tmp_path, ros_domain) -> None:
     log = tmp_path / "node.log"
     with open(log, "wb") as out:
         proc = subprocess.Popen(node_command(
             "-p", "uav_ids:=[uav0,uav1]", "-p", "uav_presets:=[matrice_210_v2,matrice_210_v2]",
-            "-p", "goal_heights:=[55.0,80.0]"), env=dict(os.environ, ROS_DOMAIN_ID="21"),
+            "-p", "goal_heights:=[55.0,80.0]"), env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)),
             stdout=out, stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + 60.0
@@ -39,19 +39,19 @@ def test_goal_heights_per_uav_set_the_line_spacing(tmp_path) -> None:
 
 
 @pytest.mark.parametrize(
-    "domain, args, message",
+    "args, message",
     [
-        (22, ["-p", "uav_ids:=[uav0,uav1]", "-p", "uav_presets:=[matrice_210_v2,matrice_210_v2]",
+        (["-p", "uav_ids:=[uav0,uav1]", "-p", "uav_presets:=[matrice_210_v2,matrice_210_v2]",
               "-p", "goal_heights:=[55.0,60.0,70.0]"], "'goal_heights' has 3 entries for 2 UAV ids"),
-        (23, ["-p", "goal_heights:=[-5.0]"], "'goal_heights' must be in [1, 1000] m"),
-        (24, ["-p", "line_angle:=north"], "'line_angle' must be 'auto' or an angle in degrees"),
-        (25, ["-p", "fence_clearance:=-1.0"], "fence_clearance"),
+        (["-p", "goal_heights:=[-5.0]"], "'goal_heights' must be in [1, 1000] m"),
+        (["-p", "line_angle:=north"], "'line_angle' must be 'auto' or an angle in degrees"),
+        (["-p", "fence_clearance:=-1.0"], "fence_clearance"),
     ],
 )
-def test_bad_parameters_stop_the_node(domain, args, message) -> None:
+def test_bad_parameters_stop_the_node(ros_domain, args, message) -> None:
     from sar_common.ros.node_main import EXIT_BAD_PARAMETER
 
-    result = subprocess.run(node_command(*args), env=dict(os.environ, ROS_DOMAIN_ID=str(domain)),
+    result = subprocess.run(node_command(*args), env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)),
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == EXIT_BAD_PARAMETER, result.stderr
     assert "[lawnmower_planner]: bad parameter:" in result.stderr and message in result.stderr

@@ -12,14 +12,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import shapely
 import yaml
 from nav_msgs.msg import Odometry, Path as PathMsg
-from rclpy.executors import SingleThreadedExecutor
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 from shapely.geometry import Polygon
 
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import PAPER_HOME
 from sar_common.grid import GridSpec
@@ -68,16 +67,12 @@ def density(x0: float, y0: float) -> np.ndarray:
     return m.astype(np.float32).astype(float)
 
 
-class Driver:
+class Driver(RosSession):
     """Test-side participant in its own ROS domain, and the planner process."""
 
     def __init__(self, domain: int, tmp_path: Path):
+        super().__init__(domain, "planner_test_driver")
         self.domain, self.tmp = domain, tmp_path
-        self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, domain_id=domain)
-        self.node = rclpy.create_node("planner_test_driver", context=self.ctx)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
-        self.executor.add_node(self.node)
         self.potentials: list[RasterField] = []
         self.headings: dict[str, list[HeadingReference]] = {u: [] for u in UAVS}
         self.routes: dict[str, list[PathMsg]] = {u: [] for u in UAVS}
@@ -100,26 +95,11 @@ class Driver:
                 "-p", f"uav_presets:=[{','.join(PRESETS)}]", *extra]
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain))
         self.proc = subprocess.Popen(args, env=env, stdout=open(self.log, "w"), stderr=subprocess.STDOUT)
-        return self.proc
+        return self.watch(self.proc, self.log)
 
     def wait_for_node(self):
         pubs = list(self.odom_pubs.values()) + [self.area_pub]
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 30.0, "the planner's subscriptions")
-
-    def spin_until(self, predicate, timeout: float, what: str):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return
-            if self.proc is not None and self.proc.poll() is not None:
-                raise AssertionError(f"planner exited with {self.proc.returncode} waiting for {what}:\n{self.log.read_text()}")
-            self.executor.spin_once(timeout_sec=0.05)
-        raise AssertionError(f"timed out waiting for {what}\n{self.log.read_text()}")
-
-    def spin_for(self, seconds: float):
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.05)
 
     def publish_area(self):
         msg = SearchArea()
@@ -143,16 +123,15 @@ class Driver:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.ctx)
+        super().close()
 
 
 @pytest.fixture
-def driver_factory(tmp_path):
+def driver_factory(tmp_path, ros_domain):
     drivers = []
 
-    def make(domain: int) -> Driver:
-        drivers.append(Driver(domain, tmp_path))
+    def make() -> Driver:
+        drivers.append(Driver(ros_domain, tmp_path))
         return drivers[-1]
 
     yield make
@@ -194,7 +173,7 @@ def check_route(path: PathMsg, t: float, x: float, y: float, preset: str, horizo
 
 
 def test_hedac_node_lockstep_potential_and_routes(driver_factory):
-    d = driver_factory(31)
+    d = driver_factory()
     d.start("hedac_planner.hedac_planner_node", CONFIG / "hedac_planner.yaml")
     d.wait_for_node()
     start = {"uav0": (100.0, 100.0, 0.0), "uav1": (700.0, 500.0, math.pi)}
@@ -276,18 +255,18 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
 
 
 @pytest.mark.parametrize(
-    "domain, args, message",
+    "args, message",
     [
-        (32, ["-p", "alpha:=-1.0"], "alpha"),
-        (33, ["-p", "beta:=0.0"], "beta"),
-        (34, ["-p", "uav_presets:=[no_such_uav]"], "no_such_uav"),
-        (36, ["-p", "uav_ids:=[uav0,uav1]"], "'uav_presets' has 1 entries for 2 UAV ids"),
+        (["-p", "alpha:=-1.0"], "alpha"),
+        (["-p", "beta:=0.0"], "beta"),
+        (["-p", "uav_presets:=[no_such_uav]"], "no_such_uav"),
+        (["-p", "uav_ids:=[uav0,uav1]"], "'uav_presets' has 1 entries for 2 UAV ids"),
     ],
 )
-def test_hedac_node_refuses_bad_parameters(tmp_path, domain, args, message):
+def test_hedac_node_refuses_bad_parameters(tmp_path, ros_domain, args, message):
     cmd = [sys.executable, "-m", "hedac_planner.hedac_planner_node", "--ros-args",
            "--params-file", str(CONFIG / "hedac_planner.yaml"), *args]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60)
     from sar_common.ros.node_main import EXIT_BAD_PARAMETER
 
@@ -297,7 +276,7 @@ def test_hedac_node_refuses_bad_parameters(tmp_path, domain, args, message):
 
 
 def test_lawnmower_node_routes_without_potential(driver_factory):
-    d = driver_factory(35)
+    d = driver_factory()
     d.start("hedac_planner.lawnmower_planner_node", CONFIG / "lawnmower_planner.yaml",
             "-p", "camera_presets:=[zenmuse_x5s,mavic_2_enterprise_dual]", "-p", "route_horizon:=60.0")
     d.wait_for_node()
@@ -337,7 +316,7 @@ def test_planner_gets_the_boundary_odometry_sent_before_it_joined(driver_factory
     """A ground station matched again after a radio cut is a late joiner: the odometry of the
     latest epoch boundary, sent before its reader matched, still reaches it (ODOMETRY keeps
     5 s of history), so the lockstep planner plans that epoch without a new boundary."""
-    d = driver_factory(37)
+    d = driver_factory()
     d.publish_area()
     for t in (1.0, 1.1, 1.2):
         for u in UAVS:
@@ -353,7 +332,7 @@ def test_planner_gets_the_boundary_odometry_sent_before_it_joined(driver_factory
 def test_hedac_node_free_running_plans_on_a_timer(driver_factory):
     """lockstep false (wall time, MAVLink bridge): epochs come from a timer every
     planning_period, from the latest odometry of every UAV, whatever its stamp."""
-    d = driver_factory(94)
+    d = driver_factory()
     d.start("hedac_planner.hedac_planner_node", CONFIG / "hedac_planner.yaml",
             "-p", "lockstep:=false", "-p", "planning_period:=0.5")
     d.wait_for_node()

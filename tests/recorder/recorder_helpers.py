@@ -1,32 +1,30 @@
 """Shared helpers of the recorder tests: running the recorder process, publishing, comparing.
 
-Each test that starts ROS processes takes its own ROS_DOMAIN_ID (61-69) so that tests of
-other packages running at the same time cannot leak into the recording.
+Each test that starts ROS processes takes its own ROS_DOMAIN_ID (the ``ros_domain``
+fixture) so that no other test's traffic can leak into the recording.
 """
 from __future__ import annotations
 
 import array
 import math
-import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+import ros_testlib
+from ros_testlib import RosSession, read_log  # noqa: F401 - the recorder tests' driver, from the shared one
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "src" / "mission_recorder" / "config" / "mcap_recorder.yaml"
 
 
 def ros_env(domain_id: int) -> dict[str, str]:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env = ros_testlib.ros_env(domain_id, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    env["PYTHONUNBUFFERED"] = "1"
-    env["RCUTILS_LOGGING_BUFFERED_STREAM"] = "0"
     return env
 
 
@@ -63,50 +61,6 @@ def kill_quietly(proc: subprocess.Popen | None) -> None:
     if proc is not None and proc.poll() is None:
         proc.kill()
         proc.wait(timeout=5)
-
-
-class RosSession:
-    """An rclpy context + node + executor of the test process, on its own domain."""
-
-    def __init__(self, domain_id: int, name: str = "recorder_test_peer") -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
-
-    def wait_for_subscribers(self, publishers: list[Any], timeout: float, proc: subprocess.Popen | None = None,
-                             log_path: Path | None = None) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if all(p.get_subscription_count() > 0 for p in publishers):
-                return
-            if proc is not None and proc.poll() is not None:
-                raise AssertionError(f"recorder exited early ({proc.returncode}):\n{read_log(log_path)}")
-            self.spin_for(0.05)
-        missing = [p.topic_name for p in publishers if p.get_subscription_count() == 0]
-        raise AssertionError(f"recorder never subscribed to {missing}:\n{read_log(log_path)}")
-
-    def close(self) -> None:
-        import rclpy
-
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def read_log(path: Path | None) -> str:
-    if path is None or not path.exists():
-        return ""
-    return path.read_text(errors="replace")
 
 
 # --- comparing rclpy messages (as published) with decoded ones ---------------------

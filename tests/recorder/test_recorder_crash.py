@@ -16,7 +16,7 @@ from recorder_helpers import RosSession, kill_quietly, read_log, ros_env, start_
 pytestmark = pytest.mark.timeout(60)
 
 
-def test_recorder_sigkill_then_recover_loses_at_most_last_1_5_s(tmp_path: Path) -> None:
+def test_recorder_sigkill_then_recover_loses_at_most_last_1_5_s(tmp_path: Path, ros_domain: int) -> None:
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
     from sar_common.ros.qos import RELIABLE
@@ -25,14 +25,14 @@ def test_recorder_sigkill_then_recover_loses_at_most_last_1_5_s(tmp_path: Path) 
 
 
     broken, fixed, log = tmp_path / "crash.mcap", tmp_path / "fixed.mcap", tmp_path / "recorder.log"
-    session = RosSession(65)
+    session = RosSession(ros_domain)
     proc = None
     sent: list[tuple[float, str]] = []
     images: list[bytes] = []
     try:
         steady = session.node.create_publisher(String, "/test/steady", RELIABLE)
         camera = session.node.create_publisher(Image, "/test/image", RELIABLE)
-        proc = start_recorder(broken, 65, log)
+        proc = start_recorder(broken, ros_domain, log)
         session.wait_for_subscribers([steady, camera], timeout=15.0, proc=proc, log_path=log)
         rng = np.random.default_rng(3)
         start = time.monotonic()
@@ -63,7 +63,7 @@ def test_recorder_sigkill_then_recover_loses_at_most_last_1_5_s(tmp_path: Path) 
 
     result = subprocess.run(
         [sys.executable, "-m", "mission_recorder.recover", str(broken), "-o", str(fixed)],
-        env=ros_env(65), capture_output=True, text=True, timeout=30,
+        env=ros_env(ros_domain), capture_output=True, text=True, timeout=30,
     )
     assert result.returncode == 0, result.stderr + result.stdout
     assert "/test/steady:" in result.stdout and "time range:" in result.stdout, result.stdout
@@ -96,7 +96,7 @@ def test_recorder_sigkill_then_recover_loses_at_most_last_1_5_s(tmp_path: Path) 
     assert f"/test/steady: {n}" in result.stdout
 
 
-def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path) -> None:
+def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path, ros_domain: int) -> None:
     """In-process: rclpy.shutdown() of the node's context writes the summary and footer."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -109,7 +109,7 @@ def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path) -> None:
 
     out = tmp_path / "inproc.mcap"
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=66)
+    rclpy.init(context=context, domain_id=ros_domain)
     try:
         recorder = McapRecorderNode(
             context=context, parameter_overrides=[Parameter("output", value=str(out))]

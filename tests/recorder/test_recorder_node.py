@@ -117,7 +117,7 @@ def _read_mcap(path: Path):
         return header, summary, decoded, times
 
 
-def test_recorder_sigint_records_every_type_exactly(tmp_path: Path) -> None:
+def test_recorder_sigint_records_every_type_exactly(tmp_path: Path, ros_domain: int) -> None:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosbags.rosbag2.metadata import parse_qos
     from rosbags.interfaces import QosDurability, QosReliability
@@ -133,7 +133,7 @@ def test_recorder_sigint_records_every_type_exactly(tmp_path: Path) -> None:
     types = {"string": String, "pose": PoseStamped, "odom": Odometry, "image": Image,
              "status": SearchStatus, "prior": RasterField}
     best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
-    session = RosSession(61)
+    session = RosSession(ros_domain)
     proc = None
     try:
         pubs = {key: session.node.create_publisher(types[key], topics[key], RELIABLE)
@@ -142,7 +142,7 @@ def test_recorder_sigint_records_every_type_exactly(tmp_path: Path) -> None:
         # Latched state published before the recorder exists.
         pubs["prior"] = session.node.create_publisher(RasterField, topics["prior"], LATCHED)
         pubs["prior"].publish(msgs["prior"][0])
-        proc = start_recorder(out, 61, log)
+        proc = start_recorder(out, ros_domain, log)
         session.wait_for_subscribers(list(pubs.values()), timeout=15.0, proc=proc, log_path=log)
         for k in range(5):
             for key in ("string", "pose", "odom", "image", "status"):
@@ -209,7 +209,7 @@ def test_recorder_sigint_records_every_type_exactly(tmp_path: Path) -> None:
     assert decoded2[topics["status"]][2].uavs[1].uav_id == "uav1"
 
 
-def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path) -> None:
+def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int) -> None:
     """SIGTERM closes the file; include/exclude work; stamps are simulated time.
 
     Messages that arrive before the first /clock are held and stamped with it.
@@ -222,7 +222,7 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path) -> None:
 
 
     out, log = tmp_path / "sim.mcap", tmp_path / "recorder.log"
-    session = RosSession(62)
+    session = RosSession(ros_domain)
     proc = None
     t0 = 1_000_000_000_000  # 1000 s of simulated time
     try:
@@ -234,7 +234,7 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path) -> None:
         other = node.create_publisher(String, "/other/not_included", RELIABLE)
         clock = node.create_publisher(Clock, "/clock", RELIABLE)
         proc = start_recorder(
-            out, 62, log, params_file=CONFIG,
+            out, ros_domain, log, params_file=CONFIG,
             params={"use_sim_time": "true", "topics_include": "['/test/.*', '/clock']",
                     "topics_exclude": "['/test/excluded/.*']", "flush_period": "0.3"},
         )
@@ -282,7 +282,7 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path) -> None:
     assert stamps[-1] - stamps[0] >= 5 * 100_000_000
 
 
-def test_recorder_refuses_bad_parameters(tmp_path: Path) -> None:
+def test_recorder_refuses_bad_parameters(tmp_path: Path, ros_domain: int) -> None:
     """A bad regex and an existing output file stop the node at start with a clear message."""
     (tmp_path / "exists.mcap").write_bytes(b"keep me")
     cases = [
@@ -292,7 +292,7 @@ def test_recorder_refuses_bad_parameters(tmp_path: Path) -> None:
     ]
     for params, out, message in cases:
         log = tmp_path / f"log_{out.stem}_{len(params)}.txt"
-        proc = start_recorder(out, 63, log, params=params)
+        proc = start_recorder(out, ros_domain, log, params=params)
         try:
             rc = proc.wait(timeout=20)
         finally:
@@ -303,7 +303,7 @@ def test_recorder_refuses_bad_parameters(tmp_path: Path) -> None:
     assert not (tmp_path / "a.mcap").exists()
 
 
-def test_recorder_counts_the_messages_it_falls_behind_on(tmp_path: Path) -> None:
+def test_recorder_counts_the_messages_it_falls_behind_on(tmp_path: Path, ros_domain: int) -> None:
     """A recorder frozen (SIGSTOP) while a topic runs on loses what overflows its queue,
     and says exactly how many: recorded + reported lost == published."""
     from mcap.reader import make_reader
@@ -314,12 +314,12 @@ def test_recorder_counts_the_messages_it_falls_behind_on(tmp_path: Path) -> None
     from std_msgs.msg import String
 
     out, log = tmp_path / "run.mcap", tmp_path / "recorder.log"
-    session = RosSession(64)
+    session = RosSession(ros_domain)
     proc = None
     published = 0
     try:
         pub = session.node.create_publisher(String, "/loss/chatter", RELIABLE)
-        proc = start_recorder(out, 64, log, params={"qos_depth": "20"})
+        proc = start_recorder(out, ros_domain, log, params={"qos_depth": "20"})
         session.wait_for_subscribers([pub], timeout=15.0, proc=proc, log_path=log)
         session.spin_for(0.5)
         for _ in range(10):

@@ -1,7 +1,7 @@
 """sim_uav as a separate process against an echo controller in the test process:
 lockstep clock, captures, determinism, timeouts and the coverage acknowledgement.
 
-Each test uses its own ROS_DOMAIN_ID (41-49) and kills the process it starts.
+Each run uses its own ROS_DOMAIN_ID (the ros_context fixture) and kills the process it starts.
 """
 from __future__ import annotations
 
@@ -29,14 +29,16 @@ GROUND = 100.0
 
 
 @pytest.fixture
-def ros_context(request):
+def ros_context(new_ros_domain):
+    """make() -> (a context on a new domain, that domain), shut down after the test."""
     contexts = []
 
-    def make(domain_id: int) -> Context:
+    def make() -> tuple[Context, int]:
+        domain_id = new_ros_domain()
         ctx = Context()
         rclpy.init(context=ctx, domain_id=domain_id)
         contexts.append(ctx)
-        return ctx
+        return ctx, domain_id
 
     yield make
     for ctx in contexts:
@@ -109,8 +111,8 @@ TWO_UAVS = {
 @pytest.mark.timeout(120)
 def test_lockstep_clock_captures_and_determinism(ros_context, tmp_path):
     runs = []
-    for domain in (41, 42):
-        peer, log, rc = run_sim(ros_context(domain), domain, TWO_UAVS, tmp_path, command=nan_at_25)
+    for _ in range(2):
+        peer, log, rc = run_sim(*ros_context(), TWO_UAVS, tmp_path, command=nan_at_25)
         assert rc == 0, log[-3000:]
         runs.append((peer, log))
     peer, log = runs[0]
@@ -195,7 +197,7 @@ def test_timeout_logs_counts_and_brakes(ros_context, tmp_path):
         "setpoint_decay_time": 0.5,
     }
     stop_at = 2.0  # the controller answers up to t = 2.0 s, then falls silent
-    peer, log, rc = run_sim(ros_context(43), 43, params, tmp_path, answer_until=stop_at,
+    peer, log, rc = run_sim(*ros_context(), params, tmp_path, answer_until=stop_at,
                             command=lambda u, k, o: (8.0, 0.0, 0.0, 0.0))
     assert rc == 0, log[-3000:]
     assert peer.clock == [k * DT_NS for k in range(51)]  # it never froze
@@ -214,7 +216,7 @@ def test_timeout_logs_counts_and_brakes(ros_context, tmp_path):
 
 @pytest.mark.timeout(90)
 def test_coverage_ack_blocks_the_clock(ros_context, tmp_path):
-    ctx = ros_context(44)
+    ctx, domain = ros_context()
     params = {
         "uav_ids": ["uav0"],
         "capture_interval": [0.5],
@@ -223,7 +225,7 @@ def test_coverage_ack_blocks_the_clock(ros_context, tmp_path):
         "lockstep_timeout": 20.0,
     }
     log_path = tmp_path / "sim_ack.log"
-    proc = start_sim(params, 44, log_path)
+    proc = start_sim(params, domain, log_path)
     peer = EchoPeer(["uav0"], ground=GROUND, context=ctx, ack=False)
     try:
         assert peer.spin_until(lambda: len(peer.captures["uav0"]) == 1, 30.0), log_path.read_text()[-3000:]
@@ -265,7 +267,7 @@ def test_free_running_paced_and_hovering_without_setpoints(ros_context, tmp_path
         "max_sim_time": 2.0,
         "wait_for_coverage_ack": False,
     }
-    peer, log, rc = run_sim(ros_context(45), 45, params, tmp_path, answer_until=-1.0)
+    peer, log, rc = run_sim(*ros_context(), params, tmp_path, answer_until=-1.0)
     assert rc == 0, log[-3000:]
     assert peer.clock == [k * DT_NS for k in range(21)]
     paced = peer.clock_wall[-1] - peer.clock_wall[0]
@@ -277,14 +279,14 @@ def test_free_running_paced_and_hovering_without_setpoints(ros_context, tmp_path
 
 
 @pytest.mark.timeout(30)
-def test_bad_parameters_stop_with_a_clear_message(tmp_path):
+def test_bad_parameters_stop_with_a_clear_message(tmp_path, ros_domain):
     for params, message in (
         ({"uav_presets": ["no_such_uav"]}, "unknown UAV preset 'no_such_uav'"),
         ({"uav_ids": ["uav0", "uav1"], "camera_presets": ["zenmuse_x5s"] * 3}, "parameter 'camera_presets'"),
         ({"dt": -0.1}, "parameter 'dt'"),
     ):
         log_path = tmp_path / "bad.log"
-        proc = start_sim(params, 46, log_path)
+        proc = start_sim(params, ros_domain, log_path)
         try:
             proc.wait(timeout=20)
         finally:

@@ -6,19 +6,16 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rasterio
-import rclpy
 from affine import Affine
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from sar_interfaces.msg import RasterField, SearchArea
 from sar_interfaces.srv import GetHeight
 
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
 from sar_common.ros.qos import LATCHED
@@ -72,29 +69,23 @@ def plane_dem(path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("domain, use_dem", [(11, False), (14, True)], ids=["builtin", "geotiff"])
-def test_node_serves_terrain_area_prior_and_heights(tmp_path, domain, use_dem):
+@pytest.mark.parametrize("use_dem", [False, True], ids=["builtin", "geotiff"])
+def test_node_serves_terrain_area_prior_and_heights(tmp_path, ros_domain, use_dem):
     params: dict[str, object] = {"resolution": 10.0, "seed": 7}
     dem = str(plane_dem(tmp_path / "plane.tif")) if use_dem else None
     if dem:
         params["dem_path"] = dem
     log_path = tmp_path / "node.log"
-    proc = start_node(domain, params, log_path)
-    context = Context()
-    rclpy.init(context=context, domain_id=domain)
+    proc = start_node(ros_domain, params, log_path)
+    session = RosSession(ros_domain, "terrain_test_client")
     try:
-        node = rclpy.create_node("terrain_test_client", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+        node, executor = session.node, session.executor
+        session.watch(proc, log_path)
         got: dict[str, object] = {}
         node.create_subscription(RasterField, names.TERRAIN_ELEVATION, lambda m: got.setdefault("elevation", m), LATCHED)
         node.create_subscription(RasterField, names.PRIOR_DENSITY, lambda m: got.setdefault("prior", m), LATCHED)
         node.create_subscription(SearchArea, names.SEARCH_AREA, lambda m: got.setdefault("area", m), LATCHED)
-        deadline = time.monotonic() + 30.0
-        while len(got) < 3 and time.monotonic() < deadline:
-            assert proc.poll() is None, f"node exited with {proc.returncode}:\n{log_path.read_text()}"
-            executor.spin_once(timeout_sec=0.1)
-        assert len(got) == 3, f"received only {sorted(got)}:\n{log_path.read_text()}"
+        session.spin_until(lambda: len(got) == 3, 30.0, f"the latched terrain, prior and area (got {sorted(got)})")
 
         # The same terrain, computed here without ROS.
         scenario = load_scenario(default_scenario_path())
@@ -145,7 +136,7 @@ def test_node_serves_terrain_area_prior_and_heights(tmp_path, domain, use_dem):
         assert "x has 2 values but y has 1" in mismatched.result().message
         assert proc.poll() is None  # bad requests do not take the server down
     finally:
-        rclpy.shutdown(context=context)
+        session.close()
         code = stop(proc)
     assert code == 0, f"SIGTERM gave exit status {code}:\n{log_path.read_text()}"
     log = log_path.read_text()
@@ -154,17 +145,17 @@ def test_node_serves_terrain_area_prior_and_heights(tmp_path, domain, use_dem):
 
 
 @pytest.mark.parametrize(
-    "domain, param, make, message",
+    "param, make, message",
     [
-        (12, "dem_path", lambda p: (p.write_text("not a raster"), p)[1], "not a readable GeoTIFF"),
-        (13, "scenario_path", lambda p: p, "does not exist"),
+        ("dem_path", lambda p: (p.write_text("not a raster"), p)[1], "not a readable GeoTIFF"),
+        ("scenario_path", lambda p: p, "does not exist"),
     ],
     ids=["bad-dem", "missing-scenario"],
 )
-def test_node_exits_nonzero_with_clear_error(tmp_path, domain, param, make, message):
+def test_node_exits_nonzero_with_clear_error(tmp_path, ros_domain, param, make, message):
     target = make(tmp_path / "input.tif")
     log_path = tmp_path / "node.log"
-    proc = start_node(domain, {param: str(target), "resolution": 10.0}, log_path)
+    proc = start_node(ros_domain, {param: str(target), "resolution": 10.0}, log_path)
     try:
         code = proc.wait(timeout=30)
     finally:

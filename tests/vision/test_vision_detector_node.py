@@ -3,17 +3,15 @@ import math
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Image
 from sar_interfaces.msg import CameraCapture, DetectionArray, RasterField
 
 from coverage_tracker import sensing
+from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import PAPER_HOME
 from sar_common.grid import GridSpec
@@ -24,7 +22,6 @@ from sim_uav.camera_render import Person, render_image
 
 ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ROOT / "src" / "yolo_detector" / "config" / "yolo_detector.yaml"
-DOMAIN = 84
 UAV = "uav0"
 
 
@@ -54,12 +51,9 @@ def _capture(t, seq, cam, yaw, spec):
 
 
 @pytest.fixture()
-def harness(tmp_path):
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
-    node = rclpy.create_node("detector_test_driver", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
+def harness(tmp_path, ros_domain):
+    session = RosSession(ros_domain, "detector_test_driver")
+    node = session.node
     got: list[DetectionArray] = []
     node.create_subscription(DetectionArray, names.uav_topic(UAV, names.DETECTIONS), got.append, qos.RELIABLE)
     pubs = {
@@ -68,23 +62,15 @@ def harness(tmp_path):
         "capture": node.create_publisher(CameraCapture, names.uav_topic(UAV, names.CAMERA_CAPTURE), qos.RELIABLE),
     }
     log = tmp_path / "node.log"
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN), PYTHONPATH=os.pathsep.join(
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONPATH=os.pathsep.join(
         [str(ROOT / "src" / "yolo_detector"), str(ROOT / "src" / "sim_uav"), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen(
         [sys.executable, "-m", "yolo_detector.detector_node", "--ros-args", "-r", f"__ns:=/{UAV}",
          "--params-file", str(PARAMS), "-p", "backend:=onnxruntime", "-p", "queue_size:=1", "-p", "confidence:=0.3",
          "-p", "stats_period:=1.0", "-p", "capture_wait:=3.0"],
         env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
-
-    def spin_until(cond, timeout, what):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-            if cond():
-                return
-            assert proc.poll() is None, f"node died: {log.read_text()[-2000:]}"
-        raise AssertionError(f"timed out waiting for {what}; node log:\n{log.read_text()[-2000:]}")
-
+    session.watch(proc, log)
+    spin_until = session.spin_until
     try:
         spin_until(lambda: pubs["image"].get_subscription_count() > 0 and pubs["capture"].get_subscription_count() > 0,
                    30.0, "the node's subscriptions")
@@ -96,8 +82,7 @@ def harness(tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        session.close()
 
 
 def test_detector_node(harness):

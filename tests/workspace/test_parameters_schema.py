@@ -31,9 +31,9 @@ def test_fields_with_param_metadata_are_the_parameters():
 
 
 @pytest.fixture
-def context():
+def context(ros_domain):
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=9)
+    rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
     rclpy.shutdown(context=ctx)
 
