@@ -164,7 +164,7 @@ def test_report_motion_tangential_acceleration_and_braking():
     assert m.distance_h == pytest.approx(x[-1] * scale, rel=1e-9)
     assert m.height is None
     lim = dataclasses.replace(M210, horizontal_accel_min=-2.0)
-    checks = report._Violations()
+    checks = report.Violations()
     checks.check("u", "horizontal_accel", m.t_a, m.a_h, lim.horizontal_accel_min, "min", "accel")
     checks.check("u", "horizontal_accel", m.t_a, m.a_h, lim.horizontal_accel_max, "max", "accel")
     assert [(v["quantity"], v["bound"]) for v in checks.items] == [("horizontal_accel", "min")]
