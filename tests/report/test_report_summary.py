@@ -19,8 +19,21 @@ from matplotlib.image import imread
 from sar_common.presets import uav_limits
 from sar_mission import report
 from sar_mission.mcap_data import RunData, Track, load_run
+from sar_mission.mission_config import MissionConfig, load_mission
+from sar_mission.report_summary import Violations
 
 M210 = uav_limits("matrice_210_v2")
+TWO_UAV_MISSION = Path(__file__).resolve().parents[2] / "src/sar_mission/config/two_uav_mission.yaml"
+
+
+def _flown_mission_yaml(run_dir: Path, goal_uav1: float = 50.0, nodes: dict | None = None) -> MissionConfig:
+    """The two-UAV mission (uav0 a Matrice 210, uav1 a Mavic) as the harness writes it beside
+    its MCAP (the resolved MissionConfig, uavs under 'mission:'), uav1's goal at ``goal_uav1``."""
+    config = load_mission(TWO_UAV_MISSION)
+    config.uavs[1] = dataclasses.replace(config.uavs[1], goal_height=goal_uav1)
+    config.nodes = dict(nodes or {})
+    (run_dir / "mission.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+    return config
 
 
 @pytest.fixture(scope="module")
@@ -164,7 +177,7 @@ def test_report_motion_tangential_acceleration_and_braking():
     assert m.distance_h == pytest.approx(x[-1] * scale, rel=1e-9)
     assert m.height is None
     lim = dataclasses.replace(M210, horizontal_accel_min=-2.0)
-    checks = report.Violations()
+    checks = Violations()
     checks.check("u", "horizontal_accel", m.t_a, m.a_h, lim.horizontal_accel_min, "min", "accel")
     checks.check("u", "horizontal_accel", m.t_a, m.a_h, lim.horizontal_accel_max, "max", "accel")
     assert [(v["quantity"], v["bound"]) for v in checks.items] == [("horizontal_accel", "min")]
@@ -224,21 +237,15 @@ def test_report_cli_reads_mission_yaml(runs, tmp_path, capsys):
     run_dir = tmp_path / "run_0001"
     run_dir.mkdir()
     shutil.copy(runs["bad"], run_dir / "run.mcap")
-    (run_dir / "mission.yaml").write_text(yaml.safe_dump({
-        "uavs": [
-            {"id": "uav0", "preset": "matrice_210_v2", "camera": "zenmuse_x5s"},
-            {"id": "uav1", "preset": "mavic_2_enterprise_dual", "camera": "mavic_2_enterprise_dual",
-             "goal_height": 50.0},
-        ],
-        "mpc_controller": {"goal_height": 55.0},
-    }))
+    # the controller's own goal height, when the mission's nodes: entry overrides it, is the one it flew
+    _flown_mission_yaml(run_dir, goal_uav1=50.0, nodes={"controller_uav0": {"goal_height": 60.0}})
     assert report.main([str(run_dir), "--wall-time", "20"]) == 0
     summary = json.loads((run_dir / "report" / "summary.json").read_text())
     assert summary["uavs"]["uav0"]["preset"] == "matrice_210_v2"
     assert summary["uavs"]["uav1"]["preset"] == "mavic_2_enterprise_dual"
     assert summary["uavs"]["uav1"]["horizontal_speed_m_s"]["limit_max"] == 8.0
     assert summary["uavs"]["uav1"]["height_above_terrain_m"]["goal"] == 50.0
-    assert summary["uavs"]["uav0"]["height_above_terrain_m"]["goal"] == 55.0
+    assert summary["uavs"]["uav0"]["height_above_terrain_m"]["goal"] == 60.0
     assert summary["run"]["real_time_factor"] == pytest.approx(BAD.duration / 20.0)
     # the Mavic's slower descent limit (-2 m/s) flags uav1's -2.28 m/s as well
     found = {(v["uav"], v["quantity"], v["bound"]) for v in summary["violations"]}
@@ -258,6 +265,13 @@ def test_report_cli_reads_mission_yaml(runs, tmp_path, capsys):
     assert report.main([str(run_dir), "--uav-preset", "uav0=no_such_uav", "--out", str(tmp_path / "y")]) == 2
     assert "no_such_uav" in capsys.readouterr().err
 
+    # a mission.yaml the mission parser rejects is a clear error, not a silently ignored file
+    (run_dir / "mission.yaml").write_text(yaml.safe_dump({"uavs": [{"id": "uav0", "preset": "matrice_210_v2"}]}))
+    assert report.main([str(run_dir), "--out", str(tmp_path / "z")]) == 2
+    err = capsys.readouterr().err
+    assert "mission.yaml" in err and "missing key 'mission'" in err
+    assert not (tmp_path / "z" / "summary.json").exists()
+
 
 def test_report_rejects_unreadable_recordings(runs, tmp_path):
     data = runs["nominal"].read_bytes()
@@ -273,15 +287,15 @@ def test_report_rejects_unreadable_recordings(runs, tmp_path):
 
 def test_report_reads_harness_mission_yaml(runs, tmp_path):
     # the harness's resolved mission.yaml (uavs under 'mission:'), as MissionConfig writes it
-    from sar_mission.mission_config import load_mission
-
-    config = load_mission(Path(__file__).resolve().parents[2] / "src/sar_mission/config/two_uav_mission.yaml")
-    config.uavs[1] = dataclasses.replace(config.uavs[1], goal_height=50.0)
     run_dir = tmp_path / "hedac"
     run_dir.mkdir()
     shutil.copy(runs["nominal"], run_dir / "mission.mcap")
-    (run_dir / "mission.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
-    assert report.read_mission_yaml(run_dir / "mission.yaml")[0] == {u.id: u.preset for u in config.uavs}
+    config = _flown_mission_yaml(run_dir, goal_uav1=50.0)
+    flown = report.flown_mission(run_dir / "mission.mcap")
+    assert flown.uavs == config.uavs and flown.source == str(run_dir / "mission.yaml")
+    assert report.mission_inputs(flown) == ({"uav0": "matrice_210_v2", "uav1": "mavic_2_enterprise_dual"},
+                                            {"uav0": config.uavs[0].goal_height, "uav1": 50.0})
+    assert report.flown_mission(runs["nominal"]) is None  # no mission.yaml beside it
 
     summary = report.write_report(run_dir / "mission.mcap", run_dir, {u.id: u.preset for u in config.uavs},
                                   wall_time_s=12.5)
@@ -389,14 +403,21 @@ def test_report_mean_height_against_goal_and_sensing_model(nominal, tmp_path):
 
 def test_report_takes_the_minimum_height_the_controller_flew_under(tmp_path):
     """The effective minimum of a UAV is its controller's, as controller/status recorded it
-    (search area known), over /search/area's; a mission.yaml beside the run does not change it."""
+    (search area known), over /search/area's; the mission.yaml beside the run does not change
+    it, and one that still sets a minimum of its own is refused by the mission parser."""
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     write_run(run_dir / "mission.mcap", dataclasses.replace(NOMINAL, uav1_status_min_height=42.0))
-    (run_dir / "mission.yaml").write_text(yaml.safe_dump(
-        {"uavs": [{"id": "uav0", "preset": "matrice_210_v2", "min_height_above_terrain": 10.0},
-                  {"id": "uav1", "preset": "mavic_2_enterprise_dual", "min_height_above_terrain": 10.0}]}))
+    config = _flown_mission_yaml(run_dir)
+    data = config.to_dict()
+    for entry in data["mission"]["uavs"]:
+        entry["min_height_above_terrain"] = 10.0
+    (run_dir / "mission.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    with pytest.raises(ValueError, match=r"uavs\[0\]\.min_height_above_terrain"):
+        report.write_report(run_dir / "mission.mcap", run_dir, {"*": "matrice_210_v2"})
+    _flown_mission_yaml(run_dir)
     summary = report.write_report(run_dir / "mission.mcap", run_dir, {"*": "matrice_210_v2"})
+    assert summary["uavs"]["uav1"]["height_above_terrain_m"]["goal"] == 50.0  # the mission's, read beside the MCAP
     assert summary["uavs"]["uav0"]["height_above_terrain_m"]["limit_min"] == MIN_HEIGHT  # no status key: the area's
     assert summary["uavs"]["uav1"]["height_above_terrain_m"]["limit_min"] == 42.0
     # the nominal uav1 dips to 40 m: below the 42 m it flew under

@@ -14,12 +14,11 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
-import yaml
 from typing import Any, Callable
 
 from sar_common.presets import UavLimits, uav_limits
 from sar_mission.mcap_data import link_summary, load_run, mission_events, recording_losses
+from sar_mission.mission_config import MissionConfig, load_mission, process_parameters
 from sar_mission.report_detection import DETECTION_MATCH_RADIUS_M, detection_evaluation, detection_report, truth_at
 from sar_mission.report_metrics import (ETA_LEVELS, Motion, eta_figures, json_safe, motion, per_uav,
                                         recorded_min_height, speed_change_allowance, time_to_level)
@@ -29,9 +28,9 @@ from sar_mission.report_summary import (TOLERANCE_ABS, TOLERANCE_REL, Violations
 
 __all__ = [  # what other code and the tests import from here
     "DETECTION_MATCH_RADIUS_M", "DPI", "ETA_LEVELS", "Motion", "TOLERANCE_ABS", "TOLERANCE_REL", "Violations",
-    "detection_evaluation", "main", "read_mission_yaml", "motion", "plot_figure14", "recorded_min_height",
-    "sensing_summary", "speed_change_allowance", "summarize", "summary_line", "time_to_level", "truth_at",
-    "write_report",
+    "detection_evaluation", "flown_mission", "main", "mission_inputs", "motion", "plot_figure14",
+    "recorded_min_height", "sensing_summary", "speed_change_allowance", "summarize", "summary_line",
+    "time_to_level", "truth_at", "write_report",
 ]
 _GENERIC_STEMS = {"run", "mission", "recording", "record", "bag"}
 
@@ -41,54 +40,25 @@ def _label(path: Path) -> str:
     return path.parent.name if path.stem in _GENERIC_STEMS and path.parent.name else path.stem
 
 
-def _find_key(obj: Any, key: str) -> Any:
-    """First value of ``key`` anywhere in a nested YAML document (depth first)."""
-    if isinstance(obj, dict):
-        if key in obj:
-            return obj[key]
-        children = obj.values()
-    elif isinstance(obj, list):
-        children = obj
-    else:
-        return None
-    for child in children:
-        found = _find_key(child, key)
-        if found is not None:
-            return found
-    return None
+def flown_mission(mcap_path: str | Path) -> MissionConfig | None:
+    """The mission a run flew: the ``mission.yaml`` beside its MCAP (the harness writes the
+    resolved one there), parsed by :func:`sar_mission.mission_config.load_mission`; None
+    without one. A file that is not a valid mission raises its MissionConfigError."""
+    path = Path(mcap_path).parent / "mission.yaml"
+    return load_mission(path) if path.is_file() else None
 
 
-def read_mission_yaml(path: Path) -> tuple[dict[str, str], dict[str, float]]:
-    """UAV presets and goal heights from a mission.yaml (the flight limits come from the
-    recording: :func:`recorded_min_height`).
-
-    The ``uavs`` list ({id, preset, camera, goal_height?}) may sit at the top level or under
-    ``mission:`` (the harness's resolved file).
-    """
-    doc = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a mapping at the top level")
-    section = doc.get("mission") if isinstance(doc.get("mission"), dict) and "uavs" not in doc else doc
-    uavs = section.get("uavs")
-    if not isinstance(uavs, list):
-        raise ValueError(f"{path}: expected a 'uavs' list of {{id, preset, camera}} (top level or under 'mission')")
-    presets: dict[str, str] = {}
-    goals: dict[str, float] = {}
-    for entry in uavs:
-        if not isinstance(entry, dict) or "id" not in entry:
-            raise ValueError(f"{path}: every 'uavs' entry needs an 'id', got {entry!r}")
-        uav = str(entry["id"])
-        if entry.get("preset"):
-            presets[uav] = str(entry["preset"])
-        if entry.get("goal_height") is not None:
-            goals[uav] = float(entry["goal_height"])
-    # A shared goal height elsewhere (e.g. a controller's parameters) applies to the rest.
-    shared = _find_key({k: v for k, v in doc.items() if k != "uavs" and v is not section}, "goal_height")
-    if shared is None and section is not doc:
-        shared = _find_key({k: v for k, v in section.items() if k != "uavs"}, "goal_height")
-    if shared is not None:
-        goals["*"] = float(shared)
-    return presets, goals
+def mission_inputs(config: MissionConfig) -> tuple[dict[str, str], dict[str, float]]:
+    """UAV presets and goal heights of a parsed mission, per UAV id. The goal height is the
+    one its controller was started with: the mission's, unless the mission's ``nodes:``
+    entry for the controller overrides it (the flight limits come from the recording:
+    :func:`recorded_min_height`)."""
+    goals = {}
+    for uav in config.uavs:
+        process = f"controller_{uav.id}"
+        params = process_parameters(config, {process: {"goal_height": uav.goal_height}}, process)
+        goals[uav.id] = float(params["goal_height"])
+    return {u.id: u.preset for u in config.uavs}, goals
 
 
 def _comparison_row(label: str, mcap_path: Path, eta: dict[str, float | None]) -> dict:
@@ -106,15 +76,17 @@ def write_report(
     labels: list[str] | None = None,
     goal_heights: dict[str, float] | None = None,
     min_heights: dict[str, float] | None = None,
+    mission: MissionConfig | None = None,
 ) -> dict:
     """Write ``out_dir/summary.json`` and the PNG plots for one run; return the summary.
 
     ``uav_presets`` maps UAV ids to Table 2 preset names (key ``"*"``: every other UAV).
     ``labels`` names the run and then each ``compare_with`` run in eta.png.
     ``goal_heights`` / ``min_heights`` map UAV ids (or ``"*"``) to the MPC goal height and
-    the minimum height above terrain [m]. Goal heights left as None are read from the
-    ``mission.yaml`` beside the MCAP when there is one; the minimum comes from the recording
-    (:func:`recorded_min_height`: the controller's status, else /search/area), never from YAML.
+    the minimum height above terrain [m]. Goal heights left as None are those of ``mission``
+    (:func:`mission_inputs`), by default the mission flown (:func:`flown_mission`) when the
+    run has one; the minimum comes from the recording (:func:`recorded_min_height`: the
+    controller's status, else /search/area), never from the mission.
     """
     mcap_path = Path(mcap_path)
     out = Path(out_dir)
@@ -125,10 +97,10 @@ def write_report(
         preset = uav_presets.get(uav, uav_presets.get("*"))
         if preset:
             limits[uav] = uav_limits(preset)
-    beside = mcap_path.parent / "mission.yaml"
-    if goal_heights is None and beside.is_file():
-        _, goal_heights = read_mission_yaml(beside)
-    goal_heights = dict(goal_heights or {})
+    if goal_heights is None:
+        mission = mission or flown_mission(mcap_path)
+        goal_heights = mission_inputs(mission)[1] if mission else {}
+    goal_heights = dict(goal_heights)
     min_heights = dict(min_heights or {})
     summary = summarize(run, limits, wall_time_s, goal_heights, min_heights)
     summary["recording_losses"] = recording_losses(mcap_path)
@@ -218,11 +190,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{result['final_eta_recorded']:.4f} recorded, {result['final_eta_whatif']:.4f} with {args.recall.name}"
                   f" (the recorded table recomputed: max |diff| {'n/a' if diff is None else f'{diff:.3g}'})")
             return 0
-        presets: dict[str, str] = {}
-        goals: dict[str, float] = {}
-        mission_yaml = run_dir / "mission.yaml"
-        if mission_yaml.is_file():
-            presets, goals = read_mission_yaml(mission_yaml)
+        mission = flown_mission(mcap_path)
+        presets, goals = mission_inputs(mission) if mission else ({}, {})
         presets.update(_parse_pairs(args.uav_preset, "--uav-preset", str))
         goals.update(_parse_pairs(args.goal_height, "--goal-height", float))
         compare = [_resolve_mcap(p)[0] for p in args.compare]
