@@ -124,11 +124,10 @@ def detection_report(mcap_path: Path, run: RunData, out: Path,
     data = load_detections(mcap_path)
     if data is None:
         return None
-    st = run.status
     if not data.truth:
         return {"note": f"detections recorded but no {PEOPLE_GROUND_TRUTH} ground truth: nothing to match",
                 "images": dict(data.images), "detections_total": int(len(data.det_t))}
-    evaluation = detection_evaluation(data, st.t if st else None, st.eta if st else None, run.t_start, radius)
-    plot_figure14(evaluation, st.t if st else None, st.eta if st else None, run.t_start, run.t_end,
-                  out / "figure14.png")
+    status_t, status_eta = (run.status.t, run.status.eta) if run.status else (None, None)
+    evaluation = detection_evaluation(data, status_t, status_eta, run.t_start, radius)
+    plot_figure14(evaluation, status_t, status_eta, run.t_start, run.t_end, out / "figure14.png")
     return evaluation

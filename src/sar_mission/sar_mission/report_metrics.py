@@ -78,9 +78,15 @@ def motion(track: Track, terrain: Raster | None) -> Motion:
         t_v=t_v, v_h=v_h, v_z=vel[:, 2], t_a=0.5 * (t_v[1:] + t_v[:-1]), a_h=a_h, v_h_a=v_h_a,
         a_h_vec=np.hypot(a_vec[:, 0], a_vec[:, 1]), a_z=a_z, turn_rate=turn, t=t,
         height=height_above_terrain(track, terrain),
-        distance_h=float(np.hypot(dp[:, 0], dp[:, 1]).sum()),
+        distance_h=horizontal_distance(p),
         distance_3d=float(np.linalg.norm(dp, axis=1).sum()),
     )
+
+
+def horizontal_distance(position: np.ndarray) -> float:
+    """Horizontal length [m] of the polyline through ``position`` ((n, 2 or 3) map x, y[, z])."""
+    step = np.diff(position[:, :2], axis=0)
+    return float(np.hypot(step[:, 0], step[:, 1]).sum())
 
 
 def speed_change_allowance(m: Motion, lim: UavLimits) -> np.ndarray:
@@ -115,11 +121,9 @@ def time_to_level(t: np.ndarray, values: np.ndarray, level: float, t0: float = 0
 def eta_figures(status: StatusSeries | None, t0: float) -> dict[str, float | None]:
     """The final eta and the times (from ``t0``) it reaches each of ``ETA_LEVELS`` (keys
     ``final``, ``time_to_0_5_s``, ``time_to_0_8_s``); each None without a status."""
-    return {
-        "final": float(status.eta[-1]) if status else None,
-        **{f"time_to_{str(level).replace('.', '_')}_s": time_to_level(status.t, status.eta, level, t0) if status else None
-           for level in ETA_LEVELS},
-    }
+    times = {f"time_to_{str(level).replace('.', '_')}_s": time_to_level(status.t, status.eta, level, t0)
+             if status else None for level in ETA_LEVELS}
+    return {"final": float(status.eta[-1]) if status else None, **times}
 
 
 def json_safe(x: Any) -> Any:

@@ -15,7 +15,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 
 from sar_common.presets import UavLimits
 from sar_mission.mcap_data import AreaData, Raster, RunData
-from sar_mission.report_metrics import ETA_LEVELS, Motion, time_to_level
+from sar_mission.report_metrics import ETA_LEVELS, Motion, horizontal_distance, time_to_level
 
 DPI = 110
 ZONE_COLOR = "#8e0152"  # zones share one colour, distinct from the trajectories and no-fly red
@@ -69,6 +69,7 @@ def _hillshade(ax, fig, terrain: Raster) -> None:
 
 
 def plot_trajectories(run: RunData, path: Path) -> None:
+    """Every UAV's track over the hill-shaded terrain, the flight area, zones and no-fly zones."""
     fig = Figure(figsize=(9, 8.2), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()
     if run.terrain is not None:
@@ -81,7 +82,7 @@ def plot_trajectories(run: RunData, path: Path) -> None:
         if tr is None or len(tr) == 0:
             continue
         p = tr.position
-        d = float(np.hypot(*np.diff(p[:, :2], axis=0).T).sum()) if len(tr) > 1 else 0.0
+        d = horizontal_distance(p)
         color = colors(i % 10)
         ax.plot(p[:, 0], p[:, 1], "-", color=color, lw=1.3, label=f"{uav} ({d / 1000:.2f} km)")
         ax.plot(p[0, 0], p[0, 1], "o", color=color, mec="k", ms=6)
@@ -107,6 +108,7 @@ def plot_trajectories(run: RunData, path: Path) -> None:
 
 
 def plot_eta(curves: Sequence[tuple[str, RunData]], path: Path) -> None:
+    """eta(t) of each (label, run), dots where it reaches ``ETA_LEVELS``."""
     fig = Figure(figsize=(8, 4.8), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()
     colors = colormaps["tab10"]
@@ -156,6 +158,7 @@ def _field_panel(fig, ax, field: Raster | None, title: str, cmap: str, area: Are
 
 
 def plot_fields(run: RunData, path: Path) -> None:
+    """The final coverage beside the final HEDAC potential (the undetected density without one)."""
     fig = Figure(figsize=(13, 5.8), dpi=DPI, layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
     _field_panel(fig, ax1, run.coverage, "final coverage", "viridis", run.area)

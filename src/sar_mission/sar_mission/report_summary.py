@@ -8,8 +8,9 @@ Horizontal acceleration is the rate of change of horizontal speed, ``d|v_h|/dt``
 quantity Table 2's ``a_h`` limits bound: positive speeding up, negative braking), taken
 where the UAV moves at 0.5 m/s or more and checked with an allowance for the chord
 error in turns (:func:`speed_change_allowance`); the magnitude of the horizontal
-acceleration vector (centripetal part included) is reported beside it. Heights above terrain are odometry z minus the bilinearly sampled
-``/terrain/elevation``.
+acceleration vector (centripetal part included) is reported beside it. Heights above
+terrain are odometry z minus the bilinearly sampled ``/terrain/elevation``
+(:mod:`sar_mission.report_metrics`).
 
 summary.json layout (units in the key names; null where a quantity is unavailable)::
 
