@@ -269,8 +269,15 @@ def test_report_cli_reads_mission_yaml(runs, tmp_path, capsys):
     (run_dir / "mission.yaml").write_text(yaml.safe_dump({"uavs": [{"id": "uav0", "preset": "matrice_210_v2"}]}))
     assert report.main([str(run_dir), "--out", str(tmp_path / "z")]) == 2
     err = capsys.readouterr().err
-    assert "mission.yaml" in err and "missing key 'mission'" in err
+    assert "mission.yaml" in err and "missing key 'mission'" in err and "--ignore-mission-yaml" in err
     assert not (tmp_path / "z" / "summary.json").exists()
+    # ... which the report can be told to leave aside: then the command line says it all
+    assert report.main([str(run_dir), "--out", str(tmp_path / "z"), "--ignore-mission-yaml",
+                        "--uav-preset", "mavic_2_enterprise_dual", "--goal-height", "uav1=45"]) == 0
+    summary = json.loads((tmp_path / "z" / "summary.json").read_text())
+    assert {u: e["preset"] for u, e in summary["uavs"].items()} == {"uav0": "mavic_2_enterprise_dual",
+                                                                    "uav1": "mavic_2_enterprise_dual"}
+    assert [summary["uavs"][u]["height_above_terrain_m"]["goal"] for u in ("uav0", "uav1")] == [None, 45.0]
 
 
 def test_report_rejects_unreadable_recordings(runs, tmp_path):

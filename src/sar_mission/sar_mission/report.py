@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 from sar_common.presets import UavLimits, uav_limits
 from sar_mission.mcap_data import link_summary, load_run, mission_events, recording_losses
-from sar_mission.mission_config import MissionConfig, load_mission, process_parameters
+from sar_mission.mission_config import MissionConfig, MissionConfigError, load_mission, process_parameters
 from sar_mission.report_detection import DETECTION_MATCH_RADIUS_M, detection_evaluation, detection_report, truth_at
 from sar_mission.report_metrics import (ETA_LEVELS, Motion, eta_figures, json_safe, motion, per_uav,
                                         recorded_min_height, speed_change_allowance, time_to_level)
@@ -174,6 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--goal-height", nargs="*", default=[], metavar="UAV=METRES",
                         help="MPC goal height per UAV (a bare number: every UAV)")
     parser.add_argument("--wall-time", type=float, help="wall-clock duration of the run [s] (real-time factor)")
+    parser.add_argument("--ignore-mission-yaml", action="store_true",
+                        help="do not read the run's mission.yaml (e.g. an archived run whose scenario file is gone): "
+                             "presets and goal heights from --uav-preset / --goal-height only")
     parser.add_argument("--recall", type=Path, metavar="OTHER.csv",
                         help="what-if: eta(t) of the recorded captures under this recall table, beside the recorded "
                              "one (eta_whatif.png, whatif.json), without flying again")
@@ -190,7 +193,10 @@ def main(argv: list[str] | None = None) -> int:
                   f"{result['final_eta_recorded']:.4f} recorded, {result['final_eta_whatif']:.4f} with {args.recall.name}"
                   f" (the recorded table recomputed: max |diff| {'n/a' if diff is None else f'{diff:.3g}'})")
             return 0
-        mission = flown_mission(mcap_path)
+        try:
+            mission = None if args.ignore_mission_yaml else flown_mission(mcap_path)
+        except MissionConfigError as err:
+            raise MissionConfigError(f"{err} (--ignore-mission-yaml reports without it)") from None
         presets, goals = mission_inputs(mission) if mission else ({}, {})
         presets.update(_parse_pairs(args.uav_preset, "--uav-preset", str))
         goals.update(_parse_pairs(args.goal_height, "--goal-height", float))
