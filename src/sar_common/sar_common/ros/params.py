@@ -8,6 +8,7 @@ YAML files and ``--ros-args -p``) and on every later ``set_parameters``.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -64,17 +65,24 @@ def declare(
     return value
 
 
-def declare_dataclass(node: Node, cls: type, prefix: str = "", **others: Any) -> Any:
+def declare_dataclass(node: Node, cls: type, prefix: str = "", *, defaults: Mapping[str, Any] | None = None,
+                      **others: Any) -> Any:
     """Declare every parameter field of the config dataclass ``cls`` (its default, description
     and range from the field, :mod:`sar_common.parameters`) and return the dataclass built
-    from the values; ``others`` fill its fields that are not parameters."""
+    from the values; ``others`` fill its fields that are not parameters. ``defaults`` (by field
+    name) replaces a field's default where it is known only at run time (the node's namespace,
+    a preset's value)."""
+    defaults = dict(defaults or {})
     values = {}
     for item in parameter_fields(cls, prefix):
         spec = item.spec
-        values[item.field_name] = declare(node, item.name, item.default, spec.description,
+        default = defaults.pop(item.field_name, item.default)
+        values[item.field_name] = declare(node, item.name, default, spec.description,
                                           min_value=spec.min_value, max_value=spec.max_value,
                                           read_only=spec.read_only,
                                           choices=list(spec.choices) if spec.choices else None)
+    if defaults:
+        raise TypeError(f"{cls.__name__} has no parameter fields {sorted(defaults)}")
     try:
         return build(cls, values, **others)
     except (TypeError, ValueError) as exc:
