@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sar_common.parameters import param
 from sar_common.presets import UavLimits
 from sar_common.safety import GuardResult, SafetyLimits, SetpointGuard
 
@@ -121,18 +122,32 @@ class Command:
 
 @dataclass
 class TrackingSettings:
+    """Route following and re-solve triggers; the fields but ``replan_period`` are node parameters
+    of both controllers (the MPC node declares its own ``replan_period``)."""
+
     replan_period: float = 0.0        # [s] 0 = re-solve every step
-    lookahead_distance: float = 20.0  # [m] for the cross-track law (at least)
-    lookahead_time: float = 2.0       # [s] lookahead grows with speed
-    yaw_gain: float = 1.0             # [1/s]
-    corridor_half_width: float = 10.0  # [m] terrain sampled this far either side of the route
-    velocity_reset: float = 4.0       # [m/s] commanded vs measured gap that resets the MPC state
-    ceiling_margin: float = 2.0       # [m] the MPC stays this far under the guard's ceiling
-    response_time: float = 0.7        # [s] vehicle velocity lag (first order) the MPC start accounts for
+    lookahead_distance: float = field(default=20.0, metadata=param(
+        "cross-track law lookahead, at least [m]", min_value=0.1, max_value=1000.0))
+    lookahead_time: float = field(default=2.0, metadata=param(
+        "cross-track lookahead per m/s of speed [s]", min_value=0.0, max_value=100.0))
+    yaw_gain: float = field(default=1.0, metadata=param("yaw P gain [1/s]", min_value=0.0, max_value=100.0))
+    corridor_half_width: float = field(default=10.0, metadata=param(
+        "terrain is checked this far either side of the route [m]", min_value=0.0, max_value=500.0))
+    velocity_reset: float = field(default=4.0, metadata=param(
+        "commanded vs measured speed gap that restarts from the measurement [m/s]", min_value=0.01, max_value=100.0))
+    response_time: float = field(default=0.7, metadata=param(
+        "vehicle velocity lag (first order) the MPC start accounts for [s]", min_value=0.0, max_value=10.0))
+    ceiling_margin: float = field(default=2.0, metadata=param(
+        "planned distance under the ceiling [m]", min_value=0.0, max_value=1000.0))
     # Re-solve before the period is over when the plan no longer describes the flight:
-    tube_height: float = 3.0          # [m] measured height off the plan's
-    tube_speed: float = 2.5           # [m/s] measured horizontal speed off the plan's
-    route_change_tolerance: float = 5.0  # [m] a new route this close to the old one (within the MPC's reach) keeps the plan
+    tube_height: float = field(default=3.0, metadata=param(
+        "re-solve at once when the height is off the plan by more than this [m]", min_value=0.01, max_value=1000.0))
+    tube_speed: float = field(default=2.5, metadata=param(
+        "re-solve at once when the horizontal speed is off the plan by more than this [m/s]",
+        min_value=0.01, max_value=100.0))
+    route_change_tolerance: float = field(default=5.0, metadata=param(
+        "a new route within this distance of the old one (over the MPC's reach) keeps the plan [m]; "
+        "0: every new route re-solves", min_value=0.0, max_value=1000.0))
 
     def __post_init__(self) -> None:
         if not (self.replan_period >= 0 and self.lookahead_distance > 0 and self.lookahead_time >= 0

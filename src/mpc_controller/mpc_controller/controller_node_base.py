@@ -40,15 +40,16 @@ from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
 from sar_common import names
-from sar_common.presets import UavLimits, uav_limits, uav_names
+from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import declare_dataclass
 from sar_common.safety import INTERVENTIONS
 
 from mpc_controller import link_loss
 from mpc_controller.controller import EPOCH_EPS, Command, LockstepGate, TrackingSettings, VehicleState
+from mpc_controller.node_config import ControllerNodeConfig
 from mpc_controller.route_tracking import Route, Terrain
 
 
@@ -81,88 +82,29 @@ class ControllerNodeBase(Node):
     """Base node: parameters common to both controllers, subscriptions, lockstep, status."""
 
     node_name = ""
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = (
+        (ControllerNodeConfig, ""), (TrackingSettings, ""), (link_loss.LinkLossSettings, ""))
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.node_name, **kwargs)
         ns = self.get_namespace().strip("/")
-        uav_id = declare(self, "uav_id", ns or "uav0", "UAV id (the node's namespace)")
-        try:
-            names.uav_namespace(uav_id)
-        except ValueError as exc:
-            raise ParameterError(f"parameter 'uav_id': {exc}") from exc
-        if ns and ns != uav_id:
-            self.get_logger().warning(f"uav_id '{uav_id}' differs from the namespace '/{ns}'; topics follow the namespace")
-        self.uav_id = uav_id
-        preset = declare(self, "uav_preset", "matrice_210_v2", "sar_common.presets UAV name (Table 2)",
-                         choices=uav_names())
-        self.uav: UavLimits = uav_limits(preset)
-        self.goal_height = declare(self, "goal_height", 55.0, "flight height goal above terrain [m]",
-                                   min_value=0.0, max_value=1000.0)
-        self.planning_period = declare(self, "planning_period", 1.0,
-                                       "planner epoch [s sim time]; must match the planner's",
-                                       min_value=1e-3, max_value=3600.0)
-        self.lockstep = declare(self, "lockstep", True,
-                                "answer odometry only with a route covering its epoch (lockstep); "
-                                "false: answer every odometry at once with the latest route")
-        self.guard_horizon = declare(self, "guard_horizon", 0.5,
-                                     "safety guard: time the setpoint is held before braking in its prediction [s]",
-                                     min_value=0.0, max_value=10.0)
-        self.geofence_margin = declare(self, "geofence_margin", 5.0, "safety guard: geofence inset [m]",
-                                       min_value=0.0, max_value=1000.0)
-        self.default_dt = declare(self, "sim_step", 0.1,
-                                  "sim step [s], used until two odometry stamps give it", min_value=1e-3,
-                                  max_value=10.0)
-        self.status_every = declare(self, "status_every_n_steps", 10,
-                                    "publish controller/status every N steps (and on every mode change)",
-                                    min_value=1, max_value=100000)
-        self.settings = TrackingSettings(
-            replan_period=0.0,
-            lookahead_distance=declare(self, "lookahead_distance", 20.0, "cross-track law lookahead, at least [m]",
-                                       min_value=0.1, max_value=1000.0),
-            lookahead_time=declare(self, "lookahead_time", 2.0, "cross-track lookahead per m/s of speed [s]",
-                                   min_value=0.0, max_value=100.0),
-            yaw_gain=declare(self, "yaw_gain", 1.0, "yaw P gain [1/s]", min_value=0.0, max_value=100.0),
-            corridor_half_width=declare(self, "corridor_half_width", 10.0,
-                                        "terrain is checked this far either side of the route [m]",
-                                        min_value=0.0, max_value=500.0),
-            velocity_reset=declare(self, "velocity_reset", 4.0,
-                                   "commanded vs measured speed gap that restarts from the measurement [m/s]",
-                                   min_value=0.01, max_value=100.0),
-            response_time=declare(self, "response_time", 0.7,
-                                  "vehicle velocity lag (first order) the MPC start accounts for [s]",
-                                  min_value=0.0, max_value=10.0),
-            ceiling_margin=declare(self, "ceiling_margin", 2.0, "planned distance under the ceiling [m]",
-                                   min_value=0.0, max_value=1000.0),
-            tube_height=declare(self, "tube_height", 3.0,
-                                "re-solve at once when the height is off the plan by more than this [m]",
-                                min_value=0.01, max_value=1000.0),
-            tube_speed=declare(self, "tube_speed", 2.5,
-                               "re-solve at once when the horizontal speed is off the plan by more than this [m/s]",
-                               min_value=0.01, max_value=100.0),
-            route_change_tolerance=declare(
-                self, "route_change_tolerance", 5.0,
-                "a new route within this distance of the old one (over the MPC's reach) keeps the plan [m]; "
-                "0: every new route re-solves", min_value=0.0, max_value=1000.0),
-        )
-        self.link = link_loss.LinkLossPolicy(link_loss.LinkLossSettings(
-            timeout=declare(self, "link_loss_timeout", 0.0,
-                            "wall seconds without a route covering the epoch before the ground counts as "
-                            "unreachable (link-loss behaviour); 0 = off (one host)", min_value=0.0, max_value=600.0),
-            keep_route_s=declare(self, "link_keep_route_time", 10.0,
-                                 "after a link loss, fly the last route this long [s vehicle time]",
-                                 min_value=0.0, max_value=30.0),
-            hold_s=declare(self, "link_hold_time", 30.0, "then hold position this long [s]",
-                           min_value=0.0, max_value=3600.0),
-            return_home=declare(self, "link_return_home", False,
-                                "then fly home (the first position seen); false: hold until the link is back"),
-            home_radius=declare(self, "link_home_radius", 15.0, "home reached within this distance [m]",
-                                min_value=0.1, max_value=1000.0),
-        ))
-        self.link_catch_up_time = declare(
-            self, "link_catch_up_time", 10.0,
-            "after the link is back, wall seconds the planner has to catch up with the aircraft (the "
-            "rediscovery of every endpoint and the held captures) before a new loss can be declared",
-            min_value=0.0, max_value=600.0)
+        config: ControllerNodeConfig = declare_dataclass(self, ControllerNodeConfig, defaults={"uav_id": ns or "uav0"})
+        if ns and ns != config.uav_id:
+            self.get_logger().warning(
+                f"uav_id '{config.uav_id}' differs from the namespace '/{ns}'; topics follow the namespace")
+        self.uav_id = config.uav_id
+        self.uav: UavLimits = uav_limits(config.uav_preset)
+        self.goal_height = config.goal_height
+        self.planning_period = config.planning_period
+        self.lockstep = config.lockstep
+        self.guard_horizon = config.guard_horizon
+        self.geofence_margin = config.geofence_margin
+        self.default_dt = config.sim_step
+        self.status_every = config.status_every_n_steps
+        self.link_catch_up_time = config.link_catch_up_time
+        self.settings: TrackingSettings = declare_dataclass(self, TrackingSettings)
+        self.link = link_loss.LinkLossPolicy(declare_dataclass(self, link_loss.LinkLossSettings))
         self._waiting_since: float | None = None  # [monotonic s] the pending odometry's wait began
         self._last_route_wall: float | None = None
         self._route_epoch_at_loss: float | None = None  # the held route's epoch when the link was lost

@@ -18,7 +18,9 @@ geofence, ceiling) like any other.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from sar_common.parameters import param
 
 NORMAL = "normal"
 KEEP_ROUTE = "link_keep_route"
@@ -30,11 +32,21 @@ PHASES = (NORMAL, KEEP_ROUTE, HOLD, RETURN_HOME, HOLD_HOME)
 
 @dataclass(frozen=True)
 class LinkLossSettings:
-    timeout: float = 0.0          # [wall s] without a covering route before the link counts as lost; 0 = off
-    keep_route_s: float = 10.0    # [s vehicle time] flying the last route after the loss
-    hold_s: float = 30.0          # [s] holding position after that
-    return_home: bool = False     # then fly home (else hold until the link is back)
-    home_radius: float = 15.0     # [m] home reached: hold there
+    """The node parameters ``link_*`` (the onboard role sets the timeout)."""
+
+    timeout: float = field(default=0.0, metadata=param(
+        "wall seconds without a route covering the epoch before the ground counts as "
+        "unreachable (link-loss behaviour); 0 = off (one host)",
+        name="link_loss_timeout", min_value=0.0, max_value=600.0))
+    keep_route_s: float = field(default=10.0, metadata=param(
+        "after a link loss, fly the last route this long [s vehicle time]",
+        name="link_keep_route_time", min_value=0.0, max_value=30.0))
+    hold_s: float = field(default=30.0, metadata=param(
+        "then hold position this long [s]", name="link_hold_time", min_value=0.0, max_value=3600.0))
+    return_home: bool = field(default=False, metadata=param(
+        "then fly home (the first position seen); false: hold until the link is back", name="link_return_home"))
+    home_radius: float = field(default=15.0, metadata=param(
+        "home reached within this distance [m]", name="link_home_radius", min_value=0.1, max_value=1000.0))
 
     def __post_init__(self) -> None:
         for name in ("timeout", "keep_route_s", "hold_s"):

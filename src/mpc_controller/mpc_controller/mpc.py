@@ -58,6 +58,7 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from sar_common.parameters import param
 from sar_common.presets import UavLimits
 
 from mpc_controller.route_tracking import TerrainEnvelope, TerrainProfile
@@ -71,22 +72,38 @@ OK_STATUSES = ("optimal", "suboptimal")
 
 @dataclass(frozen=True)
 class MpcConfig:
-    horizon_steps: int = 5            # N
-    step_duration: float = 3.0        # T [s]
-    substeps: int = 6                 # constraint sub-points per step
+    """The MPC's settings; the fields with ``param`` are the mpc_controller node's parameters
+    (its horizon defaults to the UAV preset's, Table 2; the heights come from the node)."""
+
+    horizon_steps: int = field(default=5, metadata=param("MPC horizon steps N", min_value=1, max_value=50))
+    step_duration: float = field(default=3.0, metadata=param(
+        "MPC step duration T [s]", min_value=0.1, max_value=60.0))
+    substeps: int = field(default=6, metadata=param(
+        "terrain-constraint sub-points per MPC step", min_value=1, max_value=100))
     goal_height: float = 55.0         # [m] above terrain
     min_height: float = 35.0          # [m] above terrain, hard
-    plan_margin: float = 5.0          # [m] soft clearance on top of min_height
-    terrain_slope: float = 1.0        # slope of the terrain envelope [m/m]
-    weight_height: float = 1.0
-    weight_speed: float = 1.0
-    weight_smooth: float = 0.05
-    weight_margin: float = 100.0
+    plan_margin: float = field(default=5.0, metadata=param(
+        "soft clearance planned above the minimum [m]", min_value=0.0, max_value=100.0))
+    terrain_slope: float = field(default=1.0, metadata=param(
+        "slope of the terrain envelope [m/m]", min_value=0.05, max_value=100.0))
+    weight_height: float = field(default=1.0, metadata=param(
+        "objective weight: height goal tracking", min_value=0.0, max_value=1e6))
+    weight_speed: float = field(default=1.0, metadata=param(
+        "objective weight: speed (toward v_max)", min_value=0.0, max_value=1e6))
+    weight_smooth: float = field(default=0.05, metadata=param(
+        "objective weight: velocity changes", min_value=0.0, max_value=1e6))
+    weight_margin: float = field(default=100.0, metadata=param(
+        "objective weight: giving up the margin", min_value=0.0, max_value=1e9))
     height_scale: float = 10.0        # [m] normalises height errors in the objective
-    formulation: str = "qp"
-    solver: str = "daqp"              # fastest and silent in bench/bench_mpc.py
-    solve_time_budget: float = 0.5    # [s] wall time for one solve (all iterations)
-    terrain_iterations: int = 2       # convex-concave iterations after the first feasible solve
+    formulation: str = field(default="qp", metadata=param(
+        "qp: speeds as decision variables (a QP); nlp: the paper's rho, phi (IPOPT)", choices=FORMULATIONS))
+    # daqp: fastest and silent in bench/bench_mpc.py
+    solver: str = field(default="daqp", metadata=param(
+        "QP solver (daqp, qpoases, osqp, ipopt); nlp needs ipopt", choices=QP_SOLVERS))
+    solve_time_budget: float = field(default=0.5, metadata=param(
+        "wall-time budget of one MPC solve [s]; over it -> fallback", min_value=1e-3, max_value=60.0))
+    terrain_iterations: int = field(default=2, metadata=param(
+        "re-solves with the terrain tangents at the new solution", min_value=0, max_value=20))
 
     def __post_init__(self) -> None:
         checks = [

@@ -10,60 +10,26 @@ from __future__ import annotations
 import sys
 from dataclasses import replace
 
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import declare_dataclass
 
 from mpc_controller.controller import MpcTrackingController
 from mpc_controller.controller_node_base import ControllerNodeBase, run
-from mpc_controller.mpc import FORMULATIONS, QP_SOLVERS, MpcConfig
+from mpc_controller.mpc import MpcConfig
+from mpc_controller.node_config import MpcNodeConfig
 
 
 class MpcControllerNode(ControllerNodeBase):
     node_name = "mpc_controller"
+    parameter_schemas = ControllerNodeBase.parameter_schemas + ((MpcConfig, ""), (MpcNodeConfig, ""))
 
     def make_controller(self) -> MpcTrackingController:
-        steps = declare(self, "horizon_steps", self.uav.mpc_steps, "MPC horizon steps N", min_value=1, max_value=50)
-        step = declare(self, "step_duration", self.uav.mpc_step_duration, "MPC step duration T [s]",
-                       min_value=0.1, max_value=60.0)
-        formulation = declare(self, "formulation", "qp",
-                              "qp: speeds as decision variables (a QP); nlp: the paper's rho, phi (IPOPT)",
-                              choices=list(FORMULATIONS))
-        solver = declare(self, "solver", "daqp", "QP solver (daqp, qpoases, osqp, ipopt); nlp needs ipopt",
-                         choices=list(QP_SOLVERS))
-        try:
-            config = MpcConfig(
-                horizon_steps=steps,
-                step_duration=step,
-                substeps=declare(self, "substeps", 6, "terrain-constraint sub-points per MPC step",
-                                 min_value=1, max_value=100),
-                goal_height=self.goal_height,
-                min_height=0.0,  # replaced by the search area's before the first setpoint (set_safety)
-                plan_margin=declare(self, "plan_margin", 5.0, "soft clearance planned above the minimum [m]",
-                                    min_value=0.0, max_value=100.0),
-                terrain_slope=declare(self, "terrain_slope", 1.0, "slope of the terrain envelope [m/m]",
-                                      min_value=0.05, max_value=100.0),
-                weight_height=declare(self, "weight_height", 1.0, "objective weight: height goal tracking",
-                                      min_value=0.0, max_value=1e6),
-                weight_speed=declare(self, "weight_speed", 1.0, "objective weight: speed (toward v_max)",
-                                     min_value=0.0, max_value=1e6),
-                weight_smooth=declare(self, "weight_smooth", 0.05, "objective weight: velocity changes",
-                                      min_value=0.0, max_value=1e6),
-                weight_margin=declare(self, "weight_margin", 100.0, "objective weight: giving up the margin",
-                                      min_value=0.0, max_value=1e9),
-                formulation=formulation,
-                solver=solver,
-                solve_time_budget=declare(self, "solve_time_budget", 0.5,
-                                          "wall-time budget of one MPC solve [s]; over it -> fallback",
-                                          min_value=1e-3, max_value=60.0),
-                terrain_iterations=declare(self, "terrain_iterations", 2,
-                                           "re-solves with the terrain tangents at the new solution",
-                                           min_value=0, max_value=20),
-            )
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from exc
-        settings = replace(self.settings, replan_period=declare(
-            self, "replan_period", 1.0,
-            "MPC re-solve period [s of sim time]; 0 = every sim step (route changes and leaving the tube "
-            "re-solve at once)", min_value=0.0, max_value=60.0))
+        # The horizon defaults to the UAV preset's (Table 2); the minimum height is replaced by
+        # the search area's before the first setpoint (set_safety).
+        config: MpcConfig = declare_dataclass(
+            self, MpcConfig, defaults={"horizon_steps": self.uav.mpc_steps, "step_duration": self.uav.mpc_step_duration},
+            goal_height=self.goal_height, min_height=0.0)
+        node_config: MpcNodeConfig = declare_dataclass(self, MpcNodeConfig)
+        settings = replace(self.settings, replan_period=node_config.replan_period)
         self.get_logger().info(f"MPC: N={config.horizon_steps} x T={config.step_duration:g} s, "
                                f"{config.formulation}/{config.solver}, budget {config.solve_time_budget * 1e3:.0f} ms")
         return MpcTrackingController(self.uav, config, settings, self.guard_horizon)

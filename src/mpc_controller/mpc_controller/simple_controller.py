@@ -14,10 +14,11 @@ takes over.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from sar_common.parameters import param
 from sar_common.presets import UavLimits
 
 from mpc_controller.controller import Command, RouteController, TrackingSettings, VehicleState
@@ -26,12 +27,18 @@ from mpc_controller.route_tracking import follow_route, terrain_profile
 
 @dataclass(frozen=True)
 class SimpleConfig:
+    """The simple controller's settings; the fields with ``param`` are simple_controller node
+    parameters (``cruise_speed`` is the node's, < 0 meaning None; the heights come from the node)."""
+
     goal_height: float = 55.0       # [m] above terrain
     min_height: float = 35.0        # [m] above terrain
     cruise_speed: float | None = None  # [m/s], None = the vehicle's maximum
-    height_gain: float = 0.5        # [1/s] climb rate per metre of height error
-    lookahead_time: float = 10.0    # [s] of route scanned ahead for rises
-    clearance_margin: float = 5.0   # [m] over min_height when clearing a rise ahead
+    height_gain: float = field(default=0.5, metadata=param("height P gain [1/s]", min_value=1e-3, max_value=100.0))
+    lookahead_time: float = field(default=10.0, metadata=param(
+        "route scanned ahead for rises [s at cruise speed]", name="terrain_lookahead_time",
+        min_value=0.0, max_value=600.0))
+    clearance_margin: float = field(default=5.0, metadata=param(
+        "clearance over the minimum for rises ahead [m]", min_value=0.0, max_value=100.0))
 
     def __post_init__(self) -> None:
         if not (self.min_height >= 0 and self.goal_height >= self.min_height and self.height_gain > 0
