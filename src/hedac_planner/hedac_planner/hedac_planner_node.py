@@ -37,7 +37,7 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from sar_interfaces.msg import CameraCapture, RasterField
 
-from hedac_planner.hedac import DEFAULT_ALPHA, DEFAULT_BETA, METHODS
+from hedac_planner.node_config import HedacNodeConfig
 from hedac_planner.planner_base import LockstepPlanner, UavState, run
 from hedac_planner.potential import HedacPotential
 from sar_common import names
@@ -51,26 +51,22 @@ from sar_common.ros.conversions import (
     seconds_to_time,
     time_to_seconds,
 )
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import declare_dataclass
 
 
 class HedacPlanner(LockstepPlanner):
     node_name = "hedac_planner"
     planner_label = "hedac"
+    parameter_schemas = LockstepPlanner.parameter_schemas + ((HedacNodeConfig, ""),)
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        self.alpha = declare(self, "alpha", DEFAULT_ALPHA, "HEDAC alpha [m^2]: diffusion length L = sqrt(alpha/beta)", min_value=0.0)
-        self.beta = declare(self, "beta", DEFAULT_BETA, "HEDAC beta [1]: scales u = m/beta smoothed over L", min_value=0.0)
-        self.planning_resolution = declare(
-            self, "planning_resolution", 10.0, "cell size of the planning grid [m]", min_value=0.1, max_value=1000.0
-        )
-        self.solver_method = declare(
-            self, "solver_method", "auto", "HEDAC solver: auto | dct | splu | pcg", choices=list(METHODS)
-        )
-        for name, value in (("alpha", self.alpha), ("beta", self.beta)):
-            if not (math.isfinite(value) and value > 0.0):
-                raise ParameterError(f"parameter '{name}' must be finite and > 0, got {value}")
+        config: HedacNodeConfig = declare_dataclass(self, HedacNodeConfig)
+        self.alpha = config.alpha
+        self.beta = config.beta
+        self.planning_resolution = config.planning_resolution
+        self.solver_method = config.solver_method
+        self.density_wait_timeout = config.density_wait_timeout
         self.get_logger().info(
             f"HEDAC alpha {self.alpha:g} m^2, beta {self.beta:g}: diffusion length L = "
             f"{math.sqrt(self.alpha / self.beta):.1f} m; planning cells {self.planning_resolution:g} m; "
@@ -81,10 +77,6 @@ class HedacPlanner(LockstepPlanner):
         self._m_count = 0        # valid densities received
         self._m_solved = 0       # the density count that u was computed from
         self._potential = HedacPotential(self.alpha, self.beta, self.planning_resolution, self.solver_method)
-        self.density_wait_timeout = declare(
-            self, "density_wait_timeout", 5.0,
-            "wall seconds to wait for an m that includes every capture up to the epoch", min_value=0.0,
-        )
         self._m_revision = -1
         self._capture_stamps: list[float] = []  # sorted capture times of all UAVs
         self._waiting_since: float | None = None

@@ -25,10 +25,11 @@ import sys
 import numpy as np
 
 from hedac_planner.lawnmower import LawnmowerPath, LawnmowerSurvey, line_spacing, parse_line_angle, per_uav
+from hedac_planner.node_config import LawnmowerNodeConfig
 from hedac_planner.planner_base import LockstepPlanner, UavState, run
 from sar_common import names
 from sar_common.presets import camera_spec
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import ParameterError, declare_dataclass
 
 HOME = np.zeros(2)  # the map frame is anchored at the home point
 
@@ -36,28 +37,21 @@ HOME = np.zeros(2)  # the map frame is anchored at the home point
 class LawnmowerPlanner(LockstepPlanner):
     node_name = "lawnmower_planner"
     planner_label = "lawnmower"
+    parameter_schemas = LockstepPlanner.parameter_schemas + ((LawnmowerNodeConfig, ""),)
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         n = len(self.uav_ids)
-        cameras = list(declare(self, "camera_presets", ["zenmuse_x5s"], "sar_common.presets camera name per UAV id"))
-        heights = [float(h) for h in declare(self, "goal_heights", [55.0], "survey height above terrain per UAV id [m]")]
-        self.side_overlap = declare(
-            self, "side_overlap", 0.2, "overlap of adjacent image strips across track [0..1)", min_value=0.0, max_value=0.95
-        )
-        line_angle = declare(self, "line_angle", "auto", "survey line direction: 'auto' (longest axis) or ENU degrees")
-        self.repeat_pattern = declare(self, "repeat_pattern", True, "fly the pattern back in reverse when it is done")
-        self.geofence_margin = declare(self, "geofence_margin", 5.0, "the safety guard's geofence inset [m]",
-                                       min_value=0.0, max_value=1000.0)
-        self.fence_clearance = declare(
-            self, "fence_clearance", 10.0, "survey lines stay this far inside the guard's inset fence [m]",
-            min_value=0.0, max_value=1000.0)
-        self.reach_factor = declare(self, "reach_factor", 2.0, "time bound to reach a survey point, x straight flight",
-                                    min_value=1.0, max_value=100.0)
-        self.reach_slack = declare(self, "reach_slack", 30.0, "added to the time bound to reach a survey point [s]",
-                                   min_value=0.0, max_value=3600.0)
+        config: LawnmowerNodeConfig = declare_dataclass(self, LawnmowerNodeConfig)
+        cameras, heights = list(config.camera_presets), [float(h) for h in config.goal_heights]
+        self.side_overlap = config.side_overlap
+        self.repeat_pattern = config.repeat_pattern
+        self.geofence_margin = config.geofence_margin
+        self.fence_clearance = config.fence_clearance
+        self.reach_factor = config.reach_factor
+        self.reach_slack = config.reach_slack
         try:
-            self.line_angle = parse_line_angle(line_angle)
+            self.line_angle = parse_line_angle(config.line_angle)
             cameras, heights = per_uav("camera_presets", cameras, n), per_uav("goal_heights", heights, n)
             if not all(math.isfinite(h) and 1.0 <= h <= 1000.0 for h in heights):
                 raise ValueError(f"parameter 'goal_heights' must be in [1, 1000] m, got {heights}")

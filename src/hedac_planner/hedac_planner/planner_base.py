@@ -33,12 +33,13 @@ from shapely.geometry.base import BaseGeometry
 
 from hedac_planner.epochs import EpochGate, FreeRunningEpochs
 from hedac_planner.lawnmower import search_polygon
+from hedac_planner.node_config import PlannerNodeConfig
 from sar_common import names
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
 from sar_common.ros.node_main import run_node
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import declare_dataclass
 
 
 @dataclass(frozen=True)
@@ -86,37 +87,18 @@ class LockstepPlanner(Node):
 
     node_name = ""
     planner_label = ""
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((PlannerNodeConfig, ""),)
 
     def __init__(self, **kwargs) -> None:
         super().__init__(self.node_name, **kwargs)
-        self.uav_ids = list(declare(self, "uav_ids", ["uav0"], "UAV ids (namespaces) to plan for"))
-        presets = list(declare(self, "uav_presets", ["matrice_210_v2"], "sar_common.presets UAV name per UAV id"))
-        self.planning_period = declare(
-            self, "planning_period", 1.0, "planning epoch [s of sim time]", min_value=1e-3, max_value=3600.0
-        )
-        self.route_horizon = declare(
-            self, "route_horizon", 30.0, "duration of the published route at full speed [s]", min_value=1.0, max_value=3600.0
-        )
-        self.route_step = declare(
-            self, "route_step", 0.5, "time between route points at full speed [s]", min_value=0.01, max_value=10.0
-        )
-        if not self.uav_ids:
-            raise ParameterError("parameter 'uav_ids' is empty")
-        if len(presets) != len(self.uav_ids):
-            raise ParameterError(
-                f"parameter 'uav_presets' has {len(presets)} entries for {len(self.uav_ids)} UAV ids {self.uav_ids}"
-            )
-        try:
-            for uav_id in self.uav_ids:
-                names.uav_namespace(uav_id)
-            self.limits: dict[str, UavLimits] = {u: uav_limits(p) for u, p in zip(self.uav_ids, presets)}
-        except (KeyError, ValueError) as exc:
-            raise ParameterError(str(exc).strip('"')) from exc
-
-        self.lockstep = declare(
-            self, "lockstep", True,
-            "plan on the odometry at epoch boundaries (lockstep); false: on a timer with the latest odometry",
-        )
+        config: PlannerNodeConfig = declare_dataclass(self, PlannerNodeConfig)
+        self.uav_ids = list(config.uav_ids)
+        self.planning_period = config.planning_period
+        self.route_horizon = config.route_horizon
+        self.route_step = config.route_step
+        self.lockstep = config.lockstep
+        self.limits: dict[str, UavLimits] = {u: uav_limits(p) for u, p in zip(self.uav_ids, config.uav_presets)}
         if self.lockstep:
             self.gate: EpochGate[UavState] | FreeRunningEpochs[UavState] = EpochGate(self.uav_ids, self.planning_period)
         else:
