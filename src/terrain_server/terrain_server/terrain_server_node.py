@@ -23,37 +23,23 @@ from sar_interfaces.srv import GetHeight
 from sar_common import names
 from sar_common.ros.conversions import anchor_to_msg, float64_sequence, polygon_to_msg, raster_to_msg
 from sar_common.ros.node_main import run_node
-from sar_common.ros.params import declare
+from sar_common.ros.params import declare_dataclass
 from sar_common.ros.qos import LATCHED
-from terrain_server.builtin_terrain import DEFAULT_RELIEF
-from terrain_server.dem import DEFAULT_MAX_MISSING_FRACTION
-from terrain_server.terrain import DEFAULT_MARGIN, DEFAULT_RESOLUTION, build_search_world
+from terrain_server.node_config import TerrainServerConfig
+from terrain_server.terrain import build_search_world
 
 NODE_NAME = "terrain_server"
 
 
 class TerrainServer(Node):
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((TerrainServerConfig, ""),)
+
     def __init__(self, **kwargs) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        dem_path = declare(self, "dem_path", "", "GeoTIFF DEM in any CRS; '' = built-in karst terrain",
-                           read_only=True)
-        scenario_path = declare(self, "scenario_path", "",
-                                "scenario GeoJSON (zones, flight area, home); '' = the paper's default",
-                                read_only=True)
-        resolution = declare(self, "resolution", DEFAULT_RESOLUTION, "working grid cell size [m]",
-                             min_value=0.5, max_value=100.0, read_only=True)
-        margin = declare(self, "margin", DEFAULT_MARGIN, "grid margin around the flight area [m]",
-                         min_value=0.0, max_value=5000.0, read_only=True)
-        seed = declare(self, "seed", 0, "seed of the built-in terrain", min_value=0, max_value=2**62,
-                       read_only=True)
-        relief = declare(self, "builtin_relief", DEFAULT_RELIEF, "relief of the built-in terrain [m]",
-                         min_value=10.0, max_value=3000.0, read_only=True)
-        max_missing = declare(self, "max_missing_fraction", DEFAULT_MAX_MISSING_FRACTION,
-                              "largest share of the flight area a DEM may lack (filled by interpolation)",
-                              min_value=0.0, max_value=1.0, read_only=True)
-
-        world = build_search_world(scenario_path, dem_path, resolution, seed, margin=margin, relief=relief,
-                                   max_missing_fraction=max_missing)
+        c: TerrainServerConfig = declare_dataclass(self, TerrainServerConfig)
+        world = build_search_world(c.scenario_path, c.dem_path, c.resolution, c.seed, margin=c.margin,
+                                   relief=c.builtin_relief, max_missing_fraction=c.max_missing_fraction)
         self.terrain, self.scenario, domain = world.terrain, world.scenario, world.domain
         grid = self.terrain.grid
 
