@@ -54,11 +54,12 @@ from sar_common.presets import CameraSpec, camera_spec
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, raster_to_msg, seconds_to_time, time_to_seconds
 from sar_common.ros.node_main import run_node
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import ParameterError, declare_dataclass
 
-from coverage_tracker.coverage import COVERAGE_MODELS, INDEPENDENT_LOOKS, CheckpointError, CoverageState
+from coverage_tracker.coverage import CheckpointError, CoverageState
+from coverage_tracker.node_config import CoverageNodeConfig
 from coverage_tracker.recall import RecallTable, RecallTableError, file_sha256
-from coverage_tracker.sensing import DEFAULT_CLEARANCE, camera_spec_from, gsd_cm, rotation_from_quaternion, sense
+from coverage_tracker.sensing import camera_spec_from, gsd_cm, rotation_from_quaternion, sense
 
 _ODOM_QUEUE_MAX = 100_000  # odometry kept while waiting for terrain/prior (oldest dropped first)
 
@@ -68,49 +69,21 @@ def _same_raster(grid: GridSpec, data: np.ndarray, held_grid: GridSpec, held: np
 
 
 class CoverageNode(Node):
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((CoverageNodeConfig, ""),)
+
     def __init__(self, **kwargs) -> None:
         super().__init__("coverage_node", **kwargs)
-        self._uav_ids = list(declare(self, "uav_ids", ["uav0"], "UAV ids whose captures and odometry are tracked"))
-        if not self._uav_ids or len(set(self._uav_ids)) != len(self._uav_ids):
-            raise ParameterError(f"parameter 'uav_ids' must be a non-empty list of distinct ids, got {self._uav_ids}")
-        for uav_id in self._uav_ids:
-            try:
-                names.uav_namespace(uav_id)
-            except ValueError as exc:
-                raise ParameterError(f"parameter 'uav_ids': {exc}") from None
-        recall_path = declare(self, "recall_table", "", "recall-per-GSD CSV of the detector that produces the "
-                              "detections ('' = the paper's Table 1, config/recall_paper_table1.csv)")
-        self._model = declare(self, "coverage_model", INDEPENDENT_LOOKS,
-                              "what an image adds to c: independent_looks (-ln(1-p)) or paper_eq2 (p, eq. 2 literally)",
-                              choices=list(COVERAGE_MODELS))
-        self._publish_period = declare(
-            self, "publish_period", 5.0, "sim seconds between coverage (c) publications (0 = every image)",
-            min_value=0.0, max_value=3600.0,
-        )
-        run_id = declare(
-            self, "run_id", "", "mission run id; a checkpoint is resumed only for the same id ('' = new id)"
-        )
-        self._checkpoint_path = declare(self, "checkpoint_path", "", "checkpoint file (.npz); '' = no checkpoints")
-        self._checkpoint_period = declare(
-            self, "checkpoint_period", 30.0, "sim seconds between checkpoints (0 = after every image)",
-            min_value=0.0, max_value=3600.0,
-        )
-        self._occlusion = declare(
-            self, "occlusion", True, "hide ground points behind terrain (line of sight over the DEM)"
-        )
-        ray_step = declare(
-            self, "ray_step", 0.0, "ray-marching step along the ground [m] (0 = half a grid cell)",
-            min_value=0.0, max_value=100.0,
-        )
-        self._ray_step = None if ray_step == 0.0 else float(ray_step)
-        self._clearance = declare(
-            self, "clearance", DEFAULT_CLEARANCE, "terrain must rise this far above a sight line to block it [m]",
-            min_value=0.0, max_value=10.0,
-        )
-        heartbeat = declare(
-            self, "status_heartbeat_period", 1.0, "wall seconds between repeated status messages (0 = off)",
-            min_value=0.0, max_value=60.0,
-        )
+        c: CoverageNodeConfig = declare_dataclass(self, CoverageNodeConfig)
+        self._uav_ids = list(c.uav_ids)
+        recall_path, run_id, heartbeat = c.recall_table, c.run_id, c.status_heartbeat_period
+        self._model = c.coverage_model
+        self._publish_period = c.publish_period
+        self._checkpoint_path = c.checkpoint_path
+        self._checkpoint_period = c.checkpoint_period
+        self._occlusion = c.occlusion
+        self._ray_step = None if c.ray_step == 0.0 else float(c.ray_step)
+        self._clearance = c.clearance
         try:
             self._recall = RecallTable.load(recall_path or None)
         except (RecallTableError, FileNotFoundError) as exc:
