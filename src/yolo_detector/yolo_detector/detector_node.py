@@ -36,10 +36,11 @@ from sar_interfaces.msg import CameraCapture, Detection, DetectionArray, RasterF
 from sar_common import names
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, raster_from_msg
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import ParameterError, declare_dataclass
 
 from yolo_detector import offline_env  # noqa: F401 - before ultralytics
-from yolo_detector.detector import BACKENDS, DetectorError, PersonDetector, draw_detections
+from yolo_detector.detector import DetectorError, PersonDetector, draw_detections
+from yolo_detector.node_config import DetectorNodeConfig
 from coverage_tracker.camera_geometry import boxes_to_ground, enu_to_geodetic, nadir_gsd_cm
 
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
@@ -82,29 +83,21 @@ def _stamp_ns(stamp) -> int:
 
 
 class DetectorNode(Node):
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((DetectorNodeConfig, ""),)
+
     def __init__(self, **kwargs) -> None:
         super().__init__("yolo_detector", **kwargs)
-        self.uav_id = declare(self, "uav_id", "uav0", "UAV id written into DetectionArray.uav_id")
-        model_path = declare(self, "model_path", "", "YOLO model (.pt or .onnx); empty = the shipped person_yolov8n")
-        backend = declare(self, "backend", "ultralytics", "inference backend", choices=list(BACKENDS))
-        conf = declare(self, "confidence", 0.5, "detection confidence threshold", min_value=0.0, max_value=1.0)
-        iou = declare(self, "iou", 0.5, "NMS / merge IoU threshold", min_value=0.0, max_value=1.0)
-        batch = declare(self, "batch_size", 8, "tiles per inference batch", min_value=1, max_value=256)
-        tile = declare(self, "tile_size", 512, "tile edge [px]", min_value=32, max_value=4096)
-        overlap = declare(self, "min_overlap", 100, "least overlap of neighbouring tiles [px]", min_value=0, max_value=2048)
-        threads = declare(self, "threads", 0, "CPU threads for inference (0 = all cores)", min_value=0, max_value=256)
-        self.queue_size = declare(self, "queue_size", 2, "images waiting for the detector before the oldest is dropped",
-                                  min_value=1, max_value=100)
-        self.capture_wait = declare(self, "capture_wait", 1.0, "wall seconds to wait for an image's capture message",
-                                    min_value=0.0, max_value=60.0)
-        self.publish_debug = declare(self, "publish_debug_image", True, "publish the annotated image")
-        self.stats_period = declare(self, "stats_period", 10.0, "wall seconds between statistics log lines",
-                                    min_value=0.5, max_value=3600.0)
-        if overlap >= tile:
-            raise ParameterError(f"parameter 'min_overlap' ({overlap}) must be smaller than 'tile_size' ({tile})")
+        c: DetectorNodeConfig = declare_dataclass(self, DetectorNodeConfig)
+        self.uav_id = c.uav_id
+        self.queue_size = c.queue_size
+        self.capture_wait = c.capture_wait
+        self.publish_debug = c.publish_debug_image
+        self.stats_period = c.stats_period
+        backend, conf, tile, overlap, batch = c.backend, c.confidence, c.tile_size, c.min_overlap, c.batch_size
         try:
-            self.detector = PersonDetector(model_path or None, backend=backend, confidence=conf, iou=iou,
-                                           batch=batch, tile=tile, min_overlap=overlap, threads=threads or None)
+            self.detector = PersonDetector(c.model_path or None, backend=backend, confidence=conf, iou=c.iou,
+                                           batch=batch, tile=tile, min_overlap=overlap, threads=c.threads or None)
         except DetectorError as exc:
             raise ParameterError(str(exc)) from exc
         self.get_logger().info(f"model {self.detector.model_path} ({backend}), confidence {conf}, "
