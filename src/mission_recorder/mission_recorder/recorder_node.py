@@ -35,10 +35,11 @@ from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sar_common.ros.node_main import run_node, with_message_info
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import ParameterError, declare_dataclass
 
 from mission_recorder.losses import SequenceGapCounter
-from mission_recorder.mcap_writer import COMPRESSIONS, RunWriter
+from mission_recorder.mcap_writer import RunWriter
+from mission_recorder.node_config import RecorderNodeConfig
 from mission_recorder.schemas import SchemaNotFoundError, split_type_name
 from mission_recorder.selection import (
     OfferedQos,
@@ -110,38 +111,21 @@ def _metadata_records(text: str) -> dict[str, dict[str, str]]:
 class McapRecorderNode(Node):
     """Discovers topics, subscribes raw, and hands the bytes to a :class:`RunWriter`."""
 
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((RecorderNodeConfig, ""),)
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        output = declare(self, "output", "", "MCAP file; empty: mission_<UTC time>.mcap in the working directory")
-        overwrite = declare(self, "overwrite", False, "replace the output file if it exists")
-        include = declare(self, "topics_include", [".*"], "regexes (full match) of topics to record; [''] = all")
-        exclude = declare(self, "topics_exclude", ["/parameter_events"], "regexes (full match) never recorded")
-        self._flush_period = declare(
-            self, "flush_period", 1.0, "wall seconds between flushes to disk (bounds the loss on a crash)",
-            min_value=0.05, max_value=10.0,
-        )
-        self._discovery_period = declare(
-            self, "discovery_period", 0.5, "wall seconds between topic discovery polls", min_value=0.05, max_value=10.0
-        )
-        chunk_size = declare(
-            self, "chunk_size", 1048576, "MCAP chunk size in bytes (uncompressed)", min_value=4096, max_value=268435456
-        )
-        compression = declare(self, "compression", "zstd", "chunk compression", choices=sorted(COMPRESSIONS))
-        self._depth = declare(
-            self, "qos_depth", 2000, "keep-last depth of each recording subscription (samples the recorder may "
-            "fall behind by before it loses any)", min_value=1, max_value=100000,
-        )
-        buffer_mb = declare(
-            self, "pre_clock_buffer_mb", 64.0, "MB of messages held until the first /clock under use_sim_time",
-            min_value=0.0, max_value=4096.0,
-        )
-        metadata = declare(self, "metadata", "", "JSON object {record name: {key: string value}} written as MCAP "
-                           "metadata records at the start ('' = none)")
+        c: RecorderNodeConfig = declare_dataclass(self, RecorderNodeConfig)
+        output, chunk_size, compression, buffer_mb = c.output, c.chunk_size, c.compression, c.pre_clock_buffer_mb
+        self._flush_period = c.flush_period
+        self._discovery_period = c.discovery_period
+        self._depth = c.qos_depth
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        records = _metadata_records(metadata)
+        records = _metadata_records(c.metadata)
         try:
             # an empty list on the command line or in YAML arrives as "not set" (None)
-            self._filter = TopicFilter(list(include or []), list(exclude or []))
+            self._filter = TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
         if not output:
@@ -151,7 +135,7 @@ class McapRecorderNode(Node):
             output,
             chunk_size=chunk_size,
             compression=compression,
-            overwrite=overwrite,
+            overwrite=c.overwrite,
             ros_distro=os.environ.get("ROS_DISTRO", "jazzy"),
         )
         for name, entries in records.items():

@@ -1,0 +1,36 @@
+"""Parameters of the mcap_recorder node (no rclpy): the output, the topic selection, the
+MCAP chunks and the buffers."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from sar_common.parameters import param
+
+from mission_recorder.mcap_writer import COMPRESSIONS
+
+
+@dataclass(frozen=True)
+class RecorderNodeConfig:
+    output: str = field(default="", metadata=param(
+        "MCAP file; empty: mission_<UTC time>.mcap in the working directory"))
+    overwrite: bool = field(default=False, metadata=param("replace the output file if it exists"))
+    # An empty list on the command line or in YAML arrives as "not set" (None).
+    topics_include: tuple[str, ...] | None = field(default=(".*",), metadata=param(
+        "regexes (full match) of topics to record; [''] = all"))
+    topics_exclude: tuple[str, ...] | None = field(default=("/parameter_events",), metadata=param(
+        "regexes (full match) never recorded"))
+    flush_period: float = field(default=1.0, metadata=param(
+        "wall seconds between flushes to disk (bounds the loss on a crash)", min_value=0.05, max_value=10.0))
+    discovery_period: float = field(default=0.5, metadata=param(
+        "wall seconds between topic discovery polls", min_value=0.05, max_value=10.0))
+    chunk_size: int = field(default=1048576, metadata=param(
+        "MCAP chunk size in bytes (uncompressed)", min_value=4096, max_value=268435456))
+    compression: str = field(default="zstd", metadata=param("chunk compression", choices=sorted(COMPRESSIONS)))
+    qos_depth: int = field(default=2000, metadata=param(
+        "keep-last depth of each recording subscription (samples the recorder may "
+        "fall behind by before it loses any)", min_value=1, max_value=100000))
+    pre_clock_buffer_mb: float = field(default=64.0, metadata=param(
+        "MB of messages held until the first /clock under use_sim_time", min_value=0.0, max_value=4096.0))
+    metadata: str = field(default="", metadata=param(
+        "JSON object {record name: {key: string value}} written as MCAP "
+        "metadata records at the start ('' = none)"))
