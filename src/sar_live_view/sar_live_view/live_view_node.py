@@ -28,8 +28,9 @@ from mission_recorder.selection import TopicFilter, adapt_request
 from sar_common import names
 from sar_common.ros import qos
 from sar_common.ros.node_main import run_node
-from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.params import ParameterError, declare_dataclass
 from sar_live_view.foxglove_server import LiveServer
+from sar_live_view.node_config import LiveViewConfig
 
 NODE_NAME = "live_view"
 
@@ -37,26 +38,17 @@ NODE_NAME = "live_view"
 class LiveViewNode(Node):
     """Advertises the graph's topics over the Foxglove WebSocket protocol and forwards their bytes."""
 
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((LiveViewConfig, ""),)
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        host = declare(self, "host", "0.0.0.0", "address to listen on (0.0.0.0: every interface, as foxglove_bridge)")
-        port = declare(self, "port", 8765, "WebSocket port (0: any free port; the log and the status say which)",
-                       min_value=0, max_value=65535)
-        include = declare(self, "topics_include", [".*"], "regexes (full match) of topics to offer; [''] = all")
-        exclude = declare(self, "topics_exclude", ["/parameter_events"], "regexes (full match) never offered")
-        capacity = declare(self, "client_queue", 200, "messages queued per client before the oldest is dropped",
-                           min_value=1, max_value=100000)
-        backlog = declare(self, "sdk_backlog", 64, "messages the SDK buffers per client on top of the queue",
-                          min_value=1, max_value=100000)
-        self._depth = declare(self, "qos_depth", 10, "keep-last depth of each forwarding subscription",
-                              min_value=1, max_value=10000)
-        discovery = declare(self, "discovery_period", 0.5, "wall s between topic discovery polls",
-                            min_value=0.05, max_value=10.0)
-        status = declare(self, "status_period", 1.0, "wall s between status messages", min_value=0.1, max_value=60.0)
-        self._latched_depth = declare(self, "latched_cache", 1, "last samples of a latched topic given to late clients",
-                                      min_value=1, max_value=100)
+        c: LiveViewConfig = declare_dataclass(self, LiveViewConfig)
+        host = c.host
+        self._depth = c.qos_depth
+        self._latched_depth = c.latched_cache
         try:
-            self._filter = TopicFilter(list(include or []), list(exclude or []))
+            self._filter = TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
         self._definitions = MessageDefinitionSource()
@@ -65,12 +57,12 @@ class LiveViewNode(Node):
         self._forwarding: dict[str, Any] = {}
         self._latched: dict[str, deque[tuple[bytes, int]]] = {}
         self._received = 0
-        self._server = LiveServer(host, port, capacity, backlog, on_subscribe=self._on_client_subscribe)
+        self._server = LiveServer(host, c.port, c.client_queue, c.sdk_backlog, on_subscribe=self._on_client_subscribe)
         self.port = self._server.port
         self._status_pub = self.create_publisher(DiagnosticStatus, names.LIVE_VIEW_STATUS, qos.RELIABLE)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(discovery, self._discover, clock=wall)
-        self.create_timer(status, self._publish_status, clock=wall)
+        self.create_timer(c.discovery_period, self._discover, clock=wall)
+        self.create_timer(c.status_period, self._publish_status, clock=wall)
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.port}")
         self._discover()
 

@@ -27,7 +27,8 @@ from sar_common import names
 from sar_common.ros import qos
 from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
-from sar_common.ros.params import declare
+from sar_common.ros.params import declare_dataclass
+from sar_live_view.node_config import VizConfig
 from sar_live_view.viz import (
     closed_ring,
     detection_probability,
@@ -48,18 +49,17 @@ def _colour(rgba: tuple[float, float, float, float]) -> ColorRGBA:
 class VizNode(Node):
     """Subscribes to the search's own topics and republishes them for standard panels."""
 
+    # The (config dataclass, prefix) pairs whose fields are this node's parameters.
+    parameter_schemas: tuple[tuple[type, str], ...] = ((VizConfig, ""),)
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self._uav_ids = list(declare(self, "uav_ids", ["uav0"], "UAVs whose odometry, routes and detections to show"))
-        rate = declare(self, "rate_hz", 1.0, "grids and markers per wall second, at most", min_value=0.05, max_value=50.0)
-        self._fix_period = declare(self, "fix_period", 0.5, "simulated s between NavSatFix messages of a UAV",
-                                   min_value=0.0, max_value=60.0)
-        self._marker_height = declare(self, "marker_height", 0.0, "z [m, map] of the area outlines", min_value=-1e4,
-                                      max_value=1e4)
-        self._trajectory_period = declare(self, "trajectory_period", 1.0, "simulated s between trajectory points",
-                                          min_value=0.0, max_value=60.0)
-        for uav_id in self._uav_ids:
-            names.uav_namespace(uav_id)  # refuses a bad id clearly
+        c: VizConfig = declare_dataclass(self, VizConfig)
+        self._uav_ids = list(c.uav_ids)
+        rate = c.rate_hz
+        self._fix_period = c.fix_period
+        self._marker_height = c.marker_height
+        self._trajectory_period = c.trajectory_period
         self._anchor = None
         self._fields: dict[str, RasterField] = {}
         self._dirty: set[str] = set()
