@@ -61,22 +61,18 @@ class HedacPlanner(LockstepPlanner):
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
-        config: HedacNodeConfig = declare_dataclass(self, HedacNodeConfig)
-        self.alpha = config.alpha
-        self.beta = config.beta
-        self.planning_resolution = config.planning_resolution
-        self.solver_method = config.solver_method
-        self.density_wait_timeout = config.density_wait_timeout
+        c: HedacNodeConfig = declare_dataclass(self, HedacNodeConfig)
+        self.density_wait_timeout = c.density_wait_timeout
         self.get_logger().info(
-            f"HEDAC alpha {self.alpha:g} m^2, beta {self.beta:g}: diffusion length L = "
-            f"{math.sqrt(self.alpha / self.beta):.1f} m; planning cells {self.planning_resolution:g} m; "
+            f"HEDAC alpha {c.alpha:g} m^2, beta {c.beta:g}: diffusion length L = "
+            f"{math.sqrt(c.alpha / c.beta):.1f} m; planning cells {c.planning_resolution:g} m; "
             f"UAVs {', '.join(self.uav_ids)}"
         )
         # The latest valid density: grid, values, units, anchor.
         self._m: tuple[GridSpec, np.ndarray, str, GeoAnchor] | None = None
         self._m_count = 0        # valid densities received
         self._m_solved = 0       # the density count that u was computed from
-        self._potential = HedacPotential(self.alpha, self.beta, self.planning_resolution, self.solver_method)
+        self._potential = HedacPotential(c.alpha, c.beta, c.planning_resolution, c.solver_method)
         self._m_revision = -1
         self._capture_stamps: list[float] = []  # sorted capture times of all UAVs
         self._waiting_since: float | None = None

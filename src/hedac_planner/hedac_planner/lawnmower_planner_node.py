@@ -42,34 +42,30 @@ class LawnmowerPlanner(LockstepPlanner):
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         n = len(self.uav_ids)
-        config: LawnmowerNodeConfig = declare_dataclass(self, LawnmowerNodeConfig)
-        cameras, heights = list(config.camera_presets), [float(h) for h in config.goal_heights]
-        self.side_overlap = config.side_overlap
-        self.repeat_pattern = config.repeat_pattern
-        self.geofence_margin = config.geofence_margin
-        self.fence_clearance = config.fence_clearance
-        self.reach_factor = config.reach_factor
-        self.reach_slack = config.reach_slack
+        self.config: LawnmowerNodeConfig = declare_dataclass(self, LawnmowerNodeConfig)
+        c = self.config
+        cameras, heights = list(c.camera_presets), [float(h) for h in c.goal_heights]
         try:
-            self.line_angle = parse_line_angle(config.line_angle)
+            self.line_angle = parse_line_angle(c.line_angle)
             cameras, heights = per_uav("camera_presets", cameras, n), per_uav("goal_heights", heights, n)
             if not all(math.isfinite(h) and 1.0 <= h <= 1000.0 for h in heights):
                 raise ValueError(f"parameter 'goal_heights' must be in [1, 1000] m, got {heights}")
-            self.spacings = [line_spacing(camera_spec(c), h, self.side_overlap) for c, h in zip(cameras, heights)]
+            self.spacings = [line_spacing(camera_spec(cam), h, c.side_overlap) for cam, h in zip(cameras, heights)]
         except (KeyError, ValueError) as exc:
             raise ParameterError(str(exc).strip('"')) from exc
         self.get_logger().info(
             "line spacing " + ", ".join(f"{u}: {s:.1f} m at {h:g} m" for u, s, h in zip(self.uav_ids, self.spacings, heights))
-            + f", side overlap {self.side_overlap:g}"
+            + f", side overlap {c.side_overlap:g}"
         )
         self._survey: LawnmowerSurvey | None = None
 
     def area_changed(self) -> None:
+        c = self.config
         try:
             self._survey = LawnmowerSurvey(
                 self.uav_ids, self.spacings, [self.limits[u].horizontal_speed_max for u in self.uav_ids],
-                self.flight_area, self.no_fly_zones, self.zones, self.geofence_margin, self.line_angle,
-                self.repeat_pattern, self.reach_factor, self.reach_slack, HOME, self.fence_clearance,
+                self.flight_area, self.no_fly_zones, self.zones, c.geofence_margin, self.line_angle,
+                c.repeat_pattern, c.reach_factor, c.reach_slack, HOME, c.fence_clearance,
             )
         except ValueError as exc:
             self.get_logger().error(f"cannot lay out the survey: {exc}")

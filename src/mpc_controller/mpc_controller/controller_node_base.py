@@ -89,20 +89,13 @@ class ControllerNodeBase(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__(self.node_name, **kwargs)
         ns = self.get_namespace().strip("/")
-        config: ControllerNodeConfig = declare_dataclass(self, ControllerNodeConfig, defaults={"uav_id": ns or "uav0"})
-        if ns and ns != config.uav_id:
+        self.node_config: ControllerNodeConfig = declare_dataclass(
+            self, ControllerNodeConfig, defaults={"uav_id": ns or "uav0"})
+        self.uav_id = self.node_config.uav_id
+        if ns and ns != self.uav_id:
             self.get_logger().warning(
-                f"uav_id '{config.uav_id}' differs from the namespace '/{ns}'; topics follow the namespace")
-        self.uav_id = config.uav_id
-        self.uav: UavLimits = uav_limits(config.uav_preset)
-        self.goal_height = config.goal_height
-        self.planning_period = config.planning_period
-        self.lockstep = config.lockstep
-        self.guard_horizon = config.guard_horizon
-        self.geofence_margin = config.geofence_margin
-        self.default_dt = config.sim_step
-        self.status_every = config.status_every_n_steps
-        self.link_catch_up_time = config.link_catch_up_time
+                f"uav_id '{self.uav_id}' differs from the namespace '/{ns}'; topics follow the namespace")
+        self.uav: UavLimits = uav_limits(self.node_config.uav_preset)
         self.settings: TrackingSettings = declare_dataclass(self, TrackingSettings)
         self.link = link_loss.LinkLossPolicy(declare_dataclass(self, link_loss.LinkLossSettings))
         self._waiting_since: float | None = None  # [monotonic s] the pending odometry's wait began
@@ -111,10 +104,10 @@ class ControllerNodeBase(Node):
         self._catch_up_until = 0.0  # [monotonic s] no new loss before this (the planner catching up)
         self._home_route_set = False
         self.controller = self.make_controller()
-        self.gate = LockstepGate(self.planning_period, self.lockstep)
+        self.gate = LockstepGate(self.node_config.planning_period, self.node_config.lockstep)
         self.heading: float | None = None
         self._last_t: float | None = None
-        self._dt = self.default_dt
+        self._dt = self.node_config.sim_step
         self._steps = 0
         self._step_time = 0.0  # [s] wall time in controller steps (for the cost breakdown)
         self._nan_odometry = 0
@@ -133,10 +126,11 @@ class ControllerNodeBase(Node):
         self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE)
         if self.link.settings.enabled:
             self.create_timer(0.1, self._check_link, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        c = self.node_config
         self.get_logger().info(
-            f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {self.goal_height:.0f} m above terrain "
-            f"(the minimum comes with {names.SEARCH_AREA}), planning period {self.planning_period:g} s, "
-            f"{'lockstep' if self.lockstep else 'free running'}")
+            f"{self.node_name} for {self.uav_id} ({self.uav.name}): goal {c.goal_height:.0f} m above terrain "
+            f"(the minimum comes with {names.SEARCH_AREA}), planning period {c.planning_period:g} s, "
+            f"{'lockstep' if c.lockstep else 'free running'}")
 
     # --- subclass interface -------------------------------------------------------------
     def make_controller(self):
@@ -160,7 +154,7 @@ class ControllerNodeBase(Node):
         """The flight limits (minimum height above terrain, geofence, ceiling) come only from the
         search area, by the rule the MAVLink bridge's guard uses too (safety_limits_from_msg)."""
         try:
-            limits = safety_limits_from_msg(msg, self.geofence_margin)
+            limits = safety_limits_from_msg(msg, self.node_config.geofence_margin)
             self.controller.set_safety(limits)
         except ValueError as exc:
             self.get_logger().error(f"ignoring search area: {exc}")
@@ -169,9 +163,10 @@ class ControllerNodeBase(Node):
         fence = 0 if limits.geofence is None else len(limits.geofence)
         self.get_logger().info(f"search area: geofence {fence} vertices, ceiling {limits.max_altitude:g} m, "
                                f"min height {limits.min_height_above_terrain:g} m")
-        if self.goal_height < limits.min_height_above_terrain:
+        goal = self.node_config.goal_height
+        if goal < limits.min_height_above_terrain:
             self.get_logger().warning(
-                f"goal_height {self.goal_height:g} m is below the search area's minimum height above terrain "
+                f"goal_height {goal:g} m is below the search area's minimum height above terrain "
                 f"{limits.min_height_above_terrain:g} m: flying at the minimum")
         self._try_answer()
 
@@ -202,7 +197,7 @@ class ControllerNodeBase(Node):
             self.link.restored()
             self._home_route_set = False
             self._waiting_since = time.monotonic()  # the link timeout counts again from now
-            self._catch_up_until = self._waiting_since + self.link_catch_up_time
+            self._catch_up_until = self._waiting_since + self.node_config.link_catch_up_time
         self.controller.set_route(route)
         self.gate.set_route_epoch(epoch)
         self._try_answer()
@@ -234,7 +229,7 @@ class ControllerNodeBase(Node):
         now, timeout = time.monotonic(), self.link.settings.timeout
         if now < self._catch_up_until:
             return
-        if self.lockstep:
+        if self.node_config.lockstep:
             waited = self.gate.pending_time is not None and self._waiting_since is not None \
                 and now - self._waiting_since >= timeout
         else:
@@ -321,7 +316,7 @@ class ControllerNodeBase(Node):
         self.setpoint_pub.publish(msg)
         self._steps += 1
         self._last_command = command
-        if self._steps % self.status_every == 0 or command.mode != self._last_mode:
+        if self._steps % self.node_config.status_every_n_steps == 0 or command.mode != self._last_mode:
             self._publish_status(stamp, command, state)
         self._last_mode = command.mode
 

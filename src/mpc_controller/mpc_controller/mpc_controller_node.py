@@ -25,14 +25,14 @@ class MpcControllerNode(ControllerNodeBase):
     def make_controller(self) -> MpcTrackingController:
         # The horizon defaults to the UAV preset's (Table 2); the minimum height is replaced by
         # the search area's before the first setpoint (set_safety).
+        preset = {"horizon_steps": self.uav.mpc_steps, "step_duration": self.uav.mpc_step_duration}
         config: MpcConfig = declare_dataclass(
-            self, MpcConfig, defaults={"horizon_steps": self.uav.mpc_steps, "step_duration": self.uav.mpc_step_duration},
-            goal_height=self.goal_height, min_height=0.0)
-        node_config: MpcNodeConfig = declare_dataclass(self, MpcNodeConfig)
-        settings = replace(self.settings, replan_period=node_config.replan_period)
+            self, MpcConfig, defaults=preset, goal_height=self.node_config.goal_height, min_height=0.0)
+        own: MpcNodeConfig = declare_dataclass(self, MpcNodeConfig)
+        settings = replace(self.settings, replan_period=own.replan_period)
         self.get_logger().info(f"MPC: N={config.horizon_steps} x T={config.step_duration:g} s, "
                                f"{config.formulation}/{config.solver}, budget {config.solve_time_budget * 1e3:.0f} ms")
-        return MpcTrackingController(self.uav, config, settings, self.guard_horizon)
+        return MpcTrackingController(self.uav, config, settings, self.node_config.guard_horizon)
 
     def status_values(self) -> list[tuple[str, str]]:
         cfg = self.controller.config

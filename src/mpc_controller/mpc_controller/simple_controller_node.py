@@ -23,9 +23,9 @@ class SimpleControllerNode(ControllerNodeBase):
     def make_controller(self) -> SimpleController:
         cruise = declare_dataclass(self, SimpleNodeConfig).cruise_speed
         # The minimum height is replaced by the search area's before the first setpoint (set_safety).
-        config = declare_dataclass(self, SimpleConfig, goal_height=self.goal_height, min_height=0.0,
+        config = declare_dataclass(self, SimpleConfig, goal_height=self.node_config.goal_height, min_height=0.0,
                                    cruise_speed=None if cruise < 0 else cruise)
-        return SimpleController(self.uav, config, self.settings, self.guard_horizon)
+        return SimpleController(self.uav, config, self.settings, self.node_config.guard_horizon)
 
 
 def main(args: list[str] | None = None) -> int:
