@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sar_common.parameters import ParameterField, param, parameter_fields
-from sar_common.ros.params import declare, declare_dataclass
+from sar_common.ros.params import ParameterError, declare, declare_dataclass
 
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN_ID = 11
@@ -190,6 +191,28 @@ def test_every_parameter_is_one_schema_field(case: NodeCase, context, tmp_path, 
         assert schema_problems(node, case.overrides) == []
     finally:
         close(node)
+
+
+CASES = {case.cls: case for case in NODES}
+
+
+@pytest.mark.parametrize("cls, overrides, message", [
+    ("MpcControllerNode", {"uav_id": "1uav"}, "parameter 'uav_id': invalid UAV id '1uav'"),
+    ("MpcControllerNode", {"formulation": "nlp"}, "solver 'daqp' not available for formulation 'nlp'"),
+    ("HedacPlanner", {"uav_ids": ["uav0", "uav1"]}, "'uav_presets' has 1 entries for 2 UAV ids"),
+    ("HedacPlanner", {"beta": 0.0}, "parameter 'beta' must be finite and > 0"),
+    ("LawnmowerPlanner", {"uav_presets": ["no_such_uav"]}, "no_such_uav"),
+    ("CoverageNode", {"uav_ids": ["uav0", "uav0"]}, "non-empty list of distinct ids"),
+    ("DetectorNode", {"min_overlap": 512}, "'min_overlap' (512) must be smaller than 'tile_size' (512)"),
+    ("VizNode", {"uav_ids": ["uav 0"]}, "invalid UAV id 'uav 0'"),
+], ids=lambda v: v if isinstance(v, str) and v in CASES else None)
+def test_cross_parameter_checks_refuse_clearly(cls, overrides, message, context, tmp_path, monkeypatch):
+    """The checks that moved into the config dataclasses' __post_init__ stop the node with a
+    ParameterError (what run_node reports as a bad parameter)."""
+    monkeypatch.chdir(tmp_path)
+    case = CASES[cls]
+    with pytest.raises(ParameterError, match=re.escape(message)):
+        make_node(case, context, {**case.overrides, **overrides})
 
 
 @dataclass(frozen=True)
