@@ -28,7 +28,6 @@ from sar_common.parameters import ParameterField, param, parameter_fields
 from sar_common.ros.params import ParameterError, declare, declare_dataclass
 
 ROOT = Path(__file__).resolve().parents[2]
-DOMAIN_ID = 11
 NOT_OURS = ("use_sim_time", "start_type_description_service")  # rclpy's own, like qos_overrides.*
 
 
@@ -97,9 +96,9 @@ def to_parameters(values: dict[str, Any]) -> list[Parameter]:
 
 
 @pytest.fixture
-def context():
+def context(ros_domain):
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
     rclpy.shutdown(context=ctx)
 
