@@ -82,3 +82,16 @@ def build(cls: type, values: dict[str, Any], **others: Any) -> Any:
             value = values[f.name]
             kwargs[f.name] = tuple(value) if isinstance(f.default, tuple) and isinstance(value, list) else value
     return cls(**kwargs)
+
+
+def field_default(cls: type, field_name: str) -> Any:
+    """The declared default of one field of a config dataclass (for code that fills it, e.g.
+    a mission file's defaults, so that the default lives in one place)."""
+    for f in dataclasses.fields(cls):
+        if f.name == field_name:
+            if f.default is not dataclasses.MISSING:
+                return f.default
+            if f.default_factory is not dataclasses.MISSING:
+                return f.default_factory()
+            raise TypeError(f"{cls.__name__}.{field_name} has no default")
+    raise KeyError(f"{cls.__name__} has no field {field_name!r}")

@@ -15,7 +15,9 @@ from typing import Any, NamedTuple
 
 import yaml
 
+from mpc_controller.node_config import ControllerNodeConfig
 from sar_common import names, presets
+from sar_common.parameters import field_default
 
 PLANNERS = ("hedac", "lawnmower")
 CONTROLLERS = ("mpc", "simple")
@@ -179,10 +181,11 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     controller = mission.get("controller", "mpc")
     if controller not in CONTROLLERS:
         raise MissionConfigError(f"{where}: mission.controller must be one of {CONTROLLERS}, got {controller!r}")
-    dt = _positive(mission.get("dt", 0.1), f"{where}: mission.dt")
+    dt = _positive(mission.get("dt", field_default(ControllerNodeConfig, "sim_step")), f"{where}: mission.dt")
     if dt > 0.1 + 1e-12:
         raise MissionConfigError(f"{where}: mission.dt = {dt} s gives setpoints below 10 Hz; use <= 0.1")
-    planning_period = _positive(mission.get("planning_period", 1.0), f"{where}: mission.planning_period")
+    planning_period = _positive(mission.get("planning_period", field_default(ControllerNodeConfig, "planning_period")),
+                                f"{where}: mission.planning_period")
     ratio = planning_period / dt
     if abs(ratio - round(ratio)) > 1e-6:
         raise MissionConfigError(f"{where}: planning_period ({planning_period}) must be a multiple of dt ({dt})")
@@ -203,7 +206,8 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
             raise MissionConfigError(f"{item}: unknown UAV preset {preset!r}; known: {presets.uav_names()}")
         if camera not in presets.camera_names():
             raise MissionConfigError(f"{item}: unknown camera {camera!r}; known: {presets.camera_names()}")
-        goal = _positive(entry.get("goal_height", 55.0), f"{item}.goal_height")
+        goal = _positive(entry.get("goal_height", field_default(ControllerNodeConfig, "goal_height")),
+                         f"{item}.goal_height")
         if "min_height_above_terrain" in entry:
             raise MissionConfigError(
                 f"{item}.min_height_above_terrain: the minimum height above terrain is the scenario's "
