@@ -245,7 +245,7 @@ def test_camera_optical_frame_matches_the_coverage_model(yaw):
     to the body's right, image top towards the heading."""
     from coverage_tracker.sensing import nadir_optical_rotation
 
-    from sim_uav import frames
+    from sar_common import frames
 
     q = frames.camera_optical_orientation(yaw)
     columns = [frames.rotate(q, axis) for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]
@@ -257,7 +257,7 @@ def test_camera_optical_frame_matches_the_coverage_model(yaw):
 
 
 def test_body_velocity_round_trip():
-    from sim_uav import frames
+    from sar_common import frames
 
     bx, by = frames.map_to_body_velocity(3.0, 4.0, math.pi / 2)
     assert (bx, by) == pytest.approx((4.0, -3.0))

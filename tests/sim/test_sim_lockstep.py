@@ -19,7 +19,7 @@ from sim_uav.echo_peer import NS, EchoPeer, start_sim, stamp_ns, stop
 
 from sar_common import names
 from sar_common.presets import camera_spec, uav_limits
-from sim_uav import frames
+from sar_common import frames
 from sim_uav.kinematics import Setpoint, VehicleState, step
 
 pytestmark = pytest.mark.slow

@@ -49,7 +49,7 @@ from sar_common import presets
 from sar_common.grid import GridSpec
 from sar_common.safety import limits_from_search_area
 from sar_mission.mission_config import MissionConfig, node_parameters, process_specs, resolved_parameters
-from sim_uav import frames
+from sar_common import frames
 from sim_uav.kinematics import VehicleState
 from sim_uav.world import Capture, SimWorld
 from terrain_server.terrain import SearchWorld, build_search_world

@@ -37,7 +37,7 @@ Outputs per UAV (under ``/<uav>``):
   z up; ``angular.z`` = yaw rate). Rotate it by the yaw to get the ENU velocity.
 - ``pose`` (PoseStamped, map).
 - ``camera/capture`` (sar_interfaces/CameraCapture): optical-frame pose in map, see
-  :mod:`sim_uav.frames` for the camera axes (image width across track).
+  :mod:`sar_common.frames` for the camera axes (image width across track).
 - ``/tf``: ``map -> <uav>/base_link``; ``/tf_static``: ``map -> odom`` (identity) and
   ``<uav>/base_link -> <uav>/camera_optical`` (nadir).
 
@@ -64,17 +64,13 @@ setpoints give bit-identical trajectories.
 """
 from __future__ import annotations
 
-import array
 import json
-import math
 import sys
 import time
 
-import numpy as np
 import rclpy
 from rclpy.duration import Duration
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TransformStamped, TwistStamped
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -86,15 +82,16 @@ from sar_interfaces.msg import CameraCapture, RasterField, SearchArea, SearchSta
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from sar_common import names, presets
-from sar_common.ros import qos
+from sar_common import frames, names
+from sar_common.rate_limit import should_log
+from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
-from sar_common.ros.params import ParameterError, declare
-from sim_uav import frames
+from sar_common.ros.params import ParameterError, declare_dataclass
 from sim_uav import people as people_model
 from sim_uav import world as sim_world
 from sim_uav.camera_render import scaled_spec
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
+from sim_uav.loop import GroundLink, LoopConfig
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
     from tf2_msgs.msg import TFMessage
@@ -102,36 +99,12 @@ except ImportError:  # pragma: no cover - depends on the installation
     TFMessage = None
 
 NS = sim_world.NS
-LOG_FIRST = 5          # log this many of each kind of repeated fault, then every LOG_EVERY-th
-LOG_EVERY = 100
 # After the controllers matched, let discovery finish in the other direction too
 # (their setpoint writers matching our readers) so the first setpoint is not lost.
 DISCOVERY_SETTLE = 0.5   # [wall s]
 # Every this many steps, /mission/events gets the loop's mean wall time per phase ("phases").
 PHASE_EVENT_STEPS = 500
 CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknowledge the last samples
-
-
-def _ns_to_time(ns: int) -> Time:
-    return Time(sec=ns // NS, nanosec=ns % NS)
-
-
-def _should_log(count: int) -> bool:
-    return count <= LOG_FIRST or count % LOG_EVERY == 0
-
-
-def camera_info(spec: presets.CameraSpec, frame_id: str) -> CameraInfo:
-    """CameraInfo of an ideal pinhole ``spec`` (:func:`sim_uav.world.camera_intrinsics`)."""
-    fx, fy, cx, cy = sim_world.camera_intrinsics(spec)
-    info = CameraInfo()
-    info.header.frame_id = frame_id
-    info.width, info.height = int(spec.image_width), int(spec.image_height)
-    info.distortion_model = "plumb_bob"
-    info.d = [0.0] * 5
-    info.k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
-    info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    info.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-    return info
 
 
 class _Io:
@@ -149,9 +122,7 @@ class _Io:
         self.setpoint_sub = node.create_subscription(TwistStamped, topic(names.SETPOINT),
                                                      lambda msg: node._on_setpoint(self, msg), qos.RELIABLE)
         self.answered_wall = 0.0          # [monotonic s] last accepted setpoint
-        self.odom_msg, self.pose_msg, self.tf_msg = Odometry(), PoseStamped(), TransformStamped()
-        self.odom_msg.header.frame_id = self.pose_msg.header.frame_id = self.tf_msg.header.frame_id = names.MAP_FRAME
-        self.odom_msg.child_frame_id = self.tf_msg.child_frame_id = v.base_link
+        self.msgs = state_msgs.StateMessages(v.base_link)
 
 
 class SimUav(Node):
@@ -162,21 +133,32 @@ class SimUav(Node):
     type-description services.
     """
 
+    parameter_schemas: tuple[tuple[type, str], ...] = (
+        (sim_world.FleetParameters, ""), (sim_world.WorldConfig, ""), (LoopConfig, ""))
+
     def __init__(self, **kwargs) -> None:
         kwargs.setdefault("start_parameter_services", False)
         overrides = list(kwargs.pop("parameter_overrides", None) or [])
         overrides.append(Parameter(START_TYPE_DESCRIPTION_SERVICE_PARAM, value=False))
         super().__init__("sim_uav", parameter_overrides=overrides, **kwargs)
-        self._read_parameters()
+        fleet = declare_dataclass(self, sim_world.FleetParameters)
+        world_config = declare_dataclass(self, sim_world.WorldConfig)
+        c = self._config = declare_dataclass(self, LoopConfig)
+        if self.get_parameter("use_sim_time").value:
+            self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
+        try:
+            self._world = sim_world.SimWorld(fleet.specs(), world_config)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from exc
+        self._lockstep, self._timeout, self._images = world_config.lockstep, c.lockstep_timeout, c.publish_images
+        self._wait_ack, self._max_ns = c.wait_for_coverage_ack, c.max_ns
+        self._link = GroundLink(c.ground_link_timeout, c.ground_link_loss_real_time_factor)
         self._phases = {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0}  # [wall s] summed over steps
-        self._ground_lost = False
-        self._status_wall: float | None = None  # [monotonic s] last status; None: the ground not heard yet
-        self._lost_wall, self._lost_ns = 0.0, 0
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.RELIABLE)
         self._events_pub = self.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
         self._tf_pub = self._tf_static_pub = None
-        if self._publish_tf:
+        if c.publish_tf:
             if TFMessage is None:
                 self.get_logger().warning("tf2_msgs is not installed: /tf and /tf_static are not published")
             else:
@@ -196,82 +178,6 @@ class SimUav(Node):
             f"{len(self._io)} UAV(s) {[io.v.uav_id for io in self._io]}, dt {self._world.dt_ns / NS} s, "
             f"lockstep {self._lockstep} (timeout {self._timeout} s), coverage ack {self._wait_ack}, "
             f"max sim time {self._max_ns / NS or 'unlimited'}; waiting for {names.TERRAIN_ELEVATION}")
-
-    # ------------------------------------------------------------------ parameters
-    def _read_parameters(self) -> None:
-        def d(name, default, text, lo=None, hi=None):
-            return declare(self, name, default, text, min_value=lo, max_value=hi)
-
-        w = {  # the world's parameters (sim_uav.world.SimWorld.from_parameters)
-            "uav_ids": d("uav_ids", ["uav0"], "UAV ids (namespaces), one vehicle each"),
-            "uav_presets": d("uav_presets", ["matrice_210_v2"], "UAV presets (Table 2), one for all or one per UAV"),
-            "camera_presets": d("camera_presets", ["zenmuse_x5s"],
-                                "camera presets (Table 3), one for all or one per UAV"),
-            "capture_interval": d("capture_interval", [0.0], "seconds between images, one for all or one per UAV; "
-                                  "<= 0 takes the camera preset's"),
-            "start_offsets": d("start_offsets", [0.0, 0.0], "start (dx, dy) of each UAV from the home point [m], "
-                               "flat list; UAVs without a pair start at (i * start_spacing, 0)"),
-            "start_spacing": d("start_spacing", 5.0, "east spacing of UAVs without a start offset [m]", 0.0, 1e4),
-            "start_height": d("start_height", 0.0, "start height above the ground at each start point [m] "
-                              "(0: on the ground)", 0.0, 5000.0),
-            "start_yaw": d("start_yaw", 0.0, "start heading, ENU yaw [rad]", -math.pi, math.pi),
-            "dt": d("dt", 0.1, "simulation step [s]", 1e-3, 1.0),
-            "velocity_time_constant": d("velocity_time_constant", 0.7,
-                                        "first-order time constant of the velocity response [s]", 0.05, 10.0),
-            "seed": d("seed", 0, "seed of the odometry noise generator", 0),
-            "odometry_noise_std": d("odometry_noise_std", 0.0, "std of the position noise added to odom/pose only "
-                                    "(not the camera) [m]", 0.0, 100.0),
-            "lockstep": d("lockstep", True, "wait for every controller's setpoint each step"),
-            "setpoint_decay_time": d("setpoint_decay_time", 1.0, "time constant of the decay to hover of a "
-                                     "setpoint not renewed in time [s]", 0.0, 1e3),
-            "people_total": d("people_total", people_model.DEFAULT_TOTAL,
-                              "people spread over the zones in proportion to their expected people", 0, 100_000),
-            "people_operators": d("people_operators", people_model.DEFAULT_OPERATORS,
-                                  "operators standing at the home point", 0, 100),
-            "people_seed": d("people_seed", 0, "seed of the people placement and the ground texture", 0),
-            "people_walk_speed": d("people_walk_speed", 0.0, "largest walking speed of the people [m/s] (0: still)",
-                                   0.0, 3.0),
-            "ground_truth_period": d("ground_truth_period", 5.0,
-                                     "sim seconds between ground-truth updates while people walk", 0.1, 3600.0),
-        }
-        self._lockstep = w["lockstep"]
-        self._timeout = d("lockstep_timeout", 10.0, "longest wait for a setpoint or a coverage acknowledgement "
-                          "[wall s]", 1e-3, 3600.0)
-        self._startup_timeout = d("startup_timeout", 30.0, "longest wait for the controllers to appear before the "
-                                  "first step [wall s]", 0.0, 3600.0)
-        self._rtf = d("real_time_factor", 0.0, "pace of the free-running sim (lockstep false): 0 = as fast as "
-                      "possible", 0.0, 1e6)
-        self._max_ns = int(round(d("max_sim_time", 0.0, "stop after this simulated time [s] (0: unlimited)",
-                                   0.0, 1e7) * NS))
-        self._wait_ack = d("wait_for_coverage_ack", True, "after each capture wait until /search/status "
-                           "acknowledges it")
-        self._link_timeout = d("ground_link_timeout", 0.0, "wall seconds of /search/status silence, while an "
-                               "acknowledgement is awaited, that mean the ground is unreachable (then only the "
-                               "local lockstep); 0 = off", 0.0, 600.0)
-        self._lost_rtf = d("ground_link_loss_real_time_factor", 1.0, "pace of simulated time while the ground is "
-                           "unreachable (a cut of so many wall seconds lasts as long in flight); 0 = as fast as "
-                           "possible", 0.0, 1000.0)
-        self._publish_tf = d("publish_tf", True, "publish /tf and /tf_static")
-        self._images = d("publish_images", False, "render and publish camera/image_raw + camera_info at each capture")
-        self._downscale = d("image_downscale", 8.0, "rendered resolution = camera preset's / this (same FOV, GSD "
-                            "x this)", 1.0, 256.0)
-        self._image_reader = d("wait_for_image_subscriber", "", "before the first step, wait (startup_timeout) for "
-                               "a node of this name to subscribe to every UAV's images ('' = do not wait)")
-        self._recorder = d("wait_for_recorder", "", "before the first step, wait (startup_timeout) for a node of "
-                           "this name to subscribe to the clock and every UAV's odometry, pose and captures, so that "
-                           "a recording starts with step 0 ('' = do not wait)")
-        # the odometry of a step is volatile: a lockstep reader matched after step 0 would miss it
-        # and the lockstep would time out, so the first step waits for each of these nodes
-        readers = d("wait_for_odometry_readers", "", "before the first step, wait (startup_timeout) for nodes of "
-                    "these names (comma separated, e.g. the planner and the controller) to subscribe to every "
-                    "UAV's odometry ('' = only for some subscriber)")
-        self._odometry_readers = [name.strip() for name in readers.split(",") if name.strip()]
-        if self.get_parameter("use_sim_time").value:
-            self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
-        try:
-            self._world = sim_world.SimWorld.from_parameters(w)
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from exc
 
     # ------------------------------------------------------------------ callbacks
     def _on_terrain(self, msg: RasterField) -> None:
@@ -302,9 +208,7 @@ class SimUav(Node):
             self._publish_ground_truth()
 
     def _on_status(self, msg: SearchStatus) -> None:
-        self._status_wall = time.monotonic()
-        if self._ground_lost:
-            self._ground_lost = False
+        if self._link.heard(time.monotonic()):
             self.get_logger().warning(f"ground link restored at t={self._world.now_ns / NS:.3f} s: waiting for the "
                                       "coverage acknowledgements again (the held captures included)")
             self._event("ground_link_restored", captures_sent={v.uav_id: v.captures_sent for v in self._world.vehicles},
@@ -315,7 +219,7 @@ class SimUav(Node):
                 v.images_acked = int(entry.images)
 
     def _on_setpoint(self, io: _Io, msg: TwistStamped) -> None:
-        v, stamp = io.v, msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        v, stamp = io.v, state_msgs.time_to_ns(msg.header.stamp)
         lin = msg.twist.linear
         outcome = self._world.accept_setpoint(v, stamp, lin.x, lin.y, lin.z, msg.twist.angular.z, msg.header.frame_id)
         if outcome is sim_world.ACCEPTED:
@@ -328,10 +232,10 @@ class SimUav(Node):
         if outcome in (sim_world.STALE, sim_world.FUTURE):
             return
         io.answered_wall = time.monotonic()
-        if outcome is sim_world.BAD_FRAME and _should_log(v.bad_frame_setpoints):
+        if outcome is sim_world.BAD_FRAME and should_log(v.bad_frame_setpoints):
             log.error(f"{v.uav_id}: setpoint in frame '{msg.header.frame_id}' (expected '{names.MAP_FRAME}' or "
                       f"'{v.base_link}'): flying hover ({v.bad_frame_setpoints} so far)")
-        elif outcome is sim_world.NON_FINITE and _should_log(v.rejected_setpoints):
+        elif outcome is sim_world.NON_FINITE and should_log(v.rejected_setpoints):
             log.error(f"{v.uav_id}: non-finite setpoint at t={stamp / NS:.3f} s: flying hover "
                       f"({v.rejected_setpoints} so far)")
 
@@ -342,52 +246,28 @@ class SimUav(Node):
 
     def _publish_ground_truth(self) -> None:
         """All people at the current sim time, z on the terrain (NaN where there is none)."""
-        msg = PoseArray()
-        msg.header.stamp = _ns_to_time(self._world.now_ns)
-        msg.header.frame_id = names.MAP_FRAME
-        for x, y, z in self._world.ground_truth().tolist():
-            pose = Pose()
-            pose.position.x, pose.position.y, pose.position.z = x, y, z
-            pose.orientation.w = 1.0
-            msg.poses.append(pose)
-        self._gt_pub.publish(msg)
+        self._gt_pub.publish(state_msgs.point_poses(self._world.ground_truth().tolist(),
+                                                    state_msgs.ns_to_time(self._world.now_ns)))
 
     def _publish_static_tf(self) -> None:
-        if self._tf_static_pub is None:
-            return
-        odom = TransformStamped()
-        odom.header.frame_id, odom.child_frame_id = names.MAP_FRAME, names.ODOM_FRAME
-        odom.transform.rotation.w = 1.0
-        transforms = [odom]
-        for io in self._io:
-            cam = TransformStamped()
-            cam.header.frame_id, cam.child_frame_id = io.v.base_link, io.camera_frame
-            r = cam.transform.rotation
-            r.x, r.y, r.z, r.w = frames.BODY_TO_CAMERA_OPTICAL
-            transforms.append(cam)
-        self._tf_static_pub.publish(TFMessage(transforms=transforms))
+        if self._tf_static_pub is not None:
+            self._tf_static_pub.publish(TFMessage(transforms=[
+                state_msgs.static_transform(names.MAP_FRAME, names.ODOM_FRAME)]
+                + [state_msgs.static_transform(io.v.base_link, io.camera_frame, frames.BODY_TO_CAMERA_OPTICAL)
+                   for io in self._io]))
 
     def _publish_image(self, io: _Io, capture: sim_world.Capture) -> None:
         """Render the capture's view and publish Image and CameraInfo with its stamp."""
         try:
-            result = self._world.render(capture, self._downscale)
+            result = self._world.render(capture, self._config.image_downscale)
         except ValueError as exc:
             self.get_logger().error(f"{io.v.uav_id}: image at t={capture.t_ns / NS:.3f} s not rendered: {exc}")
             return
-        image = np.ascontiguousarray(result.image, dtype=np.uint8)
-        img = Image()
-        img.header.stamp = stamp = _ns_to_time(capture.t_ns)
-        img.header.frame_id = io.camera_frame
-        img.height, img.width = image.shape[:2]
-        img.encoding = "rgb8"
-        img.step = 3 * img.width
-        data = array.array("B")
-        data.frombytes(image.tobytes())
-        img.data = data
-        info = camera_info(result.spec, io.camera_frame)
-        info.header.stamp = stamp
-        io.image_pub.publish(img)
-        io.info_pub.publish(info)
+        stamp = state_msgs.ns_to_time(capture.t_ns)
+        io.image_pub.publish(state_msgs.rgb8_image(result.image, stamp, io.camera_frame))
+        io.info_pub.publish(state_msgs.pinhole_camera_info(
+            result.spec.image_width, result.spec.image_height, sim_world.camera_intrinsics(result.spec),
+            stamp, io.camera_frame))
 
     def _publish_captures(self, captures: list[sim_world.Capture]) -> list[sim_world.SimVehicle]:
         """The step's captures (each image before its capture); the vehicles that took one."""
@@ -396,55 +276,28 @@ class SimUav(Node):
             v, io, s = c.vehicle, self._io_of[c.vehicle.uav_id], c.state
             if self._images:  # the image goes out before its capture event
                 self._publish_image(io, c)
-            msg = CameraCapture()
-            msg.header.stamp = _ns_to_time(c.t_ns)
-            msg.header.frame_id = names.MAP_FRAME
-            msg.uav_id, msg.sequence = v.uav_id, c.sequence
-            p = msg.camera_pose
-            p.position.x, p.position.y, p.position.z = s.x, s.y, s.z
-            p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = c.orientation
-            msg.camera_model = v.camera.name
-            msg.horizontal_fov, msg.vertical_fov = v.camera.horizontal_fov, v.camera.vertical_fov
             # the resolution of the image actually taken: with rendered images that is the
             # downscaled one, so the coverage model's GSD is the one the detector sees
-            taken = scaled_spec(v.camera, self._downscale) if self._images else v.camera
-            msg.image_width, msg.image_height = taken.image_width, taken.image_height
-            io.capture_pub.publish(msg)
+            taken = scaled_spec(v.camera, self._config.image_downscale) if self._images else v.camera
+            io.capture_pub.publish(state_msgs.camera_capture(
+                state_msgs.ns_to_time(c.t_ns), v.uav_id, c.sequence, (s.x, s.y, s.z), c.orientation, taken))
             if v not in due:
                 due.append(v)
         return due
 
     def _publish_state(self) -> None:
-        stamp = _ns_to_time(self._world.now_ns)
+        stamp = state_msgs.ns_to_time(self._world.now_ns)
         self._clock_msg.clock = stamp
         self._clock_pub.publish(self._clock_msg)
         transforms = []
         position = self._world.odometry_position
         for io in self._io:
             s = io.v.state
-            px, py, pz = position(s)
-            qx, qy, qz, qw = frames.yaw_quaternion(s.yaw)
-            bvx, bvy = frames.map_to_body_velocity(s.vx, s.vy, s.yaw)
-            odom = io.odom_msg
-            odom.header.stamp = stamp
-            pose = odom.pose.pose
-            pose.position.x, pose.position.y, pose.position.z = px, py, pz
-            pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
-            tw = odom.twist.twist
-            tw.linear.x, tw.linear.y, tw.linear.z = bvx, bvy, s.vz
-            tw.angular.z = s.yaw_rate
-            io.odom_pub.publish(odom)
-            ps = io.pose_msg
-            ps.header.stamp = stamp
-            ps.pose = pose
-            io.pose_pub.publish(ps)
-            if self._tf_pub is not None:
-                tf = io.tf_msg
-                tf.header.stamp = stamp
-                tr = tf.transform.translation
-                tr.x, tr.y, tr.z = px, py, pz
-                tf.transform.rotation = pose.orientation
-                transforms.append(tf)
+            msgs = io.msgs
+            msgs.update(stamp, *state_msgs.heading_state(position(s), s.yaw, (s.vx, s.vy, s.vz), s.yaw_rate))
+            io.odom_pub.publish(msgs.odometry)
+            io.pose_pub.publish(msgs.pose)
+            transforms.append(msgs.transform)
         if self._tf_pub is not None:
             self._tf_pub.publish(TFMessage(transforms=transforms))
 
@@ -466,37 +319,38 @@ class SimUav(Node):
                                    f"{v.interval_ns / NS} s) starts at ({v.state.x:.1f}, {v.state.y:.1f}, "
                                    f"{v.state.z:.1f})")
         self._publish_static_tf()
-        deadline = time.monotonic() + self._startup_timeout
+        deadline = time.monotonic() + self._config.startup_timeout
         while self._images and not self._world.people_placed and time.monotonic() < deadline:
             self._waiter.spin_once(min(0.5, max(deadline - time.monotonic(), 0.0)))
         if self._images and not self._world.people_placed:
-            self.get_logger().warning(f"no usable {names.SEARCH_AREA} within {self._startup_timeout} s: "
+            self.get_logger().warning(f"no usable {names.SEARCH_AREA} within {self._config.startup_timeout} s: "
                                       "images show no people until it arrives")
         if self._world.people_placed:
             self._publish_ground_truth()
-        deadline = time.monotonic() + self._startup_timeout
+        deadline = time.monotonic() + self._config.startup_timeout
         while True:
             missing = [f"controller of {io.v.uav_id}" for io in self._io
                        if io.setpoint_sub.get_publisher_count() == 0 or io.odom_pub.get_subscription_count() == 0]
-            missing += [f"{reader} on {io.odom_pub.topic_name}" for io in self._io for reader in self._odometry_readers
+            missing += [f"{reader} on {io.odom_pub.topic_name}" for io in self._io for reader in self._config.odometry_readers
                         if not self._subscribed(reader, io.odom_pub.topic_name)]
             if self._wait_ack and self._status_sub.get_publisher_count() == 0:
                 missing.append(f"coverage node ({names.SEARCH_STATUS} publisher)")
-            if self._images and self._image_reader:
-                missing += [f"{self._image_reader} of {io.v.uav_id}" for io in self._io
-                            if not self._subscribed(self._image_reader, io.image_pub.topic_name)]
-            if self._recorder:
+            image_reader, recorder = self._config.wait_for_image_subscriber, self._config.wait_for_recorder
+            if self._images and image_reader:
+                missing += [f"{image_reader} of {io.v.uav_id}" for io in self._io
+                            if not self._subscribed(image_reader, io.image_pub.topic_name)]
+            if recorder:
                 topics = [p.topic_name for p in [self._clock_pub]
                           + [p for io in self._io for p in (io.odom_pub, io.pose_pub, io.capture_pub)]]
                 if self._wait_ack:  # the coverage node may be on another host: its status must be recorded too
                     topics.append(names.SEARCH_STATUS)
-                missing += [f"{self._recorder} on {t}" for t in topics if not self._subscribed(self._recorder, t)]
+                missing += [f"{recorder} on {t}" for t in topics if not self._subscribed(recorder, t)]
             if not missing:
                 self._spin_until(time.monotonic() + DISCOVERY_SETTLE)
                 return
             if time.monotonic() >= deadline:
                 self.get_logger().warning(
-                    f"starting without {', '.join(missing)}: not discovered within {self._startup_timeout} s")
+                    f"starting without {', '.join(missing)}: not discovered within {self._config.startup_timeout} s")
                 return
             self._waiter.spin_once(0.05)
 
@@ -508,7 +362,7 @@ class SimUav(Node):
             self._waiter.spin_once(remaining)
 
     def _wait_for_acks(self, due: list[sim_world.SimVehicle]) -> None:
-        if self._ground_lost:
+        if self._link.lost:
             return  # the captures wait in their writers' history; the local lockstep goes on
         deadline = time.monotonic() + self._timeout
         t = self._world.now_ns / NS
@@ -517,14 +371,10 @@ class SimUav(Node):
             if not missing:
                 return
             now = time.monotonic()
-            # a ground never heard is not lost: across hosts, discovery alone can take seconds
-            if self._link_timeout > 0.0 and self._status_wall is not None \
-                    and now - self._status_wall >= self._link_timeout:
-                self._ground_lost = True
-                self._lost_wall, self._lost_ns = now, self._world.now_ns
+            if self._link.check_lost(now, self._world.now_ns):
                 self.get_logger().warning(
                     f"ground link lost at t={t:.3f} s: no {names.SEARCH_STATUS} for "
-                    f"{now - self._status_wall:.1f} s; going on in lockstep with the onboard controllers, "
+                    f"{self._link.silence(now):.1f} s; going on in lockstep with the onboard controllers, "
                     "the captures are held for the ground")
                 self._event("ground_link_lost", unacknowledged={v.uav_id: v.captures_sent - v.images_acked
                                                                 for v in self._world.vehicles})
@@ -533,21 +383,21 @@ class SimUav(Node):
             if remaining <= 0.0:
                 for v in missing:
                     v.ack_timeouts += 1
-                    if _should_log(v.ack_timeouts):
+                    if should_log(v.ack_timeouts):
                         self.get_logger().warning(
                             f"lockstep: coverage node did not acknowledge {v.uav_id}'s image #{v.captures_sent} "
                             f"(status reports {v.images_acked}) within {self._timeout} s at t={t:.3f} s "
                             f"(timeout #{v.ack_timeouts}); going on")
                 return
-            self._waiter.spin_once(min(remaining, 0.25) if self._link_timeout > 0.0 else remaining)
+            self._waiter.spin_once(min(remaining, 0.25) if self._link.timeout > 0.0 else remaining)
 
     def _pace_without_ground(self) -> None:
         """While the ground is unreachable, simulated time runs at ``ground_link_loss_real_time_factor``
         times the wall clock (the lockstep alone would run it far faster than a flight)."""
-        if not self._ground_lost or self._lost_rtf <= 0.0:
+        target = self._link.pace_target(self._world.now_ns)
+        if target is None:
             return
-        target = self._lost_wall + (self._world.now_ns - self._lost_ns) / NS / self._lost_rtf
-        while self._ground_lost:
+        while self._link.lost:
             remaining = target - time.monotonic()
             if remaining <= 0.0:
                 return
@@ -564,7 +414,7 @@ class SimUav(Node):
             if remaining <= 0.0:
                 for v in missing:
                     self._world.miss_setpoint(v)
-                    if _should_log(v.setpoint_timeouts):
+                    if should_log(v.setpoint_timeouts):
                         self.get_logger().warning(
                             f"lockstep: no {names.uav_topic(v.uav_id, names.SETPOINT)} stamped "
                             f"{now_ns / NS:.3f} s within {self._timeout} s (timeout #{v.setpoint_timeouts}); "
@@ -576,8 +426,9 @@ class SimUav(Node):
 
     def _pace(self, wall_start: float) -> None:
         """Free-running mode: keep the real-time factor, take in the latest setpoints."""
-        if self._rtf > 0.0:
-            self._spin_until(wall_start + (self._world.now_ns / NS) / self._rtf)
+        rtf = self._config.real_time_factor
+        if rtf > 0.0:
+            self._spin_until(wall_start + (self._world.now_ns / NS) / rtf)
         while self._waiter.drain():
             pass
         now = time.monotonic()

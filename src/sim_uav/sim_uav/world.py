@@ -11,14 +11,15 @@ sequence of setpoints give bit-identical trajectories.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from sar_common import names, presets
 from sar_common.grid import GridSpec
-from sim_uav import frames
+from sar_common.parameters import param
+from sar_common import frames
 from sim_uav import people as people_model
 from sim_uav.camera_render import Person, RenderResult, render_image
 from sim_uav.kinematics import HOVER, Setpoint, VehicleState, interpolate, sanitize_setpoint, step
@@ -142,28 +143,64 @@ def vehicle_specs(uav_ids: Sequence[str], uav_presets: Sequence[str], camera_pre
 
 
 @dataclass(frozen=True)
-class WorldConfig:
-    """The world's share of sim_uav's parameters (same names, ``dt`` in integer ns)."""
+class FleetParameters:
+    """sim_uav's parameters of the vehicles (:func:`vehicle_specs`)."""
 
-    dt_ns: int = 100_000_000
-    velocity_time_constant: float = 0.7      # [s]
-    setpoint_decay_time: float = 1.0         # [s] 0: a missed setpoint is hover at once
-    start_height: float = 0.0                # [m] above the ground at the start point
-    start_yaw: float = 0.0                   # [rad]
-    lockstep: bool = True                    # setpoints must be stamped with the current step
-    seed: int = 0                            # odometry noise
-    odometry_noise_std: float = 0.0          # [m]
-    people_total: int = people_model.DEFAULT_TOTAL
-    people_operators: int = people_model.DEFAULT_OPERATORS
-    people_seed: int = 0                     # placement and ground texture
-    people_walk_speed: float = 0.0           # [m/s]
-    ground_truth_period: float = 5.0         # [s] between ground-truth updates while people walk
+    uav_ids: tuple[str, ...] = field(default=("uav0",), metadata=param("UAV ids (namespaces), one vehicle each"))
+    uav_presets: tuple[str, ...] = field(default=("matrice_210_v2",), metadata=param(
+        "UAV presets (Table 2), one for all or one per UAV"))
+    camera_presets: tuple[str, ...] = field(default=("zenmuse_x5s",), metadata=param(
+        "camera presets (Table 3), one for all or one per UAV"))
+    capture_interval: tuple[float, ...] = field(default=(0.0,), metadata=param(
+        "seconds between images, one for all or one per UAV; <= 0 takes the camera preset's"))
+    start_offsets: tuple[float, ...] = field(default=(0.0, 0.0), metadata=param(
+        "start (dx, dy) of each UAV from the home point [m], flat list; UAVs without a pair start at "
+        "(i * start_spacing, 0)"))
+    start_spacing: float = field(default=5.0, metadata=param(
+        "east spacing of UAVs without a start offset [m]", min_value=0.0, max_value=1e4))
+
+    def specs(self) -> list[VehicleSpec]:
+        return vehicle_specs(self.uav_ids, self.uav_presets, self.camera_presets, self.capture_interval,
+                             self.start_offsets, self.start_spacing)
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The world's share of sim_uav's parameters (same names)."""
+
+    start_height: float = field(default=0.0, metadata=param(
+        "start height above the ground at each start point [m] (0: on the ground)", min_value=0.0, max_value=5000.0))
+    start_yaw: float = field(default=0.0, metadata=param(
+        "start heading, ENU yaw [rad]", min_value=-math.pi, max_value=math.pi))
+    dt: float = field(default=0.1, metadata=param("simulation step [s]", min_value=1e-3, max_value=1.0))
+    velocity_time_constant: float = field(default=0.7, metadata=param(
+        "first-order time constant of the velocity response [s]", min_value=0.05, max_value=10.0))
+    seed: int = field(default=0, metadata=param("seed of the odometry noise generator", min_value=0))
+    odometry_noise_std: float = field(default=0.0, metadata=param(
+        "std of the position noise added to odom/pose only (not the camera) [m]", min_value=0.0, max_value=100.0))
+    lockstep: bool = field(default=True, metadata=param("wait for every controller's setpoint each step"))
+    setpoint_decay_time: float = field(default=1.0, metadata=param(
+        "time constant of the decay to hover of a setpoint not renewed in time [s]", min_value=0.0, max_value=1e3))
+    people_total: int = field(default=people_model.DEFAULT_TOTAL, metadata=param(
+        "people spread over the zones in proportion to their expected people", min_value=0, max_value=100_000))
+    people_operators: int = field(default=people_model.DEFAULT_OPERATORS, metadata=param(
+        "operators standing at the home point", min_value=0, max_value=100))
+    people_seed: int = field(default=0, metadata=param(
+        "seed of the people placement and the ground texture", min_value=0))
+    people_walk_speed: float = field(default=0.0, metadata=param(
+        "largest walking speed of the people [m/s] (0: still)", min_value=0.0, max_value=3.0))
+    ground_truth_period: float = field(default=5.0, metadata=param(
+        "sim seconds between ground-truth updates while people walk", min_value=0.1, max_value=3600.0))
+
+    @property
+    def dt_ns(self) -> int:
+        """The step in integer nanoseconds (simulated time is a whole number of them)."""
+        return int(round(float(self.dt) * NS))
 
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> WorldConfig:
-        """From parameters of these names (``dt`` in s), each as its field's type."""
-        fields = {k: type(f.default)(params[k]) for k, f in cls.__dataclass_fields__.items() if k != "dt_ns"}
-        return cls(dt_ns=int(round(float(params["dt"]) * NS)), **fields)
+        """From parameters of these names, each as its field's type."""
+        return cls(**{k: type(f.default)(params[k]) for k, f in cls.__dataclass_fields__.items()})
 
 
 @dataclass(frozen=True)
@@ -247,9 +284,8 @@ class SimWorld:
     @classmethod
     def from_parameters(cls, params: Mapping[str, Any]) -> SimWorld:
         """The world of sim_uav's parameters (names as in its YAML); ValueError on bad ones."""
-        specs = vehicle_specs(params["uav_ids"], params["uav_presets"], params["camera_presets"],
-                              params["capture_interval"], params["start_offsets"], params["start_spacing"])
-        return cls(specs, WorldConfig.from_parameters(params))
+        fleet = FleetParameters(**{k: params[k] for k in FleetParameters.__dataclass_fields__})
+        return cls(fleet.specs(), WorldConfig.from_parameters(params))
 
     # ------------------------------------------------------------------ the ground
     def set_terrain(self, grid: GridSpec, values: np.ndarray) -> None:
@@ -294,12 +330,10 @@ class SimWorld:
                 v.future_setpoints += 1
                 return FUTURE
         outcome = ACCEPTED
-        if frame_id == v.base_link:
-            vx, vy = frames.body_to_map_velocity(vx, vy, v.state.yaw)
+        try:
+            vx, vy = frames.setpoint_velocity_enu(frame_id, v.base_link, vx, vy, v.state.yaw)
             setpoint = Setpoint(vx, vy, vz, yaw_rate)
-        elif frame_id in ("", names.MAP_FRAME):
-            setpoint = Setpoint(vx, vy, vz, yaw_rate)
-        else:
+        except frames.SetpointFrameError:
             v.bad_frame_setpoints += 1
             setpoint, outcome = HOVER, BAD_FRAME
         setpoint, rejected = sanitize_setpoint(setpoint)

@@ -1,10 +1,10 @@
-"""Frame geometry of the simulated vehicles (pure: no rclpy).
+"""Frame geometry of the stack's vehicles (pure: no rclpy), shared by sim_uav, the MAVLink
+bridge, the planners, the controllers and the report.
 
 Frames (REP-103/105):
 
-- ``map``: ENU. The vehicle is a point mass with heading only (no roll/pitch), so
-  ``<uav>/base_link`` is the map frame rotated by the yaw about z (x forward, y left,
-  z up: FLU).
+- ``map``: ENU. A heading-only vehicle frame ``<uav>/base_link`` is the map frame rotated
+  by the yaw about z (x forward, y left, z up: FLU).
 - ``<uav>/camera_optical``: a nadir camera at the base_link origin, REP-103 optical
   convention (z along the viewing direction, x to the image's right, y to its bottom).
   z points down (body -z); the image **width** axis (x, spanning the preset's
@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+from sar_common.names import MAP_FRAME
+
 Quaternion = tuple[float, float, float, float]
 
 _H = math.sqrt(0.5)
@@ -26,9 +28,18 @@ BODY_TO_CAMERA_OPTICAL: Quaternion = (_H, -_H, 0.0, 0.0)
 IDENTITY: Quaternion = (0.0, 0.0, 0.0, 1.0)
 
 
+class SetpointFrameError(ValueError):
+    """A velocity setpoint in a frame that is neither ``map`` nor the UAV's base_link."""
+
+
 def yaw_quaternion(yaw: float) -> Quaternion:
     """Rotation by ``yaw`` about z."""
     return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """ENU yaw (rotation about z, ZYX convention) of the orientation ``(x, y, z, w)``."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def quat_multiply(a: Quaternion, b: Quaternion) -> Quaternion:
@@ -73,3 +84,13 @@ def body_to_map_velocity(vx: float, vy: float, yaw: float) -> tuple[float, float
     """base_link horizontal velocity expressed in ENU."""
     c, s = math.cos(yaw), math.sin(yaw)
     return c * vx - s * vy, s * vx + c * vy
+
+
+def setpoint_velocity_enu(frame_id: str, base_link: str, vx: float, vy: float, yaw: float) -> tuple[float, float]:
+    """The horizontal ENU velocity of a ``setpoint/velocity`` in ``frame_id``: ``map`` (or
+    empty) as is, ``base_link`` rotated by the current ``yaw``; SetpointFrameError otherwise."""
+    if frame_id in ("", MAP_FRAME):
+        return vx, vy
+    if frame_id == base_link:
+        return body_to_map_velocity(vx, vy, yaw)
+    raise SetpointFrameError(f"setpoint in frame '{frame_id}' (expected '{MAP_FRAME}' or '{base_link}')")
