@@ -10,7 +10,6 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sar_interfaces</exec_depend>
   <exec_depend>sar_common</exec_depend>
-  <exec_depend>coverage_tracker</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mavlink_bridge import frames
+from sar_common.frames import yaw_quaternion
 from mavlink_bridge.link import mavlink
 from sar_common.geodesy import GeoAnchor
 
@@ -71,7 +72,7 @@ def test_attitude_ned_to_enu(roll, pitch, yaw_ned):
 
 def test_level_attitude_is_a_heading_quaternion():
     q = frames.attitude_ned_to_enu_quaternion(0.0, 0.0, 0.0)  # facing north
-    assert np.allclose(q, frames.quaternion_from_yaw(math.pi / 2))
+    assert np.allclose(q, yaw_quaternion(math.pi / 2))
 
 
 def test_type_masks_match_mavlink_constants():

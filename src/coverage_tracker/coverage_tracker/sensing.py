@@ -61,6 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sar_common.frames import camera_optical_orientation
 from sar_common.grid import GridSpec
 from sar_common.presets import CameraSpec
 
@@ -85,9 +86,9 @@ def nadir_optical_rotation(yaw: float) -> np.ndarray:
 
 
 def nadir_optical_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """Quaternion ``(x, y, z, w)`` of :func:`nadir_optical_rotation` (for ``camera_pose.orientation``)."""
-    x, y, z, w = Rotation.from_matrix(nadir_optical_rotation(yaw)).as_quat()
-    return float(x), float(y), float(z), float(w)
+    """Quaternion ``(x, y, z, w)`` of :func:`nadir_optical_rotation` (for ``camera_pose.orientation``):
+    the one nadir camera orientation, :func:`sar_common.frames.camera_optical_orientation`."""
+    return camera_optical_orientation(float(yaw))
 
 
 def rotation_from_quaternion(q) -> np.ndarray:

@@ -39,6 +39,7 @@ from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.state_msgs import odometry_pose
 
 
 @dataclass(frozen=True)
@@ -52,12 +53,10 @@ class UavState:
 
 def odometry_state(msg: Odometry) -> UavState:
     """Position and yaw of an odometry message; ValueError if not finite."""
-    p = msg.pose.pose.position
-    q = msg.pose.pose.orientation
-    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-    if not all(math.isfinite(v) for v in (p.x, p.y, yaw)):
-        raise ValueError(f"non-finite odometry pose ({p.x}, {p.y}, yaw {yaw})")
-    return UavState(float(p.x), float(p.y), float(yaw))
+    (x, y, _), yaw = odometry_pose(msg)
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise ValueError(f"non-finite odometry pose ({x}, {y}, yaw {yaw})")
+    return UavState(float(x), float(y), float(yaw))
 
 
 def yaw_quaternion(yaw: float) -> Quaternion:

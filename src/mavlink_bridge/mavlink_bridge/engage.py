@@ -22,8 +22,10 @@ ignored.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
+
+from sar_common.parameters import param
 
 CLIMB_FRACTION = 0.95      # take-off done at this fraction of the height
 ENGAGE_GRACE = 1.0         # [s] beyond engage_timeout: the session's give-up is reported first
@@ -58,10 +60,12 @@ _STEP_OF = {Phase.PREFLIGHT: Step.PREFLIGHT, Phase.SET_GUIDED: Step.SET_GUIDED, 
 
 @dataclass(frozen=True)
 class EngageConfig:
-    auto_engage: bool = True
-    auto_takeoff: bool = True
-    takeoff_height: float = 20.0     # [m] above home
-    takeoff_timeout: float = 60.0    # [s] to reach CLIMB_FRACTION of it
+    auto_engage: bool = True         # the node's auto_engage (BridgeConfig)
+    auto_takeoff: bool = field(default=True, metadata=param("take off first when on the ground"))
+    takeoff_height: float = field(default=20.0, metadata=param(
+        "take-off height above home [m]", min_value=1.0, max_value=500.0))
+    takeoff_timeout: float = field(default=60.0, metadata=param(  # to reach CLIMB_FRACTION of the height
+        "take-off must end within [s]", min_value=1.0, max_value=600.0))
     engage_timeout: float = 10.0     # [s] the session's time to get into OFFBOARD
     retry_interval: float = 5.0      # [s] between automatic starts
     uav: str = "uav"                 # for the log

@@ -18,9 +18,12 @@ ArduPilot ``FENCE_ALT_MAX``), set and read back by the caller.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
-from typing import Callable, Protocol, Sequence
+from typing import Any, Callable, Protocol, Sequence
+
+import numpy as np
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -214,3 +217,84 @@ def ceiling_above_home(anchor_altitude: float, max_altitude: float, home_altitud
         raise ValueError(f"ceiling {max_altitude:g} m above the anchor is {value:g} m above home: "
                          "the home point lies above it")
     return value
+
+
+def install(session: Any, geo: Any, flight_area: np.ndarray, zones: Sequence[np.ndarray], anchor_altitude: float,
+            max_altitude: float, px4: bool) -> tuple[int, float | None]:
+    """Upload the flight area and no-fly zones (map ENU polygons, through ``geo``, a
+    :class:`mavlink_bridge.frames.GeoFrame`) as the autopilot's fence, read it back, set the
+    ceiling parameter (and ArduPilot's FENCE_ENABLE) and read them back; the vertex count and
+    the ceiling above home. FenceError (or ValueError) names what failed."""
+    def latlon(poly: np.ndarray) -> list[tuple[int, int]]:
+        return [geo.enu_to_global_int((float(x), float(y), 0.0))[:2] for x, y in poly]
+
+    items = fence_items(latlon(flight_area), [latlon(z) for z in zones])
+    session.upload_fence(items)
+    diff = compare(items, session.download_fence())
+    if diff:
+        raise FenceError("read back differs: " + "; ".join(diff[:3]))
+    ceiling = ceiling_above_home(anchor_altitude, max_altitude, session.telemetry().home_altitude)
+    if ceiling is not None:
+        name = "GF_MAX_VER_DIST" if px4 else "FENCE_ALT_MAX"
+        got = session.set_param(name, ceiling)
+        if got is None or abs(got - ceiling) > 0.01:
+            raise FenceError(f"ceiling {name} = {ceiling:.2f} m: the autopilot reports {got}")
+        if not px4 and session.set_param("FENCE_ENABLE", 1, integer=True) != 1:
+            raise FenceError("FENCE_ENABLE = 1 not confirmed")
+    return len(items), ceiling
+
+
+class FenceKeeper:
+    """Keeps the autopilot's fence equal to the search area: uploads it (in a thread, the
+    session's calls block) when the area changed or the last try failed, RETRY apart;
+    :attr:`state` says where it stands (``mavlink/status`` autopilot_fence)."""
+
+    RETRY = 5.0  # [s]
+
+    def __init__(self, enabled: bool, on_done: Callable[[str, str], None]) -> None:
+        self.enabled = enabled
+        self.state = "waiting for the search area" if enabled else "disabled"
+        self._on_done = on_done          # (level error | info, text), then the status is published
+        self._lock = threading.Lock()
+        self._area = None                # (anchor, flight_area, no_fly_zones, max_altitude)
+        self._key = None                 # the area the autopilot's fence matches
+        self._busy = False
+        self._last_try = -math.inf
+
+    def set_area(self, anchor: Any, flight_area: np.ndarray, zones: Sequence[np.ndarray], max_altitude: float) -> None:
+        with self._lock:
+            self._area = (anchor, flight_area, tuple(zones), float(max_altitude))
+
+    def poll(self, session: Any, geo_frame: Callable[[Any], Any], px4: bool) -> None:
+        """Start an upload if one is due (call it periodically)."""
+        if not self.enabled or self._busy:
+            return
+        with self._lock:
+            area = self._area
+        if area is None or not session.link_up or session.dialect is None:
+            return
+        if not session.home_known:
+            self.state = "waiting for HOME_POSITION (the ceiling is relative to home)"
+            return
+        key = (area[0], area[1].tobytes(), tuple(z.tobytes() for z in area[2]), area[3])
+        now = time.monotonic()
+        if key == self._key or now - self._last_try < self.RETRY:
+            return
+        self._busy, self._last_try = True, now
+        threading.Thread(target=self._upload, args=(session, geo_frame(area[0]), area, key, px4),
+                         name="mavlink-fence", daemon=True).start()
+
+    def _upload(self, session: Any, geo: Any, area: tuple, key: tuple, px4: bool) -> None:
+        anchor, flight_area, zones, max_altitude = area
+        try:
+            self.state = "uploading"
+            count, ceiling = install(session, geo, flight_area, zones, anchor.altitude, max_altitude, px4)
+            self._key, self.state = key, "verified"
+            level, text = "info", (f"autopilot geofence verified: {count} vertices, ceiling "
+                                   f"{'none' if ceiling is None else f'{ceiling:.1f} m above home'}")
+        except (FenceError, ValueError) as exc:
+            self.state = f"failed: {exc}"
+            level, text = "error", f"autopilot geofence upload failed (retried in {self.RETRY:g} s): {exc}"
+        finally:
+            self._busy = False
+        self._on_done(level, text)

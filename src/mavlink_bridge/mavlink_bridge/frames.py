@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from sar_common.frames import heading_body_twist, yaw_quaternion
 from sar_common.geodesy import GeoAnchor
 
 # POSITION_TARGET_TYPEMASK bits (MAVLink common.xml); each bit set = field ignored.
@@ -234,11 +235,6 @@ def enu_quaternion_to_attitude_ned(q) -> tuple[float, float, float]:
     return _euler_zyx(rot_ned_frd)
 
 
-def quaternion_from_yaw(yaw: float) -> tuple[float, float, float, float]:
-    """Level attitude with a heading, as (x, y, z, w)."""
-    return 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw)
-
-
 # --- geodetic ------------------------------------------------------------------
 @dataclass(frozen=True)
 class GeoFrame:
@@ -316,12 +312,22 @@ def enu_state(telemetry, geo: GeoFrame) -> EnuState | None:
     else:
         heading = getattr(t, "heading", None)
         yaw = yaw_ned_to_enu(heading) if heading is not None else 0.0
-        orientation = quaternion_from_yaw(yaw)
+        orientation = yaw_quaternion(yaw)
         body_rates = (0.0, 0.0, 0.0)
     return EnuState(position, velocity, yaw, body_rates[2], orientation, body_rates)
 
 
 # --- camera captures ------------------------------------------------------------
+def odometry_twist(state: EnuState, orientation: str
+                   ) -> tuple[tuple[float, float, float, float], tuple[float, ...], tuple[float, ...]]:
+    """The odometry's orientation and base_link twist: ``yaw`` the heading-only base_link
+    sim_uav flies, ``full`` the autopilot's attitude (velocity rotated into the body)."""
+    if orientation == "yaw":
+        return heading_body_twist(state.yaw, state.velocity, state.yaw_rate)
+    q = state.orientation
+    return q, tuple(rotation_from_quaternion(q).T @ state.velocity), state.body_rates_flu
+
+
 def yaw_from_mavlink_quaternion(q_wxyz) -> float:
     """ENU yaw of a MAVLink attitude quaternion (w, x, y, z; FRD body in NED), e.g.
     CAMERA_IMAGE_CAPTURED.q. ValueError if it is zero or not finite."""

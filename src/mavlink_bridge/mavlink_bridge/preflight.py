@@ -18,6 +18,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
+
+from sar_common.parameters import param
 
 # MAV_SYS_STATUS_SENSOR bits (MAVLink common) used here.
 SENSOR_GPS = 0x20
@@ -42,7 +45,8 @@ ARDUPILOT_GCS_FAILSAFE = {1, 2, 3, 4, 5, 6, 7}
 
 @dataclass(frozen=True)
 class PreflightLimits:
-    max_failsafe_delay: float = 5.0   # [s] longest COM_OF_LOSS_T / GUID_TIMEOUT accepted
+    max_failsafe_delay: float = field(default=5.0, metadata=param(  # COM_OF_LOSS_T / GUID_TIMEOUT
+        "longest autopilot offboard/guided loss timeout accepted before arming [s]", min_value=0.1, max_value=60.0))
     ardupilot_refresh: float = 1.0    # [s] the bridge's GUIDED re-send period
     source_system: int = 1            # our system id (ArduPilot's SYSID_MYGCS must name it)
     require_autopilot_fence: bool = True
@@ -140,3 +144,15 @@ def check(inputs: PreflightInputs, limits: PreflightLimits) -> list[str]:
         out.append(f"autopilot geofence not verified: {inputs.autopilot_fence}")
     out.extend(failsafe_problems(inputs.dialect, inputs.params, limits))
     return out
+
+
+def run_checks(session: Any, limits: PreflightLimits, guard_ready: bool, fence_state: str) -> list[str]:
+    """The pre-arm checks on the autopilot ``session`` (reads its failsafe parameters): the reasons not to arm."""
+    s = session
+    t = s.telemetry()
+    dialect = s.dialect.value if s.dialect else "unknown"
+    to_read = params_to_read(dialect, limits.require_autopilot_fence) if s.dialect else ()
+    params = s.read_params(to_read) if to_read else {}
+    return check(PreflightInputs(
+        dialect=dialect, home_known=s.home_known, gps_fix_type=t.gps_fix_type, satellites=t.satellites,
+        sensors=t.sensors, guard_ready=guard_ready, autopilot_fence=fence_state, params=params), limits)

@@ -81,6 +81,7 @@ from mavlink_bridge.link import (
 from mavlink_bridge.link_health import StalenessMonitor, TimeSync
 from mavlink_bridge.offboard_policy import OffboardAttempts, RetryPolicy
 from mavlink_bridge.telemetry import VehicleTelemetry
+from sar_common.parameters import param
 from sar_common.rate_limit import should_log
 
 
@@ -92,32 +93,56 @@ class RecoveryPolicy(str, Enum):
 
 @dataclass
 class SessionConfig:
-    source_system: int = 1                 # companion computer on the vehicle's system id
-    source_component: int = 191            # MAV_COMP_ID_ONBOARD_COMPUTER
-    heartbeat_type: str = "onboard"        # onboard (MAV_TYPE_ONBOARD_CONTROLLER) | gcs
-    target_system: int = 0                 # 0: the first autopilot heard
-    target_component: int = 1              # 0: the first autopilot component heard
-    dialect: str = "auto"                  # auto | px4 | ardupilot
-    heartbeat_period: float = 1.0          # [s]
-    heartbeat_timeout: float = 3.0         # [s] autopilot lost after this silence
-    command_timeout: float = 1.0           # [s] per attempt
-    command_retries: int = 3               # extra attempts after the first
-    setpoint_rate: float = 20.0            # [Hz] PX4 stream rate
-    setpoint_timeout: float = 0.5          # [s] target older than this: stop streaming
-    offboard_warmup: float = 1.0           # [s] of stream before asking PX4 for OFFBOARD
-    ardupilot_refresh: float = 1.0         # [s] re-send period of ArduPilot velocity targets
-    engage_timeout: float = 10.0           # [s] to get into OFFBOARD
-    recovery_policy: str = "hold"          # hold | return | resume
-    telemetry_rate: float = 20.0           # [Hz] requested position/attitude rate
-    request_streams: bool = True           # send SET_MESSAGE_INTERVAL at link-up
-    signing_key: bytes | None = None       # 32 bytes; None: no signing
-    offboard_attempts: int = 5             # OFFBOARD requests before giving up
-    offboard_backoff: float = 0.5          # [s] wait after the first refusal, doubling ...
-    offboard_backoff_max: float = 4.0      # [s] ... up to this
-    position_timeout: float = 1.0          # [s] position older than this (heartbeat fine): stale
-    home_request_period: float = 2.0       # [s] re-request HOME_POSITION until it arrives
-    timesync_period: float = 1.0           # [s] TIMESYNC requests (0: none sent; requests answered)
-    gcs_url: str = ""                      # second MAVLink endpoint for a GCS ('' = none)
+    # (parameter descriptions: the node's; the comments say more)
+    source_system: int = field(default=1, metadata=param(  # companion computer on the vehicle's system id
+        "our MAVLink system id", min_value=1, max_value=255))
+    source_component: int = field(default=191, metadata=param(  # MAV_COMP_ID_ONBOARD_COMPUTER
+        "our component id (191 onboard computer)", min_value=1, max_value=255))
+    heartbeat_type: str = field(default="onboard", metadata=param(  # onboard: MAV_TYPE_ONBOARD_CONTROLLER
+        "our HEARTBEAT type", choices=("onboard", "gcs")))
+    target_system: int = field(default=0, metadata=param(
+        "autopilot system id (0: first heard)", min_value=0, max_value=255))
+    target_component: int = field(default=1, metadata=param(
+        "autopilot component id (0: first heard)", min_value=0, max_value=255))
+    dialect: str = field(default="auto", metadata=param("autopilot dialect", choices=("auto", "px4", "ardupilot")))
+    heartbeat_period: float = field(default=1.0, metadata=param(
+        "our heartbeat period [s]", min_value=0.05, max_value=5.0))
+    heartbeat_timeout: float = field(default=3.0, metadata=param(
+        "autopilot lost after [s]", min_value=0.2, max_value=60.0))
+    command_timeout: float = field(default=1.0, metadata=param(
+        "COMMAND_ACK wait per attempt [s]", min_value=0.05, max_value=30.0))
+    command_retries: int = field(default=3, metadata=param(  # extra attempts after the first
+        "command re-sends", min_value=0, max_value=20))
+    setpoint_rate: float = field(default=20.0, metadata=param(  # PX4 stream rate
+        "setpoint stream rate [Hz]", min_value=10.0, max_value=100.0))
+    setpoint_timeout: float = field(default=0.5, metadata=param(
+        "stop streaming this long after the last ROS setpoint [s]", min_value=0.05, max_value=5.0))
+    offboard_warmup: float = field(default=1.0, metadata=param(
+        "stream before requesting OFFBOARD [s]", min_value=0.1, max_value=10.0))
+    ardupilot_refresh: float = field(default=1.0, metadata=param(  # re-send period of ArduPilot velocity targets
+        "ArduPilot target re-send period [s]", min_value=0.05, max_value=2.9))
+    engage_timeout: float = field(default=10.0, metadata=param(
+        "time to get into OFFBOARD [s]", min_value=1.0, max_value=120.0))
+    recovery_policy: str = field(default="hold", metadata=param(
+        "after the autopilot link comes back", choices=("hold", "return", "resume")))
+    telemetry_rate: float = field(default=20.0, metadata=param(
+        "position/attitude rate requested [Hz]", min_value=1.0, max_value=100.0))
+    request_streams: bool = field(default=True, metadata=param("SET_MESSAGE_INTERVAL at link-up"))
+    signing_key: bytes | None = None       # 32 bytes; None: no signing (from the node's signing_key_file)
+    offboard_attempts: int = field(default=5, metadata=param(
+        "OFFBOARD requests before giving up", min_value=1, max_value=50))
+    offboard_backoff: float = field(default=0.5, metadata=param(  # doubling after each refusal ...
+        "wait after the first OFFBOARD refusal [s]", min_value=0.05, max_value=30.0))
+    offboard_backoff_max: float = field(default=4.0, metadata=param(  # ... up to this
+        "longest wait between requests [s]", min_value=0.05, max_value=60.0))
+    position_timeout: float = field(default=1.0, metadata=param(
+        "position older than this while heartbeats continue: stale [s]", min_value=0.1, max_value=30.0))
+    home_request_period: float = field(default=2.0, metadata=param(
+        "re-request HOME_POSITION until it arrives [s]", min_value=0.2, max_value=60.0))
+    timesync_period: float = field(default=1.0, metadata=param(  # requests from the autopilot are answered anyway
+        "TIMESYNC request period [s] (0: none)", min_value=0.0, max_value=60.0))
+    gcs_url: str = field(default="", metadata=param(
+        "second MAVLink endpoint forwarding the autopilot to a GCS ('' = none)"))
 
     def validate(self) -> None:
         def positive(name: str) -> None:

@@ -40,11 +40,13 @@ from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
 from sar_common import names
+from sar_common.frames import yaw_from_quaternion
 from sar_common.presets import UavLimits, uav_limits, uav_names
 from sar_common.ros import qos
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare
+from sar_common.ros.state_msgs import odometry_pose, odometry_velocity_enu
 from sar_common.safety import INTERVENTIONS
 
 from mpc_controller import link_loss
@@ -53,17 +55,14 @@ from mpc_controller.route_tracking import Route, Terrain
 
 
 def yaw_of(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 def odometry_to_state(msg: Odometry) -> VehicleState:
     """Vehicle state in map ENU; the twist (body frame, REP-105) is rotated by the yaw."""
-    p = msg.pose.pose.position
-    yaw = yaw_of(msg.pose.pose.orientation)
-    lin = msg.twist.twist.linear
-    c, s = math.cos(yaw), math.sin(yaw)
-    velocity = np.array([c * lin.x - s * lin.y, s * lin.x + c * lin.y, lin.z])
-    return VehicleState(time_to_seconds(msg.header.stamp), np.array([p.x, p.y, p.z], dtype=float), velocity, yaw)
+    position, yaw = odometry_pose(msg)
+    velocity = np.array(odometry_velocity_enu(msg, yaw))
+    return VehicleState(time_to_seconds(msg.header.stamp), np.array(position, dtype=float), velocity, yaw)
 
 
 def path_to_route(msg: Path, fallback_heading: float | None = None) -> Route:

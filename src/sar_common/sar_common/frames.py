@@ -86,6 +86,14 @@ def body_to_map_velocity(vx: float, vy: float, yaw: float) -> tuple[float, float
     return c * vx - s * vy, s * vx + c * vy
 
 
+def heading_body_twist(yaw: float, velocity_enu: tuple[float, float, float] | list[float], yaw_rate: float
+                       ) -> tuple[Quaternion, tuple[float, float, float], tuple[float, float, float]]:
+    """Orientation, linear and angular twist in base_link (REP-105 odometry) of a
+    heading-only vehicle: the ENU velocity rotated into base_link, ``angular.z`` = yaw rate."""
+    bvx, bvy = map_to_body_velocity(velocity_enu[0], velocity_enu[1], yaw)
+    return yaw_quaternion(yaw), (bvx, bvy, velocity_enu[2]), (0.0, 0.0, yaw_rate)
+
+
 def setpoint_velocity_enu(frame_id: str, base_link: str, vx: float, vy: float, yaw: float) -> tuple[float, float]:
     """The horizontal ENU velocity of a ``setpoint/velocity`` in ``frame_id``: ``map`` (or
     empty) as is, ``base_link`` rotated by the current ``yaw``; SetpointFrameError otherwise."""

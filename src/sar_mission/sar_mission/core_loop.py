@@ -92,8 +92,7 @@ def _polygon_as_received(vertices: np.ndarray) -> np.ndarray:
 
 def _yaw_as_received(yaw: float) -> float:
     """A yaw sent as the quaternion (0, 0, sin(yaw/2), cos(yaw/2)), read back as the nodes do."""
-    x, y, z, w = frames.yaw_quaternion(yaw)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return frames.yaw_from_quaternion(*frames.yaw_quaternion(yaw))
 
 
 def _stamp_seconds(ns: int) -> float:
@@ -298,9 +297,8 @@ class _Controller:
         """The setpoint for the odometry of ``v`` stamped ``t`` (the node's hover on errors)."""
         yaw = _yaw_as_received(v.yaw)
         bvx, bvy = frames.map_to_body_velocity(v.vx, v.vy, v.yaw)
-        c, s = math.cos(yaw), math.sin(yaw)
         state = ControllerState(t, np.array([v.x, v.y, v.z], dtype=float),
-                                np.array([c * bvx - s * bvy, s * bvx + c * bvy, v.vz]), yaw)
+                                np.array([*frames.body_to_map_velocity(bvx, bvy, yaw), v.vz]), yaw)
         if self._last_t is not None and 0.0 < t - self._last_t <= 1.0:
             self._dt = t - self._last_t
         self._last_t = t

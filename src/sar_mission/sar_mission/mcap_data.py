@@ -19,6 +19,7 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.typesys import Stores, get_typestore
 
 from sar_common import names
+from sar_common.frames import yaw_from_quaternion
 from sar_common.grid import GridSpec
 
 ODOMETRY_TYPE = "nav_msgs/msg/Odometry"
@@ -190,7 +191,7 @@ def _area(msg: Any) -> AreaData:
 
 
 def _yaw(q: Any) -> float:
-    return float(np.arctan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z)))
+    return yaw_from_quaternion(float(q.x), float(q.y), float(q.z), float(q.w))
 
 
 def _last_per_stamp(t: np.ndarray) -> np.ndarray:

@@ -85,12 +85,13 @@ from std_msgs.msg import String
 from sar_common import frames, names
 from sar_common.rate_limit import should_log
 from sar_common.ros import qos, state_msgs
-from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
+from sar_common.ros.conversions import polygon_from_msg, take_terrain
 from sar_common.ros.params import ParameterError, declare_dataclass
 from sim_uav import people as people_model
 from sim_uav import world as sim_world
 from sim_uav.camera_render import scaled_spec
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
+from sim_uav.lockstep_waits import LockstepWaits
 from sim_uav.loop import GroundLink, LoopConfig
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
@@ -173,6 +174,7 @@ class SimUav(Node):
         self._io_of = {io.v.uav_id: io for io in self._io}
         subs += [io.setpoint_sub for io in self._io]
         self._waiter = SubscriptionWaiter(self, subs)
+        self._waits = LockstepWaits(self._world, self._waiter, self._link, self._timeout, self.get_logger(), self._event)
         self._clock_msg = Clock()
         self.get_logger().info(
             f"{len(self._io)} UAV(s) {[io.v.uav_id for io in self._io]}, dt {self._world.dt_ns / NS} s, "
@@ -181,14 +183,7 @@ class SimUav(Node):
 
     # ------------------------------------------------------------------ callbacks
     def _on_terrain(self, msg: RasterField) -> None:
-        try:
-            grid, values = raster_from_msg(msg)
-            self._world.set_terrain(grid, values)
-        except ValueError as exc:
-            self.get_logger().error(f"ignoring terrain: {exc}")
-            return
-        self.get_logger().info(
-            f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
+        take_terrain(msg, self._world.set_terrain, self.get_logger())
 
     def _on_area(self, msg: SearchArea) -> None:
         """Place the people in the zones (once; a re-sent area does not move them)."""
@@ -294,7 +289,7 @@ class SimUav(Node):
         for io in self._io:
             s = io.v.state
             msgs = io.msgs
-            msgs.update(stamp, *state_msgs.heading_state(position(s), s.yaw, (s.vx, s.vy, s.vz), s.yaw_rate))
+            msgs.update(stamp, position(s), *frames.heading_body_twist(s.yaw, (s.vx, s.vy, s.vz), s.yaw_rate))
             io.odom_pub.publish(msgs.odometry)
             io.pose_pub.publish(msgs.pose)
             transforms.append(msgs.transform)
@@ -346,7 +341,7 @@ class SimUav(Node):
                     topics.append(names.SEARCH_STATUS)
                 missing += [f"{recorder} on {t}" for t in topics if not self._subscribed(recorder, t)]
             if not missing:
-                self._spin_until(time.monotonic() + DISCOVERY_SETTLE)
+                self._waits.spin_until(time.monotonic() + DISCOVERY_SETTLE)
                 return
             if time.monotonic() >= deadline:
                 self.get_logger().warning(
@@ -357,78 +352,11 @@ class SimUav(Node):
     def _subscribed(self, node_name: str, topic: str) -> bool:
         return any(i.node_name == node_name for i in self.get_subscriptions_info_by_topic(topic))
 
-    def _spin_until(self, wall: float) -> None:
-        while (remaining := wall - time.monotonic()) > 0.0:
-            self._waiter.spin_once(remaining)
-
-    def _wait_for_acks(self, due: list[sim_world.SimVehicle]) -> None:
-        if self._link.lost:
-            return  # the captures wait in their writers' history; the local lockstep goes on
-        deadline = time.monotonic() + self._timeout
-        t = self._world.now_ns / NS
-        while True:
-            missing = [v for v in due if v.images_acked < v.captures_sent]
-            if not missing:
-                return
-            now = time.monotonic()
-            if self._link.check_lost(now, self._world.now_ns):
-                self.get_logger().warning(
-                    f"ground link lost at t={t:.3f} s: no {names.SEARCH_STATUS} for "
-                    f"{self._link.silence(now):.1f} s; going on in lockstep with the onboard controllers, "
-                    "the captures are held for the ground")
-                self._event("ground_link_lost", unacknowledged={v.uav_id: v.captures_sent - v.images_acked
-                                                                for v in self._world.vehicles})
-                return
-            remaining = deadline - now
-            if remaining <= 0.0:
-                for v in missing:
-                    v.ack_timeouts += 1
-                    if should_log(v.ack_timeouts):
-                        self.get_logger().warning(
-                            f"lockstep: coverage node did not acknowledge {v.uav_id}'s image #{v.captures_sent} "
-                            f"(status reports {v.images_acked}) within {self._timeout} s at t={t:.3f} s "
-                            f"(timeout #{v.ack_timeouts}); going on")
-                return
-            self._waiter.spin_once(min(remaining, 0.25) if self._link.timeout > 0.0 else remaining)
-
-    def _pace_without_ground(self) -> None:
-        """While the ground is unreachable, simulated time runs at ``ground_link_loss_real_time_factor``
-        times the wall clock (the lockstep alone would run it far faster than a flight)."""
-        target = self._link.pace_target(self._world.now_ns)
-        if target is None:
-            return
-        while self._link.lost:
-            remaining = target - time.monotonic()
-            if remaining <= 0.0:
-                return
-            self._waiter.spin_once(min(remaining, 0.1))
-
-    def _wait_for_setpoints(self) -> None:
-        deadline = time.monotonic() + self._timeout
-        now_ns = self._world.now_ns
-        while True:
-            missing = [v for v in self._world.vehicles if v.answered_ns != now_ns]
-            if not missing:
-                return
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0:
-                for v in missing:
-                    self._world.miss_setpoint(v)
-                    if should_log(v.setpoint_timeouts):
-                        self.get_logger().warning(
-                            f"lockstep: no {names.uav_topic(v.uav_id, names.SETPOINT)} stamped "
-                            f"{now_ns / NS:.3f} s within {self._timeout} s (timeout #{v.setpoint_timeouts}); "
-                            f"{v.uav_id} brakes towards hover")
-                    if v.setpoint_timeouts == 1:
-                        self._event("lockstep_timeout", uav_id=v.uav_id, party="controller")
-                return
-            self._waiter.spin_once(remaining)
-
     def _pace(self, wall_start: float) -> None:
         """Free-running mode: keep the real-time factor, take in the latest setpoints."""
         rtf = self._config.real_time_factor
         if rtf > 0.0:
-            self._spin_until(wall_start + (self._world.now_ns / NS) / rtf)
+            self._waits.spin_until(wall_start + (self._world.now_ns / NS) / rtf)
         while self._waiter.drain():
             pass
         now = time.monotonic()
@@ -460,20 +388,20 @@ class SimUav(Node):
             # the last state's setpoints are awaited too: they confirm it was delivered
             t0 = clock()
             if self._lockstep:
-                self._wait_for_setpoints()
+                self._waits.wait_for_setpoints()
             else:
                 self._pace(wall_start)
             t1 = clock()
             phases["wait_setpoints"] += t1 - t0
             if self._max_ns and world.now_ns >= self._max_ns:
                 break
-            self._pace_without_ground()
+            self._waits.pace_without_ground()
             due = self._publish_captures(world.advance())
             if world.ground_truth_due():
                 self._publish_ground_truth()
             t2 = clock()
             if due and self._wait_ack:
-                self._wait_for_acks(due)
+                self._waits.wait_for_acks(due)
             t3 = clock()
             self._publish_state()
             phases["work"] += clock() - t3 + t2 - t1
@@ -488,7 +416,7 @@ class SimUav(Node):
                     f"counters {world.counters()}")
                 wall_log, steps_at_log = now, world.step_count
         if not self._lockstep:
-            self._spin_until(time.monotonic() + 0.2)  # let reliable data reach the subscribers before exiting
+            self._waits.spin_until(time.monotonic() + 0.2)  # let reliable data reach the subscribers before exiting
         wall = time.monotonic() - wall_start
         busy = wall - (self._waiter.blocked_time - blocked_start)
         cpu = time.process_time() - cpu_start

@@ -7,7 +7,7 @@ a thousand times faster, so every node uses these helpers.
 from __future__ import annotations
 
 import array
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -109,3 +109,17 @@ def safety_limits_from_msg(msg: SearchArea, margin: float) -> SafetyLimits:
 
     return limits_from_search_area(polygon_from_msg(msg.flight_area), msg.max_altitude, msg.min_height_above_terrain,
                                    tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones), margin)
+
+
+def take_terrain(msg: RasterField, set_terrain: Callable[[GridSpec, np.ndarray], None], logger: Any) -> GridSpec | None:
+    """A node's ``/terrain/elevation`` callback: the grid and float32 elevation of ``msg``
+    handed to ``set_terrain``, logged; a malformed raster (or one ``set_terrain`` refuses with
+    ValueError) is logged and ignored (None)."""
+    try:
+        grid, values = raster_from_msg(msg)
+        set_terrain(grid, values)
+    except ValueError as exc:
+        logger.error(f"ignoring malformed terrain: {exc}")
+        return None
+    logger.info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
+    return grid

@@ -62,14 +62,6 @@ class StateMessages:
         self.transform.transform.rotation = o
 
 
-def heading_state(position: Vector3, yaw: float, velocity_enu: Vector3, yaw_rate: float
-                  ) -> tuple[Vector3, frames.Quaternion, Vector3, Vector3]:
-    """The arguments of :meth:`StateMessages.update` for a heading-only base_link (as sim_uav
-    flies): the ENU velocity rotated into base_link, ``angular.z`` = yaw rate."""
-    bvx, bvy = frames.map_to_body_velocity(velocity_enu[0], velocity_enu[1], yaw)
-    return position, frames.yaw_quaternion(yaw), (bvx, bvy, velocity_enu[2]), (0.0, 0.0, yaw_rate)
-
-
 def odometry_pose(msg: Any) -> tuple[tuple[float, float, float], float]:
     """Position in map and ENU yaw of a nav_msgs/Odometry."""
     p = msg.pose.pose.position

@@ -1,0 +1,91 @@
+"""The waits of sim_uav's lockstep step (no rclpy here: it spins the node's
+:class:`sim_uav.fast_wait.SubscriptionWaiter`): for the coverage node's acknowledgements
+of the captures, for every controller's setpoint, and the pace while the ground is
+unreachable (:class:`sim_uav.loop.GroundLink`). Every wait is bounded by ``timeout`` wall
+seconds; what timed out is counted, logged (the first few, then every 100th) and, once,
+sent to ``/mission/events``.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from sar_common import names
+from sar_common.rate_limit import should_log
+from sim_uav.loop import GroundLink
+from sim_uav.world import NS, SimVehicle, SimWorld
+
+
+class LockstepWaits:
+    def __init__(self, world: SimWorld, waiter: Any, link: GroundLink, timeout: float, log: Any,
+                 event: Callable[..., None]) -> None:
+        self.world, self.waiter, self.link, self.timeout = world, waiter, link, timeout
+        self.log = log            # an rclpy logger (warning, error, info)
+        self.event = event        # (event name, **fields) to /mission/events
+
+    def spin_until(self, wall: float) -> None:
+        while (remaining := wall - time.monotonic()) > 0.0:
+            self.waiter.spin_once(remaining)
+
+    def wait_for_acks(self, due: list[SimVehicle]) -> None:
+        if self.link.lost:
+            return  # the captures wait in their writers' history; the local lockstep goes on
+        deadline = time.monotonic() + self.timeout
+        t = self.world.now_ns / NS
+        while True:
+            missing = [v for v in due if v.images_acked < v.captures_sent]
+            if not missing:
+                return
+            now = time.monotonic()
+            if self.link.check_lost(now, self.world.now_ns):
+                self.log.warning(
+                    f"ground link lost at t={t:.3f} s: no {names.SEARCH_STATUS} for "
+                    f"{self.link.silence(now):.1f} s; going on in lockstep with the onboard controllers, "
+                    "the captures are held for the ground")
+                self.event("ground_link_lost", unacknowledged={v.uav_id: v.captures_sent - v.images_acked
+                                                                for v in self.world.vehicles})
+                return
+            remaining = deadline - now
+            if remaining <= 0.0:
+                for v in missing:
+                    v.ack_timeouts += 1
+                    if should_log(v.ack_timeouts):
+                        self.log.warning(
+                            f"lockstep: coverage node did not acknowledge {v.uav_id}'s image #{v.captures_sent} "
+                            f"(status reports {v.images_acked}) within {self.timeout} s at t={t:.3f} s "
+                            f"(timeout #{v.ack_timeouts}); going on")
+                return
+            self.waiter.spin_once(min(remaining, 0.25) if self.link.timeout > 0.0 else remaining)
+
+    def pace_without_ground(self) -> None:
+        """While the ground is unreachable, simulated time runs at ``ground_link_loss_real_time_factor``
+        times the wall clock (the lockstep alone would run it far faster than a flight)."""
+        target = self.link.pace_target(self.world.now_ns)
+        if target is None:
+            return
+        while self.link.lost:
+            remaining = target - time.monotonic()
+            if remaining <= 0.0:
+                return
+            self.waiter.spin_once(min(remaining, 0.1))
+
+    def wait_for_setpoints(self) -> None:
+        deadline = time.monotonic() + self.timeout
+        now_ns = self.world.now_ns
+        while True:
+            missing = [v for v in self.world.vehicles if v.answered_ns != now_ns]
+            if not missing:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                for v in missing:
+                    self.world.miss_setpoint(v)
+                    if should_log(v.setpoint_timeouts):
+                        self.log.warning(
+                            f"lockstep: no {names.uav_topic(v.uav_id, names.SETPOINT)} stamped "
+                            f"{now_ns / NS:.3f} s within {self.timeout} s (timeout #{v.setpoint_timeouts}); "
+                            f"{v.uav_id} brakes towards hover")
+                    if v.setpoint_timeouts == 1:
+                        self.event("lockstep_timeout", uav_id=v.uav_id, party="controller")
+                return
+            self.waiter.spin_once(remaining)
