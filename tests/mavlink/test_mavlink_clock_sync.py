@@ -76,3 +76,27 @@ def test_no_boot_time_means_the_receipt() -> None:
         BootClockSync(drift_rate=-1.0)
     with pytest.raises(ValueError):
         BootClockSync(slew_tau=0.0)
+
+
+def test_odometry_stamps_go_forward_at_most_at_the_rate():
+    from mavlink_bridge.clock_sync import OdometryStamps
+
+    stamps = OdometryStamps(rate=10.0)
+    # samples 20 ms apart on the autopilot, received with a constant 5 ms delay
+    got = [stamps.take(0.02 * k, 100.0 + 0.02 * k + 0.005) for k in range(50)]
+    taken = [t for t in got if t is not None]
+    assert taken == sorted(taken) and len(set(taken)) == len(taken)
+    assert 9 <= len(taken) <= 13           # 1 s of samples at 10 Hz, a burst of 2 allowed
+    every = OdometryStamps(rate=0.0)
+    assert all(every.take(0.02 * k, 100.0 + 0.02 * k) is not None for k in range(50))
+    assert every.take(0.98, 101.3) is None   # the last sample again: never published twice
+    assert every.take(0.96, 101.31) is None  # an older one (reordered)
+
+
+def test_held_offset_is_held_within_the_tolerance():
+    from mavlink_bridge.clock_sync import HeldOffset
+
+    held = HeldOffset(tolerance=0.02)
+    assert held.update(5.0) == 5.0
+    assert held.update(5.015) == 5.0       # read jitter: held
+    assert held.update(5.5) == 5.5         # a clock step: re-measured

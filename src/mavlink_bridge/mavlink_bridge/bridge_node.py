@@ -71,7 +71,7 @@ from sensor_msgs.msg import BatteryState, NavSatFix, NavSatStatus
 from std_srvs.srv import SetBool, Trigger
 
 from mavlink_bridge import bridge_status, captures, fence, frames, preflight
-from mavlink_bridge.clock_sync import BootClockSync
+from mavlink_bridge.clock_sync import HeldOffset, OdometryStamps
 from mavlink_bridge.dialect import Dialect, Mode
 from mavlink_bridge.engage import EngageConfig, EngageSequence
 from mavlink_bridge.engage_driver import EngageDriver, on_ground
@@ -82,7 +82,7 @@ from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
 from sar_common import frames as enu_frames
 from sar_common import names, presets
 from sar_common.geodesy import GeoAnchor
-from sar_common.rate_limit import TokenBucket, should_log
+from sar_common.rate_limit import should_log
 from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, seconds_to_time, take_terrain
 from sar_common.ros.node_main import run_node
@@ -180,10 +180,8 @@ class MavlinkBridge(Node):
             source_system=cfg.source_system, require_autopilot_fence=b.autopilot_fence)
         self._engage_sequence = EngageSequence(declare_dataclass(
             self, EngageConfig, auto_engage=b.auto_engage, engage_timeout=cfg.engage_timeout, uav=self._uav))
-        self._publish_limit = TokenBucket(b.publish_rate) if b.publish_rate > 0 else None
-        self._clock_sync = BootClockSync()
-        self._last_taken = -math.inf
-        self._ros_minus_mono: float | None = None  # ROS clock - monotonic clock [s]
+        self._stamps = OdometryStamps(b.publish_rate)
+        self._ros_minus_mono = HeldOffset()  # ROS clock - monotonic clock [s]
         self._camera = b.camera
 
     # ------------------------------------------------------------------ inputs
@@ -367,20 +365,19 @@ class MavlinkBridge(Node):
             self._state, self._state_time = state, now
         # stamped when the autopilot took the sample (its time_boot_ms), not on receipt
         received = t.global_time if t.global_time is not None else now
-        taken = self._clock_sync.sample_time(t.time_boot_ms * 1e-3, received)
-        why = self._clock_sync.take_step_reason()
+        taken = self._stamps.take(t.time_boot_ms * 1e-3, received)
+        sync = self._stamps.sync
+        why = sync.take_step_reason()
         if why is not None:  # the stamps jumped (first sample, reboot, estimate far off)
-            text = f"autopilot clock offset set to {self._clock_sync.offset:.6f} s: {why}"
-            if self._clock_sync.steps == 1:  # one call site per severity (rclpy)
+            text = f"autopilot clock offset set to {sync.offset:.6f} s: {why}"
+            if sync.steps == 1:  # one call site per severity (rclpy)
                 self.get_logger().info(text)
             else:
                 self.get_logger().warning(text)
-        if taken <= self._last_taken:
-            return  # the same sample again (or an older one): odometry stamps only go forward
-        if self._publish_limit is not None and not self._publish_limit.allow(taken):
-            return
-        self._last_taken = taken
-        stamp = seconds_to_time(taken + self._ros_offset())
+        if taken is None:
+            return  # the same sample again (or an older one), or over publish_rate
+        ros_minus_mono = self._ros_minus_mono.update(self.get_clock().now().nanoseconds * 1e-9 - time.monotonic())
+        stamp = seconds_to_time(taken + ros_minus_mono)
         msgs = self._msgs
         msgs.update(stamp, state.position, *frames.odometry_twist(state, self._bridge.orientation))
         self._odom_pub.publish(msgs.odometry)
@@ -394,15 +391,6 @@ class MavlinkBridge(Node):
         no_fix = t.gps_fix_type is not None and t.gps_fix_type < mavlink.GPS_FIX_TYPE_2D_FIX
         fix.status.status = NavSatStatus.STATUS_NO_FIX if no_fix else NavSatStatus.STATUS_FIX
         self._fix_pub.publish(fix)
-
-    def _ros_offset(self) -> float:
-        """ROS clock minus monotonic clock, held fixed: reading both clocks per sample adds
-        their read jitter to every stamp. Re-measured when it moved by more than 20 ms
-        (a clock step, simulated time)."""
-        measured = self.get_clock().now().nanoseconds * 1e-9 - time.monotonic()
-        if self._ros_minus_mono is None or abs(measured - self._ros_minus_mono) > 0.02:
-            self._ros_minus_mono = measured
-        return self._ros_minus_mono
 
     def _on_image(self, msg) -> None:
         """CAMERA_IMAGE_CAPTURED -> camera/capture."""

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+from sar_common.rate_limit import TokenBucket
+
 REBOOT_STEP_S = 1.0  # boot time going back by more than this is a reboot, not reordering
 
 
@@ -102,3 +104,39 @@ class BootClockSync:
     def estimate(self) -> float | None:
         """Current estimate of local time minus boot time [s] (the applied offset follows it)."""
         return self._estimate
+
+
+class OdometryStamps:
+    """The odometry's stamps [s, monotonic]: each position sample's :class:`BootClockSync`
+    time, forward only (a repeated or older sample is not published again) and at most
+    ``rate`` per second (0: every sample) through a token bucket: telemetry at about that
+    rate arrives with jitter, and "one period since the last" would pass every other sample."""
+
+    def __init__(self, rate: float) -> None:
+        self.sync = BootClockSync()
+        self._limit = TokenBucket(rate) if rate > 0 else None
+        self._last = -math.inf
+
+    def take(self, boot_s: float, received: float) -> float | None:
+        """The stamp of the sample taken at autopilot boot time ``boot_s``, received at
+        ``received``; None if it is not to be published."""
+        taken = self.sync.sample_time(boot_s, received)
+        if taken <= self._last or (self._limit is not None and not self._limit.allow(taken)):
+            return None
+        self._last = taken
+        return taken
+
+
+class HeldOffset:
+    """An offset between two clocks held fixed: reading both per sample adds their read
+    jitter to every stamp. Re-measured when it moved by more than ``tolerance`` (a clock
+    step, simulated time)."""
+
+    def __init__(self, tolerance: float = 0.02) -> None:
+        self.tolerance = tolerance
+        self.value: float | None = None
+
+    def update(self, measured: float) -> float:
+        if self.value is None or abs(measured - self.value) > self.tolerance:
+            self.value = measured
+        return self.value
