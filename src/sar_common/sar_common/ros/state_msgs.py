@@ -46,16 +46,17 @@ class StateMessages:
 
     def update(self, stamp: Time, position: Vector3, orientation: frames.Quaternion,
                linear_body: Vector3, angular_body: Vector3) -> None:
-        """All three at ``stamp``: ``position`` / ``orientation`` in map, the twist in base_link."""
+        """All three at ``stamp``: ``position`` / ``orientation`` in map, the twist in base_link
+        (floats, numpy's included; no conversion: sim_uav runs this per UAV and step)."""
         odom = self.odometry
         odom.header.stamp = self.pose.header.stamp = self.transform.header.stamp = stamp
         pose = odom.pose.pose
-        pose.position.x, pose.position.y, pose.position.z = (float(c) for c in position)
+        pose.position.x, pose.position.y, pose.position.z = position
         o = pose.orientation
-        o.x, o.y, o.z, o.w = (float(c) for c in orientation)
+        o.x, o.y, o.z, o.w = orientation
         tw = odom.twist.twist
-        tw.linear.x, tw.linear.y, tw.linear.z = (float(c) for c in linear_body)
-        tw.angular.x, tw.angular.y, tw.angular.z = (float(c) for c in angular_body)
+        tw.linear.x, tw.linear.y, tw.linear.z = linear_body
+        tw.angular.x, tw.angular.y, tw.angular.z = angular_body
         self.pose.pose = pose
         tr = self.transform.transform.translation
         tr.x, tr.y, tr.z = pose.position.x, pose.position.y, pose.position.z
