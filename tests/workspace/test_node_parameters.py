@@ -65,6 +65,9 @@ NODES = [
     NodeCase("sar_live_view.live_view_node", "LiveViewNode", "live_view",
              ("sar_live_view/config/live_view.yaml",), overrides={"port": 0}),
     NodeCase("sar_live_view.viz_node", "VizNode", "viz_node", ("sar_live_view/config/viz_node.yaml",)),
+    NodeCase("sim_uav.sim_uav_node", "SimUav", "sim_uav", ("sim_uav/config/sim_uav.yaml",)),
+    NodeCase("mavlink_bridge.bridge_node", "MavlinkBridge", "mavlink_bridge", ("mavlink_bridge/config/mavlink_bridge.yaml",),
+             overrides={"connection_url": "udpin:127.0.0.1:14999"}),
 ]
 
 
