@@ -92,7 +92,8 @@ def test_gcs_beside_the_bridge(sim_factory, session_factory):
             if m is not None and (m.get_type() == "AUTOPILOT_VERSION" or m.target_system == 255):
                 got[m.get_type()] = m
         assert got["COMMAND_ACK"].result == mavlink.MAV_RESULT_ACCEPTED and "AUTOPILOT_VERSION" in got
-        assert s.stats["gcs_to_autopilot"] >= 1 and s.stats["autopilot_to_gcs"] > 10
+        # the autopilot's stream keeps flowing to the GCS (a count, so waited for: it grows with time)
+        assert wait_until(lambda: s.stats["gcs_to_autopilot"] >= 1 and s.stats["autopilot_to_gcs"] > 10, 5.0), s.stats
         assert s.arm().accepted and sim.armed          # the GCS's ACK did not confuse the session
     finally:
         gcs.close()
