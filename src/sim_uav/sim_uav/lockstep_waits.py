@@ -1,9 +1,10 @@
-"""The waits of sim_uav's lockstep step (no rclpy here: it spins the node's
-:class:`sim_uav.fast_wait.SubscriptionWaiter`): for the coverage node's acknowledgements
-of the captures, for every controller's setpoint, and the pace while the ground is
-unreachable (:class:`sim_uav.loop.GroundLink`). Every wait is bounded by ``timeout`` wall
-seconds; what timed out is counted, logged (the first few, then every 100th) and, once,
-sent to ``/mission/events``.
+"""The waits of sim_uav (no rclpy here: it spins the node's
+:class:`sim_uav.fast_wait.SubscriptionWaiter`): at startup for the terrain and the peers;
+in a lockstep step for the coverage node's acknowledgements of the captures, for every
+controller's setpoint, and the pace while the ground is unreachable
+(:class:`sim_uav.loop.GroundLink`); free-running, the real-time pace. Every wait of a step
+is bounded by ``timeout`` wall seconds; what timed out is counted, logged (the first few,
+then every 100th) and, once, sent to ``/mission/events``.
 """
 from __future__ import annotations
 
@@ -22,10 +23,69 @@ class LockstepWaits:
         self.world, self.waiter, self.link, self.timeout = world, waiter, link, timeout
         self.log = log            # an rclpy logger (warning, error, info)
         self.event = event        # (event name, **fields) to /mission/events
+        # [monotonic s] per UAV id, the last setpoint that answered a step (free-running decay)
+        self.answered_wall = {v.uav_id: 0.0 for v in world.vehicles}
+
+    def setpoint_answered(self, v: SimVehicle) -> None:
+        self.answered_wall[v.uav_id] = time.monotonic()
 
     def spin_until(self, wall: float) -> None:
         while (remaining := wall - time.monotonic()) > 0.0:
             self.waiter.spin_once(remaining)
+
+    def status_heard(self, images: dict[str, int]) -> None:
+        """A ``/search/status`` came with ``images`` acknowledged per UAV id (unknown ids are
+        ignored); a lost ground link is restored by it."""
+        if self.link.heard(time.monotonic()):
+            self.log.warning(f"ground link restored at t={self.world.now_ns / NS:.3f} s: waiting for the "
+                             "coverage acknowledgements again (the held captures included)")
+            self.event("ground_link_restored", captures_sent={v.uav_id: v.captures_sent for v in self.world.vehicles},
+                       acknowledged=images)
+        for uav_id, acked in images.items():
+            v = self.world.by_id.get(uav_id)
+            if v is not None:
+                v.images_acked = acked
+
+    def wait_for_terrain(self) -> None:
+        """For ever (nothing can fly without it), reminding every 10 s."""
+        last_log = time.monotonic()
+        while not self.world.has_terrain:
+            self.waiter.spin_once(0.5)
+            if time.monotonic() - last_log > 10.0:
+                last_log = time.monotonic()
+                self.log.info(f"still waiting for {names.TERRAIN_ELEVATION} (latched RasterField)")
+
+    def spin_while(self, condition: Callable[[], bool], timeout: float) -> bool:
+        """Spin while ``condition()`` holds, at most ``timeout`` wall seconds; whether it still holds."""
+        deadline = time.monotonic() + timeout
+        while condition() and time.monotonic() < deadline:
+            self.waiter.spin_once(min(0.5, max(deadline - time.monotonic(), 0.0)))
+        return condition()
+
+    def wait_for_peers(self, missing: Callable[[], list[str]], timeout: float, settle: float) -> list[str]:
+        """Until ``missing()`` is empty (then ``settle`` more wall seconds, for discovery to finish
+        the other way too) or ``timeout``; the parties still missing."""
+        deadline = time.monotonic() + timeout
+        while True:
+            absent = missing()
+            if not absent:
+                self.spin_until(time.monotonic() + settle)
+                return []
+            if time.monotonic() >= deadline:
+                return absent
+            self.waiter.spin_once(0.05)
+
+    def pace_free(self, wall_start: float, real_time_factor: float) -> None:
+        """Free-running mode: keep ``real_time_factor`` (0: none), take in the latest setpoints,
+        brake towards hover a UAV whose controller has been silent for ``timeout``."""
+        if real_time_factor > 0.0:
+            self.spin_until(wall_start + (self.world.now_ns / NS) / real_time_factor)
+        while self.waiter.drain():
+            pass
+        now = time.monotonic()
+        for v in self.world.vehicles:
+            if now - self.answered_wall[v.uav_id] > self.timeout:
+                self.world.decay_held(v)
 
     def wait_for_acks(self, due: list[SimVehicle]) -> None:
         if self.link.lost:

@@ -1,18 +1,27 @@
-"""sim_uav's loop settings and the ground link's state (pure: no rclpy, no wall clock read).
+"""sim_uav's loop settings, the ground link's state and the loop's bookkeeping (pure: no
+rclpy, no wall clock read).
 
 :class:`LoopConfig` holds the node's parameters that are not the world's
 (:class:`sim_uav.world.WorldConfig`, :class:`sim_uav.world.FleetParameters`): the waits of
 the lockstep, the pacing, what is published. :class:`GroundLink` decides when a silent
 coverage node means the ground is unreachable and how fast simulated time runs meanwhile
 (docs/ARCHITECTURE.md, "Simulated time and lockstep"); the node passes it wall times.
+:func:`missing_peers` names whom the first step still waits for, :func:`setpoint_report`
+judges a setpoint's outcome, :class:`PhaseTimes` and :class:`RunStats` sum up the loop.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
 
+from sar_common import names
 from sar_common.parameters import param
+from sar_common.presets import CameraSpec
+from sar_common.rate_limit import should_log
+from sim_uav import world as sim_world
+from sim_uav.camera_render import scaled_spec
 
-NS = 1_000_000_000
+NS = sim_world.NS
 
 
 @dataclass(frozen=True)
@@ -56,6 +65,11 @@ class LoopConfig:
     def max_ns(self) -> int:
         """``max_sim_time`` in integer nanoseconds (0: unlimited)."""
         return int(round(self.max_sim_time * NS))
+
+    def taken_camera(self, camera: CameraSpec) -> CameraSpec:
+        """The camera of the image actually taken: with rendered images the downscaled one, so
+        the coverage model's GSD is the one the detector sees."""
+        return scaled_spec(camera, self.image_downscale) if self.publish_images else camera
 
     @property
     def odometry_readers(self) -> list[str]:
@@ -102,3 +116,119 @@ class GroundLink:
         if not self.lost or self.loss_rtf <= 0.0:
             return None
         return self._lost_wall + (now_ns - self._lost_ns) / NS / self.loss_rtf
+
+
+@dataclass(frozen=True)
+class UavEndpoints:
+    """What the startup wait checks for one UAV: its topics and whether its controller matched
+    (a setpoint writer and an odometry reader)."""
+
+    uav_id: str
+    controller_matched: bool
+    odom_topic: str
+    pose_topic: str
+    capture_topic: str
+    image_topic: str | None  # None: images off
+
+
+def missing_peers(config: LoopConfig, uavs: list[UavEndpoints], clock_topic: str, status_topic: str,
+                  coverage_matched: bool, subscribed: Callable[[str, str], bool]) -> list[str]:
+    """The parties the first step still waits for (empty: start), as the warning names them.
+
+    ``subscribed(node_name, topic)``: whether a node of that name reads ``topic``. With the
+    coverage acknowledgement on, the coverage node may be on another host: the recorder must
+    then record its status too.
+    """
+    missing = [f"controller of {u.uav_id}" for u in uavs if not u.controller_matched]
+    missing += [f"{reader} on {u.odom_topic}" for u in uavs for reader in config.odometry_readers
+                if not subscribed(reader, u.odom_topic)]
+    if config.wait_for_coverage_ack and not coverage_matched:
+        missing.append(f"coverage node ({status_topic} publisher)")
+    image_reader, recorder = config.wait_for_image_subscriber, config.wait_for_recorder
+    if config.publish_images and image_reader:
+        missing += [f"{image_reader} of {u.uav_id}" for u in uavs
+                    if u.image_topic is not None and not subscribed(image_reader, u.image_topic)]
+    if recorder:
+        topics = [clock_topic] + [t for u in uavs for t in (u.odom_topic, u.pose_topic, u.capture_topic)]
+        if config.wait_for_coverage_ack:
+            topics.append(status_topic)
+        missing += [f"{recorder} on {t}" for t in topics if not subscribed(recorder, t)]
+    return missing
+
+
+class PhaseTimes:
+    """Wall seconds the loop spent in each phase, summed over the steps: ``work`` (stepping
+    and publishing), ``wait_ack`` (coverage acknowledgements), ``wait_setpoints``."""
+
+    def __init__(self) -> None:
+        self.totals = {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0}
+
+    def add(self, wait_setpoints: float, work: float, wait_ack: float) -> None:
+        t = self.totals
+        t["wait_setpoints"] += wait_setpoints
+        t["work"] += work
+        t["wait_ack"] += wait_ack
+
+    def means(self, steps: int) -> dict[str, float]:
+        """Mean wall seconds per step in each phase over ``steps`` (at least 1)."""
+        steps = max(steps, 1)
+        return {name: total / steps for name, total in self.totals.items()}
+
+
+class RunStats:
+    """The run's progress and final log lines from wall, blocked-in-wait and CPU seconds the
+    node reads (``time.monotonic``, the waiter's ``blocked_time``, ``time.process_time``)."""
+
+    PROGRESS_PERIOD = 30.0  # [wall s] between progress lines
+
+    def __init__(self, wall: float, blocked: float, cpu: float) -> None:
+        self.wall_start, self._blocked_start, self._cpu_start = wall, blocked, cpu
+        self._wall_log, self._steps_at_log = wall, 0
+
+    def progress(self, wall: float, now_ns: int, dt_ns: int, step_count: int,
+                 counters: Callable[[], Mapping[str, Any]]) -> str | None:
+        """The progress line when one is due at ``wall`` (then the next is due a period later)."""
+        if wall - self._wall_log < self.PROGRESS_PERIOD:
+            return None
+        rate = (step_count - self._steps_at_log) / (wall - self._wall_log)
+        self._wall_log, self._steps_at_log = wall, step_count
+        return (f"t={now_ns / NS:.1f} s, {rate:.0f} steps/s (x{rate * dt_ns / NS:.0f} real time), "
+                f"counters {counters()}")
+
+    def summary(self, wall: float, blocked: float, cpu: float, step_count: int,
+                counters: Mapping[str, Any]) -> str:
+        """The last log line (tests parse its ``counters {...}``); ``busy`` is the wall time
+        not blocked in waits."""
+        wall -= self.wall_start
+        busy = wall - (blocked - self._blocked_start)
+        cpu -= self._cpu_start
+        steps = max(step_count, 1)
+        return (f"max_sim_time reached: {step_count} steps in {wall:.2f} s wall "
+                f"({step_count / max(wall, 1e-9):.0f} steps/s, sim's own work {1e6 * busy / steps:.0f} us/step, "
+                f"process CPU {1e6 * cpu / steps:.0f} us/step); counters {counters}")
+
+
+def setpoint_report(outcome: str, v: sim_world.SimVehicle, stamp_ns: int, now_ns: int,
+                    frame_id: str) -> tuple[bool, str | None]:
+    """For a setpoint :meth:`~sim_uav.world.SimWorld.accept_setpoint` judged ``outcome``:
+    whether it answers the controller's turn (what is flown, hover included), and the error
+    to log (rate-limited; the first future one only; None: nothing)."""
+    if outcome is sim_world.ACCEPTED or outcome is sim_world.STALE:
+        return outcome is sim_world.ACCEPTED, None
+    if outcome is sim_world.FUTURE:
+        return False, (f"{v.uav_id}: setpoint stamped {stamp_ns / NS:.3f} s is ahead of the sim "
+                       f"({now_ns / NS:.3f} s): ignored (logged once; is an old run still publishing?)"
+                       if v.future_setpoints == 1 else None)
+    if outcome is sim_world.BAD_FRAME and should_log(v.bad_frame_setpoints):
+        return True, (f"{v.uav_id}: setpoint in frame '{frame_id}' (expected '{names.MAP_FRAME}' or "
+                      f"'{v.base_link}'): flying hover ({v.bad_frame_setpoints} so far)")
+    if outcome is sim_world.NON_FINITE and should_log(v.rejected_setpoints):
+        return True, (f"{v.uav_id}: non-finite setpoint at t={stamp_ns / NS:.3f} s: flying hover "
+                      f"({v.rejected_setpoints} so far)")
+    return True, None
+
+
+def start_line(v: sim_world.SimVehicle) -> str:
+    """The log line of where (and as what) a vehicle starts."""
+    return (f"{v.uav_id} ({v.limits.name}, {v.camera.name}, image every {v.interval_ns / NS} s) starts at "
+            f"({v.state.x:.1f}, {v.state.y:.1f}, {v.state.z:.1f})")

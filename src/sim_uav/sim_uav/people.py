@@ -135,5 +135,13 @@ def positions(people: Sequence[Person], t: float = 0.0) -> np.ndarray:
     return people_positions(list(people), t)
 
 
+def zone_tally(people: Sequence[Person]) -> dict[str, int]:
+    """How many people each zone got, zones in order of first appearance."""
+    counts: dict[str, int] = {}
+    for p in people:
+        counts[p.zone] = counts.get(p.zone, 0) + 1
+    return counts
+
+
 def any_walking(people: Sequence[Person]) -> bool:
     return any(p.walk_amplitude > 0.0 for p in people)
