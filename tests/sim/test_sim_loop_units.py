@@ -20,25 +20,12 @@ from sim_uav.loop import (GroundLink, LoopConfig, PhaseTimes, RunStats, UavEndpo
                           setpoint_report, start_line)
 
 from test_sim_world import GRID, GROUND, make_world, package_defaults
+from log_testlib import RecordingLog
 
 
 def endpoints(uav_id: str, matched: bool = True, images: bool = False) -> UavEndpoints:
     return UavEndpoints(uav_id, matched, f"/{uav_id}/odom", f"/{uav_id}/pose", f"/{uav_id}/camera/capture",
                         f"/{uav_id}/camera/image_raw" if images else None)
-
-
-class Log:
-    def __init__(self) -> None:
-        self.lines: list[tuple[str, str]] = []
-
-    def info(self, text: str) -> None:
-        self.lines.append(("info", text))
-
-    def warning(self, text: str) -> None:
-        self.lines.append(("warning", text))
-
-    def error(self, text: str) -> None:
-        self.lines.append(("error", text))
 
 
 class ScriptedWaiter:
@@ -61,8 +48,8 @@ class ScriptedWaiter:
 
 
 def waits_for(world: w.SimWorld, waiter: ScriptedWaiter, timeout: float = 5.0,
-              link: GroundLink | None = None) -> tuple[LockstepWaits, Log, list]:
-    log, events = Log(), []
+              link: GroundLink | None = None) -> tuple[LockstepWaits, RecordingLog, list]:
+    log, events = RecordingLog(), []
     waits = LockstepWaits(world, waiter, link or GroundLink(0.0, 1.0), timeout, log,
                           lambda name, **fields: events.append((name, fields)))
     return waits, log, events

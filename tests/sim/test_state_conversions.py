@@ -28,6 +28,7 @@ from sar_common.ros.conversions import raster_to_msg, take_terrain
 from sar_common.ros.params import ParameterError
 from sar_mission.mcap_data import _yaw as report_yaw
 from sim_uav.sim_uav_node import SimUav
+from log_testlib import RecordingLog
 
 YAWS = [-math.pi + 1e-9, -2.0, -0.5, 0.0, 0.3, math.pi / 2, 2.9]
 BASE = names.uav_frame("uav3", names.BASE_LINK)
@@ -208,22 +209,11 @@ def test_sim_declares_its_schemas_with_ranges():
         rclpy.shutdown(context=ctx)
 
 
-class _Log:
-    def __init__(self) -> None:
-        self.lines: list[tuple[str, str]] = []
-
-    def info(self, text: str) -> None:
-        self.lines.append(("info", text))
-
-    def error(self, text: str) -> None:
-        self.lines.append(("error", text))
-
-
 def test_take_terrain_hands_over_or_refuses():
     grid = GridSpec(-10.0, -20.0, 5.0, 4, 3)
     values = np.arange(12, dtype=np.float32).reshape(grid.shape)
     msg = raster_to_msg(grid, values, "elevation", "m", GeoAnchor(47.0, 8.0, 400.0), revision=3)
-    got, log = [], _Log()
+    got, log = [], RecordingLog()
     assert take_terrain(msg, lambda g, v: got.append((g, v)), log) == grid
     assert got[0][0] == grid and np.array_equal(got[0][1], values)
     assert log.lines == [("info", "terrain 4 x 3 cells at 5.0 m (revision 3)")]
