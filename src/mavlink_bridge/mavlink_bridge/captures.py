@@ -42,3 +42,23 @@ def exposure_time(time_utc_us: int, now: float) -> float:
     CLOCK_TOLERANCE: an autopilot without GPS time)."""
     exposure = time_utc_us * 1e-6
     return exposure if math.isfinite(exposure) and abs(exposure - now) <= CLOCK_TOLERANCE else now
+
+
+class CaptureRejected(Exception):
+    """A CAMERA_IMAGE_CAPTURED that is not published as a capture (the text says why)."""
+
+
+def place(msg: Any, geo: GeoFrame | None, anchored_at_area: bool, on_ground: bool) -> tuple[np.ndarray, float]:
+    """Map position and yaw of a new image report; CaptureRejected when it is not to be
+    published: no search area yet (``geo`` None or not ``anchored_at_area``), a failed
+    image, one taken ``on_ground`` (pass False to keep those) or a malformed report."""
+    if geo is None or not anchored_at_area:
+        raise CaptureRejected("no search area yet: the capture cannot be placed in map")
+    if msg.capture_result != 1:
+        raise CaptureRejected(f"the autopilot reports image {int(msg.image_index)} failed")
+    if on_ground:
+        raise CaptureRejected("taken on the ground")
+    try:
+        return placement(msg, geo)
+    except ValueError as exc:
+        raise CaptureRejected(f"malformed CAMERA_IMAGE_CAPTURED: {exc}") from None

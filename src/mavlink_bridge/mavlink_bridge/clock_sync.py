@@ -95,6 +95,14 @@ class BootClockSync:
         why, self._step_reason = self._step_reason, None
         return why
 
+    def take_step_note(self) -> tuple[str, str] | None:
+        """The (level, text) to log for the last step, once: info for the first sample's,
+        warn for a later one (a reboot, or the estimate far off)."""
+        why = self.take_step_reason()
+        if why is None:
+            return None
+        return "info" if self.steps == 1 else "warn", f"autopilot clock offset set to {self.offset:.6f} s: {why}"
+
     @property
     def offset(self) -> float | None:
         """Offset the stamps use, local time minus boot time [s] (None before the first sample)."""

@@ -54,6 +54,14 @@ class EngageDriver:
         with self._lock:
             return self.sequence.begin(time.monotonic(), takeoff_only=True), self.sequence.phase.value
 
+    def takeoff(self) -> tuple[bool, str]:
+        """The operator's take-off, run to its end (blocking): (success, the service's answer)."""
+        started, phase = self.begin_takeoff()
+        if not started:
+            return False, f"the arm / take-off / engage sequence is running ({phase})"
+        ok = self.drive() == "took_off"
+        return ok, "took off" if ok else "take-off failed (see log)"
+
     def abort(self, reason: str) -> None:
         with self._lock:
             self.sequence.abort(reason)

@@ -9,8 +9,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import Any
+
 from sar_common import names, presets
 from sar_common.parameters import param
+
+from mavlink_bridge.link import load_signing_key
 
 
 @dataclass(frozen=True)
@@ -54,3 +58,18 @@ class BridgeConfig:
     @property
     def camera(self) -> presets.CameraSpec:
         return presets.camera_spec(self.camera_preset)
+
+
+def complete_session_config(cfg: Any, signing_key_file: str) -> Any:
+    """``cfg`` (a :class:`mavlink_bridge.session.SessionConfig`) with the key of
+    ``signing_key_file`` ('' = no signing), validated; ValueError naming the culprit."""
+    if signing_key_file:
+        try:
+            cfg.signing_key = load_signing_key(signing_key_file)
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"parameter 'signing_key_file': {exc}") from None
+    try:
+        cfg.validate()
+    except ValueError as exc:
+        raise ValueError(f"MAVLink parameters: {exc}") from None
+    return cfg
