@@ -40,3 +40,13 @@ class SequenceGapCounter:
 
     def total(self) -> int:
         return sum(self._lost.values())
+
+
+def close_report(output: str, counts: dict[str, int], lost: dict[str, int]) -> tuple[str, str | None]:
+    """The log of a closed recording: messages per topic (and lost ones), and the error
+    line when any were lost (None otherwise)."""
+    lines = [f"closed {output}: {sum(counts.values())} messages on {len(counts)} topics"]
+    lines += [f"  {topic}: {count}" + (f" ({lost[topic]} lost)" if topic in lost else "")
+              for topic, count in counts.items()]
+    error = f"{sum(lost.values())} messages were lost by the recorder: {lost}" if lost else None
+    return "\n".join(lines), error

@@ -2,6 +2,9 @@
 MCAP chunks and the buffers."""
 from __future__ import annotations
 
+import json
+import os
+import time
 from dataclasses import dataclass, field
 
 from sar_common.parameters import param
@@ -34,3 +37,25 @@ class RecorderNodeConfig:
     metadata: str = field(default="", metadata=param(
         "JSON object {record name: {key: string value}} written as MCAP "
         "metadata records at the start ('' = none)"))
+
+
+def metadata_records(text: str) -> dict[str, dict[str, str]]:
+    """The ``metadata`` parameter: a JSON object of records, each a flat object of strings
+    ('' = none); ValueError naming the parameter otherwise."""
+    if not text:
+        return {}
+    try:
+        records = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"parameter 'metadata' is not JSON: {exc}") from None
+    if not isinstance(records, dict) or not all(
+            isinstance(v, dict) and all(isinstance(x, str) for x in v.values()) for v in records.values()):
+        raise ValueError("parameter 'metadata' must be a JSON object {record: {key: string}}")
+    return records
+
+
+def output_path(output: str, utc: time.struct_time) -> str:
+    """The absolute path of the ``output`` parameter; '' = mission_<UTC time>.mcap here."""
+    if not output:
+        output = time.strftime("mission_%Y%m%d-%H%M%S.mcap", utc)
+    return os.path.abspath(os.path.expanduser(output))

@@ -2,29 +2,19 @@
 
 Every ``discovery_period`` (wall time) the node lists the graph's topics and subscribes,
 as raw CDR, to each new one that passes the include/exclude filters and has at least
-one publisher, with a QoS matching the publishers' offers (transient local when they
-all offer it, so latched state published before the recorder started is caught).
-Messages are stamped on receipt with the node clock: simulated time under
-``use_sim_time`` (messages that arrive before the first ``/clock`` are held and
-stamped with the first simulated time), otherwise system time; ``publish_time`` is
-the same receive stamp. Samples the recorder missed (it fell behind by more than
-``qos_depth``) are counted from the publishers' sequence numbers, logged, and written as
-the metadata record ``recording_losses`` when the file closes. A sample lost after the
-last one a topic delivered leaves no gap to count: whoever stops a recording must first
-let the writers' reliable repairs finish (``Publisher.wait_for_all_acked``; the simulator
-does so on exit, and missions run with 0.1 s heartbeats). Every ``flush_period``
-(wall time) the open chunk is written and fsynced. SIGINT, SIGTERM and rclpy shutdown
-close the file cleanly; after SIGKILL run ``mcap_recover`` on it. The MCAP logic is in
-:mod:`mission_recorder.mcap_writer`.
+one publisher, with a QoS matching the publishers' offers (:mod:`mission_recorder.selection`).
+Receive stamps: :mod:`mission_recorder.stamps`; missed samples, counted and written as the
+metadata record ``recording_losses`` on close: :mod:`mission_recorder.losses` (whoever stops
+a recording must first let the writers' reliable repairs finish:
+``Publisher.wait_for_all_acked``). Every ``flush_period`` (wall time) the open chunk is
+written and fsynced. SIGINT, SIGTERM and rclpy shutdown close the file cleanly; after
+SIGKILL run ``mcap_recover`` on it. The MCAP logic is :mod:`mission_recorder.mcap_writer`.
 """
 from __future__ import annotations
 
-import importlib
-import json
 import os
 import sys
 import time
-from collections import deque
 from functools import partial
 from typing import Any
 
@@ -37,18 +27,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sar_common.ros.node_main import run_node, with_message_info
 from sar_common.ros.params import ParameterError, declare_dataclass
 
-from mission_recorder.losses import SequenceGapCounter
+from mission_recorder.losses import SequenceGapCounter, close_report
 from mission_recorder.mcap_writer import RunWriter
-from mission_recorder.node_config import RecorderNodeConfig
-from mission_recorder.schemas import SchemaNotFoundError, split_type_name
+from mission_recorder.node_config import RecorderNodeConfig, metadata_records, output_path
+from mission_recorder.schemas import SchemaNotFoundError, import_message_type
 from mission_recorder.selection import (
-    OfferedQos,
-    RequestedQos,
-    TopicFilter,
-    adapt_request,
-    is_compatible,
-    offered_qos_yaml,
-)
+    OfferedQos, RequestedQos, TopicFilter, adapt_request, is_compatible, offered_qos_yaml)
+from mission_recorder.stamps import ClockWatch, PreClockBuffer
 
 NODE_NAME = "mcap_recorder"
 # On stop, keep taking delivered messages until the graph is quiet (bounded).
@@ -62,17 +47,7 @@ LOSSES_METADATA_NAME = "recording_losses"
 
 def offered_from_profile(profile: QoSProfile) -> OfferedQos:
     """rclpy's view of a publisher's QoS -> the plain record stored in the file."""
-    return OfferedQos(
-        history=int(profile.history),
-        depth=int(profile.depth),
-        reliability=int(profile.reliability),
-        durability=int(profile.durability),
-        deadline_ns=int(profile.deadline.nanoseconds),
-        lifespan_ns=int(profile.lifespan.nanoseconds),
-        liveliness=int(profile.liveliness),
-        liveliness_lease_duration_ns=int(profile.liveliness_lease_duration.nanoseconds),
-        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
-    )
+    return OfferedQos.from_profile(profile)
 
 
 def subscription_profile(request: RequestedQos) -> QoSProfile:
@@ -82,30 +57,6 @@ def subscription_profile(request: RequestedQos) -> QoSProfile:
         reliability=ReliabilityPolicy.RELIABLE if request.reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if request.transient_local else DurabilityPolicy.VOLATILE,
     )
-
-
-def import_message_type(type_name: str) -> Any:
-    """Python class of ``pkg/msg/Type`` (needed for its type support, even when raw)."""
-    package, interface, name = split_type_name(type_name)
-    module = importlib.import_module(f"{package}.{interface}")
-    try:
-        return getattr(module, name)
-    except AttributeError as exc:
-        raise ImportError(f"module {package}.{interface} has no type {name}") from exc
-
-
-def _metadata_records(text: str) -> dict[str, dict[str, str]]:
-    """The ``metadata`` parameter: a JSON object of records, each a flat object of strings."""
-    if not text:
-        return {}
-    try:
-        records = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ParameterError(f"parameter 'metadata' is not JSON: {exc}") from None
-    if not isinstance(records, dict) or not all(
-            isinstance(v, dict) and all(isinstance(x, str) for x in v.values()) for v in records.values()):
-        raise ParameterError("parameter 'metadata' must be a JSON object {record: {key: string}}")
-    return records
 
 
 class McapRecorderNode(Node):
@@ -122,15 +73,13 @@ class McapRecorderNode(Node):
         self._discovery_period = c.discovery_period
         self._depth = c.qos_depth
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
-        records = _metadata_records(c.metadata)
         try:
+            records = metadata_records(c.metadata)
             # an empty list on the command line or in YAML arrives as "not set" (None)
             self._filter = TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
         except ValueError as exc:
-            raise ParameterError(str(exc)) from exc
-        if not output:
-            output = time.strftime("mission_%Y%m%d-%H%M%S.mcap", time.gmtime())
-        output = os.path.abspath(os.path.expanduser(output))
+            raise ParameterError(str(exc)) from None
+        output = output_path(output, time.gmtime())
         self._writer = RunWriter(
             output,
             chunk_size=chunk_size,
@@ -145,10 +94,8 @@ class McapRecorderNode(Node):
         self._ignored: dict[str, str] = {}
         self._warned: set[tuple[str, str]] = set()
         self._gaps = SequenceGapCounter()
-        self._pending: deque[tuple[str, bytes]] = deque()
-        self._pending_bytes = 0
-        self._pending_limit = int(buffer_mb * 1e6)
-        self._last_log_time = 0
+        self._pending = PreClockBuffer(int(buffer_mb * 1e6))
+        self._clock_watch = ClockWatch()
         self._closed = False
         self._batching: bool | None = None
         self.failed = False
@@ -287,30 +234,23 @@ class McapRecorderNode(Node):
         self._write(topic, data, stamp)
 
     def _hold(self, topic: str, data: bytes) -> None:
-        if self._pending_bytes + len(data) > self._pending_limit:
+        if not self._pending.hold(topic, data):
             self.get_logger().warning(
                 "no /clock yet and the pre-clock buffer is full: writing held messages with time 0",
                 once=True,
             )
             self._drain(0)
             self._write(topic, data, 0)
-            return
-        self._pending.append((topic, data))
-        self._pending_bytes += len(data)
 
     def _drain(self, stamp: int) -> None:
-        while self._pending:
-            topic, data = self._pending.popleft()
+        for topic, data in self._pending.drain():
             self._write(topic, data, stamp)
-        self._pending_bytes = 0
 
     def _write(self, topic: str, data: bytes, stamp: int) -> None:
-        if stamp + 1_000_000_000 < self._last_log_time:
-            self.get_logger().warning(
-                f"clock went back {(self._last_log_time - stamp) * 1e-9:.3f} s (restarted simulation?)",
-                throttle_duration_sec=10.0,
-            )
-        self._last_log_time = max(self._last_log_time, stamp)
+        back = self._clock_watch.advance(stamp)
+        if back is not None:
+            self.get_logger().warning(f"clock went back {back:.3f} s (restarted simulation?)",
+                                      throttle_duration_sec=10.0)
         try:
             self._writer.write(topic, data, stamp)
         except OSError as exc:
@@ -368,13 +308,10 @@ class McapRecorderNode(Node):
         except OSError as exc:
             self.get_logger().error(f"could not close {self.output} cleanly ({exc}); run mcap_recover on it")
             return
-        counts = self._writer.message_counts()
-        lines = [f"closed {self.output}: {sum(counts.values())} messages on {len(counts)} topics"]
-        lines += [f"  {topic}: {count}" + (f" ({lost[topic]} lost)" if topic in lost else "")
-                  for topic, count in counts.items()]
-        self.get_logger().info("\n".join(lines))
-        if lost:
-            self.get_logger().error(f"{self._gaps.total()} messages were lost by the recorder: {lost}")
+        report, error = close_report(self.output, self._writer.message_counts(), lost)
+        self.get_logger().info(report)
+        if error is not None:
+            self.get_logger().error(error)
 
 
 def main(args: list[str] | None = None) -> int:

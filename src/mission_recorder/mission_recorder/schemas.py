@@ -9,9 +9,11 @@ from the ament index (``AMENT_PREFIX_PATH``) unless explicit share folders are g
 """
 from __future__ import annotations
 
+import importlib
 import re
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 DELIMITER = "=" * 80 + "\n"
 
@@ -172,3 +174,13 @@ def definition_types(definition: str, root_type: str) -> list[str]:
 def build_message_definition(type_name: str, share_dirs: Iterable[tuple[str, Path]] | None = None) -> str:
     """One-shot helper: the full ``ros2msg`` definition of ``type_name``."""
     return MessageDefinitionSource(dict(share_dirs) if share_dirs else None).full_text(type_name)
+
+
+def import_message_type(type_name: str) -> Any:
+    """Python class of ``pkg/msg/Type`` (needed for its type support, even when raw)."""
+    package, interface, name = split_type_name(type_name)
+    module = importlib.import_module(f"{package}.{interface}")
+    try:
+        return getattr(module, name)
+    except AttributeError as exc:
+        raise ImportError(f"module {package}.{interface} has no type {name}") from exc

@@ -10,6 +10,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 RELIABILITY_RELIABLE = 1
 RELIABILITY_BEST_EFFORT = 2
@@ -31,6 +32,21 @@ class OfferedQos:
     liveliness: int = 1
     liveliness_lease_duration_ns: int = DURATION_INFINITE_NS
     avoid_ros_namespace_conventions: bool = False
+
+    @classmethod
+    def from_profile(cls, profile: Any) -> OfferedQos:
+        """The record of rclpy's view of a publisher's QoS (an rclpy.qos.QoSProfile)."""
+        return cls(
+            history=int(profile.history),
+            depth=int(profile.depth),
+            reliability=int(profile.reliability),
+            durability=int(profile.durability),
+            deadline_ns=int(profile.deadline.nanoseconds),
+            lifespan_ns=int(profile.lifespan.nanoseconds),
+            liveliness=int(profile.liveliness),
+            liveliness_lease_duration_ns=int(profile.liveliness_lease_duration.nanoseconds),
+            avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+        )
 
 
 @dataclass(frozen=True)
