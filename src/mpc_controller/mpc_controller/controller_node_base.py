@@ -8,21 +8,10 @@ per-UAV names from :mod:`sar_common.names`:
   global ``/terrain/elevation`` and ``/search/area``;
 - out: ``setpoint/velocity`` (geometry_msgs/TwistStamped, frame ``map``, ENU velocity,
   ``angular.z`` = yaw rate) stamped exactly with the odometry it answers, and
-  ``controller/status`` (diagnostic_msgs/DiagnosticStatus).
+  ``controller/status`` (diagnostic_msgs/DiagnosticStatus, :mod:`mpc_controller.node_status`).
 
-Lockstep (docs/ARCHITECTURE.md): the odometry at ``t_k`` is answered only once the node
-holds a route whose epoch covers ``t_k`` (and the terrain); until then it waits without
-answering. With ``lockstep: false`` (free running on wall time, e.g. behind the MAVLink
-bridge) every odometry is answered at once with the latest route (none before the first
-route and the terrain). Odometry with NaN is answered at once with a hover setpoint (and logged);
-a setpoint with NaN is never published. Exceptions inside a step are logged and
-answered with a hover, so the node keeps running.
-
-Link loss (``link_loss_timeout`` > 0, set by the onboard role; mpc_controller.link_loss):
-when no route covering the pending odometry's epoch comes for that many wall seconds (free
-running: no route at all), the ground is taken as unreachable and every odometry is
-answered at once: the last route is flown on, then position is held, then (parameter) the
-aircraft returns home; always through the safety guard. A route planned after the one held ends it.
+Lockstep (``lockstep: false``: free running) and the answers to NaN odometry and failed
+steps: the package README; link loss (``link_loss_timeout`` > 0): :mod:`mpc_controller.link_loss`.
 """
 from __future__ import annotations
 
@@ -47,9 +36,8 @@ from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, 
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
 from sar_common.ros.state_msgs import odometry_pose, odometry_velocity_enu
-from sar_common.safety import INTERVENTIONS
 
-from mpc_controller import link_loss
+from mpc_controller import link_loss, node_status
 from mpc_controller.controller import EPOCH_EPS, Command, LockstepGate, TrackingSettings, VehicleState
 from mpc_controller.node_config import ControllerNodeConfig
 from mpc_controller.route_tracking import Route, Terrain
@@ -97,20 +85,14 @@ class ControllerNodeBase(Node):
         self.uav: UavLimits = uav_limits(self.node_config.uav_preset)
         self.settings: TrackingSettings = declare_dataclass(self, TrackingSettings)
         self.link = link_loss.LinkLossPolicy(declare_dataclass(self, link_loss.LinkLossSettings))
-        self._waiting_since: float | None = None  # [monotonic s] the pending odometry's wait began
-        self._last_route_wall: float | None = None
-        self._route_epoch_at_loss: float | None = None  # the held route's epoch when the link was lost
-        self._catch_up_until = 0.0  # [monotonic s] no new loss before this (the planner catching up)
-        self._home_route_set = False
+        self._watch = link_loss.LinkWatch(self.link, self.node_config.lockstep, self.node_config.link_catch_up_time,
+                                          EPOCH_EPS)
         self.controller = self.make_controller()
         self.gate = LockstepGate(self.node_config.planning_period, self.node_config.lockstep)
         self.heading: float | None = None
         self._last_t: float | None = None
         self._dt = self.node_config.sim_step
-        self._steps = 0
-        self._step_time = 0.0  # [s] wall time in controller steps (for the cost breakdown)
-        self._nan_odometry = 0
-        self._errors = 0
+        self._counters = node_status.StepCounters()
         self._last_command: Command | None = None
         self._waiting_logged_for: float | None = None
         self._area_received = False
@@ -179,24 +161,15 @@ class ControllerNodeBase(Node):
         except ValueError as exc:
             self.get_logger().error(f"ignoring route: {exc}")
             return
-        self._last_route_wall = time.monotonic()
         epoch = time_to_seconds(msg.header.stamp)
-        if self.link.lost:
-            # The ground is back when a route planned after the last one held arrives. It need not
-            # cover the odometry in hand: while lost the aircraft answers at once, so simulated time
-            # runs ahead of the planner, and waiting for a covering route could outlast the mission.
-            # Back in lockstep, the next odometry waits for the planner to catch up.
-            held = self._route_epoch_at_loss
-            if held is not None and epoch <= held + EPOCH_EPS:
-                return  # a route from before the loss, delivered late: keep the link-loss behaviour
+        meaning = self._watch.on_route(epoch, time.monotonic())
+        if meaning == link_loss.STALE:
+            return  # a route from before the loss, delivered late: keep the link-loss behaviour
+        if meaning == link_loss.RESTORED:
             t = self.gate.pending_time if self.gate.pending_time is not None else self._last_t
             self.get_logger().warning(
                 f"link to the planner restored at t={t if t is not None else float('nan'):.3f} s "
                 f"(route of epoch {epoch:.3f} s): following its routes again")
-            self.link.restored()
-            self._home_route_set = False
-            self._waiting_since = time.monotonic()  # the link timeout counts again from now
-            self._catch_up_until = self._waiting_since + self.node_config.link_catch_up_time
         self.controller.set_route(route)
         self.gate.set_route_epoch(epoch)
         self._try_answer()
@@ -205,14 +178,14 @@ class ControllerNodeBase(Node):
         state = odometry_to_state(msg)
         if not state.finite:
             # Nothing to plan with: answer at once with a hover, never with NaN.
-            self._nan_odometry += 1
+            self._counters.nan_odometry += 1
             self.get_logger().error(f"non-finite odometry at t={state.t:.3f} s: holding hover "
-                                    f"({self._nan_odometry} so far)", throttle_duration_sec=5.0)
+                                    f"({self._counters.nan_odometry} so far)", throttle_duration_sec=5.0)
             self._publish(msg.header.stamp, self.controller.hover("nan_odometry"), state)
             return
         self.link.see_position(float(state.position[0]), float(state.position[1]))
         if self.gate.pending_time is None:
-            self._waiting_since = time.monotonic()
+            self._watch.waiting_since = time.monotonic()
         self.gate.offer(state.t, (msg.header.stamp, state))
         if self.link.lost:
             self._answer_link_lost()
@@ -225,21 +198,12 @@ class ControllerNodeBase(Node):
         the last route) has waited ``link_loss_timeout`` wall seconds."""
         if self.link.lost or not self.controller.ready or not self._area_received:
             return
-        now, timeout = time.monotonic(), self.link.settings.timeout
-        if now < self._catch_up_until:
-            return
-        if self.node_config.lockstep:
-            waited = self.gate.pending_time is not None and self._waiting_since is not None \
-                and now - self._waiting_since >= timeout
-        else:
-            waited = self._last_route_wall is not None and now - self._last_route_wall >= timeout
-        if not waited:
+        if not self._watch.timed_out(time.monotonic(), self.gate.pending_time is not None):
             return
         t = self.gate.pending_time if self.gate.pending_time is not None else (self._last_t or 0.0)
-        self._route_epoch_at_loss = self.gate.route_epoch
-        self.link.declare_lost(t)
+        self._watch.declare_lost(t, self.gate.route_epoch)
         self.get_logger().warning(
-            f"no route from the planner for {timeout:g} s (wall) at t={t:.3f} s: link lost "
+            f"no route from the planner for {self.link.settings.timeout:g} s (wall) at t={t:.3f} s: link lost "
             f"(#{self.link.losses}); flying the last route for {self.link.settings.keep_route_s:g} s, then "
             f"holding{', then returning home' if self.link.settings.return_home else ''}")
         self._answer_link_lost()
@@ -250,27 +214,24 @@ class ControllerNodeBase(Node):
         if pending is None:
             return
         _, (stamp, state) = pending
-        self._waiting_since = None
-        if self._last_t is not None and 0.0 < state.t - self._last_t <= 1.0:
-            self._dt = state.t - self._last_t
-        self._last_t = state.t
+        self._begin_step(state.t)
         x, y = float(state.position[0]), float(state.position[1])
         phase = self.link.phase_at(state.t, x, y)
         started = time.perf_counter()
         try:
-            if phase == link_loss.RETURN_HOME and not self._home_route_set and self.link.home is not None:
-                self.controller.set_route(Route(np.array([[x, y], list(self.link.home)])))
-                self._home_route_set = True
+            home = self._watch.home_route(phase, x, y)
+            if home is not None:
+                self.controller.set_route(Route(np.array(home, dtype=float)))
             if phase in (link_loss.KEEP_ROUTE, link_loss.RETURN_HOME):
                 command = dataclasses.replace(self.controller.step(state, self._dt), mode=phase)
             else:
                 command = self.controller.hold(state, phase)
         except Exception as exc:  # keep running: answer with hover and say why
-            self._errors += 1
+            self._counters.errors += 1
             self.get_logger().error(f"link-loss step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
                                     throttle_duration_sec=5.0)
             command = self.controller.hover("error")
-        self._step_time += time.perf_counter() - started
+        self._counters.step_time += time.perf_counter() - started
         self._publish(stamp, command, state)
 
     # --- answering ----------------------------------------------------------------------
@@ -287,20 +248,24 @@ class ControllerNodeBase(Node):
                 self.get_logger().debug(f"odometry t={t:.3f} s waits for {what}")
             return
         _, (stamp, state) = ready
-        self._waiting_since = None
-        if self._last_t is not None and 0.0 < state.t - self._last_t <= 1.0:
-            self._dt = state.t - self._last_t
-        self._last_t = state.t
+        self._begin_step(state.t)
         started = time.perf_counter()
         try:
             command = self.controller.step(state, self._dt)
         except Exception as exc:  # keep running: answer with hover and say why
-            self._errors += 1
+            self._counters.errors += 1
             self.get_logger().error(f"controller step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
                                     throttle_duration_sec=5.0)
             command = self.controller.hover("error")
-        self._step_time += time.perf_counter() - started
+        self._counters.step_time += time.perf_counter() - started
         self._publish(stamp, command, state)
+
+    def _begin_step(self, t: float) -> None:
+        """An odometry at ``t`` is answered: its wait ends; dt from the last one (if plausible)."""
+        self._watch.waiting_since = None
+        if self._last_t is not None and 0.0 < t - self._last_t <= 1.0:
+            self._dt = t - self._last_t
+        self._last_t = t
 
     def _publish(self, stamp, command: Command, state: VehicleState) -> None:
         v = np.asarray(command.velocity, dtype=float)
@@ -313,53 +278,19 @@ class ControllerNodeBase(Node):
         msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = float(v[0]), float(v[1]), float(v[2])
         msg.twist.angular.z = w
         self.setpoint_pub.publish(msg)
-        self._steps += 1
+        self._counters.steps += 1
         self._last_command = command
-        if self._steps % self.node_config.status_every_n_steps == 0 or command.mode != self._last_mode:
+        if self._counters.steps % self.node_config.status_every_n_steps == 0 or command.mode != self._last_mode:
             self._publish_status(stamp, command, state)
         self._last_mode = command.mode
 
     def _publish_status(self, stamp, command: Command, state: VehicleState) -> None:
-        c = self.controller
-        stats = c.stats
-        guard = c.guard
-        level = DiagnosticStatus.OK
-        message = command.mode
-        if command.mode in ("fallback",) or (command.guard is not None and command.guard.intervened):
-            level = DiagnosticStatus.WARN
-        if command.mode == "hover":
-            level = DiagnosticStatus.ERROR
-            message = "hover (no usable odometry or a failed step)"
-        values = [
-            ("stamp", f"{time_to_seconds(stamp):.3f}"),
-            ("mode", command.mode),
-            ("steps", str(self._steps)),
-            ("solves", str(stats.solves)),
-            ("fallbacks", str(stats.fallbacks)),
-            ("hovers", str(stats.hovers)),
-            ("nan_odometry", str(self._nan_odometry)),
-            ("step_errors", str(self._errors)),
-            ("solver_status", stats.last_status),
-            ("solve_time_ms", f"{1e3 * stats.last_solve_time:.3f}" if math.isfinite(stats.last_solve_time) else "nan"),
-            ("max_solve_time_ms", f"{1e3 * stats.max_solve_time:.3f}"),
-            *((key, f"{value:.3f}") for key, value in stats.solve_time_summary().items()),
-            ("step_time_mean_ms", f"{1e3 * self._step_time / max(self._steps, 1):.3f}"),
-            ("replans", ",".join(f"{why}:{n}" for why, n in sorted(stats.replans.items()))),
-            ("guard_interventions", str(guard.total_interventions if guard is not None else 0)),
-            ("guard_checks", str(guard.checks if guard is not None else 0)),
-            ("interventions_now", ",".join(command.guard.interventions) if command.guard is not None else ""),
-            ("height_above_terrain", f"{command.height_above_terrain:.2f}"),
-            ("min_height_above_terrain", f"{c.min_height:.2f}"),
-            ("search_area", "yes" if self._area_received else "no"),
-            ("link_phase", self.link.phase),
-            ("link_losses", str(self.link.losses)),
-        ]
-        if guard is not None:
-            values += [(f"guard_{name}", str(guard.counts.get(name, 0))) for name in INTERVENTIONS]
-        values += self.status_values()
-        msg = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
-                               hardware_id=self.uav_id, values=[KeyValue(key=k, value=v) for k, v in values])
-        self.status_pub.publish(msg)
+        level, message = node_status.level_and_message(command)
+        values = node_status.status_values(time_to_seconds(stamp), command, self.controller, self._counters,
+                                           self._area_received, self.link) + self.status_values()
+        self.status_pub.publish(DiagnosticStatus(
+            level=bytes([level]), name=self.get_fully_qualified_name(), message=message, hardware_id=self.uav_id,
+            values=[KeyValue(key=k, value=v) for k, v in values]))
 
 
 def run(node_class: type[ControllerNodeBase], args: list[str] | None = None) -> int:

@@ -106,3 +106,65 @@ class LinkLossPolicy:
             phase = RETURN_HOME
         self.phase = phase
         return phase
+
+
+FOLLOW, STALE, RESTORED = "follow", "stale", "restored"   # what a route means to LinkWatch
+
+
+class LinkWatch:
+    """The controller node's wall-clock bookkeeping around a :class:`LinkLossPolicy`
+    (monotonic seconds): when the link counts as lost and when a route ends the loss.
+
+    Lockstep: lost when the pending odometry has waited ``timeout`` for a route covering its
+    epoch; free running: when no route at all came for ``timeout``. A route planned after
+    the one held ends the loss; it need not cover the odometry in hand: while lost the
+    aircraft answers at once, so simulated time runs ahead of the planner, and waiting for a
+    covering route could outlast the mission. Back in lockstep the next odometry waits for
+    the planner to catch up, and no new loss is declared for ``catch_up_s``.
+    """
+
+    def __init__(self, policy: LinkLossPolicy, lockstep: bool, catch_up_s: float, epoch_eps: float) -> None:
+        self.policy = policy
+        self.lockstep = lockstep
+        self.catch_up_s = catch_up_s
+        self.epoch_eps = epoch_eps
+        self.waiting_since: float | None = None    # the pending odometry's wait began
+        self.last_route_wall: float | None = None
+        self.epoch_at_loss: float | None = None    # the held route's epoch when the link was lost
+        self.catch_up_until = 0.0                  # no new loss before this
+        self.home_route_set = False
+
+    def on_route(self, epoch: float, now: float) -> str:
+        """A route of ``epoch`` arrived at ``now``: FOLLOW it, ignore a STALE one (from
+        before the loss, delivered late) or follow it as the loss's end (RESTORED)."""
+        self.last_route_wall = now
+        if not self.policy.lost:
+            return FOLLOW
+        if self.epoch_at_loss is not None and epoch <= self.epoch_at_loss + self.epoch_eps:
+            return STALE
+        self.policy.restored()
+        self.home_route_set = False
+        self.waiting_since = now  # the link timeout counts again from now
+        self.catch_up_until = now + self.catch_up_s
+        return RESTORED
+
+    def timed_out(self, now: float, pending: bool) -> bool:
+        """Whether the link counts as lost at ``now`` (``pending``: an odometry waits)."""
+        if now < self.catch_up_until:
+            return False
+        timeout = self.policy.settings.timeout
+        if self.lockstep:
+            return pending and self.waiting_since is not None and now - self.waiting_since >= timeout
+        return self.last_route_wall is not None and now - self.last_route_wall >= timeout
+
+    def declare_lost(self, t: float, route_epoch: float | None) -> None:
+        """Lost at vehicle time ``t`` holding the route of ``route_epoch``."""
+        self.epoch_at_loss = route_epoch
+        self.policy.declare_lost(t)
+
+    def home_route(self, phase: str, x: float, y: float) -> tuple[tuple[float, float], tuple[float, float]] | None:
+        """The straight route home from (x, y), once per return (None otherwise)."""
+        if phase != RETURN_HOME or self.home_route_set or self.policy.home is None:
+            return None
+        self.home_route_set = True
+        return (x, y), self.policy.home
