@@ -13,7 +13,7 @@ from mavlink_bridge.engage import EngageConfig, EngageSequence
 from mavlink_bridge.engage_driver import EngageDriver
 from mavlink_bridge.link import mavlink
 from mavlink_bridge.node_config import complete_session_config
-from mavlink_bridge.session import SessionConfig
+from mavlink_bridge.session import CommandResult, SessionConfig
 from mavlink_bridge.setpoint_gate import SetpointGate
 from mavlink_bridge.telemetry import VehicleTelemetry
 from sar_common.frames import yaw_quaternion
@@ -23,6 +23,11 @@ from sar_common.presets import uav_limits
 
 BASE_LINK = "uav0/base_link"
 ANCHOR = GeoAnchor(47.397742, 8.545594, 488.0)
+
+
+def home(anchor: GeoAnchor = ANCHOR) -> VehicleTelemetry:
+    return dataclasses.replace(VehicleTelemetry(), home_latitude=anchor.latitude, home_longitude=anchor.longitude,
+                               home_altitude=anchor.altitude)
 
 
 def state(position=(0.0, 0.0, 50.0), yaw: float = 0.0) -> frames.EnuState:
@@ -43,16 +48,16 @@ def ready_gate(ground: float = 0.0) -> SetpointGate:
 def test_home_anchors_until_the_search_area_and_never_after():
     anchor = bridge_state.MapAnchor()
     assert anchor.frame() == (None, "")
-    assert anchor.set_home(lambda: ANCHOR)
+    assert anchor.set_home(home())
     geo, source = anchor.frame()
     assert source == bridge_state.HOME_POSITION and geo.anchor == ANCHOR
     # the search area replaces home, and reports a change only when the anchor moves
     assert anchor.set_search_area(GeoAnchor(47.0, 8.0, 400.0))
     assert not anchor.set_search_area(GeoAnchor(47.0, 8.0, 400.0))
     assert anchor.set_search_area(ANCHOR)
-    calls = []
-    assert not anchor.set_home(lambda: calls.append(1) or ANCHOR)
-    assert calls == [] and anchor.frame()[1] == bridge_state.SEARCH_AREA
+    assert not anchor.set_home(home(GeoAnchor(10.0, 10.0, 0.0)))
+    geo, source = anchor.frame()
+    assert source == bridge_state.SEARCH_AREA and geo.anchor == ANCHOR
 
 
 def test_state_is_fresh_for_state_max_age_only():
@@ -71,7 +76,7 @@ def test_anchor_is_safe_across_threads():
 
     def race(i: int) -> None:
         barrier.wait()
-        if anchor.set_home(lambda: GeoAnchor(47.0 + i * 1e-3, 8.0, 400.0)):
+        if anchor.set_home(home(GeoAnchor(47.0 + i * 1e-3, 8.0, 400.0))):
             homes.append(i)
 
     threads = [threading.Thread(target=race, args=(i,)) for i in range(8)]
@@ -210,3 +215,18 @@ def test_takeoff_is_refused_while_a_sequence_runs():
     assert started
     ok, message = driver.takeoff()  # a second one while the first has not run
     assert not ok and message.startswith("the arm / take-off / engage sequence is running (")
+
+
+def test_service_replies_and_the_startup_line():
+    from mavlink_bridge import bridge_status
+    from mavlink_bridge.node_config import BridgeConfig
+
+    denied = CommandResult(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_DENIED, 1, 0.1)
+    accepted = CommandResult(mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_RESULT_ACCEPTED, 1, 0.1)
+    assert bridge_state.command_reply(denied, "arm") == (False, denied.describe())
+    assert bridge_state.command_reply(accepted, "land") == (True, accepted.describe())
+    assert bridge_state.command_reply(True, "hold") == (True, "hold")
+    assert bridge_state.command_reply(False, "hold") == (False, "hold")
+    text = bridge_status.startup_text(BridgeConfig(uav_id="uav3"), SessionConfig())
+    assert text.startswith("uav3: MAVLink udpin:0.0.0.0:14540 (dialect ") and "signing off" in text
+    assert text.endswith("auto_engage True")

@@ -34,7 +34,6 @@ from mavlink_bridge.session import AutopilotSession, SessionConfig
 from mavlink_bridge.setpoint_gate import NO_LIMITS, SetpointGate
 from sar_common import frames as enu_frames
 from sar_common import names, presets
-from sar_common.geodesy import GeoAnchor
 from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, seconds_to_time, take_terrain
 from sar_common.ros.node_main import run_node
@@ -98,10 +97,7 @@ class MavlinkBridge(Node):
         self._session.add_message_callback(self._on_mavlink)
         self._session.start()
         self.create_timer(b.status_period, self._publish_status)
-        self.get_logger().info(
-            f"{self._uav}: MAVLink {b.connection_url} (dialect {self._config.dialect}, signing "
-            f"{'on' if self._config.signing_key else 'off'}), setpoints {self._config.setpoint_rate} Hz, "
-            f"recovery '{self._config.recovery_policy}', auto_engage {b.auto_engage}")
+        self.get_logger().info(bridge_status.startup_text(b, self._config))
 
     # ------------------------------------------------------------------ parameters
     def _read_parameters(self) -> None:
@@ -182,8 +178,7 @@ class MavlinkBridge(Node):
 
     # ------------------------------------------------------------------ services
     def _answer(self, response, result, what: str):
-        response.success = bool(result.accepted) if hasattr(result, "accepted") else bool(result)
-        response.message = result.describe() if hasattr(result, "describe") else what
+        response.success, response.message = bridge_state.command_reply(result, what)
         return response
 
     def _srv_arm(self, request, response):
@@ -206,8 +201,7 @@ class MavlinkBridge(Node):
 
     # ------------------------------------------------------------------ telemetry out
     def _log(self, level: str, text: str) -> None:
-        """Log at level error | warn | info. One call site per severity: rclpy refuses a
-        call site whose severity changes ("Logger severity cannot be changed between calls")."""
+        """Log at level error | warn | info, one call site per severity (rclpy insists)."""
         log = self.get_logger()
         if level == "error":
             log.error(text)
@@ -230,8 +224,7 @@ class MavlinkBridge(Node):
         elif mtype in ("BATTERY_STATUS", "SYS_STATUS"):
             self._publish_battery()
         elif mtype == "HOME_POSITION":
-            t = self._session.telemetry()
-            if self._anchor.set_home(lambda: GeoAnchor(t.home_latitude, t.home_longitude, t.home_altitude)):
+            if self._anchor.set_home(self._session.telemetry()):
                 self.get_logger().warning(
                     "no search area yet: map anchored at the autopilot's HOME_POSITION until it arrives")
         elif mtype == "HEARTBEAT":

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from sar_common import frames as enu_frames
@@ -42,12 +42,12 @@ class MapAnchor:
             self._source = SEARCH_AREA
         return changed
 
-    def set_home(self, home: Callable[[], GeoAnchor]) -> bool:
-        """Anchor at ``home()`` unless anchored already; whether it did."""
+    def set_home(self, t: Any) -> bool:
+        """Anchor at the HOME_POSITION of telemetry ``t`` unless anchored already; whether it did."""
         with self._lock:
             if self._geo is not None:
                 return False
-            self._geo = frames.GeoFrame(home())
+            self._geo = frames.GeoFrame(GeoAnchor(t.home_latitude, t.home_longitude, t.home_altitude))
             self._source = HOME_POSITION
         return True
 
@@ -151,3 +151,10 @@ def gps_fix(t: Any) -> bool:
     """Whether ``gps/fix`` reports a fix: without GPS_RAW_INT the position is the
     autopilot's estimate, called a fix."""
     return t.gps_fix_type is None or t.gps_fix_type >= mavlink.GPS_FIX_TYPE_2D_FIX
+
+
+def command_reply(result: Any, what: str) -> tuple[bool, str]:
+    """A service's (success, message) for a session call's result: a command result (with
+    ``accepted`` and ``describe()``) or a plain truth value, described as ``what``."""
+    success = bool(result.accepted) if hasattr(result, "accepted") else bool(result)
+    return success, result.describe() if hasattr(result, "describe") else what

@@ -80,3 +80,11 @@ def values(s: Any, t: Any, facts: BridgeFacts, no_limits_key: str) -> dict[str, 
     out.update({f"guard_{k}": str(v) for k, v in sorted(gate.counts.items()) if k != no_limits_key})
     out.update({k: str(v) for k, v in s.stats.items()})
     return out
+
+
+def startup_text(bridge: Any, session: Any) -> str:
+    """The node's first log line: link, dialect, signing, setpoint rate, recovery, auto engage
+    (of its :class:`~mavlink_bridge.node_config.BridgeConfig` and ``SessionConfig``)."""
+    return (f"{bridge.uav_id}: MAVLink {bridge.connection_url} (dialect {session.dialect}, signing "
+            f"{'on' if session.signing_key else 'off'}), setpoints {session.setpoint_rate} Hz, "
+            f"recovery '{session.recovery_policy}', auto_engage {bridge.auto_engage}")
