@@ -98,14 +98,6 @@ def to_parameters(values: dict[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
-@pytest.fixture
-def context(ros_domain):
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
 def make_node(case: NodeCase, context, overrides: dict[str, Any]):
     kwargs: dict[str, Any] = {"context": context, "parameter_overrides": to_parameters(overrides)}
     if case.namespace:

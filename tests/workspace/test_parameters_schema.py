@@ -30,14 +30,6 @@ def test_fields_with_param_metadata_are_the_parameters():
         param("bad range", min_value=2.0, max_value=1.0)
 
 
-@pytest.fixture
-def context(ros_domain):
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=ros_domain)
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
 def test_declare_dataclass_declares_and_builds(context):
     node = rclpy.create_node("schema_test", context=context, parameter_overrides=[
         Parameter("hold_time", Parameter.Type.DOUBLE, 12.0),
