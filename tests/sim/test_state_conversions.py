@@ -24,7 +24,7 @@ from sar_common.parameters import parameter_fields
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import state_msgs
-from sar_common.ros.conversions import raster_to_msg, take_terrain
+from sar_common.ros.conversions import raster_to_msg, take_raster, take_terrain
 from sar_common.ros.params import ParameterError
 from sar_mission.mcap_data import _yaw as report_yaw
 from sim_uav.sim_uav_node import SimUav
@@ -231,3 +231,21 @@ def test_take_terrain_hands_over_or_refuses():
     msg.width = 4
     assert take_terrain(msg, refuse, log) is None
     assert log.lines[-1] == ("error", "ignoring malformed terrain: terrain without a single finite cell")
+
+
+def test_take_raster_hands_over_grid_values_and_anchor_or_refuses():
+    grid = GridSpec(0.0, 0.0, 10.0, 2, 2)
+    values = np.array([[0.1, 0.2], [0.3, 0.4]], dtype=np.float32)
+    anchor = GeoAnchor(45.2, 14.2, 12.0)
+    msg = raster_to_msg(grid, values, "prior", "1/m^2", anchor)
+    got, log = [], RecordingLog()
+    assert take_raster(msg, lambda g, v, a: got.append((g, v, a)), log, "prior")
+    assert got[0][0] == grid and np.array_equal(got[0][1], values) and got[0][2] == anchor
+    assert log.lines == []
+    msg.anchor.latitude = float("nan")  # an anchor no ENU frame can be built on
+
+    def never(g, v, a):
+        raise AssertionError("a raster with an unusable anchor was handed over")
+
+    assert not take_raster(msg, never, log, "prior")
+    assert log.lines[-1][0] == "error" and log.lines[-1][1].startswith("ignoring malformed prior: anchor latitude")

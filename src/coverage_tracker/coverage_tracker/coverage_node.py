@@ -27,10 +27,11 @@ from rclpy.node import Node
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus, UavSearchStatus
 
 from sar_common import names
+from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import qos
-from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, raster_to_msg, seconds_to_time, \
-    take_terrain, time_to_seconds
+from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_raster, take_terrain, \
+    time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare_dataclass
 
@@ -95,14 +96,11 @@ class CoverageNode(Node):
             self._on_started()
 
     def _on_prior(self, msg: RasterField) -> None:
-        try:
-            grid, data = raster_from_msg(msg)
-            anchor = anchor_from_msg(msg.anchor)
-        except ValueError as exc:
-            self.get_logger().error(f"ignoring malformed prior: {exc}")
-            return
-        if self._tracker.offer_prior(grid, data, anchor, int(msg.revision)):
-            self._on_started()
+        def offer(grid: GridSpec, data: np.ndarray, anchor: GeoAnchor) -> None:
+            if self._tracker.offer_prior(grid, data, anchor, int(msg.revision)):
+                self._on_started()
+
+        take_raster(msg, offer, self.get_logger(), "prior")
 
     def _on_started(self) -> None:
         """The first outputs, then the inputs queued before the start, in arrival order."""

@@ -44,13 +44,7 @@ from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import qos
-from sar_common.ros.conversions import (
-    anchor_from_msg,
-    raster_from_msg,
-    raster_to_msg,
-    seconds_to_time,
-    time_to_seconds,
-)
+from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_raster, time_to_seconds
 from sar_common.ros.params import declare_dataclass
 
 
@@ -92,18 +86,16 @@ class HedacPlanner(LockstepPlanner):
 
     # --- inputs ----------------------------------------------------------------------
     def _on_density(self, msg: RasterField) -> None:
-        try:
-            grid, m = raster_from_msg(msg)
-            if np.isinf(m).any():
-                raise ValueError("infinite values")
-            anchor = anchor_from_msg(msg.anchor)
-        except ValueError as exc:
-            self.get_logger().error(f"ignoring malformed density on {names.UNDETECTED_DENSITY}: {exc}")
-            return
+        if take_raster(msg, lambda grid, m, anchor: self._set_density(grid, m, anchor, msg),
+                       self.get_logger(), f"density on {names.UNDETECTED_DENSITY}"):
+            self.try_plan()
+
+    def _set_density(self, grid: GridSpec, m: np.ndarray, anchor: GeoAnchor, msg: RasterField) -> None:
+        if np.isinf(m).any():
+            raise ValueError("infinite values")
         self._m = (grid, m, msg.units, anchor)
         self._m_count += 1
         self._m_revision = int(msg.revision)
-        self.try_plan()
 
     def _on_capture(self, msg: CameraCapture) -> None:
         key = (msg.uav_id, int(msg.sequence))

@@ -34,8 +34,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from sar_interfaces.msg import CameraCapture, Detection, DetectionArray, RasterField
 
 from sar_common import names
+from sar_common.geodesy import GeoAnchor
+from sar_common.grid import GridSpec
 from sar_common.ros import qos
-from sar_common.ros.conversions import anchor_from_msg, raster_from_msg
+from sar_common.ros.conversions import take_raster
 from sar_common.ros.params import ParameterError, declare_dataclass
 
 from yolo_detector import offline_env  # noqa: F401 - before ultralytics
@@ -121,15 +123,13 @@ class DetectorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_terrain(self, msg: RasterField) -> None:
-        try:
-            grid, elevation = raster_from_msg(msg)
-            anchor = anchor_from_msg(msg.anchor)
-        except ValueError as exc:
-            self.get_logger().error(f"terrain message rejected: {exc}")
-            return
+        if take_raster(msg, self._set_terrain, self.get_logger(), "terrain"):
+            grid = self._terrain[0]
+            self.get_logger().info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m")
+
+    def _set_terrain(self, grid: GridSpec, elevation: np.ndarray, anchor: GeoAnchor) -> None:
         with self._lock:
             self._terrain = (grid, elevation.astype(float), anchor)
-        self.get_logger().info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m")
 
     def _on_info(self, msg: CameraInfo) -> None:
         self._info_size = (int(msg.width), int(msg.height))

@@ -111,15 +111,31 @@ def safety_limits_from_msg(msg: SearchArea, margin: float) -> SafetyLimits:
                                    tuple(polygon_from_msg(zone) for zone in msg.no_fly_zones), margin)
 
 
-def take_terrain(msg: RasterField, set_terrain: Callable[[GridSpec, np.ndarray], None], logger: Any) -> GridSpec | None:
-    """A node's ``/terrain/elevation`` callback: the grid and float32 elevation of ``msg``
-    handed to ``set_terrain``, logged; a malformed raster (or one ``set_terrain`` refuses with
-    ValueError) is logged and ignored (None)."""
+def take_raster(msg: RasterField, accept: Callable[[GridSpec, np.ndarray, GeoAnchor], Any], logger: Any,
+                what: str) -> bool:
+    """A node's RasterField callback: the grid, float32 values and anchor of ``msg`` handed to
+    ``accept``; a malformed raster (or one ``accept`` refuses with ValueError) is logged as
+    ``what`` and ignored (False)."""
     try:
         grid, values = raster_from_msg(msg)
-        set_terrain(grid, values)
+        accept(grid, values, anchor_from_msg(msg.anchor))
     except ValueError as exc:
-        logger.error(f"ignoring malformed terrain: {exc}")
+        logger.error(f"ignoring malformed {what}: {exc}")
+        return False
+    return True
+
+
+def take_terrain(msg: RasterField, set_terrain: Callable[[GridSpec, np.ndarray], None], logger: Any) -> GridSpec | None:
+    """A node's ``/terrain/elevation`` callback: :func:`take_raster` handing the grid and
+    elevation to ``set_terrain``, logged with its size (None when ignored)."""
+    taken: list[GridSpec] = []
+
+    def accept(grid: GridSpec, values: np.ndarray, _anchor: GeoAnchor) -> None:
+        set_terrain(grid, values)
+        taken.append(grid)
+
+    if not take_raster(msg, accept, logger, "terrain"):
         return None
+    grid = taken[0]
     logger.info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
     return grid
