@@ -24,6 +24,7 @@ the cores' cost alone, what the DDS graph's real-time factor is measured against
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,7 +37,9 @@ from shapely.geometry import Point, Polygon
 
 from coverage_tracker.coverage import CoverageState
 from coverage_tracker.recall import RecallTable
-from coverage_tracker.sensing import camera_spec_from, sense
+from coverage_tracker.node_config import CoverageNodeConfig
+from coverage_tracker.sensing import camera_spec_from
+from coverage_tracker.tracker import CaptureIn, CoverageTracker
 from hedac_planner.epochs import EpochGate
 from hedac_planner.lawnmower import LawnmowerSurvey, line_spacing, parse_line_angle, per_uav, search_polygon
 from hedac_planner.potential import HedacPotential
@@ -46,7 +49,10 @@ from mpc_controller.mpc import MpcConfig
 from mpc_controller.route_tracking import Route, Terrain
 from mpc_controller.simple_controller import SimpleConfig, SimpleController
 from sar_common import presets
+from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
+from sar_common.names import MAP_FRAME
+from sar_common.parameters import build
 from sar_common.safety import limits_from_search_area
 from sar_mission.mission_config import MissionConfig, node_parameters, process_specs, resolved_parameters
 from sar_common import frames
@@ -56,6 +62,8 @@ from terrain_server.terrain import SearchWorld, build_search_world
 
 NS = 1_000_000_000
 COMPONENTS = ("sim", "coverage", "planner", "controller")
+
+_LOG = logging.getLogger(__name__)  # the coverage tracker's lines, as the node would log them
 
 
 @dataclass
@@ -148,32 +156,31 @@ def _sim_world(params: dict[str, Any], grid: GridSpec, elevation: np.ndarray) ->
 
 
 class _Coverage:
-    """coverage_node: per-capture coverage and eta, distance flown from the odometry."""
+    """coverage_node: its own CoverageTracker (the node's accounting, sequence checks and
+    per-UAV figures), fed the captures as the node reads them off camera/capture."""
 
-    def __init__(self, params: dict[str, Any], grid: GridSpec, elevation32: np.ndarray, prior32: np.ndarray) -> None:
-        self.recall = RecallTable.load(params["recall_table"] or None)
-        self.occlusion = bool(params["occlusion"])
-        self.ray_step = None if float(params["ray_step"]) == 0.0 else float(params["ray_step"])
-        self.clearance = float(params["clearance"])
-        self.elevation = elevation32.astype(float)
-        self.state = CoverageState(grid, prior32.astype(float), run_id=str(params["run_id"]),
-                                   model=str(params["coverage_model"]))
-        for uav_id in params["uav_ids"]:
-            self.state.uav(uav_id)
+    def __init__(self, params: dict[str, Any], grid: GridSpec, elevation32: np.ndarray, prior32: np.ndarray,
+                 anchor: GeoAnchor) -> None:
+        config = build(CoverageNodeConfig, {**params, "checkpoint_path": ""})  # one run, nothing to resume
+        self.tracker = CoverageTracker(config, RecallTable.load(config.recall_table or None), config.run_id, _LOG)
+        self.tracker.offer_terrain(grid, elevation32)
+        if not self.tracker.offer_prior(grid, prior32, anchor, 0):
+            raise ValueError("core loop: the coverage tracker did not start on the scenario's terrain and prior")
+        self.state: CoverageState = self.tracker.state
 
     def capture(self, c: Capture, on_capture: CaptureCallback | None = None) -> float:
         """Account one image; eta after it. ``on_capture`` sees the capture as the node does."""
         v, s = c.vehicle, c.state
         camera = camera_spec_from(v.camera.horizontal_fov, v.camera.vertical_fov, v.camera.image_width,
                                   v.camera.image_height, v.camera.name)
-        position = np.array([s.x, s.y, s.z], dtype=float)
-        orientation = np.array(c.orientation, dtype=float)
+        position = (s.x, s.y, s.z)
+        stamp = _stamp_seconds(c.t_ns)
         if on_capture is not None:
-            on_capture(CoreCapture(v.uav_id, _stamp_seconds(c.t_ns), position, orientation, camera))
-        result = sense(self.state.grid, self.elevation, position, 0.0, camera,
-                       self.recall, orientation=orientation,
-                       occlusion=self.occlusion, ray_step=self.ray_step, clearance=self.clearance)
-        self.state.add_image(v.uav_id, result.rows, result.cols, result.p, stamp=_stamp_seconds(c.t_ns))
+            on_capture(CoreCapture(v.uav_id, stamp, np.array(position, dtype=float),
+                                   np.array(c.orientation, dtype=float), camera))
+        self.tracker.process_capture(CaptureIn(
+            v.uav_id, v.uav_id, c.sequence, stamp, MAP_FRAME, position, tuple(c.orientation),
+            camera.horizontal_fov, camera.vertical_fov, camera.image_width, camera.image_height, camera.name))
         return self.state.eta()
 
     def undetected(self) -> np.ndarray:
@@ -326,7 +333,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
     grid = world.terrain.grid
     elevation32 = _as_float32(world.terrain.elevation)
     sim = _sim_world(params["sim_uav"], grid, elevation32)
-    coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior))
+    coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior), world.terrain.anchor)
     planner = _Planner(params["planner"], world) if config.planner == "hedac" else _Lawnmower(params["planner"], world)
     controllers = {u.id: _Controller(params[f"controller_{u.id}"], config.controller, world, grid, elevation32)
                    for u in config.uavs}
