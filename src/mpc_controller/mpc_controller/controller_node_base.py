@@ -19,6 +19,7 @@ import dataclasses
 import math
 import time
 import traceback
+from typing import Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -214,25 +215,18 @@ class ControllerNodeBase(Node):
         if pending is None:
             return
         _, (stamp, state) = pending
-        self._begin_step(state.t)
         x, y = float(state.position[0]), float(state.position[1])
         phase = self.link.phase_at(state.t, x, y)
-        started = time.perf_counter()
-        try:
+
+        def step() -> Command:
             home = self._watch.home_route(phase, x, y)
             if home is not None:
                 self.controller.set_route(Route(np.array(home, dtype=float)))
             if phase in (link_loss.KEEP_ROUTE, link_loss.RETURN_HOME):
-                command = dataclasses.replace(self.controller.step(state, self._dt), mode=phase)
-            else:
-                command = self.controller.hold(state, phase)
-        except Exception as exc:  # keep running: answer with hover and say why
-            self._counters.errors += 1
-            self.get_logger().error(f"link-loss step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
-                                    throttle_duration_sec=5.0)
-            command = self.controller.hover("error")
-        self._counters.step_time += time.perf_counter() - started
-        self._publish(stamp, command, state)
+                return dataclasses.replace(self.controller.step(state, self._dt), mode=phase)
+            return self.controller.hold(state, phase)
+
+        self._answer(stamp, state, step, "link-loss step")
 
     # --- answering ----------------------------------------------------------------------
     def _try_answer(self) -> None:
@@ -248,13 +242,18 @@ class ControllerNodeBase(Node):
                 self.get_logger().debug(f"odometry t={t:.3f} s waits for {what}")
             return
         _, (stamp, state) = ready
+        self._answer(stamp, state, lambda: self.controller.step(state, self._dt), "controller step")
+
+    def _answer(self, stamp, state: VehicleState, step: Callable[[], Command], what: str) -> None:
+        """Answer one odometry with ``step()``'s command, timed; a failed step is answered
+        with a hover, counted and logged (the node keeps running)."""
         self._begin_step(state.t)
         started = time.perf_counter()
         try:
-            command = self.controller.step(state, self._dt)
+            command = step()
         except Exception as exc:  # keep running: answer with hover and say why
             self._counters.errors += 1
-            self.get_logger().error(f"controller step failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
+            self.get_logger().error(f"{what} failed at t={state.t:.3f} s: {exc}\n{traceback.format_exc()}",
                                     throttle_duration_sec=5.0)
             command = self.controller.hover("error")
         self._counters.step_time += time.perf_counter() - started
