@@ -4,7 +4,8 @@ in a lockstep step for the coverage node's acknowledgements of the captures, for
 controller's setpoint, and the pace while the ground is unreachable
 (:class:`sim_uav.loop.GroundLink`); free-running, the real-time pace. Every wait of a step
 is bounded by ``timeout`` wall seconds; what timed out is counted, logged (the first few,
-then every 100th) and, once, sent to ``/mission/events``.
+then every 100th) and, once, sent to ``/mission/events``. The setpoints come in here too
+(:meth:`LockstepWaits.take_setpoint`): one flown answers its vehicle's setpoint wait.
 """
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ from typing import Any, Callable
 
 from sar_common import names
 from sar_common.rate_limit import should_log
-from sim_uav.loop import GroundLink
-from sim_uav.world import NS, SimVehicle, SimWorld
+from sim_uav.loop import GroundLink, setpoint_report
+from sim_uav.world import ACCEPTED, NS, SimVehicle, SimWorld
 
 
 class LockstepWaits:
@@ -28,6 +29,20 @@ class LockstepWaits:
 
     def setpoint_answered(self, v: SimVehicle) -> None:
         self.answered_wall[v.uav_id] = time.monotonic()
+
+    def take_setpoint(self, v: SimVehicle, stamp_ns: int, vx: float, vy: float, vz: float, yaw_rate: float,
+                      frame_id: str) -> None:
+        """A setpoint came for ``v``: the world judges it; what is flown answers ``v``'s turn and
+        a rejection is logged (:func:`sim_uav.loop.setpoint_report`)."""
+        outcome = self.world.accept_setpoint(v, stamp_ns, vx, vy, vz, yaw_rate, frame_id)
+        if outcome is ACCEPTED:  # the lockstep's hot path: nothing more to judge
+            self.setpoint_answered(v)
+            return
+        answered, error = setpoint_report(outcome, v, stamp_ns, self.world.now_ns, frame_id)
+        if answered:
+            self.setpoint_answered(v)
+        if error is not None:
+            self.log.error(error)
 
     def spin_until(self, wall: float) -> None:
         while (remaining := wall - time.monotonic()) > 0.0:

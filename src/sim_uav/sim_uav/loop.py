@@ -7,7 +7,8 @@ the lockstep, the pacing, what is published. :class:`GroundLink` decides when a 
 coverage node means the ground is unreachable and how fast simulated time runs meanwhile
 (docs/ARCHITECTURE.md, "Simulated time and lockstep"); the node passes it wall times.
 :func:`missing_peers` names whom the first step still waits for, :func:`setpoint_report`
-judges a setpoint's outcome, :class:`PhaseTimes` and :class:`RunStats` sum up the loop.
+judges a setpoint's outcome, :class:`PhaseTimes` and :class:`RunStats` sum up the loop,
+:func:`config_line` and :func:`start_line` are the startup's log lines.
 """
 from __future__ import annotations
 
@@ -226,6 +227,14 @@ def setpoint_report(outcome: str, v: sim_world.SimVehicle, stamp_ns: int, now_ns
         return True, (f"{v.uav_id}: non-finite setpoint at t={stamp_ns / NS:.3f} s: flying hover "
                       f"({v.rejected_setpoints} so far)")
     return True, None
+
+
+def config_line(world: sim_world.SimWorld, config: LoopConfig) -> str:
+    """The node's first log line: the fleet and how it will step."""
+    return (f"{len(world.vehicles)} UAV(s) {[v.uav_id for v in world.vehicles]}, dt {world.dt_ns / NS} s, "
+            f"lockstep {world.config.lockstep} (timeout {config.lockstep_timeout} s), "
+            f"coverage ack {config.wait_for_coverage_ack}, max sim time {config.max_ns / NS or 'unlimited'}; "
+            f"waiting for {names.TERRAIN_ELEVATION}")
 
 
 def start_line(v: sim_world.SimVehicle) -> str:

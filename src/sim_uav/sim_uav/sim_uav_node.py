@@ -1,12 +1,13 @@
 """sim_uav: N simulated multirotors in one process, the graph's lockstep time source.
 
 The world (vehicles, ground, capture schedule, setpoint braking, people) is
-:class:`sim_uav.world.SimWorld`, the waits are :class:`sim_uav.lockstep_waits.LockstepWaits`
-and the loop's bookkeeping is :mod:`sim_uav.loop`; this node wires them to topics. The step,
-the ground link, the topics and frames it publishes, the setpoints it takes, the images and
-the people are described in docs/ARCHITECTURE.md ("Simulated time and lockstep", "sim_uav's
-topics"). The dynamics never read the wall clock: with ``lockstep`` a given seed and
-sequence of setpoints give bit-identical trajectories.
+:class:`sim_uav.world.SimWorld`, the waits are :class:`sim_uav.lockstep_waits.LockstepWaits`,
+the order of a run is :class:`sim_uav.sim_run.SimRun` and the loop's bookkeeping is
+:mod:`sim_uav.loop`; this node wires them to topics. The step, the ground link, the topics
+and frames it publishes, the setpoints it takes, the images and the people are described in
+docs/ARCHITECTURE.md ("Simulated time and lockstep", "sim_uav's topics"). The dynamics never
+read the wall clock: with ``lockstep`` a given seed and sequence of setpoints give
+bit-identical trajectories.
 """
 from __future__ import annotations
 
@@ -36,8 +37,8 @@ from sim_uav import people as people_model
 from sim_uav import world as sim_world
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
 from sim_uav.lockstep_waits import LockstepWaits
-from sim_uav.loop import GroundLink, LoopConfig, PhaseTimes, RunStats, UavEndpoints, missing_peers, setpoint_report, \
-    start_line
+from sim_uav.loop import GroundLink, LoopConfig, UavEndpoints, config_line, missing_peers
+from sim_uav.sim_run import Outputs, SimRun
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
     from tf2_msgs.msg import TFMessage
@@ -45,11 +46,6 @@ except ImportError:  # pragma: no cover - depends on the installation
     TFMessage = None
 
 NS = sim_world.NS
-# After the controllers matched, let discovery finish in the other direction too
-# (their setpoint writers matching our readers) so the first setpoint is not lost.
-DISCOVERY_SETTLE = 0.5   # [wall s]
-# Every this many steps, /mission/events gets the loop's mean wall time per phase ("phases").
-PHASE_EVENT_STEPS = 500
 CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknowledge the last samples
 
 
@@ -95,10 +91,8 @@ class SimUav(Node):
             self._world = sim_world.SimWorld(fleet.specs(), world_config)
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
-        self._lockstep, self._timeout, self._images = world_config.lockstep, c.lockstep_timeout, c.publish_images
-        self._wait_ack, self._max_ns = c.wait_for_coverage_ack, c.max_ns
+        self._images = c.publish_images
         self._link = GroundLink(c.ground_link_timeout, c.ground_link_loss_real_time_factor)
-        self._phases = PhaseTimes()
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.RELIABLE)
         self._events_pub = self.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
@@ -118,12 +112,12 @@ class SimUav(Node):
         self._io_of = {io.v.uav_id: io for io in self._io}
         subs += [io.setpoint_sub for io in self._io]
         self._waiter = SubscriptionWaiter(self, subs)
-        self._waits = LockstepWaits(self._world, self._waiter, self._link, self._timeout, self.get_logger(), self._event)
+        self._waits = LockstepWaits(self._world, self._waiter, self._link, c.lockstep_timeout, self.get_logger(),
+                                    self._event)
+        self._run = SimRun(self._waits, c, Outputs(self._publish_state, self._publish_captures,
+                                                   self._publish_ground_truth, self._publish_static_tf))
         self._clock_msg = Clock()
-        self.get_logger().info(
-            f"{len(self._io)} UAV(s) {[io.v.uav_id for io in self._io]}, dt {self._world.dt_ns / NS} s, "
-            f"lockstep {self._lockstep} (timeout {self._timeout} s), coverage ack {self._wait_ack}, "
-            f"max sim time {self._max_ns / NS or 'unlimited'}; waiting for {names.TERRAIN_ELEVATION}")
+        self.get_logger().info(config_line(self._world, c))
 
     # ------------------------------------------------------------------ callbacks
     def _on_terrain(self, msg: RasterField) -> None:
@@ -148,17 +142,9 @@ class SimUav(Node):
         self._waits.status_heard({e.uav_id: int(e.images) for e in msg.uavs})
 
     def _on_setpoint(self, io: _Io, msg: TwistStamped) -> None:
-        v, stamp = io.v, state_msgs.time_to_ns(msg.header.stamp)
         lin = msg.twist.linear
-        outcome = self._world.accept_setpoint(v, stamp, lin.x, lin.y, lin.z, msg.twist.angular.z, msg.header.frame_id)
-        if outcome is sim_world.ACCEPTED:  # the lockstep's hot path: nothing more to judge
-            self._waits.setpoint_answered(v)
-            return
-        answered, error = setpoint_report(outcome, v, stamp, self._world.now_ns, msg.header.frame_id)
-        if answered:
-            self._waits.setpoint_answered(v)
-        if error is not None:
-            self.get_logger().error(error)
+        self._waits.take_setpoint(io.v, state_msgs.time_to_ns(msg.header.stamp), lin.x, lin.y, lin.z,
+                                  msg.twist.angular.z, msg.header.frame_id)
 
     # ------------------------------------------------------------------ publishing
     def _event(self, event: str, **fields) -> None:
@@ -221,25 +207,6 @@ class SimUav(Node):
             self._tf_pub.publish(TFMessage(transforms=transforms))
 
     # ------------------------------------------------------------------ waits
-    def _wait_for_startup(self) -> None:
-        """The terrain (for ever), with images the people's zones (bounded), then a chance for
-        the controllers, the coverage node and any recorder to be discovered, so that
-        neither step 0 nor the first capture is lost."""
-        log, timeout = self.get_logger(), self._config.startup_timeout
-        self._waits.wait_for_terrain()
-        for uav in self._world.start():
-            log.error(f"{uav}: no terrain height at the start point; using z = 0")
-        for v in self._world.vehicles:
-            log.info(start_line(v))
-        self._publish_static_tf()
-        if self._images and self._waits.spin_while(lambda: not self._world.people_placed, timeout):
-            log.warning(f"no usable {names.SEARCH_AREA} within {timeout} s: images show no people until it arrives")
-        if self._world.people_placed:
-            self._publish_ground_truth()
-        missing = self._waits.wait_for_peers(self._missing_peers, timeout, DISCOVERY_SETTLE)
-        if missing:
-            log.warning(f"starting without {', '.join(missing)}: not discovered within {timeout} s")
-
     def _missing_peers(self) -> list[str]:
         uavs = [UavEndpoints(io.v.uav_id,
                              io.setpoint_sub.get_publisher_count() > 0 and io.odom_pub.get_subscription_count() > 0,
@@ -253,49 +220,13 @@ class SimUav(Node):
 
     # ------------------------------------------------------------------ the loop
     def phase_means(self) -> dict[str, float]:
-        """Mean wall seconds per step in each phase of the loop so far (:class:`PhaseTimes`)."""
-        return self._phases.means(self._world.step_count)
+        """Mean wall seconds per step in each phase of the loop so far (:class:`sim_uav.loop.PhaseTimes`)."""
+        return self._run.phase_means()
 
     def run(self) -> None:
         """Simulate until ``max_sim_time`` (or forever); returns on shutdown or the end."""
-        world = self._world
-        self._wait_for_startup()
-        self._event("started", uav_ids=[v.uav_id for v in world.vehicles], dt=world.dt_ns / NS,
-                    lockstep=self._lockstep)
-        self._publish_state()
-        stats = RunStats(time.monotonic(), self._waiter.blocked_time, time.process_time())
-        clock = time.perf_counter
-        while True:
-            # the last state's setpoints are awaited too: they confirm it was delivered
-            t0 = clock()
-            if self._lockstep:
-                self._waits.wait_for_setpoints()
-            else:
-                self._waits.pace_free(stats.wall_start, self._config.real_time_factor)
-            t1 = clock()
-            if self._max_ns and world.now_ns >= self._max_ns:
-                self._phases.add(t1 - t0, 0.0, 0.0)
-                break
-            self._waits.pace_without_ground()
-            due = self._publish_captures(world.advance())
-            if world.ground_truth_due():
-                self._publish_ground_truth()
-            t2 = clock()
-            if due and self._wait_ack:
-                self._waits.wait_for_acks(due)
-            t3 = clock()
-            self._publish_state()
-            self._phases.add(t1 - t0, clock() - t3 + t2 - t1, t3 - t2)
-            if world.step_count % PHASE_EVENT_STEPS == 0:
-                self._event("phases", steps=world.step_count, wall_s_per_step=self.phase_means())
-            line = stats.progress(time.monotonic(), world.now_ns, world.dt_ns, world.step_count, world.counters)
-            if line is not None:
-                self.get_logger().info(line)
-        if not self._lockstep:
-            self._waits.spin_until(time.monotonic() + 0.2)  # let reliable data reach the subscribers before exiting
-        self.get_logger().info(stats.summary(time.monotonic(), self._waiter.blocked_time, time.process_time(),
-                                             world.step_count, world.counters()))
-        self._event("finished", steps=world.step_count, counters=world.counters())
+        self._run.startup(self._missing_peers)
+        self._run.run()
 
     def request_stop(self) -> None:
         """Stop :meth:`run` from another thread (it returns by ShutdownRequested)."""
