@@ -11,7 +11,8 @@ two-host tests make their own namespaces inside the worker's, as they do outside
 
 The ``ros_domain`` fixture hands each test a ROS_DOMAIN_ID of its own (``new_ros_domain``
 one more for module fixtures and tests that need several), so that a node a previous test
-left behind in the same worker cannot reach the next test's.
+left behind in the same worker cannot reach the next test's. ``context`` is an rclpy context
+on such a domain, ``new_ros_context`` makes as many as a test needs.
 
 Needs root (CI and the development machines run as root). Without it, a parallel run stops
 at once with the reason; ``-n 0`` (or a plain ``python -m pytest``) runs serially as before.
@@ -58,6 +59,34 @@ def ros_domain() -> int:
 def new_ros_domain():
     """For module fixtures and tests that need several: call it for each new domain id."""
     return _allocate_domain
+
+
+@pytest.fixture
+def new_ros_context(new_ros_domain):
+    """make() -> (an rclpy context initialised on a new domain, that domain id), for nodes
+    created in the test process; each context made is shut down after the test."""
+    import rclpy  # here, not at the top: most test files never start ROS
+    from rclpy.context import Context
+
+    contexts = []
+
+    def make() -> tuple[Context, int]:
+        domain_id = new_ros_domain()
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain_id)
+        contexts.append(ctx)
+        return ctx, domain_id
+
+    yield make
+    for ctx in contexts:
+        if ctx.ok():  # a test may have shut its context down itself
+            rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def context(new_ros_context):
+    """One rclpy context on the test's own domain, for nodes created in this process."""
+    return new_ros_context()[0]
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -1,7 +1,7 @@
 """sim_uav as a separate process against an echo controller in the test process:
 lockstep clock, captures, determinism, timeouts and the coverage acknowledgement.
 
-Each run uses its own ROS_DOMAIN_ID (the ros_context fixture) and kills the process it starts.
+Each run uses its own ROS_DOMAIN_ID (the new_ros_context fixture) and kills the process it starts.
 """
 from __future__ import annotations
 
@@ -12,8 +12,6 @@ import time
 from pathlib import Path
 
 import pytest
-import rclpy
-from rclpy.context import Context
 
 from sim_uav.echo_peer import NS, EchoPeer, start_sim, stamp_ns, stop
 
@@ -26,24 +24,6 @@ pytestmark = pytest.mark.slow
 
 DT_NS = 100_000_000
 GROUND = 100.0
-
-
-@pytest.fixture
-def ros_context(new_ros_domain):
-    """make() -> (a context on a new domain, that domain), shut down after the test."""
-    contexts = []
-
-    def make() -> tuple[Context, int]:
-        domain_id = new_ros_domain()
-        ctx = Context()
-        rclpy.init(context=ctx, domain_id=domain_id)
-        contexts.append(ctx)
-        return ctx, domain_id
-
-    yield make
-    for ctx in contexts:
-        if ctx.ok():
-            rclpy.shutdown(context=ctx)
 
 
 def counters_from_log(text: str) -> dict:
@@ -109,10 +89,10 @@ TWO_UAVS = {
 
 
 @pytest.mark.timeout(120)
-def test_lockstep_clock_captures_and_determinism(ros_context, tmp_path):
+def test_lockstep_clock_captures_and_determinism(new_ros_context, tmp_path):
     runs = []
     for _ in range(2):
-        peer, log, rc = run_sim(*ros_context(), TWO_UAVS, tmp_path, command=nan_at_25)
+        peer, log, rc = run_sim(*new_ros_context(), TWO_UAVS, tmp_path, command=nan_at_25)
         assert rc == 0, log[-3000:]
         runs.append((peer, log))
     peer, log = runs[0]
@@ -187,7 +167,7 @@ def test_lockstep_clock_captures_and_determinism(ros_context, tmp_path):
 
 
 @pytest.mark.timeout(90)
-def test_timeout_logs_counts_and_brakes(ros_context, tmp_path):
+def test_timeout_logs_counts_and_brakes(new_ros_context, tmp_path):
     params = {
         "uav_ids": ["uav0"],
         "start_height": 30.0,
@@ -197,7 +177,7 @@ def test_timeout_logs_counts_and_brakes(ros_context, tmp_path):
         "setpoint_decay_time": 0.5,
     }
     stop_at = 2.0  # the controller answers up to t = 2.0 s, then falls silent
-    peer, log, rc = run_sim(*ros_context(), params, tmp_path, answer_until=stop_at,
+    peer, log, rc = run_sim(*new_ros_context(), params, tmp_path, answer_until=stop_at,
                             command=lambda u, k, o: (8.0, 0.0, 0.0, 0.0))
     assert rc == 0, log[-3000:]
     assert peer.clock == [k * DT_NS for k in range(51)]  # it never froze
@@ -215,8 +195,8 @@ def test_timeout_logs_counts_and_brakes(ros_context, tmp_path):
 
 
 @pytest.mark.timeout(90)
-def test_coverage_ack_blocks_the_clock(ros_context, tmp_path):
-    ctx, domain = ros_context()
+def test_coverage_ack_blocks_the_clock(new_ros_context, tmp_path):
+    ctx, domain = new_ros_context()
     params = {
         "uav_ids": ["uav0"],
         "capture_interval": [0.5],
@@ -257,7 +237,7 @@ def test_coverage_ack_blocks_the_clock(ros_context, tmp_path):
 
 
 @pytest.mark.timeout(60)
-def test_free_running_paced_and_hovering_without_setpoints(ros_context, tmp_path):
+def test_free_running_paced_and_hovering_without_setpoints(new_ros_context, tmp_path):
     params = {
         "uav_ids": ["uav0", "uav1"],
         "start_offsets": [10.0, -20.0],  # uav1 gets the default spacing: (5, 0)
@@ -267,7 +247,7 @@ def test_free_running_paced_and_hovering_without_setpoints(ros_context, tmp_path
         "max_sim_time": 2.0,
         "wait_for_coverage_ack": False,
     }
-    peer, log, rc = run_sim(*ros_context(), params, tmp_path, answer_until=-1.0)
+    peer, log, rc = run_sim(*new_ros_context(), params, tmp_path, answer_until=-1.0)
     assert rc == 0, log[-3000:]
     assert peer.clock == [k * DT_NS for k in range(21)]
     paced = peer.clock_wall[-1] - peer.clock_wall[0]

@@ -1,7 +1,7 @@
 """People placement (pure) and sim_uav's camera images over DDS.
 
 The node tests run sim_uav as a separate process against the echo controller of
-sim_uav.echo_peer, each on its own ROS_DOMAIN_ID (ros_domain), and kill the process they start.
+sim_uav.echo_peer, each on its own ROS_DOMAIN_ID (new_ros_context), and kill the process they start.
 """
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import shapely
 from geometry_msgs.msg import Point32, PoseArray
 from rclpy.context import Context
@@ -154,9 +153,7 @@ class Recorder(EchoPeer):
         return callback
 
 
-def _run(domain: int, params: dict, tmp_path: Path, zones, wall_limit: float = 60.0, **peer_kwargs):
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
+def _run(ctx: Context, domain: int, params: dict, tmp_path: Path, zones, wall_limit: float = 60.0, **peer_kwargs):
     log_path = tmp_path / f"sim_{domain}.log"
     proc = start_sim(params, domain, log_path)
     peer = Recorder(["uav0"], zones, context=ctx, **peer_kwargs)
@@ -169,17 +166,16 @@ def _run(domain: int, params: dict, tmp_path: Path, zones, wall_limit: float = 6
         stop(proc)
         log = log_path.read_text()
         peer.close()
-        rclpy.shutdown(context=ctx)
     assert finished, f"sim did not finish within {wall_limit} s:\n{log[-3000:]}"
     assert proc.returncode == 0, log[-3000:]
     return peer, log
 
 
 @pytest.mark.timeout(120)
-def test_images_and_info_before_each_capture(tmp_path, ros_domain):
+def test_images_and_info_before_each_capture(tmp_path, new_ros_context):
     params = {"uav_ids": ["uav0"], "max_sim_time": 6.5, "wait_for_coverage_ack": False, "capture_interval": [2.0],
               "publish_images": True, "image_downscale": 16.0, "people_total": 40, "people_seed": 2}
-    peer, log = _run(ros_domain, params, tmp_path, TEST_ZONES)
+    peer, log = _run(*new_ros_context(), params, tmp_path, TEST_ZONES)
     caps = peer.captures["uav0"]
     assert [stamp_ns(c.header.stamp) for c in caps] == [2 * 10**9, 4 * 10**9, 6 * 10**9]
     assert [stamp_ns(i.header.stamp) for i in peer.images] == [stamp_ns(c.header.stamp) for c in caps]
@@ -216,13 +212,13 @@ def test_images_and_info_before_each_capture(tmp_path, ros_domain):
 
 
 @pytest.mark.timeout(120)
-def test_people_seen_from_low_height_and_walking_ground_truth(tmp_path, ros_domain):
+def test_people_seen_from_low_height_and_walking_ground_truth(tmp_path, new_ros_context):
     """A crowd right under the start point is in the images; walking people's truth updates."""
     crowd = [people_model.ZoneSpec("H", np.array([[-6.0, -4.0], [6.0, -4.0], [6.0, 4.0], [-6.0, 4.0]]), 1.0)]
     params = {"uav_ids": ["uav0"], "max_sim_time": 4.5, "wait_for_coverage_ack": False, "capture_interval": [2.0],
               "publish_images": True, "image_downscale": 8.0, "people_total": 30, "people_operators": 0,
               "start_height": 20.0, "people_walk_speed": 0.5, "ground_truth_period": 1.0}
-    peer, log = _run(ros_domain, params, tmp_path, crowd, command=lambda u, k, o: (0.0, 0.0, 0.0, 0.0))  # hover
+    peer, log = _run(*new_ros_context(), params, tmp_path, crowd, command=lambda u, k, o: (0.0, 0.0, 0.0, 0.0))  # hover
     assert len(peer.images) == 2
     # the crowd changes the picture: clothing colours far from the grey/green ground
     img = np.frombuffer(peer.images[0].data, np.uint8).reshape(peer.images[0].height, peer.images[0].width, 3)

@@ -10,7 +10,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
 from rclpy.parameter import Parameter
 
@@ -186,27 +185,22 @@ def test_parameter_schemas_cover_the_package_yaml(node_class, yaml_path, node_ke
     assert set(params) - {"use_sim_time"} <= set(declared)
 
 
-def test_sim_declares_its_schemas_with_ranges():
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=58)
+def test_sim_declares_its_schemas_with_ranges(context):
+    node = SimUav(context=context, parameter_overrides=[Parameter("uav_ids", Parameter.Type.STRING_ARRAY,
+                                                              ["uav0", "uav1"])])
     try:
-        node = SimUav(context=ctx, parameter_overrides=[Parameter("uav_ids", Parameter.Type.STRING_ARRAY,
-                                                                  ["uav0", "uav1"])])
-        try:
-            for name in _schema_names(SimUav):
-                assert node.has_parameter(name), name
-            assert node.get_parameter("dt").value == 0.1
-            assert node.describe_parameter("dt").floating_point_range[0].from_value == 1e-3
-            assert node.describe_parameter("start_yaw").floating_point_range[0].to_value == pytest.approx(math.pi)
-            assert node.describe_parameter("seed").integer_range[0].from_value == 0
-            assert [v.uav_id for v in node._world.vehicles] == ["uav0", "uav1"]
-            assert node._world.dt_ns == 100_000_000
-        finally:
-            node.close()
-        with pytest.raises(ParameterError, match="dt"):
-            SimUav(context=ctx, parameter_overrides=[Parameter("dt", Parameter.Type.DOUBLE, 2.0)])
+        for name in _schema_names(SimUav):
+            assert node.has_parameter(name), name
+        assert node.get_parameter("dt").value == 0.1
+        assert node.describe_parameter("dt").floating_point_range[0].from_value == 1e-3
+        assert node.describe_parameter("start_yaw").floating_point_range[0].to_value == pytest.approx(math.pi)
+        assert node.describe_parameter("seed").integer_range[0].from_value == 0
+        assert [v.uav_id for v in node._world.vehicles] == ["uav0", "uav1"]
+        assert node._world.dt_ns == 100_000_000
     finally:
-        rclpy.shutdown(context=ctx)
+        node.close()
+    with pytest.raises(ParameterError, match="dt"):
+        SimUav(context=context, parameter_overrides=[Parameter("dt", Parameter.Type.DOUBLE, 2.0)])
 
 
 def test_take_terrain_hands_over_or_refuses():
