@@ -1,5 +1,5 @@
 """Parameters of the mcap_recorder node (no rclpy): the output, the topic selection, the
-MCAP chunks and the buffers."""
+MCAP chunks and the buffers; and what the node makes of them (the filter, the open file)."""
 from __future__ import annotations
 
 import json
@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 
 from sar_common.parameters import param
 
-from mission_recorder.mcap_writer import COMPRESSIONS
+from mission_recorder.mcap_writer import COMPRESSIONS, DEFAULT_ROS_DISTRO, RunWriter
+from mission_recorder.selection import TopicFilter
 
 
 @dataclass(frozen=True)
@@ -59,3 +60,30 @@ def output_path(output: str, utc: time.struct_time) -> str:
     if not output:
         output = time.strftime("mission_%Y%m%d-%H%M%S.mcap", utc)
     return os.path.abspath(os.path.expanduser(output))
+
+
+def parse_selection(c: RecorderNodeConfig) -> tuple[dict[str, dict[str, str]], TopicFilter]:
+    """The ``metadata`` records and the topic filter of ``c``; ValueError naming the bad parameter."""
+    records = metadata_records(c.metadata)
+    # an empty list on the command line or in YAML arrives as "not set" (None)
+    return records, TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
+
+
+def open_writer(output: str, c: RecorderNodeConfig, records: dict[str, dict[str, str]]) -> RunWriter:
+    """The run's MCAP file at ``output`` (an :func:`output_path`), ``records`` written first."""
+    writer = RunWriter(
+        output,
+        chunk_size=c.chunk_size,
+        compression=c.compression,
+        overwrite=c.overwrite,
+        ros_distro=os.environ.get("ROS_DISTRO", DEFAULT_ROS_DISTRO),
+    )
+    for name, entries in records.items():
+        writer.add_metadata(name, entries)
+    return writer
+
+
+def startup_text(output: str, c: RecorderNodeConfig, sim_time: bool) -> str:
+    """The node's first log line: where it records, how often it flushes, which time it stamps."""
+    return (f"recording to {output} (flush every {c.flush_period:g} s, {c.compression} chunks of "
+            f"{c.chunk_size} B, {'simulated' if sim_time else 'system'} time)")

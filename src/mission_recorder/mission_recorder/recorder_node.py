@@ -6,13 +6,13 @@ one publisher, with a QoS matching the publishers' offers (:mod:`mission_recorde
 Receive stamps: :mod:`mission_recorder.stamps`; missed samples, counted and written as the
 metadata record ``recording_losses`` on close: :mod:`mission_recorder.losses` (whoever stops
 a recording must first let the writers' reliable repairs finish:
-``Publisher.wait_for_all_acked``). Every ``flush_period`` (wall time) the open chunk is
-written and fsynced. SIGINT, SIGTERM and rclpy shutdown close the file cleanly; after
-SIGKILL run ``mcap_recover`` on it. The MCAP logic is :mod:`mission_recorder.mcap_writer`.
+``Publisher.wait_for_all_acked``). Which topics are recorded or ignored, and what each
+channel holds: :mod:`mission_recorder.catalog`. Every ``flush_period`` (wall time) the open
+chunk is written and fsynced. SIGINT, SIGTERM and rclpy shutdown close the file cleanly;
+after SIGKILL run ``mcap_recover`` on it. The MCAP logic is :mod:`mission_recorder.mcap_writer`.
 """
 from __future__ import annotations
 
-import os
 import sys
 import time
 from functools import partial
@@ -27,12 +27,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sar_common.ros.node_main import run_node, with_message_info
 from sar_common.ros.params import ParameterError, declare_dataclass
 
+from mission_recorder.catalog import CHECK, NEW, TopicCatalog, plan_channel, recording_text
 from mission_recorder.losses import SequenceGapCounter, close_report
-from mission_recorder.mcap_writer import RunWriter
-from mission_recorder.node_config import RecorderNodeConfig, metadata_records, output_path
+from mission_recorder.node_config import RecorderNodeConfig, open_writer, output_path, parse_selection, startup_text
 from mission_recorder.schemas import SchemaNotFoundError, import_message_type
-from mission_recorder.selection import (
-    OfferedQos, RequestedQos, TopicFilter, adapt_request, is_compatible, offered_qos_yaml)
+from mission_recorder.selection import OfferedQos, RequestedQos, adapt_request, offered_qos_yaml
 from mission_recorder.stamps import ClockWatch, PreClockBuffer
 
 NODE_NAME = "mcap_recorder"
@@ -68,45 +67,26 @@ class McapRecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         c: RecorderNodeConfig = declare_dataclass(self, RecorderNodeConfig)
-        output, chunk_size, compression, buffer_mb = c.output, c.chunk_size, c.compression, c.pre_clock_buffer_mb
-        self._flush_period = c.flush_period
-        self._discovery_period = c.discovery_period
         self._depth = c.qos_depth
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
         try:
-            records = metadata_records(c.metadata)
-            # an empty list on the command line or in YAML arrives as "not set" (None)
-            self._filter = TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
+            records, topic_filter = parse_selection(c)
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
-        output = output_path(output, time.gmtime())
-        self._writer = RunWriter(
-            output,
-            chunk_size=chunk_size,
-            compression=compression,
-            overwrite=c.overwrite,
-            ros_distro=os.environ.get("ROS_DISTRO", "jazzy"),
-        )
-        for name, entries in records.items():
-            self._writer.add_metadata(name, entries)
-        self.output = output
-        self._recording: dict[str, tuple[Any, RequestedQos]] = {}
-        self._ignored: dict[str, str] = {}
-        self._warned: set[tuple[str, str]] = set()
+        self.output = output_path(c.output, time.gmtime())
+        self._writer = open_writer(self.output, c, records)
+        self._topics = TopicCatalog(topic_filter)
         self._gaps = SequenceGapCounter()
-        self._pending = PreClockBuffer(int(buffer_mb * 1e6))
+        self._pending = PreClockBuffer(int(c.pre_clock_buffer_mb * 1e6))
         self._clock_watch = ClockWatch()
         self._closed = False
         self._batching: bool | None = None
         self.failed = False
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.context.on_shutdown(self.close)
-        self.create_timer(self._discovery_period, self._discover, clock=self._wall)
-        self.create_timer(self._flush_period, self._flush, clock=self._wall)
-        self.get_logger().info(
-            f"recording to {output} (flush every {self._flush_period:g} s, {compression} chunks of "
-            f"{chunk_size} B, {'simulated' if self._use_sim_time else 'system'} time)"
-        )
+        self.create_timer(c.discovery_period, self._discover, clock=self._wall)
+        self.create_timer(c.flush_period, self._flush, clock=self._wall)
+        self.get_logger().info(startup_text(self.output, c, self._use_sim_time))
         self._discover()
 
     # --- discovery ------------------------------------------------------------
@@ -114,13 +94,10 @@ class McapRecorderNode(Node):
         if self._closed:
             return
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._ignored:
-                continue
-            if topic in self._recording:
+            todo = self._topics.triage(topic)
+            if todo == CHECK:
                 self._check_new_publishers(topic)
-                continue
-            if not self._filter(topic):
-                self._ignored[topic] = "filtered"
+            if todo != NEW:
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:
@@ -130,26 +107,21 @@ class McapRecorderNode(Node):
     def unrecorded_topics(self) -> list[str]:
         """Published topics the filter selects that are not recorded yet (until the next discovery)."""
         return [topic for topic, _ in self.get_topic_names_and_types()
-                if topic not in self._recording and topic not in self._ignored and self._filter(topic)
-                and self.get_publishers_info_by_topic(topic)]
+                if self._topics.is_candidate(topic) and self.get_publishers_info_by_topic(topic)]
 
     def _start_recording(self, topic: str, types: list[str], infos: list[Any]) -> None:
-        type_name = infos[0].topic_type
-        if len(set(types)) > 1:
-            self.get_logger().warning(f"{topic} carries several types {types}; recording {type_name} only")
-        same_type = [i for i in infos if i.topic_type == type_name]
-        offers = [offered_from_profile(i.qos_profile) for i in same_type]
+        plan = plan_channel(topic, types, infos)
+        type_name = plan.type_name
+        if plan.warning is not None:
+            self.get_logger().warning(plan.warning)
         try:
             msg_class = import_message_type(type_name)
         except (ImportError, SchemaNotFoundError) as exc:
             self._ignore(topic, f"cannot load Python type {type_name}: {exc}")
             return
-        request = adapt_request(topic, offers, self._depth)
-        type_hash = str(same_type[0].topic_type_hash)
+        request = adapt_request(topic, plan.offers, self._depth)
         try:
-            self._writer.add_channel(
-                topic, type_name, offered_qos_yaml(offers), type_hash if type_hash.startswith("RIHS01_") else None
-            )
+            self._writer.add_channel(topic, type_name, offered_qos_yaml(plan.offers), plan.type_hash)
         except SchemaNotFoundError as exc:
             self._ignore(topic, f"no message definition for {type_name}: {exc}")
             return
@@ -161,28 +133,17 @@ class McapRecorderNode(Node):
             msg_class, topic, with_message_info(partial(self._on_message, topic)), subscription_profile(request), raw=True,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
         )
-        self._recording[topic] = (subscription, request)
-        self.get_logger().info(
-            f"recording {topic} [{type_name}] ({'reliable' if request.reliable else 'best effort'}, "
-            f"{'transient local' if request.transient_local else 'volatile'}, {len(offers)} publisher(s))"
-        )
+        self._topics.record(topic, subscription, request)
+        self.get_logger().info(recording_text(topic, type_name, request, len(plan.offers)))
 
     def _ignore(self, topic: str, reason: str) -> None:
-        self._ignored[topic] = reason
-        self.get_logger().error(f"not recording {topic}: {reason}")
+        self.get_logger().error(self._topics.ignore(topic, reason))
 
     def _check_new_publishers(self, topic: str) -> None:
-        _, request = self._recording[topic]
-        for info in self.get_publishers_info_by_topic(topic):
-            key = (topic, bytes(info.endpoint_gid).hex())
-            if key in self._warned or is_compatible(request, offered_from_profile(info.qos_profile)):
-                continue
-            self._warned.add(key)
-            self.get_logger().warning(
-                f"{topic}: publisher {info.node_namespace.rstrip('/')}/{info.node_name} offers QoS "
-                "incompatible with the recording subscription (subscribed when the topic first "
-                "appeared); its messages are not recorded"
-            )
+        publishers = ((bytes(i.endpoint_gid).hex(), f"{i.node_namespace.rstrip('/')}/{i.node_name}", i.qos_profile)
+                      for i in self.get_publishers_info_by_topic(topic))
+        for warning in self._topics.incompatible(topic, publishers):
+            self.get_logger().warning(warning)
 
     # --- data -----------------------------------------------------------------
     def _log_time(self) -> int | None:
@@ -195,7 +156,7 @@ class McapRecorderNode(Node):
     def _on_message(self, topic: str, data: bytes, info: dict[str, Any]) -> None:
         if self._closed:
             return
-        subscription = self._recording[topic][0]
+        subscription = self._topics.recording[topic][0]
         self._record(topic, subscription, data, info)
         if not self._take_batches():
             return
