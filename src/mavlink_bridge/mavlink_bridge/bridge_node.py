@@ -4,7 +4,8 @@ One node per UAV: the controller's setpoints through the guard into MAVLink, the
 autopilot's telemetry and camera reports out as the topics sim_uav publishes. Topics,
 services, link loss, pre-arm checks and captures: the package README. The protocol is
 :mod:`mavlink_bridge.session`, the frame maths :mod:`mavlink_bridge.frames`, the node's
-bookkeeping :mod:`mavlink_bridge.bridge_state`, its status :mod:`mavlink_bridge.bridge_status`.
+bookkeeping :mod:`mavlink_bridge.bridge_state`, its status :mod:`mavlink_bridge.bridge_status`,
+its services :mod:`mavlink_bridge.commands`, battery and fix :mod:`mavlink_bridge.telemetry_msgs`.
 """
 from __future__ import annotations
 
@@ -21,12 +22,13 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from sar_interfaces.msg import CameraCapture, RasterField, SearchArea
-from sensor_msgs.msg import BatteryState, NavSatFix, NavSatStatus
+from sensor_msgs.msg import BatteryState, NavSatFix
 from std_srvs.srv import SetBool, Trigger
 
-from mavlink_bridge import bridge_state, bridge_status, captures, fence, frames, preflight
-from mavlink_bridge.clock_sync import HeldOffset, OdometryStamps
-from mavlink_bridge.dialect import Dialect, Mode
+from mavlink_bridge import bridge_state, bridge_status, captures, fence, frames, preflight, telemetry_msgs
+from mavlink_bridge.clock_sync import PositionStamps
+from mavlink_bridge.commands import OperatorCommands, Reply
+from mavlink_bridge.dialect import Dialect
 from mavlink_bridge.engage import EngageConfig, EngageSequence
 from mavlink_bridge.engage_driver import EngageDriver, on_ground
 from mavlink_bridge.node_config import BridgeConfig, complete_session_config
@@ -56,7 +58,7 @@ class MavlinkBridge(Node):
         self._counters = bridge_state.Counters()
         self._counts = self._counters.counts
         self._images = captures.ImageIndices()
-        self._last_status_key = None
+        self._triggers = bridge_status.StatusTriggers()
         self._prearm = bridge_state.PrearmRecord()
         self._fence = fence.FenceKeeper(self._bridge.autopilot_fence, self._on_fence_done)
         self._base_link = names.uav_frame(self._uav, names.BASE_LINK)
@@ -72,28 +74,24 @@ class MavlinkBridge(Node):
         if self._bridge.publish_tf and TFMessage is not None:
             self._tf_pub = self.create_publisher(TFMessage, names.TF, qos.RELIABLE)
         self._msgs = state_msgs.StateMessages(self._base_link)
-        self._fix = NavSatFix()
-        self._fix.header.frame_id = self._base_link
-        self._fix.status.service = NavSatStatus.SERVICE_GPS
-        self._fix.position_covariance_type = NavSatFix.COVARIANCE_TYPE_UNKNOWN
+        self._fix = telemetry_msgs.new_fix(self._base_link)
 
         self.create_subscription(TwistStamped, topic(names.SETPOINT), self._on_setpoint, qos.RELIABLE)
         self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
         self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
 
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(SetBool, topic(names.SRV_MAVLINK_ARM), self._srv_arm, callback_group=services)
-        commands = ((names.SRV_MAVLINK_LAND, "land", lambda: self._session.land()),
-                    (names.SRV_MAVLINK_HOLD, "hold", lambda: self._session.set_mode(Mode.HOLD)),
-                    (names.SRV_MAVLINK_RETURN, "return", lambda: self._session.return_to_launch()))
-        for name, what, command in commands:
-            self.create_service(Trigger, topic(name), partial(self._srv_command, what, command), callback_group=services)
-        for name, fn in ((names.SRV_MAVLINK_TAKEOFF, self._srv_takeoff), (names.SRV_MAVLINK_ENGAGE, self._srv_engage)):
-            self.create_service(Trigger, topic(name), fn, callback_group=services)
-
         b = self._bridge
         self._session = AutopilotSession.open(b.connection_url, self._config, self._on_session_event, b.baud)
         self._engage = EngageDriver(self._engage_sequence, self._session, self._preflight_ok, self._log)
+        cmd = OperatorCommands(self._session, self._engage)
+        services = MutuallyExclusiveCallbackGroup()
+        for srv_type, name, call in ((SetBool, names.SRV_MAVLINK_ARM, lambda request: cmd.arm(request.data)),
+                                     (Trigger, names.SRV_MAVLINK_LAND, lambda _: cmd.land()),
+                                     (Trigger, names.SRV_MAVLINK_HOLD, lambda _: cmd.hold()),
+                                     (Trigger, names.SRV_MAVLINK_RETURN, lambda _: cmd.return_to_launch()),
+                                     (Trigger, names.SRV_MAVLINK_TAKEOFF, lambda _: cmd.takeoff()),
+                                     (Trigger, names.SRV_MAVLINK_ENGAGE, lambda _: cmd.engage())):
+            self.create_service(srv_type, topic(name), partial(self._serve, call), callback_group=services)
         self._session.add_message_callback(self._on_mavlink)
         self._session.start()
         self.create_timer(b.status_period, self._publish_status)
@@ -114,8 +112,7 @@ class MavlinkBridge(Node):
             source_system=cfg.source_system, require_autopilot_fence=b.autopilot_fence)
         self._engage_sequence = EngageSequence(declare_dataclass(
             self, EngageConfig, auto_engage=b.auto_engage, engage_timeout=cfg.engage_timeout, uav=self._uav))
-        self._stamps = OdometryStamps(b.publish_rate)
-        self._ros_minus_mono = HeldOffset()  # ROS clock - monotonic clock [s]
+        self._stamps = PositionStamps(b.publish_rate)
         self._camera = b.camera
 
     # ------------------------------------------------------------------ inputs
@@ -131,10 +128,8 @@ class MavlinkBridge(Node):
         changed = self._anchor.set_search_area(anchor)
         self._fence.set_area(anchor, flight_area, zones, msg.max_altitude)
         if changed:
-            self.get_logger().info(
-                f"map anchored at the search area ({anchor.latitude:.7f}, {anchor.longitude:.7f}, "
-                f"{anchor.altitude:.2f} m); geofence {len(msg.flight_area.points)} vertices, ceiling "
-                f"{msg.max_altitude} m, h_min {msg.min_height_above_terrain} m")
+            self.get_logger().info(bridge_status.area_text(anchor, len(msg.flight_area.points), msg.max_altitude,
+                                                           msg.min_height_above_terrain))
 
     def _on_terrain(self, msg: RasterField) -> None:
         take_terrain(msg, self._gate.set_terrain, self.get_logger())
@@ -177,42 +172,17 @@ class MavlinkBridge(Node):
         self._publish_status()
 
     # ------------------------------------------------------------------ services
-    def _answer(self, response, result, what: str):
-        response.success, response.message = bridge_state.command_reply(result, what)
-        return response
-
-    def _srv_arm(self, request, response):
-        return self._answer(response, self._session.arm() if request.data else self._session.disarm(), "arm")
-
-    def _srv_takeoff(self, _request, response):
-        response.success, response.message = self._engage.takeoff()
-        return response
-
-    def _srv_command(self, what: str, command: Callable[[], Any], _request, response):
-        """land / hold / return: the operator's command ends any launch sequence first."""
-        self._engage.abort(f"{what} commanded")
-        return self._answer(response, command(), what)
-
-    def _srv_engage(self, _request, response):
-        ok = self._session.start_offboard()
-        response.success = ok
-        response.message = "in offboard" if ok else "could not enter offboard (is the stack sending setpoints?)"
+    def _serve(self, call: Callable[[Any], Reply], request: Any, response: Any) -> Any:
+        response.success, response.message = call(request)
         return response
 
     # ------------------------------------------------------------------ telemetry out
     def _log(self, level: str, text: str) -> None:
-        """Log at level error | warn | info, one call site per severity (rclpy insists)."""
-        log = self.get_logger()
-        if level == "error":
-            log.error(text)
-        elif level == "warn":
-            log.warning(text)
-        else:
-            log.info(text)
+        bridge_state.log_at(self.get_logger(), level, text)
 
     def _on_session_event(self, level: str, text: str) -> None:
         self._log(level, text)
-        if level != "info" or "mode" in text or "back" in text:
+        if self._triggers.on_event(level, text):
             self._publish_status()
 
     def _on_mavlink(self, msg) -> None:
@@ -228,9 +198,7 @@ class MavlinkBridge(Node):
                 self.get_logger().warning(
                     "no search area yet: map anchored at the autopilot's HOME_POSITION until it arrives")
         elif mtype == "HEARTBEAT":
-            key = (self._session.telemetry().armed, self._session.telemetry().mode)
-            if key != self._last_status_key:
-                self._last_status_key = key
+            if self._triggers.on_heartbeat(self._session.telemetry().armed, self._session.telemetry().mode):
                 self._publish_status()
 
     def _on_position(self) -> None:
@@ -245,72 +213,52 @@ class MavlinkBridge(Node):
         self._anchor.set_state(state, now)
         # stamped when the autopilot took the sample (its time_boot_ms), not on receipt
         received = t.global_time if t.global_time is not None else now
-        taken = self._stamps.take(t.time_boot_ms * 1e-3, received)
-        note = self._stamps.sync.take_step_note()
+        taken, note = self._stamps.take(t.time_boot_ms * 1e-3, received,
+                                        lambda: self.get_clock().now().nanoseconds * 1e-9 - time.monotonic())
         if note is not None:  # the stamps jumped (first sample, reboot, estimate far off)
             self._log(*note)
         if taken is None:
             return  # the same sample again (or an older one), or over publish_rate
-        ros_minus_mono = self._ros_minus_mono.update(self.get_clock().now().nanoseconds * 1e-9 - time.monotonic())
-        stamp = seconds_to_time(taken + ros_minus_mono)
+        stamp = seconds_to_time(taken)
         msgs = self._msgs
         msgs.update(stamp, state.position, *frames.odometry_twist(state, self._bridge.orientation))
         self._odom_pub.publish(msgs.odometry)
         self._pose_pub.publish(msgs.pose)
         if self._tf_pub is not None:
             self._tf_pub.publish(TFMessage(transforms=[msgs.transform]))
-        fix = self._fix
-        fix.header.stamp = stamp
-        fix.latitude, fix.longitude, fix.altitude = t.latitude, t.longitude, t.altitude_amsl
-        fix.status.status = NavSatStatus.STATUS_FIX if bridge_state.gps_fix(t) else NavSatStatus.STATUS_NO_FIX
-        self._fix_pub.publish(fix)
+        self._fix_pub.publish(telemetry_msgs.update_fix(self._fix, t, stamp))
 
     def _on_image(self, msg) -> None:
         """CAMERA_IMAGE_CAPTURED -> camera/capture."""
-        index = int(msg.image_index)
-        new, missed = self._images.admit(index)
-        if missed:
-            self._counts["images_missed"] += missed
-            self.get_logger().warning(f"{missed} image(s) before #{index} never reached the bridge: "
-                                      "their coverage is not accounted")
-        if not new:
-            return
         geo, source = self._anchor.frame()
-        try:
-            position, yaw = captures.place(msg, geo, source == bridge_state.SEARCH_AREA,
-                                           self._bridge.captures_in_flight_only and on_ground(self._session.telemetry()))
-        except captures.CaptureRejected as exc:
-            return self._drop(str(exc), "capture not published", "captures_dropped")
-        stamp = captures.exposure_time(msg.time_utc, time.time())
-        if self.get_clock().ros_time_is_active:
-            stamp = self.get_clock().now().nanoseconds * 1e-9  # sim time: no relation to UTC
+        got = captures.intake(self._images, msg, geo, source == bridge_state.SEARCH_AREA,
+                              self._bridge.captures_in_flight_only and on_ground(self._session.telemetry()))
+        if got.missed:
+            self._counts["images_missed"] += got.missed
+            self.get_logger().warning(got.missed_text)
+        if got.rejected:
+            return self._drop(got.rejected, "capture not published", "captures_dropped")
+        if got.position is None:
+            return  # a repeated report
+        clock = self.get_clock()
+        stamp = captures.capture_time(msg.time_utc, time.time(),
+                                      clock.now().nanoseconds * 1e-9 if clock.ros_time_is_active else None)
         self._capture_pub.publish(state_msgs.camera_capture(
-            seconds_to_time(stamp), self._uav, self._counts["captures_published"] + 1, position,
-            enu_frames.camera_optical_orientation(yaw), self._camera))
+            seconds_to_time(stamp), self._uav, self._counts["captures_published"] + 1, got.position,
+            enu_frames.camera_optical_orientation(got.yaw), self._camera))
         self._counts["captures_published"] += 1
 
     def _publish_battery(self) -> None:
         t = self._session.telemetry()
-        msg = BatteryState()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self._base_link
-        msg.voltage, msg.current, msg.percentage, msg.present = bridge_state.battery_readings(t)
-        msg.charge = msg.capacity = msg.design_capacity = msg.temperature = float("nan")
-        msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
-        msg.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
-        self._battery_pub.publish(msg)
+        self._battery_pub.publish(telemetry_msgs.battery_state(t, self.get_clock().now().to_msg(), self._base_link))
 
     def status(self) -> DiagnosticStatus:
-        s = self._session
-        t = s.telemetry()
         self._counts["launch_failures"] = self._engage.sequence.failures
         facts = bridge_status.BridgeFacts(self._anchor.frame()[1], self._gate, bool(self._config.signing_key),
                                           self._prearm.reasons, self._fence.state, self._config.gcs_url, self._counts)
-        level, message = bridge_status.summary(s, t, facts)
-        values = bridge_status.values(s, t, facts, NO_LIMITS)
+        level, message, hardware_id, values = bridge_status.report(self._session, facts, NO_LIMITS)
         return DiagnosticStatus(level=bytes([level]), name=f"{self._uav}/mavlink_bridge", message=message,
-                                hardware_id=f"mavlink:{t.system_id}/{t.component_id}",
-                                values=[KeyValue(key=k, value=v) for k, v in values.items()])
+                                hardware_id=hardware_id, values=[KeyValue(key=k, value=v) for k, v in values.items()])
 
     def _publish_status(self) -> None:
         self._fence.poll(self._session, frames.GeoFrame, self._session.dialect is Dialect.PX4)

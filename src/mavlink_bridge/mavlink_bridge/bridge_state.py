@@ -158,3 +158,14 @@ def command_reply(result: Any, what: str) -> tuple[bool, str]:
     ``accepted`` and ``describe()``) or a plain truth value, described as ``what``."""
     success = bool(result.accepted) if hasattr(result, "accepted") else bool(result)
     return success, result.describe() if hasattr(result, "describe") else what
+
+
+def log_at(logger: Any, level: str, text: str) -> None:
+    """Log ``text`` on ``logger`` (an rclpy logger) at level error | warn | info, one call
+    site per severity (rclpy refuses one site logging at several)."""
+    if level == "error":
+        logger.error(text)
+    elif level == "warn":
+        logger.warning(text)
+    else:
+        logger.info(text)

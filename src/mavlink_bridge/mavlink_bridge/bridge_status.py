@@ -46,6 +46,14 @@ def summary(s: Any, t: Any, facts: BridgeFacts) -> tuple[int, str]:
     return OK, f"link up, mode {t.mode.value}"
 
 
+def report(s: Any, facts: BridgeFacts, no_limits_key: str) -> tuple[int, str, str, dict[str, str]]:
+    """The whole status of session ``s``: level, message, hardware id and key/values
+    (:func:`summary`, :func:`values`), of one reading of its telemetry."""
+    t = s.telemetry()
+    level, message = summary(s, t, facts)
+    return level, message, f"mavlink:{t.system_id}/{t.component_id}", values(s, t, facts, no_limits_key)
+
+
 def values(s: Any, t: Any, facts: BridgeFacts, no_limits_key: str) -> dict[str, str]:
     """Every key/value of the status (the guard's counters but ``no_limits_key``)."""
     ts = s.timesync
@@ -88,3 +96,29 @@ def startup_text(bridge: Any, session: Any) -> str:
     return (f"{bridge.uav_id}: MAVLink {bridge.connection_url} (dialect {session.dialect}, signing "
             f"{'on' if session.signing_key else 'off'}), setpoints {session.setpoint_rate} Hz, "
             f"recovery '{session.recovery_policy}', auto_engage {bridge.auto_engage}")
+
+
+def area_text(anchor: Any, vertices: int, max_altitude: float, min_height: float) -> str:
+    """The log line of ``map`` anchored at a (new) search area: its ``anchor`` (a
+    GeoAnchor), the flight area's vertex count, its ceiling and minimum height [m]."""
+    return (f"map anchored at the search area ({anchor.latitude:.7f}, {anchor.longitude:.7f}, "
+            f"{anchor.altitude:.2f} m); geofence {vertices} vertices, ceiling {max_altitude} m, h_min {min_height} m")
+
+
+class StatusTriggers:
+    """When ``mavlink/status`` goes out between its periods: on a session warning or error,
+    a mode change or a link coming back, and on a heartbeat with a new armed state or mode."""
+
+    def __init__(self) -> None:
+        self._armed_mode: tuple[Any, Any] | None = None
+
+    @staticmethod
+    def on_event(level: str, text: str) -> bool:
+        """Whether the session's event (level error | warn | info, text) is worth a status."""
+        return level != "info" or "mode" in text or "back" in text
+
+    def on_heartbeat(self, armed: bool, mode: Any) -> bool:
+        """Whether a heartbeat's armed state and mode differ from the last one's."""
+        changed = (armed, mode) != self._armed_mode
+        self._armed_mode = (armed, mode)
+        return changed

@@ -3,6 +3,7 @@ reports are new, how many images never reached the bridge, where and when each w
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -62,3 +63,38 @@ def place(msg: Any, geo: GeoFrame | None, anchored_at_area: bool, on_ground: boo
         return placement(msg, geo)
     except ValueError as exc:
         raise CaptureRejected(f"malformed CAMERA_IMAGE_CAPTURED: {exc}") from None
+
+
+@dataclass(frozen=True)
+class Intake:
+    """What becomes of one CAMERA_IMAGE_CAPTURED: ``position`` None is no capture to publish
+    (a repeated report, or one ``rejected`` for the reason given)."""
+
+    index: int
+    missed: int = 0                   # images before it that never reached the bridge
+    rejected: str = ""
+    position: np.ndarray | None = None
+    yaw: float = 0.0
+
+    @property
+    def missed_text(self) -> str:
+        return f"{self.missed} image(s) before #{self.index} never reached the bridge: their coverage is not accounted"
+
+
+def intake(images: ImageIndices, msg: Any, geo: GeoFrame | None, anchored_at_area: bool, on_ground: bool) -> Intake:
+    """Admit the report ``msg`` to ``images`` and :func:`place` it if it is new."""
+    index = int(msg.image_index)
+    new, missed = images.admit(index)
+    if not new:
+        return Intake(index, missed)
+    try:
+        position, yaw = place(msg, geo, anchored_at_area, on_ground)
+    except CaptureRejected as exc:
+        return Intake(index, missed, rejected=str(exc))
+    return Intake(index, missed, position=position, yaw=yaw)
+
+
+def capture_time(time_utc_us: int, now_utc: float, sim_now: float | None) -> float:
+    """A capture's stamp [s]: the simulated time ``sim_now`` when it runs (no relation to
+    UTC), else the :func:`exposure_time`."""
+    return sim_now if sim_now is not None else exposure_time(time_utc_us, now_utc)

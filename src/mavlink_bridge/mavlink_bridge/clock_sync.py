@@ -18,6 +18,7 @@ offset stepped; :meth:`BootClockSync.take_step_reason` says why, for the log.
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 from sar_common.rate_limit import TokenBucket
 
@@ -148,3 +149,24 @@ class HeldOffset:
         if self.value is None or abs(measured - self.value) > self.tolerance:
             self.value = measured
         return self.value
+
+
+class PositionStamps:
+    """ROS stamps [s] of the autopilot's position samples: when the autopilot took each
+    (:class:`OdometryStamps`, on the monotonic clock), moved onto the ROS clock by a
+    :class:`HeldOffset` of ROS - monotonic time."""
+
+    def __init__(self, rate: float) -> None:
+        self.odometry = OdometryStamps(rate)
+        self.ros_minus_mono = HeldOffset()
+
+    def take(self, boot_s: float, received: float,
+             ros_minus_mono: Callable[[], float]) -> tuple[float | None, tuple[str, str] | None]:
+        """The ROS stamp of the sample taken at autopilot boot time ``boot_s`` (None: not to
+        be published) and the clock step's (level, text) to log, if any. ``ros_minus_mono``
+        reads the two clocks; it is called only for a sample that is published."""
+        taken = self.odometry.take(boot_s, received)
+        note = self.odometry.sync.take_step_note()
+        if taken is None:
+            return None, note
+        return taken + self.ros_minus_mono.update(ros_minus_mono()), note
