@@ -34,10 +34,13 @@ reported); a position older than ``position_timeout`` while the heartbeat contin
 reported as stale (:mod:`mavlink_bridge.link_health`); TIMESYNC requests go out every
 ``timesync_period`` and the autopilot's are answered.
 
-Parameters and fence: :meth:`AutopilotSession.read_params` (PARAM_REQUEST_READ, PX4's
-bytewise integers decoded), :meth:`AutopilotSession.set_param`, and the fence transfer
-(:meth:`AutopilotSession.upload_fence`, :meth:`AutopilotSession.download_fence`,
-:mod:`mavlink_bridge.fence`).
+The session owns its parts the way MAVSDK's ``System`` owns its plugins; each talks to
+the autopilot through the session's link (a :class:`~mavlink_bridge.session_types.Channel`)
+and is fed by the I/O thread: COMMAND_LONG with retries (:mod:`mavlink_bridge.command_sender`),
+parameters (:meth:`AutopilotSession.read_params`, :meth:`AutopilotSession.set_param`,
+:mod:`mavlink_bridge.param_client`) and the fence transfer (:meth:`AutopilotSession.upload_fence`,
+:meth:`AutopilotSession.download_fence`, :mod:`mavlink_bridge.fence_transfer`). The
+configuration and result types are :mod:`mavlink_bridge.session_types`'.
 
 With ``gcs_url`` the session relays between the autopilot and a GCS
 (:class:`mavlink_bridge.link.GcsRelay`). With a signing key it signs everything it sends
@@ -51,27 +54,18 @@ import queue
 import sys
 import threading
 import time
-from dataclasses import dataclass, field, replace
-from enum import Enum
+from dataclasses import replace
 from typing import Callable
 
-from mavlink_bridge import fence as fence_mod
 from mavlink_bridge import setpoints
 from mavlink_bridge import telemetry as telemetry_mod
-from mavlink_bridge.dialect import (
-    ARDUPILOT_VELOCITY_TIMEOUT,
-    Dialect,
-    Mode,
-    dialect_of,
-    param_from_wire,
-    param_to_wire,
-    set_mode_params,
-)
+from mavlink_bridge.command_sender import CommandSender
+from mavlink_bridge.dialect import Dialect, Mode, dialect_of, set_mode_params
+from mavlink_bridge.fence_transfer import FenceTransfer
 from mavlink_bridge.link import (
     READ_BURST,
     GcsRelay,
     SignedLink,
-    check_url,
     mavlink,
     mavutil,
     open_connection,
@@ -79,151 +73,20 @@ from mavlink_bridge.link import (
     wait_readable,
 )
 from mavlink_bridge.link_health import StalenessMonitor, TimeSync
-from mavlink_bridge.offboard_policy import OffboardAttempts, RetryPolicy
+from mavlink_bridge.offboard_policy import OffboardAttempts
+from mavlink_bridge.param_client import ParamClient
+# The configuration and result types live in session_types; re-exported here, where the
+# bridge node, the tests and bench/ import them from.
+from mavlink_bridge.session_types import (  # noqa: F401
+    Channel,
+    CommandResult,
+    EventCallback,
+    MessageCallback,
+    RecoveryPolicy,
+    SessionConfig,
+)
 from mavlink_bridge.telemetry import VehicleTelemetry
-from sar_common.parameters import param
 from sar_common.rate_limit import should_log
-
-
-class RecoveryPolicy(str, Enum):
-    HOLD = "hold"
-    RETURN = "return"
-    RESUME = "resume"
-
-
-@dataclass
-class SessionConfig:
-    # (parameter descriptions: the node's; the comments say more)
-    source_system: int = field(default=1, metadata=param(  # companion computer on the vehicle's system id
-        "our MAVLink system id", min_value=1, max_value=255))
-    source_component: int = field(default=191, metadata=param(  # MAV_COMP_ID_ONBOARD_COMPUTER
-        "our component id (191 onboard computer)", min_value=1, max_value=255))
-    heartbeat_type: str = field(default="onboard", metadata=param(  # onboard: MAV_TYPE_ONBOARD_CONTROLLER
-        "our HEARTBEAT type", choices=("onboard", "gcs")))
-    target_system: int = field(default=0, metadata=param(
-        "autopilot system id (0: first heard)", min_value=0, max_value=255))
-    target_component: int = field(default=1, metadata=param(
-        "autopilot component id (0: first heard)", min_value=0, max_value=255))
-    dialect: str = field(default="auto", metadata=param("autopilot dialect", choices=("auto", "px4", "ardupilot")))
-    heartbeat_period: float = field(default=1.0, metadata=param(
-        "our heartbeat period [s]", min_value=0.05, max_value=5.0))
-    heartbeat_timeout: float = field(default=3.0, metadata=param(
-        "autopilot lost after [s]", min_value=0.2, max_value=60.0))
-    command_timeout: float = field(default=1.0, metadata=param(
-        "COMMAND_ACK wait per attempt [s]", min_value=0.05, max_value=30.0))
-    command_retries: int = field(default=3, metadata=param(  # extra attempts after the first
-        "command re-sends", min_value=0, max_value=20))
-    setpoint_rate: float = field(default=20.0, metadata=param(  # PX4 stream rate
-        "setpoint stream rate [Hz]", min_value=10.0, max_value=100.0))
-    setpoint_timeout: float = field(default=0.5, metadata=param(
-        "stop streaming this long after the last ROS setpoint [s]", min_value=0.05, max_value=5.0))
-    offboard_warmup: float = field(default=1.0, metadata=param(
-        "stream before requesting OFFBOARD [s]", min_value=0.1, max_value=10.0))
-    ardupilot_refresh: float = field(default=1.0, metadata=param(  # re-send period of ArduPilot velocity targets
-        "ArduPilot target re-send period [s]", min_value=0.05, max_value=2.9))
-    engage_timeout: float = field(default=10.0, metadata=param(
-        "time to get into OFFBOARD [s]", min_value=1.0, max_value=120.0))
-    recovery_policy: str = field(default="hold", metadata=param(
-        "after the autopilot link comes back", choices=("hold", "return", "resume")))
-    telemetry_rate: float = field(default=20.0, metadata=param(
-        "position/attitude rate requested [Hz]", min_value=1.0, max_value=100.0))
-    request_streams: bool = field(default=True, metadata=param("SET_MESSAGE_INTERVAL at link-up"))
-    signing_key: bytes | None = None       # 32 bytes; None: no signing (from the node's signing_key_file)
-    offboard_attempts: int = field(default=5, metadata=param(
-        "OFFBOARD requests before giving up", min_value=1, max_value=50))
-    offboard_backoff: float = field(default=0.5, metadata=param(  # doubling after each refusal ...
-        "wait after the first OFFBOARD refusal [s]", min_value=0.05, max_value=30.0))
-    offboard_backoff_max: float = field(default=4.0, metadata=param(  # ... up to this
-        "longest wait between requests [s]", min_value=0.05, max_value=60.0))
-    position_timeout: float = field(default=1.0, metadata=param(
-        "position older than this while heartbeats continue: stale [s]", min_value=0.1, max_value=30.0))
-    home_request_period: float = field(default=2.0, metadata=param(
-        "re-request HOME_POSITION until it arrives [s]", min_value=0.2, max_value=60.0))
-    timesync_period: float = field(default=1.0, metadata=param(  # requests from the autopilot are answered anyway
-        "TIMESYNC request period [s] (0: none)", min_value=0.0, max_value=60.0))
-    gcs_url: str = field(default="", metadata=param(
-        "second MAVLink endpoint forwarding the autopilot to a GCS ('' = none)"))
-
-    def validate(self) -> None:
-        def positive(name: str) -> None:
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-
-        for name in (
-            "heartbeat_period", "heartbeat_timeout", "command_timeout", "setpoint_rate",
-            "setpoint_timeout", "offboard_warmup", "ardupilot_refresh", "engage_timeout",
-            "telemetry_rate", "offboard_backoff", "offboard_backoff_max", "position_timeout",
-            "home_request_period",
-        ):
-            positive(name)
-        if not (math.isfinite(self.timesync_period) and self.timesync_period >= 0):
-            raise ValueError(f"timesync_period must be >= 0, got {self.timesync_period!r}")
-        self.retry_policy().validate()
-        for name in ("source_system", "source_component"):
-            if not 1 <= int(getattr(self, name)) <= 255:
-                raise ValueError(f"{name} must be in 1..255, got {getattr(self, name)}")
-        for name in ("target_system", "target_component"):
-            if not 0 <= int(getattr(self, name)) <= 255:
-                raise ValueError(f"{name} must be in 0..255, got {getattr(self, name)}")
-        if self.command_retries < 0:
-            raise ValueError("command_retries must be >= 0")
-        if self.setpoint_rate < 10.0:
-            raise ValueError(
-                f"setpoint_rate {self.setpoint_rate} Hz: PX4 offboard needs a steady stream, use >= 10 Hz"
-            )
-        if self.heartbeat_timeout <= self.heartbeat_period:
-            raise ValueError("heartbeat_timeout must exceed heartbeat_period")
-        if self.ardupilot_refresh >= ARDUPILOT_VELOCITY_TIMEOUT:
-            raise ValueError(
-                f"ardupilot_refresh {self.ardupilot_refresh} s must be below ArduPilot's "
-                f"{ARDUPILOT_VELOCITY_TIMEOUT} s velocity timeout"
-            )
-        if self.dialect not in ("auto", "px4", "ardupilot"):
-            raise ValueError(f"dialect {self.dialect!r}: use auto, px4 or ardupilot")
-        if self.heartbeat_type not in ("onboard", "gcs"):
-            raise ValueError(f"heartbeat_type {self.heartbeat_type!r}: use onboard or gcs")
-        RecoveryPolicy(self.recovery_policy)
-        if self.signing_key is not None and len(self.signing_key) != 32:
-            raise ValueError("signing_key must be 32 bytes")
-        if self.gcs_url:
-            check_url(self.gcs_url)
-
-    def retry_policy(self) -> RetryPolicy:
-        return RetryPolicy(int(self.offboard_attempts), float(self.offboard_backoff), 2.0,
-                           float(self.offboard_backoff_max), float(self.engage_timeout))
-
-
-@dataclass(frozen=True)
-class CommandResult:
-    command: int
-    result: int | None          # MAV_RESULT, None: no acknowledgement (or not sent)
-    attempts: int
-    elapsed: float              # [s]
-    reason: str = ""
-
-    @property
-    def accepted(self) -> bool:
-        return self.result == mavlink.MAV_RESULT_ACCEPTED
-
-    def describe(self) -> str:
-        name = mavlink.enums["MAV_CMD"].get(self.command)
-        cmd = name.name if name is not None else str(self.command)
-        if self.result is None:
-            return f"{cmd}: {self.reason or 'no acknowledgement'} after {self.attempts} attempt(s)"
-        res = mavlink.enums["MAV_RESULT"].get(self.result)
-        return f"{cmd}: {res.name if res is not None else self.result} after {self.attempts} attempt(s)"
-
-
-@dataclass
-class _Pending:
-    command: int
-    event: threading.Event = field(default_factory=threading.Event)
-    result: int | None = None
-
-
-EventCallback = Callable[[str, str], None]       # (level: info|warn|error, text)
-MessageCallback = Callable[[object], None]
 
 
 class AutopilotSession:
@@ -244,8 +107,6 @@ class AutopilotSession:
         self._message_callbacks: list[MessageCallback] = []
         self._lock = threading.RLock()
         self._send_lock = threading.Lock()
-        self._command_lock = threading.Lock()
-        self._pending: dict[int, _Pending] = {}
         self._telemetry = VehicleTelemetry()
         self._target: setpoints.Target | None = None
         self._target_seq = 0
@@ -270,10 +131,6 @@ class AutopilotSession:
         self._next_timesync = -math.inf
         self._next_home_request = -math.inf
         self._home_failures = 0
-        self._params: dict[str, float] = {}
-        self._param_cond = threading.Condition()
-        self._mission_rx: queue.Queue = queue.Queue()
-        self._mission_lock = threading.Lock()
         self._gcs: GcsRelay | None = None
         if self.config.gcs_url:
             self._gcs = GcsRelay(self.config.gcs_url, self.config.source_system, self.config.source_component)
@@ -305,6 +162,13 @@ class AutopilotSession:
             "gcs_to_autopilot": 0,
             "autopilot_to_gcs": 0,
         }
+        # The parts that talk to the autopilot through this session's link (MAVSDK's plugins).
+        cfg = self.config
+        channel = Channel(self._send, lambda: self._target_ids, lambda: self._link_up, clock)
+        self._commands = CommandSender(channel, self.stats, cfg.source_system,
+                                       cfg.command_timeout, cfg.command_retries)
+        self._params = ParamClient(channel, lambda: self._dialect, cfg.command_timeout, cfg.command_retries)
+        self._fence = FenceTransfer(channel, cfg.source_system, cfg.command_timeout, cfg.command_retries)
         self._jobs: queue.Queue = queue.Queue()
         # Events go out on their own thread: the caller's callback then never runs under
         # the session's locks nor delays the I/O thread.
@@ -450,53 +314,12 @@ class AutopilotSession:
         timeout: float | None = None,
         retries: int | None = None,
     ) -> CommandResult:
-        """Send COMMAND_LONG and wait for its COMMAND_ACK; resend (confirmation + 1) after
-        each ``timeout`` without one, up to ``retries`` times. IN_PROGRESS acks extend the
-        wait. Refused (result None) while the autopilot's heartbeat is missing."""
+        """Send COMMAND_LONG and wait for its COMMAND_ACK (:class:`CommandSender`): resends
+        after each ``timeout`` without one, up to ``retries`` times; refused (result None)
+        while the autopilot's heartbeat is missing."""
         if threading.current_thread() is self._io_thread:
             raise RuntimeError("command_long would deadlock on the I/O thread")
-        timeout = self.config.command_timeout if timeout is None else timeout
-        retries = self.config.command_retries if retries is None else retries
-        p = [float(v) for v in params] + [0.0] * (7 - len(params))
-        if len(p) != 7:
-            raise ValueError("COMMAND_LONG takes at most 7 parameters")
-        start = self._clock()
-        with self._command_lock:
-            if not self._link_up or self._target_ids is None:
-                return CommandResult(command, None, 0, 0.0, "no heartbeat from the autopilot")
-            pending = _Pending(command)
-            with self._lock:
-                self._pending[command] = pending
-            try:
-                for attempt in range(retries + 1):
-                    if attempt:
-                        self.stats["command_retries"] += 1
-                    self._send(
-                        lambda mav: mav.command_long_send(
-                            self._target_ids[0], self._target_ids[1], command, attempt, *p
-                        )
-                    )
-                    self.stats["commands_sent"] += 1
-                    deadline = self._clock() + timeout
-                    while True:
-                        remaining = deadline - self._clock()
-                        if remaining <= 0 or not pending.event.wait(remaining):
-                            break
-                        pending.event.clear()
-                        if pending.result is None:  # woken by a link loss
-                            break
-                        if pending.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                            deadline = self._clock() + timeout
-                            continue
-                        return CommandResult(command, pending.result, attempt + 1, self._clock() - start)
-                    if not self._link_up:
-                        break
-                self.stats["command_timeouts"] += 1
-                reason = "no acknowledgement" if self._link_up else "autopilot heartbeat lost"
-                return CommandResult(command, None, attempt + 1, self._clock() - start, reason)
-            finally:
-                with self._lock:
-                    self._pending.pop(command, None)
+        return self._commands.command_long(command, params, timeout=timeout, retries=retries)
 
     def arm(self, force: bool = False) -> CommandResult:
         return self.command_long(
@@ -555,82 +378,23 @@ class AutopilotSession:
     def request_message(self, message_id: int) -> CommandResult:
         return self.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, (message_id,), retries=1)
 
-    # --- parameters ------------------------------------------------------------------
+    # --- parameters (ParamClient) and the autopilot's fence (FenceTransfer) ----------
     def read_params(self, names, timeout: float | None = None, retries: int | None = None) -> dict[str, float | None]:
         """Read parameters with PARAM_REQUEST_READ; None for those not answered. Values
         are fresh: earlier answers are dropped first."""
-        timeout = self.config.command_timeout if timeout is None else timeout
-        retries = self.config.command_retries if retries is None else retries
-        names = [str(n) for n in names]
-        for name in names:
-            if not 0 < len(name) <= 16:
-                raise ValueError(f"parameter name {name!r}: 1 to 16 characters")
-        with self._param_cond:
-            for name in names:
-                self._params.pop(name, None)
-        for _ in range(retries + 1):
-            missing = [n for n in names if n not in self._params]
-            if not missing or not self._link_up or self._target_ids is None:
-                break
-            for name in missing:
-                self._send(lambda mav, n=name: mav.param_request_read_send(
-                    self._target_ids[0], self._target_ids[1], n.encode(), -1))
-            deadline = self._clock() + timeout
-            with self._param_cond:
-                while any(n not in self._params for n in names):
-                    remaining = deadline - self._clock()
-                    if remaining <= 0:
-                        break
-                    self._param_cond.wait(remaining)
-        with self._param_cond:
-            return {n: self._params.get(n) for n in names}
+        return self._params.read_params(names, timeout, retries)
 
     def set_param(self, name: str, value: float, integer: bool = False) -> float | None:
         """PARAM_SET and wait for the autopilot's PARAM_VALUE; the value it reports (None:
         no answer). Integers go bytewise to PX4, as a plain float to ArduPilot."""
-        ptype = mavlink.MAV_PARAM_TYPE_INT32 if integer else mavlink.MAV_PARAM_TYPE_REAL32
-        wire = param_to_wire(self._dialect, value, integer)
-        for _ in range(self.config.command_retries + 1):
-            if not self._link_up or self._target_ids is None:
-                return None
-            with self._param_cond:
-                self._params.pop(name, None)
-            self._send(lambda mav: mav.param_set_send(self._target_ids[0], self._target_ids[1],
-                                                      name.encode(), wire, ptype))
-            deadline = self._clock() + self.config.command_timeout
-            with self._param_cond:
-                while name not in self._params and self._clock() < deadline:
-                    self._param_cond.wait(max(0.0, deadline - self._clock()))
-                if name in self._params:
-                    return self._params[name]
-        return None
+        return self._params.set_param(name, value, integer)
 
-    def _on_param_value(self, msg) -> None:
-        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
-        name = name.rstrip("\x00")
-        value = param_from_wire(self._dialect, msg.param_value, msg.param_type)
-        with self._param_cond:
-            self._params[name] = value
-            self._param_cond.notify_all()
-
-    # --- the autopilot's fence ------------------------------------------------------
     def upload_fence(self, items, timeout: float | None = None) -> None:
         """Upload fence items (MAV_MISSION_TYPE_FENCE); FenceError on failure."""
-        with self._mission_lock:
-            fence_mod.upload(self._mission_link(), items, timeout or self.config.command_timeout,
-                             self.config.command_retries, self._clock)
+        self._fence.upload(items, timeout)
 
     def download_fence(self, timeout: float | None = None) -> list:
-        with self._mission_lock:
-            return fence_mod.download(self._mission_link(), timeout or self.config.command_timeout,
-                                      self.config.command_retries, self._clock)
-
-    def _mission_link(self) -> "_MissionLink":
-        if not self._link_up or self._target_ids is None:
-            raise fence_mod.FenceError("no heartbeat from the autopilot")
-        while not self._mission_rx.empty():  # answers to an earlier, abandoned transfer
-            self._mission_rx.get_nowait()
-        return _MissionLink(self)
+        return self._fence.download(timeout)
 
     # --- setpoints and control ----------------------------------------------------
     def set_velocity_target(self, velocity_ned, yaw_rate_ned: float = 0.0) -> None:
@@ -829,10 +593,7 @@ class AutopilotSession:
             f"autopilot heartbeat lost ({self.config.heartbeat_timeout:.1f} s): stopped commanding; "
             f"recovery policy '{self.config.recovery_policy}'",
         )
-        # Fail the command waiting for an ack now instead of after all its retries.
-        with self._lock:
-            for pending in self._pending.values():
-                pending.event.set()
+        self._commands.fail_pending()
 
     def _on_link_recovered(self) -> None:
         self.stats["link_recoveries"] += 1
@@ -1030,30 +791,22 @@ class AutopilotSession:
             return
         self.stats["messages_rx"] += 1
         t = self._telemetry
-        with self._lock:
-            if mtype == "COMMAND_ACK":
-                ts = getattr(msg, "target_system", 0)
-                if ts not in (0, self.config.source_system):
-                    return  # someone else's command
-                pending = self._pending.get(msg.command)
-                if pending is not None:
-                    pending.result = msg.result
-                    pending.event.set()
-            else:
+        if mtype == "COMMAND_ACK":
+            if not self._commands.on_ack(msg):
+                return  # someone else's command
+        else:
+            with self._lock:
                 telemetry_mod.apply(t, telemetry_mod.decode(msg, now, t))
         if mtype == "STATUSTEXT":
             self._event("info", f"autopilot: {msg.text}")
         elif mtype == "PARAM_VALUE":
-            self._on_param_value(msg)
+            self._params.on_param_value(msg)
         elif mtype == "TIMESYNC":
             reply = self._timesync.on_timesync(int(msg.tc1), int(msg.ts1), int(now * 1e9))
             if reply is not None:
                 self._send(lambda mav: mav.timesync_send(*reply))
-        elif mtype in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT",
-                       "MISSION_ITEM_INT"):
-            if (getattr(msg, "mission_type", 0) == fence_mod.MISSION_TYPE
-                    and getattr(msg, "target_system", 0) in (0, self.config.source_system)):
-                self._mission_rx.put(msg)
+        else:
+            self._fence.on_message(msg)
         for callback in self._message_callbacks:
             try:
                 callback(msg)
@@ -1106,37 +859,3 @@ class AutopilotSession:
                 callback(msg)
             except Exception as exc:
                 self._event("error", f"message callback failed on HEARTBEAT: {exc!r}")
-
-
-class _MissionLink:
-    """The session as a fence_mod.MissionLink: fence-type mission messages to and from
-    the autopilot (the I/O thread queues the answers)."""
-
-    def __init__(self, session: AutopilotSession) -> None:
-        self._s = session
-        self._ts, self._tc = session._target_ids
-
-    def send_count(self, count: int) -> None:
-        self._s._send(lambda mav: mav.mission_count_send(self._ts, self._tc, count, fence_mod.MISSION_TYPE))
-
-    def send_item(self, seq: int, item: fence_mod.FenceItem) -> None:
-        self._s._send(lambda mav: mav.mission_item_int_send(
-            self._ts, self._tc, seq, fence_mod.FRAME, item.command, 0, 1, float(item.vertex_count),
-            float(item.group), 0.0, 0.0, item.lat_e7, item.lon_e7, 0.0, fence_mod.MISSION_TYPE))
-
-    def send_request_list(self) -> None:
-        self._s._send(lambda mav: mav.mission_request_list_send(self._ts, self._tc, fence_mod.MISSION_TYPE))
-
-    def send_request(self, seq: int) -> None:
-        self._s._send(lambda mav: mav.mission_request_int_send(self._ts, self._tc, seq, fence_mod.MISSION_TYPE))
-
-    def send_ack(self, result: int) -> None:
-        self._s._send(lambda mav: mav.mission_ack_send(self._ts, self._tc, result, fence_mod.MISSION_TYPE))
-
-    def receive(self, timeout: float):
-        if not self._s.link_up:
-            return None
-        try:
-            return self._s._mission_rx.get(timeout=max(0.0, timeout))
-        except queue.Empty:
-            return None
