@@ -18,16 +18,9 @@ Link loss. The stream stops when the caller's target is older than
 ``setpoint_timeout`` (the ROS side went silent): the autopilot's own failsafe then takes
 over. When the autopilot's heartbeat is missing for ``heartbeat_timeout`` the session
 reports it, stops streaming and refuses commands; on recovery it applies
-``recovery_policy``: ``hold`` (command the hold mode and wait for the operator),
-``return`` (command return-to-launch and wait) or ``resume`` (stream again and re-enter
-OFFBOARD). A mode change away from OFFBOARD while the stream was healthy is a pilot (or
-autopilot) override: the session lets go and never fights it.
-
-OFFBOARD refused: each refusal is retried after a back-off (``offboard_attempts``,
-``offboard_backoff`` doubling up to ``offboard_backoff_max``, all within
-``engage_timeout``); then the session gives up: it lets go, reports the autopilot's last
-answer as :attr:`AutopilotSession.control_error` and does not engage again until
-:meth:`AutopilotSession.engage` is called (:mod:`mavlink_bridge.offboard_policy`).
+``recovery_policy`` (``hold``, ``return`` or ``resume``). A pilot override is never
+fought; OFFBOARD refusals are retried, then given up (:attr:`AutopilotSession.control_error`).
+The stream and this control state machine: :mod:`mavlink_bridge.offboard_control`.
 
 Telemetry health: HOME_POSITION is requested until it arrives (each failed request is
 reported); a position older than ``position_timeout`` while the heartbeat continues is
@@ -73,7 +66,7 @@ from mavlink_bridge.link import (
     wait_readable,
 )
 from mavlink_bridge.link_health import StalenessMonitor, TimeSync
-from mavlink_bridge.offboard_policy import OffboardAttempts
+from mavlink_bridge.offboard_control import OffboardControl
 from mavlink_bridge.param_client import ParamClient
 # The configuration and result types live in session_types; re-exported here, where the
 # bridge node, the tests and bench/ import them from.
@@ -87,6 +80,9 @@ from mavlink_bridge.session_types import (  # noqa: F401
 )
 from mavlink_bridge.telemetry import VehicleTelemetry
 from sar_common.rate_limit import should_log
+
+__all__ = ["AutopilotSession", "CommandResult", "EventCallback", "MessageCallback", "RecoveryPolicy",
+           "SessionConfig"]
 
 
 class AutopilotSession:
@@ -108,24 +104,9 @@ class AutopilotSession:
         self._lock = threading.RLock()
         self._send_lock = threading.Lock()
         self._telemetry = VehicleTelemetry()
-        self._target: setpoints.Target | None = None
-        self._target_seq = 0
-        self._sent_seq = -1
-        self._stream_since: float | None = None
-        self._last_stream_send = -math.inf
-        self._want_control = False
-        self._engaging = False
-        self._last_engage_try = -math.inf
-        self._offboard_seen = False
-        self._suspended_reason = ""
         self._link_up = False
         self._ever_linked = False
-        self._control_at_loss = False
-        self._stream_stopped_at: float | None = None
         self._link_up_since: float | None = None
-        self._attempts = OffboardAttempts(self.config.retry_policy())
-        self._control_error = ""
-        self._engage_note = ""
         self._staleness = StalenessMonitor(self.config.position_timeout)
         self._timesync = TimeSync()
         self._next_timesync = -math.inf
@@ -174,6 +155,8 @@ class AutopilotSession:
         # the session's locks nor delays the I/O thread.
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
+        self._control = OffboardControl(self, cfg, self.stats, self._lock, channel, self._send_target,
+                                        self._event, self._jobs.put, self._stop)
         self._io_thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
         self._worker = threading.Thread(target=self._work_loop, name="mavlink-worker", daemon=True)
         self._event_thread = threading.Thread(target=self._event_loop, name="mavlink-events", daemon=True)
@@ -240,16 +223,16 @@ class AutopilotSession:
 
     @property
     def want_control(self) -> bool:
-        return self._want_control
+        return self._control.want_control
 
     @property
     def suspended_reason(self) -> str:
         """Why the session let go of the aircraft and waits for :meth:`engage` ('' if not)."""
-        return self._suspended_reason
+        return self._control.suspended_reason
 
     @property
     def streaming(self) -> bool:
-        return self._stream_since is not None
+        return self._control.streaming
 
     @property
     def in_offboard(self) -> bool:
@@ -259,12 +242,12 @@ class AutopilotSession:
     def control_error(self) -> str:
         """Why the session gave up taking control ('' if it did not): set when the autopilot
         kept refusing OFFBOARD; cleared only by :meth:`engage`."""
-        return self._control_error
+        return self._control.control_error
 
     @property
     def engage_note(self) -> str:
         """What the engagement is waiting for ('' when not engaging or engaged)."""
-        return self._engage_note if self._want_control and not self.in_offboard else ""
+        return self._control.engage_note
 
     @property
     def home_known(self) -> bool:
@@ -335,7 +318,7 @@ class AutopilotSession:
         dialect = self._require_dialect()
         result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(dialect, mode))
         if result.accepted and mode is not Mode.OFFBOARD:
-            self._release(f"mode {mode.value} commanded")
+            self._control.release(f"mode {mode.value} commanded")
         return result
 
     def takeoff(self, height: float) -> CommandResult:
@@ -363,7 +346,7 @@ class AutopilotSession:
     def land(self) -> CommandResult:
         result = self.command_long(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan))
         if result.accepted:
-            self._release("landing commanded")
+            self._control.release("landing commanded")
         return result
 
     def return_to_launch(self) -> CommandResult:
@@ -396,15 +379,12 @@ class AutopilotSession:
     def download_fence(self, timeout: float | None = None) -> list:
         return self._fence.download(timeout)
 
-    # --- setpoints and control ----------------------------------------------------
+    # --- setpoints and control (OffboardControl) -----------------------------------
     def set_velocity_target(self, velocity_ned, yaw_rate_ned: float = 0.0) -> None:
         """The velocity (NED, m/s) and yaw rate (rad/s, positive clockwise seen from above)
         to stream from now on; the stream stops by itself when not refreshed within
         ``setpoint_timeout``."""
-        with self._lock:
-            target = setpoints.velocity_target(velocity_ned, yaw_rate_ned, self._clock(), self._target_seq + 1)
-            self._target_seq, self._target = target.seq, target
-        self._stream(self._clock())  # send at once: no stream-period latency
+        self._control.set_velocity_target(velocity_ned, yaw_rate_ned)
 
     def set_global_position_target(
         self, lat_e7: int, lon_e7: int, alt_amsl: float,
@@ -412,27 +392,15 @@ class AutopilotSession:
     ) -> None:
         """A geodetic position target (SET_POSITION_TARGET_GLOBAL_INT, AMSL), optionally
         with a velocity feed-forward and a yaw."""
-        with self._lock:
-            target = setpoints.global_target(lat_e7, lon_e7, alt_amsl, velocity_ned, yaw_ned,
-                                             self._clock(), self._target_seq + 1)
-            self._target_seq, self._target = target.seq, target
-        self._stream(self._clock())
+        self._control.set_global_position_target(lat_e7, lon_e7, alt_amsl, velocity_ned, yaw_ned)
 
     def clear_target(self) -> None:
-        with self._lock:
-            self._target = None
+        self._control.clear_target()
 
     def engage(self) -> None:
         """Take control: stream the targets and enter OFFBOARD (GUIDED) once the autopilot
         will accept it. Clears a suspension; returns at once (see :meth:`start_offboard`)."""
-        with self._lock:
-            self._want_control = True
-            self._suspended_reason = ""
-            self._offboard_seen = False
-            self._control_error = ""
-            self._engage_note = ""
-            self._attempts = OffboardAttempts(self.config.retry_policy())
-        self._schedule_engage(force=True)
+        self._control.engage()
 
     def start_offboard(self, timeout: float | None = None) -> bool:
         """:meth:`engage` and wait until the autopilot reports OFFBOARD."""
@@ -441,7 +409,7 @@ class AutopilotSession:
 
     def release(self, reason: str = "released") -> None:
         """Stop streaming and leave the aircraft to the autopilot (no mode command)."""
-        self._release(reason)
+        self._control.release(reason)
 
     # --- internals: sending --------------------------------------------------------
     def _send(self, fn: Callable) -> None:
@@ -468,126 +436,13 @@ class AutopilotSession:
         self._send(lambda mav: setpoints.send_target(mav, target, boot, ts, tc))
         self.stats["setpoints_sent"] += 1
 
-    def _stream(self, now: float) -> None:
-        """Send the current target if the stream is on and it is due."""
-        with self._lock:
-            target = self._target
-            fresh = target is not None and now - target.stamp <= self.config.setpoint_timeout
-            active = fresh and self._want_control and self._link_up and self._target_ids is not None
-            if not active:
-                if self._stream_since is not None:
-                    self._stream_since = None
-                    self._stream_stopped_at = now
-                    if not fresh and self._want_control and self._link_up:
-                        self.stats["stream_stops"] += 1
-                        self._event(
-                            "warn",
-                            f"no setpoint for {self.config.setpoint_timeout:.2f} s: streaming stopped, "
-                            "the autopilot's offboard-loss failsafe takes over",
-                        )
-                return
-            period = setpoints.resend_period(self._dialect, self.config.setpoint_rate, self.config.ardupilot_refresh)
-            if not setpoints.due(target, self._sent_seq, now, self._last_stream_send, period):
-                return
-            if self._stream_since is None:
-                self._stream_since = now
-            self._last_stream_send = now
-            self._sent_seq = target.seq
-        self._send_target(target)
-
-    # --- internals: control state ---------------------------------------------------
-    def _release(self, reason: str, suspend: bool = False) -> None:
-        with self._lock:
-            was = self._want_control
-            self._want_control = False
-            self._offboard_seen = False
-            if suspend:
-                self._suspended_reason = reason
-        if was:
-            self._event("info", f"released control: {reason}")
-
-    def _schedule_engage(self, force: bool = False) -> None:
-        now = self._clock()
-        with self._lock:
-            if self._engaging or self._control_error or (not force and now - self._last_engage_try < 1.0):
-                return
-            self._engaging = True
-            self._last_engage_try = now
-        self._jobs.put(self._engage_job)
-
-    def _engage_job(self) -> None:
-        """Ask for OFFBOARD once the autopilot can accept it; on a refusal wait as the retry
-        policy says, and give up when it says so (see offboard_policy)."""
-        try:
-            attempts = self._attempts
-            waited_since = self._clock()
-            while not self._stop.is_set():
-                if not self._want_control or self.in_offboard:
-                    return
-                now = self._clock()
-                if attempts.expired(now):
-                    self._give_up(attempts)
-                    return
-                ready = self._link_up and self._dialect is not None
-                if ready and self._dialect is Dialect.PX4:
-                    since = self._stream_since
-                    ready = since is not None and now - since >= self.config.offboard_warmup
-                if not ready:
-                    if now - waited_since > self.config.engage_timeout:
-                        return  # no stream (or no link): the I/O loop schedules us again
-                    self._engage_note = "waiting for the setpoint stream"
-                    time.sleep(0.05)
-                    continue
-                attempts.started(now)
-                result = self.command_long(
-                    mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(self._dialect, Mode.OFFBOARD)
-                )
-                if result.accepted:
-                    self.wait_for(lambda: self.in_offboard or not self._want_control, 2.0)
-                    if self.in_offboard:
-                        self._engage_note = ""
-                        self._attempts = OffboardAttempts(self.config.retry_policy())
-                        self._event("info", f"{self._dialect.value}: in {Mode.OFFBOARD.value} mode")
-                        return
-                    if not self._want_control:
-                        return
-                    answer = f"{result.describe()}, but the mode did not change"
-                else:
-                    answer = result.describe()
-                self.stats["offboard_refusals"] += 1
-                wait = attempts.refused(self._clock(), answer)
-                if wait is None:
-                    self._give_up(attempts)
-                    return
-                self._engage_note = (f"offboard refused {attempts.refusals} time(s) ({answer}); "
-                                     f"next request in {wait:.1f} s")
-                self._event("warn", f"entering offboard refused ({attempts.refusals} of at most "
-                                    f"{attempts.policy.max_attempts}): {answer}; retrying in {wait:.1f} s")
-                if self._stop.wait(wait):
-                    return
-                waited_since = self._clock()
-        finally:
-            with self._lock:
-                self._engaging = False
-
-    def _give_up(self, attempts: OffboardAttempts) -> None:
-        reason = f"gave up entering offboard: {attempts.verdict()}"
-        with self._lock:
-            self._control_error = reason
-            self._engage_note = ""
-        self.stats["offboard_give_ups"] += 1
-        self._release(reason, suspend=True)
-        self._event("error", f"{reason}; not engaging again until the operator calls engage")
-
+    # --- internals: link loss and recovery, jobs, events ---------------------------------
     def _on_link_lost(self, now: float) -> None:
-        with self._lock:
+        with self._lock:  # link and control state change together
             self._link_up = False
-            self._control_at_loss = self._want_control
-            policy = RecoveryPolicy(self.config.recovery_policy)
-            if self._want_control and policy is not RecoveryPolicy.RESUME:
-                self._want_control = False
+            self._control.on_link_lost()
             self.stats["link_losses"] += 1
-        self._stream(now)
+        self._control.stream(now)
         self._event(
             "error",
             f"autopilot heartbeat lost ({self.config.heartbeat_timeout:.1f} s): stopped commanding; "
@@ -597,28 +452,7 @@ class AutopilotSession:
 
     def _on_link_recovered(self) -> None:
         self.stats["link_recoveries"] += 1
-        policy = RecoveryPolicy(self.config.recovery_policy)
-        if not self._control_at_loss:
-            self._event("info", "autopilot heartbeat back")
-            return
-        self._event("warn", f"autopilot heartbeat back: applying recovery policy '{policy.value}'")
-        if policy is RecoveryPolicy.RESUME:
-            with self._lock:
-                self._offboard_seen = False
-                self._attempts = OffboardAttempts(self.config.retry_policy())
-            self._schedule_engage(force=True)
-            return
-        mode = Mode.HOLD if policy is RecoveryPolicy.HOLD else Mode.RETURN
-        with self._lock:
-            self._control_at_loss = False
-            self._suspended_reason = f"link recovered, policy {policy.value}: waiting for the operator"
-
-        def job() -> None:
-            result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(self._dialect, mode))
-            level = "info" if result.accepted else "error"
-            self._event(level, f"recovery: {mode.value} -> {result.describe()}")
-
-        self._jobs.put(job)
+        self._control.on_link_recovered()
 
     def _request_streams_job(self) -> None:
         rate = self.config.telemetry_rate
@@ -725,12 +559,8 @@ class AutopilotSession:
                 if now - self._telemetry.heartbeat_time > self.config.heartbeat_timeout:
                     self._on_link_lost(now)
             self._check_telemetry(now)
-            self._stream(now)
-            if (
-                self._want_control and self._link_up and not self._engaging and not self._offboard_seen
-                and not self.in_offboard and self._stream_since is not None
-            ):
-                self._schedule_engage()
+            self._control.stream(now)
+            self._control.poll_engage()
 
     def _check_telemetry(self, now: float) -> None:
         """Stale position, HOME_POSITION requests, TIMESYNC: on the I/O thread, once a loop."""
@@ -756,25 +586,6 @@ class AutopilotSession:
     def _write_raw(self, packet: bytes) -> None:
         with self._send_lock:
             self._conn.write(packet)
-
-    def _on_left_offboard(self, new_mode: Mode) -> None:
-        """The autopilot left OFFBOARD while we fly. With the stream running that is a
-        pilot (or autopilot) override: let go and never fight it. With the stream stopped
-        (ROS silent, or the link was down) it is the autopilot's failsafe: resume later if
-        the policy says so, otherwise let go and wait for the operator."""
-        failsafe = self._stream_since is None
-        policy = RecoveryPolicy(self.config.recovery_policy)
-        if failsafe and policy is RecoveryPolicy.RESUME:
-            with self._lock:
-                self._offboard_seen = False
-            self._event("warn", f"autopilot failsafe to {new_mode.value}: will re-enter offboard when the stream resumes")
-            return
-        self.stats["overrides"] += 1
-        reason = (
-            f"autopilot failsafe to {new_mode.value} after the setpoint stream stopped" if failsafe
-            else f"autopilot left offboard for {new_mode.value} while streaming: pilot or autopilot override"
-        )
-        self._release(reason, suspend=True)
 
     def _handle(self, msg) -> None:
         mtype = msg.get_type()
@@ -834,9 +645,7 @@ class AutopilotSession:
             old_mode = t.mode
             telemetry_mod.apply(t, telemetry_mod.heartbeat(msg, src, self._dialect, now))
             self.stats["heartbeats_rx"] += 1
-            left_offboard = self._want_control and self._offboard_seen and t.mode is not Mode.OFFBOARD
-            if t.mode is Mode.OFFBOARD and self._want_control:
-                self._offboard_seen = True
+            left_offboard = self._control.on_mode(t.mode)
             was_up = self._link_up
             self._link_up = True
             if not was_up:
@@ -846,7 +655,7 @@ class AutopilotSession:
         if old_mode is not t.mode:
             self._event("info", f"mode {old_mode.value} -> {t.mode.value}")
         if left_offboard:
-            self._on_left_offboard(t.mode)
+            self._control.on_left_offboard(t.mode)
         if not was_up:
             if first:
                 self._event("info", "autopilot heartbeat received: link up")
