@@ -24,8 +24,8 @@ The stream and this control state machine: :mod:`mavlink_bridge.offboard_control
 
 Telemetry health: HOME_POSITION is requested until it arrives (each failed request is
 reported); a position older than ``position_timeout`` while the heartbeat continues is
-reported as stale (:mod:`mavlink_bridge.link_health`); TIMESYNC requests go out every
-``timesync_period`` and the autopilot's are answered.
+reported as stale; TIMESYNC requests go out every ``timesync_period`` and the autopilot's
+are answered (:mod:`mavlink_bridge.telemetry_health`).
 
 The session owns its parts the way MAVSDK's ``System`` owns its plugins; each talks to
 the autopilot through the session's link (a :class:`~mavlink_bridge.session_types.Channel`)
@@ -65,7 +65,7 @@ from mavlink_bridge.link import (
     signing_counters,
     wait_readable,
 )
-from mavlink_bridge.link_health import StalenessMonitor, TimeSync
+from mavlink_bridge.link_health import TimeSync
 from mavlink_bridge.offboard_control import OffboardControl
 from mavlink_bridge.param_client import ParamClient
 # The configuration and result types live in session_types; re-exported here, where the
@@ -79,6 +79,7 @@ from mavlink_bridge.session_types import (  # noqa: F401
     SessionConfig,
 )
 from mavlink_bridge.telemetry import VehicleTelemetry
+from mavlink_bridge.telemetry_health import TelemetryHealth
 from sar_common.rate_limit import should_log
 
 __all__ = ["AutopilotSession", "CommandResult", "EventCallback", "MessageCallback", "RecoveryPolicy",
@@ -107,11 +108,6 @@ class AutopilotSession:
         self._link_up = False
         self._ever_linked = False
         self._link_up_since: float | None = None
-        self._staleness = StalenessMonitor(self.config.position_timeout)
-        self._timesync = TimeSync()
-        self._next_timesync = -math.inf
-        self._next_home_request = -math.inf
-        self._home_failures = 0
         self._gcs: GcsRelay | None = None
         if self.config.gcs_url:
             self._gcs = GcsRelay(self.config.gcs_url, self.config.source_system, self.config.source_component)
@@ -157,6 +153,8 @@ class AutopilotSession:
         self._stop = threading.Event()
         self._control = OffboardControl(self, cfg, self.stats, self._lock, channel, self._send_target,
                                         self._event, self._jobs.put, self._stop)
+        self._health = TelemetryHealth(self, cfg, self.stats, channel, lambda: self._telemetry,
+                                       self._event, self._jobs.put)
         self._io_thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
         self._worker = threading.Thread(target=self._work_loop, name="mavlink-worker", daemon=True)
         self._event_thread = threading.Thread(target=self._event_loop, name="mavlink-events", daemon=True)
@@ -255,15 +253,15 @@ class AutopilotSession:
 
     @property
     def position_stale(self) -> bool:
-        return self._staleness.stale
+        return self._health.position_stale
 
     def position_age(self) -> float:
         """Seconds since the last GLOBAL_POSITION_INT (since link-up if none yet)."""
-        return self._staleness.age(self._clock(), self._telemetry.global_time, self._link_up_since)
+        return self._health.position_age(self._clock(), self._link_up_since)
 
     @property
     def timesync(self) -> TimeSync:
-        return self._timesync
+        return self._health.timesync
 
     def telemetry(self) -> VehicleTelemetry:
         with self._lock:
@@ -454,35 +452,6 @@ class AutopilotSession:
         self.stats["link_recoveries"] += 1
         self._control.on_link_recovered()
 
-    def _request_streams_job(self) -> None:
-        rate = self.config.telemetry_rate
-        for msg_id, hz in (
-            (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate),
-            (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, rate),
-            (mavlink.MAVLINK_MSG_ID_ATTITUDE, rate),
-            (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0),
-            (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
-            (mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 1.0),
-            (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 1.0),
-            (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0.5),
-        ):
-            result = self.set_message_interval(msg_id, hz)
-            if not result.accepted:
-                self._event("warn", f"stream request {msg_id} @ {hz} Hz: {result.describe()}")
-
-    def _request_home_job(self) -> None:
-        """Ask for HOME_POSITION; a refusal is reported, not ignored: without home the
-        bridge does not arm (the I/O loop asks again every home_request_period)."""
-        if self._telemetry.home_time is not None:
-            return
-        result = self.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
-        if not result.accepted and self._telemetry.home_time is None and self._link_up:
-            self._home_failures += 1
-            self.stats["home_request_failures"] += 1
-            if should_log(self._home_failures):
-                self._event("warn", f"HOME_POSITION request (#{self._home_failures}): {result.describe()}; "
-                                    "home unknown, not arming until the autopilot sends it")
-
     def _require_dialect(self) -> Dialect:
         if self._dialect is None:
             raise RuntimeError("autopilot dialect unknown: no heartbeat yet (or set dialect explicitly)")
@@ -558,30 +527,9 @@ class AutopilotSession:
             if self._link_up and self._telemetry.heartbeat_time is not None:
                 if now - self._telemetry.heartbeat_time > self.config.heartbeat_timeout:
                     self._on_link_lost(now)
-            self._check_telemetry(now)
+            self._health.check(now, self._link_up_since if self._link_up else None)
             self._control.stream(now)
             self._control.poll_engage()
-
-    def _check_telemetry(self, now: float) -> None:
-        """Stale position, HOME_POSITION requests, TIMESYNC: on the I/O thread, once a loop."""
-        change = self._staleness.update(now, self._telemetry.global_time,
-                                        self._link_up_since if self._link_up else None)
-        if change == "stale":
-            self.stats["position_stale_episodes"] += 1
-            self._event("warn", f"position telemetry stale: no GLOBAL_POSITION_INT for "
-                                f"{self.config.position_timeout:.1f} s while the heartbeat continues")
-        elif change == "fresh":
-            self._event("info", "position telemetry back")
-        if not self._link_up or self._target_ids is None:
-            return
-        if (self.config.request_streams and self._telemetry.home_time is None
-                and now >= self._next_home_request):
-            self._next_home_request = now + self.config.home_request_period
-            self._jobs.put(self._request_home_job)
-        if self.config.timesync_period > 0 and now >= self._next_timesync:
-            self._next_timesync = now + self.config.timesync_period
-            ts1 = self._timesync.request(int(now * 1e9))
-            self._send(lambda mav: mav.timesync_send(0, ts1))
 
     def _write_raw(self, packet: bytes) -> None:
         with self._send_lock:
@@ -613,9 +561,7 @@ class AutopilotSession:
         elif mtype == "PARAM_VALUE":
             self._params.on_param_value(msg)
         elif mtype == "TIMESYNC":
-            reply = self._timesync.on_timesync(int(msg.tc1), int(msg.ts1), int(now * 1e9))
-            if reply is not None:
-                self._send(lambda mav: mav.timesync_send(*reply))
+            self._health.on_timesync(msg, now)
         else:
             self._fence.on_message(msg)
         for callback in self._message_callbacks:
@@ -660,7 +606,7 @@ class AutopilotSession:
             if first:
                 self._event("info", "autopilot heartbeat received: link up")
                 if self.config.request_streams:
-                    self._jobs.put(self._request_streams_job)
+                    self._jobs.put(self._health.request_streams)
             else:
                 self._on_link_recovered()
         for callback in self._message_callbacks:
