@@ -51,9 +51,10 @@ from dataclasses import replace
 from typing import Callable
 
 from mavlink_bridge import setpoints
+from mavlink_bridge.action import Action
 from mavlink_bridge import telemetry as telemetry_mod
 from mavlink_bridge.command_sender import CommandSender
-from mavlink_bridge.dialect import Dialect, Mode, dialect_of, set_mode_params
+from mavlink_bridge.dialect import Dialect, Mode, dialect_of
 from mavlink_bridge.fence_transfer import FenceTransfer
 from mavlink_bridge.link import (
     READ_BURST,
@@ -153,6 +154,7 @@ class AutopilotSession:
         self._stop = threading.Event()
         self._control = OffboardControl(self, cfg, self.stats, self._lock, channel, self._send_target,
                                         self._event, self._jobs.put, self._stop)
+        self._action = Action(self, self._control.release)
         self._health = TelemetryHealth(self, cfg, self.stats, channel, lambda: self._telemetry,
                                        self._event, self._jobs.put)
         self._io_thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
@@ -302,53 +304,27 @@ class AutopilotSession:
             raise RuntimeError("command_long would deadlock on the I/O thread")
         return self._commands.command_long(command, params, timeout=timeout, retries=retries)
 
+    # arming, take-off, landing, modes: the action part (mavlink_bridge.action)
     def arm(self, force: bool = False) -> CommandResult:
-        return self.command_long(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 21196.0 if force else 0.0)
-        )
+        return self._action.arm(force)
 
     def disarm(self, force: bool = False) -> CommandResult:
-        return self.command_long(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 21196.0 if force else 0.0)
-        )
+        return self._action.disarm(force)
 
     def set_mode(self, mode: Mode) -> CommandResult:
-        dialect = self._require_dialect()
-        result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(dialect, mode))
-        if result.accepted and mode is not Mode.OFFBOARD:
-            self._control.release(f"mode {mode.value} commanded")
-        return result
+        """Command a mode; once accepted, any mode but OFFBOARD lets go of control."""
+        return self._action.set_mode(mode)
 
     def takeoff(self, height: float) -> CommandResult:
         """Take off to ``height`` metres above home (PX4: AUTO.TAKEOFF with an AMSL
         altitude; ArduPilot: GUIDED then NAV_TAKEOFF relative to home). Arm first."""
-        if not (math.isfinite(height) and height > 0):
-            raise ValueError(f"take-off height must be positive, got {height}")
-        dialect = self._require_dialect()
-        if dialect is Dialect.ARDUPILOT:
-            if self._telemetry.mode is not Mode.OFFBOARD:
-                result = self.command_long(mavlink.MAV_CMD_DO_SET_MODE, set_mode_params(dialect, Mode.OFFBOARD))
-                if not result.accepted:
-                    return result
-            return self.command_long(mavlink.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, 0, 0, height))
-        t = self.telemetry()
-        if t.home_altitude is None:
-            # No guess from the current position: an aircraft not standing on its home point
-            # would climb to the wrong altitude.
-            return CommandResult(mavlink.MAV_CMD_NAV_TAKEOFF, None, 0, 0.0,
-                                 "home altitude unknown (no HOME_POSITION yet)")
-        return self.command_long(
-            mavlink.MAV_CMD_NAV_TAKEOFF, (-1, 0, 0, math.nan, math.nan, math.nan, t.home_altitude + height)
-        )
+        return self._action.takeoff(height)
 
     def land(self) -> CommandResult:
-        result = self.command_long(mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan))
-        if result.accepted:
-            self._control.release("landing commanded")
-        return result
+        return self._action.land()
 
     def return_to_launch(self) -> CommandResult:
-        return self.set_mode(Mode.RETURN)
+        return self._action.return_to_launch()
 
     def set_message_interval(self, message_id: int, rate_hz: float) -> CommandResult:
         interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
@@ -451,11 +427,6 @@ class AutopilotSession:
     def _on_link_recovered(self) -> None:
         self.stats["link_recoveries"] += 1
         self._control.on_link_recovered()
-
-    def _require_dialect(self) -> Dialect:
-        if self._dialect is None:
-            raise RuntimeError("autopilot dialect unknown: no heartbeat yet (or set dialect explicitly)")
-        return self._dialect
 
     def _event(self, level: str, text: str) -> None:
         if self._on_event is not None:
