@@ -44,17 +44,17 @@ from __future__ import annotations
 
 import math
 import queue
-import sys
 import threading
 import time
 from dataclasses import replace
 from typing import Callable
 
 from mavlink_bridge import setpoints
-from mavlink_bridge.action import Action
 from mavlink_bridge import telemetry as telemetry_mod
+from mavlink_bridge.action import Action
 from mavlink_bridge.command_sender import CommandSender
 from mavlink_bridge.dialect import Dialect, Mode, dialect_of
+from mavlink_bridge.event_dispatch import EventDispatcher
 from mavlink_bridge.fence_transfer import FenceTransfer
 from mavlink_bridge.link import (
     READ_BURST,
@@ -101,7 +101,6 @@ class AutopilotSession:
         self.config.validate()
         self._conn = connection
         self._clock = clock
-        self._on_event = on_event
         self._message_callbacks: list[MessageCallback] = []
         self._lock = threading.RLock()
         self._send_lock = threading.Lock()
@@ -148,9 +147,7 @@ class AutopilotSession:
         self._params = ParamClient(channel, lambda: self._dialect, cfg.command_timeout, cfg.command_retries)
         self._fence = FenceTransfer(channel, cfg.source_system, cfg.command_timeout, cfg.command_retries)
         self._jobs: queue.Queue = queue.Queue()
-        # Events go out on their own thread: the caller's callback then never runs under
-        # the session's locks nor delays the I/O thread.
-        self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._events = EventDispatcher(on_event)  # on_event runs on its own thread
         self._stop = threading.Event()
         self._control = OffboardControl(self, cfg, self.stats, self._lock, channel, self._send_target,
                                         self._event, self._jobs.put, self._stop)
@@ -159,7 +156,6 @@ class AutopilotSession:
                                        self._event, self._jobs.put)
         self._io_thread = threading.Thread(target=self._io_loop, name="mavlink-io", daemon=True)
         self._worker = threading.Thread(target=self._work_loop, name="mavlink-worker", daemon=True)
-        self._event_thread = threading.Thread(target=self._event_loop, name="mavlink-events", daemon=True)
         if self.config.signing_key is not None:
             SignedLink(self._conn, self.config.signing_key, self._on_rejected)
 
@@ -178,7 +174,7 @@ class AutopilotSession:
         return cls(conn, config, on_event)
 
     def start(self) -> "AutopilotSession":
-        self._event_thread.start()
+        self._events.thread.start()
         self._io_thread.start()
         self._worker.start()
         return self
@@ -190,8 +186,8 @@ class AutopilotSession:
             return
         self._stop.set()
         self._jobs.put(None)
-        self._events.put(None)
-        for thread in (self._io_thread, self._worker, self._event_thread):
+        self._events.stop()
+        for thread in (self._io_thread, self._worker, self._events.thread):
             if thread.is_alive() and thread is not threading.current_thread():
                 thread.join(timeout=2.0)
         try:
@@ -429,20 +425,7 @@ class AutopilotSession:
         self._control.on_link_recovered()
 
     def _event(self, level: str, text: str) -> None:
-        if self._on_event is not None:
-            self._events.put((level, text))
-
-    def _event_loop(self) -> None:
-        while True:
-            item = self._events.get()
-            if item is None:
-                return
-            try:
-                self._on_event(*item)
-            except Exception as exc:  # a logging callback must never stop the session ...
-                # ... nor lose the event silently (the bridge once lost every warning so)
-                print(f"mavlink session: event callback failed on ({item[0]}) {item[1]!r}: {exc!r}",
-                      file=sys.stderr, flush=True)
+        self._events.emit(level, text)
 
     def _on_rejected(self, kind: str, msg_id: int) -> None:
         """A packet whose signature did not verify (:class:`SignedLink`): counted and
