@@ -3,7 +3,8 @@
 run by the test, so every step is deterministic."""
 import collections
 import threading
-import time
+
+from mavlink_testlib import wait_until
 
 from mavlink_bridge.dialect import Dialect, Mode, set_mode_params
 from mavlink_bridge.link import mavlink
@@ -37,12 +38,7 @@ class FakeHost:
         return CommandResult(command, mavlink.MAV_RESULT_ACCEPTED, 1, 0.0)
 
     def wait_for(self, predicate, timeout, poll=0.02) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(poll)
-        return predicate()
+        return wait_until(predicate, timeout, poll)
 
 
 class Rig:

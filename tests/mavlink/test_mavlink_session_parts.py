@@ -10,6 +10,8 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
+from mavlink_testlib import wait_until  # noqa: E402
+
 from mavlink_bridge import fence  # noqa: E402
 from mavlink_bridge.command_sender import CommandSender  # noqa: E402
 from mavlink_bridge.dialect import Dialect  # noqa: E402
@@ -144,7 +146,7 @@ def test_command_refused_without_heartbeat_and_failed_at_once_on_link_loss():
     s = sender(ap, timeout=30.0, retries=5)
 
     def lose_link():  # the I/O thread's link-loss handler, once the command is in flight
-        assert wait(lambda: ap.sent, 10.0)
+        assert wait_until(lambda: ap.sent, 10.0, 0.005)
         ap.up = False
         s.fail_pending()
     t = threading.Thread(target=lose_link)
@@ -157,15 +159,6 @@ def test_command_refused_without_heartbeat_and_failed_at_once_on_link_loss():
 def test_command_takes_at_most_seven_params():
     with pytest.raises(ValueError):
         sender(FakeAutopilot()).command_long(ARM, (0.0,) * 8)
-
-
-def wait(predicate, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return bool(predicate())
 
 
 # --- parameters --------------------------------------------------------------------------

@@ -518,11 +518,15 @@ class AutopilotSession:
             self._health.on_timesync(msg, now)
         else:
             self._fence.on_message(msg)
+        self._notify(msg)
+
+    def _notify(self, msg) -> None:
+        """The caller's message callbacks; a failing one is reported, the others still run."""
         for callback in self._message_callbacks:
             try:
                 callback(msg)
             except Exception as exc:
-                self._event("error", f"message callback failed on {mtype}: {exc!r}")
+                self._event("error", f"message callback failed on {msg.get_type()}: {exc!r}")
 
     def _on_heartbeat(self, msg, src: tuple[int, int], now: float) -> None:
         if not telemetry_mod.is_autopilot_heartbeat(msg):
@@ -563,8 +567,4 @@ class AutopilotSession:
                     self._jobs.put(self._health.request_streams)
             else:
                 self._on_link_recovered()
-        for callback in self._message_callbacks:
-            try:
-                callback(msg)
-            except Exception as exc:
-                self._event("error", f"message callback failed on HEARTBEAT: {exc!r}")
+        self._notify(msg)
