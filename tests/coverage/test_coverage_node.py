@@ -83,7 +83,8 @@ class Harness(RosSession):
         self.domain, self.uavs, self.tmp = domain, uavs, tmp_path
         self.status: list[SearchStatus] = []
         self.undetected: list[RasterField] = []
-        self.node.create_subscription(SearchStatus, names.SEARCH_STATUS, self.status.append, qos.RELIABLE)
+        self._status_reader = None
+        self.renew_status_reader()
         self.node.create_subscription(RasterField, names.UNDETECTED_DENSITY, self.undetected.append, qos.LATEST)
         self.terrain_pub = self.node.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
         self.prior_pub = self.node.create_publisher(RasterField, names.PRIOR_DENSITY, qos.LATCHED)
@@ -94,6 +95,16 @@ class Harness(RosSession):
         }
         self.proc: subprocess.Popen | None = None
         self.node_logs: list[Path] = []
+
+    def renew_status_reader(self) -> None:
+        """A new /search/status reader and an empty ``status``: statuses of a stopped node still
+        in the old reader's queue (not yet taken) go with it, instead of being taken after a
+        restart as if the new node had sent them."""
+        if self._status_reader is not None:
+            self.node.destroy_subscription(self._status_reader)
+        self.status.clear()
+        self._status_reader = self.node.create_subscription(
+            SearchStatus, names.SEARCH_STATUS, self.status.append, qos.RELIABLE)
 
     def renew_capture_publishers(self) -> None:
         """New capture writers, with empty histories: captures are transient local (qos.CAPTURES),
@@ -136,6 +147,7 @@ class Harness(RosSession):
             if sig != signal.SIGKILL:
                 assert self.proc.returncode == 0, f"node exited with {self.proc.returncode}\n{self.log_text()}"
         self.proc = None
+        self.renew_status_reader()
         if sig == signal.SIGKILL:
             return  # no clean DDS exit: its endpoints linger until their lease expires
         # Wait until the test side has seen the node leave (a SIGKILLed one may still linger).
@@ -262,7 +274,6 @@ def test_coverage_node_restart_without_checkpoint_is_invalid(harness_factory):
     h.capture_pubs["uav0"].publish(_capture("uav0", 2, (-40, 0, 70), 0.0, 4.0))
     assert h.status_with(2).valid
     h.stop_node()
-    h.status.clear()
     h.renew_capture_publishers()
     h.start_node(run_id="r1")  # no checkpoint configured: the two images are gone
     h.capture_pubs["uav0"].publish(_capture("uav0", 3, (-20, 0, 70), 0.0, 6.0))
@@ -291,7 +302,6 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     h.stop_node(signal.SIGTERM)
     assert ckpt.exists()
     assert CoverageState.load(ckpt).counters.images_total == 2
-    h.status.clear()
     h.start_node(run_id="r2", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
     status = h.publish_until_status("uav0", caps[2], 3)
     assert status.valid, h.log_text()
@@ -302,7 +312,6 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     # checkpoint; the resumed node sees sequence 4 after 2 and must report valid = false.
     h.stop_node(signal.SIGKILL)
     assert CoverageState.load(ckpt).counters.images_total == 2
-    h.status.clear()
     h.renew_capture_publishers()  # image 3 is gone from the writers too
     h.start_node(wait_status=True, run_id="r2", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
     assert h.status[-1].images_total == 2 and h.status[-1].valid  # resumed, not yet aware of the loss
@@ -311,7 +320,6 @@ def test_coverage_node_restart_with_checkpoint_resumes(harness_factory, tmp_path
     assert "jumped from 2 to 4" in h.log_text()
     h.stop_node()
     # A different run id must not pick up this mission's checkpoint.
-    h.status.clear()
     h.renew_capture_publishers()  # a new run: new vehicles' writers
     h.start_node(wait_status=True, run_id="r3", checkpoint_path=str(ckpt), checkpoint_period=1000.0)
     status = h.publish_until_status("uav0", _capture("uav0", 1, (-60, 0, 70), 0.0, 2.0), 1)

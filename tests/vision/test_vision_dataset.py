@@ -66,3 +66,8 @@ def test_training_smoke(tmp_path):
     det = PersonDetector(out, confidence=0.5)
     result = det.detect(np.zeros((600, 600, 3), np.uint8))
     assert result.tiles == 4 and result.boxes.shape[1] == 4
+    # a run stopped early is shipped the same way from its folder
+    again = tmp_path / "again.pt"
+    assert main(["--finalize", str(tmp_path / "runs" / "smoke"), "--out", str(again)]) == 0
+    assert PersonDetector(again, confidence=0.5).detect(np.zeros((600, 600, 3), np.uint8)).tiles == 4
+    assert main(["--finalize", str(tmp_path / "no_run"), "--out", str(tmp_path / "x.pt")]) == 2

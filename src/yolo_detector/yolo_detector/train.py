@@ -49,7 +49,6 @@ def train(data: str, out: str, epochs: int = 18, imgsz: int = 512, batch: int = 
     """
     offline_env.use_threads(threads)
     from ultralytics import YOLO
-    from ultralytics.utils.torch_utils import strip_optimizer
 
     offline_env.use_threads(threads)
     project = project or str(offline_env.CACHE / "runs")
@@ -64,16 +63,27 @@ def train(data: str, out: str, epochs: int = 18, imgsz: int = 512, batch: int = 
         verbose=False, lrf=lrf, **({"optimizer": "AdamW", "lr0": lr0} if lr0 else {}),
     )
     wall = time.time() - t0
-    run_dir = Path(model.trainer.save_dir)
+    return {**finalize(Path(model.trainer.save_dir), out, imgsz, export_onnx), "wall_s": wall}
+
+
+def finalize(run_dir: Path, out: str, imgsz: int = 512, export_onnx: bool = True) -> dict:
+    """The weights to ship from a training run's folder (its ``best.pt``, else ``last.pt``):
+    copied to ``out`` with the optimiser stripped and the class named ``person``, and the
+    ``.onnx`` export beside it. Also for a run stopped before its last epoch."""
+    from ultralytics import YOLO
+    from ultralytics.utils.torch_utils import strip_optimizer
+
     best = run_dir / "weights" / "best.pt"
     if not best.exists():
         best = run_dir / "weights" / "last.pt"
+    if not best.exists():
+        raise FileNotFoundError(f"{run_dir / 'weights'} holds neither best.pt nor last.pt")
     out_p = Path(out)
     out_p.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(best, out_p)
     strip_optimizer(str(out_p))
     set_class_names(out_p, {0: "person"})
-    result = {"weights": str(out_p), "run_dir": str(run_dir), "wall_s": wall}
+    result = {"weights": str(out_p), "run_dir": str(run_dir)}
     if export_onnx:
         exported = YOLO(str(out_p)).export(format="onnx", imgsz=imgsz, dynamic=True, simplify=False, opset=17)
         onnx_out = out_p.with_suffix(".onnx")
@@ -101,7 +111,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--onnx", action="store_true", help="also export <out>.onnx")
     ap.add_argument("--smoke", action="store_true", help="tiny dataset, 1 epoch, small images (CI)")
     ap.add_argument("--workdir", help="folder for the smoke dataset and training runs (default .cache)")
+    ap.add_argument("--finalize", metavar="RUN_DIR",
+                    help="train nothing: ship the weights of this run folder (e.g. one stopped early) as --out")
     a = ap.parse_args(argv)
+    if a.finalize:
+        try:
+            res = finalize(Path(a.finalize), a.out, a.imgsz, a.onnx)
+        except FileNotFoundError as exc:
+            print(f"train_detector: {exc}", file=sys.stderr)
+            return 2
+        for k, v in res.items():
+            print(f"{k}: {v}")
+        return 0
     work = Path(a.workdir) if a.workdir else None
     project = str(work / "runs") if work else None
     if a.smoke:
