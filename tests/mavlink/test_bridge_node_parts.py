@@ -233,3 +233,16 @@ def test_fix_message_is_made_once_and_updated():
     assert fix.header.stamp == Time(sec=3) and fix.status.status == NavSatStatus.STATUS_FIX
     telemetry_msgs.update_fix(fix, dataclasses.replace(t, gps_fix_type=mavlink.GPS_FIX_TYPE_NO_FIX), Time(sec=4))
     assert fix.status.status == NavSatStatus.STATUS_NO_FIX and fix.header.stamp == Time(sec=4)
+
+
+def test_bracketed_offset_ignores_a_pause_between_the_two_reads():
+    from mavlink_bridge.clock_sync import bracketed_offset
+
+    # b runs at a - 5 s; the first bracket holds a 25 ms pause (the process descheduled)
+    b_reads = iter([100.000, 100.025, 100.030, 100.03001])
+    a_reads = iter([105.000, 105.030])
+    assert bracketed_offset(lambda: next(a_reads), lambda: next(b_reads)) == pytest.approx(5.0 - 0.000005)
+    # plain a - b with the pause: 25 ms off; every bracket wide: the narrowest, at its middle
+    b_wide = iter([0.0, 0.030, 1.0, 1.010, 2.0, 2.020])
+    a_wide = iter([5.025, 6.005, 7.010])
+    assert bracketed_offset(lambda: next(a_wide), lambda: next(b_wide)) == pytest.approx(5.0)

@@ -26,7 +26,7 @@ from sensor_msgs.msg import BatteryState, NavSatFix
 from std_srvs.srv import SetBool, Trigger
 
 from mavlink_bridge import bridge_state, bridge_status, captures, fence, frames, preflight, telemetry_msgs
-from mavlink_bridge.clock_sync import PositionStamps
+from mavlink_bridge.clock_sync import PositionStamps, bracketed_offset
 from mavlink_bridge.commands import OperatorCommands, Reply
 from mavlink_bridge.dialect import Dialect
 from mavlink_bridge.engage import EngageConfig, EngageSequence
@@ -213,8 +213,9 @@ class MavlinkBridge(Node):
         self._anchor.set_state(state, now)
         # stamped when the autopilot took the sample (its time_boot_ms), not on receipt
         received = t.global_time if t.global_time is not None else now
-        taken, note = self._stamps.take(t.time_boot_ms * 1e-3, received,
-                                        lambda: self.get_clock().now().nanoseconds * 1e-9 - time.monotonic())
+        taken, note = self._stamps.take(  # ROS - monotonic read in a bracket: a pause between reads is no offset
+            t.time_boot_ms * 1e-3, received,
+            lambda: bracketed_offset(lambda: self.get_clock().now().nanoseconds * 1e-9, time.monotonic))
         if note is not None:  # the stamps jumped (first sample, reboot, estimate far off)
             self._log(*note)
         if taken is None:

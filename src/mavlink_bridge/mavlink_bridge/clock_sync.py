@@ -151,6 +151,24 @@ class HeldOffset:
         return self.value
 
 
+def bracketed_offset(read_a: Callable[[], float], read_b: Callable[[], float], tries: int = 3,
+                     good_enough: float = 1e-4) -> float:
+    """``a - b`` of two clocks [s], with ``b`` read before and after ``a``: a process
+    descheduled between two plain reads would put the whole pause into the offset (25 ms on
+    a busy machine: a held offset re-measured wrongly for one sample, a one-sample speed
+    spike in the odometry). The narrowest of up to ``tries`` brackets counts, at its middle."""
+    best_width, best = math.inf, 0.0
+    for _ in range(max(1, tries)):
+        before = read_b()
+        a = read_a()
+        after = read_b()
+        if after - before < best_width:
+            best_width, best = after - before, a - 0.5 * (before + after)
+        if best_width <= good_enough:
+            break
+    return best
+
+
 class PositionStamps:
     """ROS stamps [s] of the autopilot's position samples: when the autopilot took each
     (:class:`OdometryStamps`, on the monotonic clock), moved onto the ROS clock by a
