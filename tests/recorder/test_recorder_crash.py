@@ -96,7 +96,7 @@ def test_recorder_sigkill_then_recover_loses_at_most_last_1_5_s(tmp_path: Path, 
     assert f"/test/steady: {n}" in result.stdout
 
 
-def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path, ros_domain: int) -> None:
+def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path, context) -> None:
     """In-process: rclpy.shutdown() of the node's context writes the summary and footer."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -108,8 +108,6 @@ def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path, ros_domain: int)
     from mission_recorder.recorder_node import McapRecorderNode
 
     out = tmp_path / "inproc.mcap"
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=ros_domain)
     try:
         recorder = McapRecorderNode(
             context=context, parameter_overrides=[Parameter("output", value=str(out))]
@@ -125,8 +123,8 @@ def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path, ros_domain: int)
         assert pub.get_subscription_count() > 0
         for k in range(7):
             pub.publish(String(data=str(k)))
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
+        deadline = time.monotonic() + 30
+        while recorder._writer.message_counts().get("/test/inproc", 0) < 7 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
     finally:
         rclpy.try_shutdown(context=context)  # runs the recorder's on_shutdown: close()
