@@ -233,7 +233,7 @@ def test_take_raster_hands_over_grid_values_and_anchor_or_refuses():
     anchor = GeoAnchor(45.2, 14.2, 12.0)
     msg = raster_to_msg(grid, values, "prior", "1/m^2", anchor)
     got, log = [], RecordingLog()
-    assert take_raster(msg, lambda g, v, a: got.append((g, v, a)), log, "prior")
+    assert take_raster(msg, lambda g, v, a: got.append((g, v, a)), log, "prior") == grid
     assert got[0][0] == grid and np.array_equal(got[0][1], values) and got[0][2] == anchor
     assert log.lines == []
     msg.anchor.latitude = float("nan")  # an anchor no ENU frame can be built on
@@ -241,5 +241,5 @@ def test_take_raster_hands_over_grid_values_and_anchor_or_refuses():
     def never(g, v, a):
         raise AssertionError("a raster with an unusable anchor was handed over")
 
-    assert not take_raster(msg, never, log, "prior")
+    assert take_raster(msg, never, log, "prior") is None
     assert log.lines[-1][0] == "error" and log.lines[-1][1].startswith("ignoring malformed prior: anchor latitude")

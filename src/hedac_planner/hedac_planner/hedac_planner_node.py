@@ -87,7 +87,7 @@ class HedacPlanner(LockstepPlanner):
     # --- inputs ----------------------------------------------------------------------
     def _on_density(self, msg: RasterField) -> None:
         if take_raster(msg, lambda grid, m, anchor: self._set_density(grid, m, anchor, msg),
-                       self.get_logger(), f"density on {names.UNDETECTED_DENSITY}"):
+                       self.get_logger(), f"density on {names.UNDETECTED_DENSITY}") is not None:
             self.try_plan()
 
     def _set_density(self, grid: GridSpec, m: np.ndarray, anchor: GeoAnchor, msg: RasterField) -> None:

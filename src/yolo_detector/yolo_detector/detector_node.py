@@ -123,8 +123,8 @@ class DetectorNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_terrain(self, msg: RasterField) -> None:
-        if take_raster(msg, self._set_terrain, self.get_logger(), "terrain"):
-            grid = self._terrain[0]
+        grid = take_raster(msg, self._set_terrain, self.get_logger(), "terrain")
+        if grid is not None:
             self.get_logger().info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m")
 
     def _set_terrain(self, grid: GridSpec, elevation: np.ndarray, anchor: GeoAnchor) -> None:

@@ -112,30 +112,24 @@ def safety_limits_from_msg(msg: SearchArea, margin: float) -> SafetyLimits:
 
 
 def take_raster(msg: RasterField, accept: Callable[[GridSpec, np.ndarray, GeoAnchor], Any], logger: Any,
-                what: str) -> bool:
+                what: str) -> GridSpec | None:
     """A node's RasterField callback: the grid, float32 values and anchor of ``msg`` handed to
-    ``accept``; a malformed raster (or one ``accept`` refuses with ValueError) is logged as
-    ``what`` and ignored (False)."""
+    ``accept``, and the grid returned; a malformed raster (or one ``accept`` refuses with
+    ValueError) is logged as ``what`` and ignored (None)."""
     try:
         grid, values = raster_from_msg(msg)
         accept(grid, values, anchor_from_msg(msg.anchor))
     except ValueError as exc:
         logger.error(f"ignoring malformed {what}: {exc}")
-        return False
-    return True
+        return None
+    return grid
 
 
 def take_terrain(msg: RasterField, set_terrain: Callable[[GridSpec, np.ndarray], None], logger: Any) -> GridSpec | None:
     """A node's ``/terrain/elevation`` callback: :func:`take_raster` handing the grid and
     elevation to ``set_terrain``, logged with its size (None when ignored)."""
-    taken: list[GridSpec] = []
-
-    def accept(grid: GridSpec, values: np.ndarray, _anchor: GeoAnchor) -> None:
-        set_terrain(grid, values)
-        taken.append(grid)
-
-    if not take_raster(msg, accept, logger, "terrain"):
+    grid = take_raster(msg, lambda g, values, _anchor: set_terrain(g, values), logger, "terrain")
+    if grid is None:
         return None
-    grid = taken[0]
     logger.info(f"terrain {grid.width} x {grid.height} cells at {grid.resolution} m (revision {msg.revision})")
     return grid
