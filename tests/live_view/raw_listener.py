@@ -15,7 +15,7 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Empty
 
-from mission_recorder.recorder_node import import_message_type
+from mission_recorder.schemas import import_message_type
 from sar_live_view.replay import recorded_topics
 
 

@@ -8,7 +8,7 @@ from rclpy.qos import DurabilityPolicy, QoSPresetProfiles, QoSProfile, Reliabili
 
 from mission_recorder.losses import SequenceGapCounter, close_report
 from mission_recorder.node_config import metadata_records, output_path
-from mission_recorder.recorder_node import offered_from_profile, subscription_profile
+from mission_recorder.recorder_node import subscription_profile
 from mission_recorder.schemas import SchemaNotFoundError, import_message_type
 from mission_recorder.selection import (
     DURABILITY_TRANSIENT_LOCAL,
@@ -75,10 +75,10 @@ def test_output_path(tmp_path, monkeypatch):
 
 def test_offered_qos_record_of_rclpy_profiles_and_the_request_back():
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    offer = offered_from_profile(latched)
+    offer = OfferedQos.from_profile(latched)
     assert isinstance(offer, OfferedQos) and offer == OfferedQos.from_profile(latched)
     assert offer.reliability == RELIABILITY_RELIABLE and offer.durability == DURABILITY_TRANSIENT_LOCAL
-    sensor = offered_from_profile(QoSPresetProfiles.SENSOR_DATA.value)
+    sensor = OfferedQos.from_profile(QoSPresetProfiles.SENSOR_DATA.value)
     assert sensor.reliability == RELIABILITY_BEST_EFFORT and sensor.depth == 5
     # the subscription the recorder makes for them: transient local only when all offer it
     profile = subscription_profile(adapt_request("/t", [offer], 100))

@@ -31,7 +31,7 @@ from mission_recorder.catalog import CHECK, NEW, TopicCatalog, plan_channel, rec
 from mission_recorder.losses import SequenceGapCounter, close_report
 from mission_recorder.node_config import RecorderNodeConfig, open_writer, output_path, parse_selection, startup_text
 from mission_recorder.schemas import SchemaNotFoundError, import_message_type
-from mission_recorder.selection import OfferedQos, RequestedQos, adapt_request, offered_qos_yaml
+from mission_recorder.selection import RequestedQos, adapt_request, offered_qos_yaml
 from mission_recorder.stamps import ClockWatch, PreClockBuffer
 
 NODE_NAME = "mcap_recorder"
@@ -42,11 +42,6 @@ DRAIN_QUIET_S = 0.3
 BATCH_LIMIT = 64
 # Metadata record with the count of missed samples per topic (and in all, "total").
 LOSSES_METADATA_NAME = "recording_losses"
-
-
-def offered_from_profile(profile: QoSProfile) -> OfferedQos:
-    """rclpy's view of a publisher's QoS -> the plain record stored in the file."""
-    return OfferedQos.from_profile(profile)
 
 
 def subscription_profile(request: RequestedQos) -> QoSProfile:

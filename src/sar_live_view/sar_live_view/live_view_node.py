@@ -22,9 +22,10 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 
-from mission_recorder.recorder_node import import_message_type, offered_from_profile, subscription_profile
-from mission_recorder.schemas import MessageDefinitionSource, SchemaNotFoundError, normalize_type_name
-from mission_recorder.selection import TopicFilter, adapt_request
+from mission_recorder.recorder_node import subscription_profile
+from mission_recorder.schemas import MessageDefinitionSource, SchemaNotFoundError, import_message_type, \
+    normalize_type_name
+from mission_recorder.selection import OfferedQos, TopicFilter, adapt_request
 from sar_common import names
 from sar_common.ros import qos
 from sar_common.ros.node_main import run_node
@@ -104,7 +105,7 @@ class LiveViewNode(Node):
     def _subscribe(self, topic: str) -> None:
         type_name = self._types[topic]
         infos = [i for i in self.get_publishers_info_by_topic(topic) if normalize_type_name(i.topic_type) == type_name]
-        request = adapt_request(topic, [offered_from_profile(i.qos_profile) for i in infos], self._depth)
+        request = adapt_request(topic, [OfferedQos.from_profile(i.qos_profile) for i in infos], self._depth)
         try:
             msg_class = import_message_type(type_name)
         except ImportError as exc:

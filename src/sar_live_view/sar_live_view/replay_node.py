@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from mission_recorder.recorder_node import import_message_type
+from mission_recorder.schemas import import_message_type
 from sar_common import names
 from sar_live_view.replay import Pacer, RecordedTopic, ReplayError, recorded_messages, recorded_topics
 
