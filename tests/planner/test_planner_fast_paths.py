@@ -43,3 +43,28 @@ def test_point_gradient_and_inside_equal_the_vectorised_ones() -> None:
     inside = solver.inside(px, py)
     assert np.array_equal(inside, [solver.inside(float(a), float(b)) for a, b in zip(px, py)])
     assert inside.any() and not inside.all()
+
+
+def test_potential_point_inside_equals_the_vectorised_one_near_every_edge() -> None:
+    """HedacPotential.inside on one point (interior cells answer without shapely) gives what
+    the vectorised test gives, also on points scattered along the area's outer and hole edges."""
+    from hedac_planner.potential import HedacPotential
+
+    grid = GridSpec(-1000.0, -1000.0, 10.0, 120, 100)
+    area = Polygon([(-950, -950), (150, -900), (120, -60), (-900, -80), (-950, -500)])
+    area = area.difference(Polygon([(-400, -400), (-300, -400), (-300, -300)]))
+    potential = HedacPotential(10.0, 1e-3, grid.resolution)
+    potential.set_area(area)
+    x, y = grid.meshgrid()
+    m = np.where(shapely.contains_xy(area, x, y), 1.0, np.nan)
+    potential.update(grid, m)
+    rng = np.random.default_rng(3)
+    edge = shapely.line_interpolate_point(area.boundary, rng.uniform(0, area.boundary.length, 3000))
+    ex, ey = shapely.get_x(edge) + rng.normal(0, 3, 3000), shapely.get_y(edge) + rng.normal(0, 3, 3000)
+    px = np.concatenate([rng.uniform(-1100, 300, 3000), ex])
+    py = np.concatenate([rng.uniform(-1100, 100, 3000), ey])
+    vectorised = potential.inside(px, py)
+    point = np.array([potential.inside(float(a), float(b)) for a, b in zip(px, py)])
+    assert np.array_equal(vectorised, point)
+    assert potential._interior_cells().sum() > 0.8 * potential.solver.mask.sum()  # the fast path serves most cells
+    assert vectorised.any() and not vectorised.all()

@@ -17,7 +17,7 @@ from coverage_tracker import sensing
 from hedac_planner.planner_base import odometry_state
 from mavlink_bridge import frames as mav_frames
 from mavlink_bridge.bridge_node import MavlinkBridge
-from mpc_controller.controller_node_base import odometry_to_state
+from mpc_controller.messages import odometry_to_state
 from sar_common import frames, names, presets
 from sar_common.parameters import parameter_fields
 from sar_common.geodesy import GeoAnchor
@@ -106,16 +106,19 @@ def test_state_messages_round_trip_through_every_reader(yaw):
     lin = odom.twist.twist.linear
     assert math.hypot(lin.x, lin.y) == pytest.approx(math.hypot(*velocity[:2]))
     assert lin.z == velocity[2] and odom.twist.twist.angular.z == yaw_rate
-    # back: shared readers, the controller's, the planner's and the report's
-    back_position, back_yaw = state_msgs.odometry_pose(odom)
+    # back, from the bytes on the wire (the readers subscribe raw): the shared decoder, the
+    # controller's, the planner's and the report's
+    sample = state_msgs.odometry_sample(odom)
+    back_position, back_yaw = sample.position, sample.yaw
     assert back_position == position and back_yaw == pytest.approx(yaw, abs=1e-12)
-    assert state_msgs.odometry_velocity_enu(odom, back_yaw) == pytest.approx(velocity, abs=1e-12)
-    state = odometry_to_state(odom)
+    assert (sample.frame_id, sample.child_frame_id, sample.stamp) == (names.MAP_FRAME, BASE, pytest.approx(12.3))
+    assert sample.velocity_enu(back_yaw) == pytest.approx(velocity, abs=1e-12)
+    state = odometry_to_state(sample)
     assert state.t == pytest.approx(12.3)
     np.testing.assert_allclose(state.position, position)
     np.testing.assert_allclose(state.velocity, velocity, atol=1e-12)
     assert state.yaw == back_yaw
-    planned = odometry_state(odom)
+    planned = odometry_state(sample)
     assert (planned.x, planned.y, planned.yaw) == (position[0], position[1], back_yaw)
     assert report_yaw(odom.pose.pose.orientation) == back_yaw
 
@@ -123,7 +126,7 @@ def test_state_messages_round_trip_through_every_reader(yaw):
 def test_planner_refuses_a_non_finite_pose():
     msgs = _odometry((math.nan, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="non-finite"):
-        odometry_state(msgs.odometry)
+        odometry_state(state_msgs.odometry_sample(msgs.odometry))
 
 
 def test_bridge_odometry_twist_yaw_and_full_agree_when_level():

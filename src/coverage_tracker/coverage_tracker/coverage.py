@@ -221,7 +221,9 @@ class CoverageState:
             "uavs": [asdict(f) for f in self.uavs.values()],
         }
         buffer = io.BytesIO()
-        np.savez_compressed(
+        # Uncompressed: zlib took ~60 ms of a 400 x 400 grid's ~70 ms save, and a lockstep
+        # mission waits for the capture whose accounting writes the checkpoint.
+        np.savez(
             buffer,
             meta=np.array(json.dumps(meta)),
             c=self.c,

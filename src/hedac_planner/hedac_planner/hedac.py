@@ -155,6 +155,8 @@ class HedacSolver:
             raise ValueError("HEDAC domain mask has no cell inside the domain")
         self.mask = mask
         self.mask.setflags(write=False)
+        # cell_of_point's constants, looked up once (a route asks for hundreds of points)
+        self._point_geometry = (*grid.extent, grid.resolution, grid.height - 1, grid.width - 1)
 
         # Work on the bounding box of the domain: cells outside it never enter the system.
         rows = np.flatnonzero(mask.any(axis=1))
@@ -351,14 +353,19 @@ class HedacSolver:
         return self.grid.contains(x, y) & self.mask[rows, cols]
 
     def _inside_point(self, x: float, y: float) -> bool:
-        """:meth:`inside` of one point, with the same arithmetic as GridSpec.cell_index."""
-        grid = self.grid
-        x_min, x_max, y_min, y_max = grid.extent
+        """:meth:`inside` of one point."""
+        cell = self.cell_of_point(x, y)
+        return cell is not None and self.mask.item(cell)
+
+    def cell_of_point(self, x: float, y: float) -> tuple[int, int] | None:
+        """(row, col) of the cell holding one point, with the same arithmetic as
+        GridSpec.cell_index; None off the grid."""
+        x_min, x_max, y_min, y_max, resolution, last_row, last_col = self._point_geometry
         if not (x_min <= x <= x_max and y_min <= y <= y_max):
-            return False
-        row = min(max(math.floor((y - grid.origin_y) / grid.resolution - 0.5 + 0.5), 0), grid.height - 1)
-        col = min(max(math.floor((x - grid.origin_x) / grid.resolution - 0.5 + 0.5), 0), grid.width - 1)
-        return self.mask.item(row, col)
+            return None
+        row = min(max(math.floor((y - y_min) / resolution - 0.5 + 0.5), 0), last_row)
+        col = min(max(math.floor((x - x_min) / resolution - 0.5 + 0.5), 0), last_col)
+        return row, col
 
     def gradient_function(self, u: np.ndarray) -> Callable[[float, float], tuple[float, float]]:
         """``(x, y) -> (du/dx, du/dy)`` for :func:`hedac_planner.route.predict_route`: the

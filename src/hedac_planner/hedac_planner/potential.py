@@ -43,12 +43,13 @@ class HedacPotential:
         self.u: np.ndarray | None = None
         self._resampler: Resampler | None = None
         self._area_mask: tuple[GridSpec, np.ndarray] | None = None
+        self._interior: tuple[GridSpec, np.ndarray] | None = None  # cells wholly inside the area
 
     def set_area(self, area: BaseGeometry | None) -> None:
         self.area = area
         if area is not None:
             shapely.prepare(area)  # routes test their points one by one
-        self._area_mask = None
+        self._area_mask = self._interior = None
 
     def planning_density(self, grid: GridSpec, m: np.ndarray) -> tuple[GridSpec, np.ndarray]:
         """m on the planning grid (NaN outside the domain)."""
@@ -81,12 +82,32 @@ class HedacPotential:
 
     def inside(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Points in a domain cell of the solver and in the area: where routes may go."""
+        if isinstance(x, float) and isinstance(y, float):  # one point (the route's steps)
+            cell = self.solver.cell_of_point(x, y)
+            if cell is None or not self.solver.mask.item(cell):
+                return False
+            # A cell wholly inside the area answers for every point in it; only the cells
+            # the area's boundary crosses ask shapely (most of a route's points are not there).
+            if self.area is None or self._interior_cells().item(cell):
+                return True
+            return bool(shapely.contains_xy(self.area, x, y))
         inside = self.solver.inside(x, y)
         if self.area is None:
             return inside
-        if isinstance(inside, bool):  # one point (the route's steps)
-            return inside and bool(shapely.contains_xy(self.area, x, y))
         return inside & shapely.contains_xy(self.area, x, y)
+
+    def _interior_cells(self) -> np.ndarray:
+        """Per solver cell: whether the whole closed cell lies inside the area (its centre
+        is inside and farther than half the cell's diagonal from the area's boundary)."""
+        grid = self.solver.grid
+        if self._interior is None or self._interior[0] != grid:
+            x, y = grid.meshgrid()
+            margin = 0.5 * math.sqrt(2.0) * grid.resolution * (1.0 + 1e-9)
+            boundary = self.area.boundary
+            shapely.prepare(boundary)
+            interior = shapely.contains_xy(self.area, x, y) & (shapely.distance(boundary, shapely.points(x, y)) > margin)
+            self._interior = (grid, interior)
+        return self._interior[1]
 
     def references(self, states: dict[str, tuple[float, float, float]], limits: dict[str, UavLimits],
                    route_step: float, route_steps: int) -> dict[str, Reference]:

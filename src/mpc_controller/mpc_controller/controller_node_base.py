@@ -23,6 +23,7 @@ from typing import Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
@@ -30,40 +31,18 @@ from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
 from sar_common import names
-from sar_common.frames import yaw_from_quaternion
+from sar_common.odometry_cdr import OdometryDecodeError, decode_odometry
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
-from sar_common.ros.state_msgs import odometry_pose, odometry_velocity_enu
 
 from mpc_controller import link_loss, node_status
 from mpc_controller.controller import EPOCH_EPS, Command, LockstepGate, TrackingSettings, VehicleState
+from mpc_controller.messages import odometry_to_state, path_to_route
 from mpc_controller.node_config import ControllerNodeConfig
 from mpc_controller.route_tracking import Route, Terrain
-
-
-def yaw_of(q) -> float:
-    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
-
-
-def odometry_to_state(msg: Odometry) -> VehicleState:
-    """Vehicle state in map ENU; the twist (body frame, REP-105) is rotated by the yaw."""
-    position, yaw = odometry_pose(msg)
-    velocity = np.array(odometry_velocity_enu(msg, yaw))
-    return VehicleState(time_to_seconds(msg.header.stamp), np.array(position, dtype=float), velocity, yaw)
-
-
-def path_to_route(msg: Path, fallback_heading: float | None = None) -> Route:
-    """The planner's Path as a Route (headings from the pose orientations)."""
-    if not msg.poses:
-        raise ValueError("empty route")
-    pts = np.array([[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses], dtype=float)
-    headings = np.array([yaw_of(ps.pose.orientation) for ps in msg.poses], dtype=float)
-    if len(pts) == 1 and fallback_heading is not None:
-        headings[0] = fallback_heading
-    return Route(pts, headings)
 
 
 class ControllerNodeBase(Node):
@@ -105,7 +84,7 @@ class ControllerNodeBase(Node):
         self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
         self.create_subscription(Path, names.REFERENCE_ROUTE, self._on_route, qos.LATEST)
         self.create_subscription(HeadingReference, names.REFERENCE_HEADING, self._on_heading, qos.LATEST)
-        self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE)
+        self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE, raw=True)  # odometry_cdr
         if self.link.settings.enabled:
             self.create_timer(0.1, self._check_link, clock=Clock(clock_type=ClockType.STEADY_TIME))
         c = self.node_config
@@ -175,19 +154,27 @@ class ControllerNodeBase(Node):
         self.gate.set_route_epoch(epoch)
         self._try_answer()
 
-    def _on_odometry(self, msg: Odometry) -> None:
-        state = odometry_to_state(msg)
+    def _on_odometry(self, data: bytes) -> None:
+        try:
+            sample = decode_odometry(data)
+        except OdometryDecodeError as exc:  # no stamp to answer: nothing this node can do but say so
+            self._counters.undecodable_odometry += 1
+            self.get_logger().error(f"ignoring odometry ({self._counters.undecodable_odometry} so far): {exc}",
+                                    throttle_duration_sec=5.0)
+            return
+        state = odometry_to_state(sample)
+        stamp = Time(sec=sample.sec, nanosec=sample.nanosec)
         if not state.finite:
             # Nothing to plan with: answer at once with a hover, never with NaN.
             self._counters.nan_odometry += 1
             self.get_logger().error(f"non-finite odometry at t={state.t:.3f} s: holding hover "
                                     f"({self._counters.nan_odometry} so far)", throttle_duration_sec=5.0)
-            self._publish(msg.header.stamp, self.controller.hover("nan_odometry"), state)
+            self._publish(stamp, self.controller.hover("nan_odometry"), state)
             return
         self.link.see_position(float(state.position[0]), float(state.position[1]))
         if self.gate.pending_time is None:
             self._watch.waiting_since = time.monotonic()
-        self.gate.offer(state.t, (msg.header.stamp, state))
+        self.gate.offer(state.t, (stamp, state))
         if self.link.lost:
             self._answer_link_lost()
             return

@@ -19,6 +19,7 @@ class StepCounters:
 
     steps: int = 0
     nan_odometry: int = 0
+    undecodable_odometry: int = 0  # bytes that were no Odometry (ignored: there is no stamp to answer)
     errors: int = 0
     step_time: float = 0.0  # [s] wall time in controller steps (for the cost breakdown)
 
@@ -45,6 +46,7 @@ def status_values(stamp_s: float, command: Command, controller: Any, counters: S
         ("fallbacks", str(stats.fallbacks)),
         ("hovers", str(stats.hovers)),
         ("nan_odometry", str(counters.nan_odometry)),
+        ("undecodable_odometry", str(counters.undecodable_odometry)),
         ("step_errors", str(counters.errors)),
         ("solver_status", stats.last_status),
         ("solve_time_ms", f"{1e3 * stats.last_solve_time:.3f}" if math.isfinite(stats.last_solve_time) else "nan"),

@@ -6,9 +6,12 @@ western edge, so ``array[row, col]`` is the cell whose centre is
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+_SCALARS = frozenset({float, int, np.float64})  # point queries that take the scalar path
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,8 @@ class GridSpec:
         """
         if values.shape != self.shape:
             raise ValueError(f"array shape {values.shape} does not match grid shape {self.shape}")
+        if type(x) in _SCALARS and type(y) in _SCALARS and math.isfinite(x) and math.isfinite(y):
+            return self._sample_point(values, float(x), float(y))
         row, col = self.fractional_index(x, y)
         row = np.clip(row, 0.0, self.height - 1.0)
         col = np.clip(col, 0.0, self.width - 1.0)
@@ -99,6 +104,20 @@ class GridSpec:
             + values[r1, c0] * fr * (1 - fc)
             + values[r1, c1] * fr * fc
         )
+
+    def _sample_point(self, values: np.ndarray, x: float, y: float) -> np.float64:
+        """:meth:`sample_bilinear` of one point: the same arithmetic on Python floats, a few
+        microseconds instead of tens (the controller and its guard ask point by point)."""
+        height, width = self.shape
+        row = min(max((y - self.origin_y) / self.resolution - 0.5, 0.0), height - 1.0)
+        col = min(max((x - self.origin_x) / self.resolution - 0.5, 0.0), width - 1.0)
+        r0 = min(math.floor(row), max(height - 2, 0))
+        c0 = min(math.floor(col), max(width - 2, 0))
+        r1, c1 = min(r0 + 1, height - 1), min(c0 + 1, width - 1)
+        fr, fc = row - r0, col - c0
+        item = values.item
+        return np.float64(item(r0, c0) * (1 - fr) * (1 - fc) + item(r0, c1) * (1 - fr) * fc
+                          + item(r1, c0) * fr * (1 - fc) + item(r1, c1) * fr * fc)
 
     def resampled(self, resolution: float) -> "GridSpec":
         """A grid over the same extent (rounded up to whole cells) at another resolution."""
