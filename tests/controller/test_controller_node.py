@@ -142,8 +142,14 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
         assert h.poll_until(lambda: h.setpoint_at(1.1) is not None, 10.0), stop(proc)
         hover = h.setpoint_at(1.1)
         assert [hover.twist.linear.x, hover.twist.linear.y, hover.twist.linear.z, hover.twist.angular.z] == [0.0] * 4
+        # Bytes that are no Odometry (the node reads raw): an error, counted; the next one is answered.
+        h.odom_pub.publish(b"\x00\x01\x00\x00not an odometry")
+        h.odom_pub.publish(odometry(1.2, 0.5, 60.0, 5.0))
+        assert h.poll_until(lambda: h.setpoint_at(1.2) is not None, 10.0), stop(proc)
         # Status: solver and guard counters, the search area's higher minimum height in force.
         assert h.poll_until(lambda: any(s.values and dict((kv.key, kv.value) for kv in s.values).get("nan_odometry") == "1"
+                                        for s in h.statuses), 10.0)
+        assert h.poll_until(lambda: any(dict((kv.key, kv.value) for kv in s.values).get("undecodable_odometry") == "1"
                                         for s in h.statuses), 10.0)
         last = {kv.key: kv.value for kv in h.statuses[-1].values}
         assert h.statuses[-1].hardware_id == "uav0"
@@ -152,18 +158,21 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
             assert key in last
         assert float(last["min_height_above_terrain"]) == pytest.approx(40.0)
         if module.endswith("mpc_controller_node"):
-            # Solved at t = 0 (first) and once more: at t = 1.0 (replan_period 1 s), or at t = 0.1
-            # when the latched search area arrives after the first solve (new limits); which
-            # of the two depends on DDS delivery order, not on the controller.
+            # Solved at t = 0 (first); once more at t = 1.0 (replan_period 1 s), or at t = 0.1
+            # when the latched search area arrives after the first solve (new limits), which of
+            # the two depends on DDS delivery order, not on the controller; and at t = 1.2, the
+            # first step after the hover (the plan in hand was not flown).
             replans = {why: int(n) for why, n in (kv.split(":") for kv in last["replans"].split(","))}
-            assert int(last["solves"]) == 2 == sum(replans.values()) and last["solver_status"] == "optimal"
-            assert replans.get("first") == 1 and set(replans) <= {"first", "period", "inputs"}, replans
+            assert int(last["solves"]) == 3 == sum(replans.values()) and last["solver_status"] == "optimal"
+            assert replans.get("first") == 1 and replans.get("inputs", 0) >= 1, replans
+            assert set(replans) <= {"first", "period", "inputs"}, replans
             assert float(last["solve_time_mean_ms"]) > 0 and float(last["solve_cpu_mean_ms"]) > 0
         assert proc.poll() is None, stop(proc)  # still running
     finally:
         h.close()
         output = stop(proc)
     assert "Traceback" not in output, output
+    assert "ignoring odometry (1 so far): 20 bytes are no nav_msgs/msg/Odometry" in output, output
 
 
 def test_node_refuses_a_bad_parameter_and_exits():

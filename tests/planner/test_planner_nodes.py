@@ -181,9 +181,10 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
     # Odometry at epoch 0 before any density: nothing is published.
     for u in UAVS:
         d.publish_odom(u, 0.0, *start[u])
-    d.spin_for(1.5)
+    d.spin_until(lambda: "waiting for the first undetected density" in d.log.read_text(), 30.0,
+                 "the planner saying what it waits for")
+    d.spin_for(0.5)
     assert not d.potentials and not any(d.routes.values())
-    assert "waiting for the first undetected density" in d.log.read_text()
 
     # The density (and the area) arrive: the pending epoch 0 is planned.
     d.publish_area()

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 from coverage_tracker import sensing
 from hedac_planner.planner_base import odometry_state
@@ -19,6 +20,7 @@ from mavlink_bridge import frames as mav_frames
 from mavlink_bridge.bridge_node import MavlinkBridge
 from mpc_controller.messages import odometry_to_state
 from sar_common import frames, names, presets
+from sar_common.cdr import decode_odometry
 from sar_common.parameters import parameter_fields
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
@@ -106,27 +108,28 @@ def test_state_messages_round_trip_through_every_reader(yaw):
     lin = odom.twist.twist.linear
     assert math.hypot(lin.x, lin.y) == pytest.approx(math.hypot(*velocity[:2]))
     assert lin.z == velocity[2] and odom.twist.twist.angular.z == yaw_rate
-    # back, from the bytes on the wire (the readers subscribe raw): the shared decoder, the
-    # controller's, the planner's and the report's
-    sample = state_msgs.odometry_sample(odom)
-    back_position, back_yaw = sample.position, sample.yaw
+    # back: shared readers, the controller's, the planner's and the report's
+    back_position, back_yaw = state_msgs.odometry_pose(odom)
     assert back_position == position and back_yaw == pytest.approx(yaw, abs=1e-12)
-    assert (sample.frame_id, sample.child_frame_id, sample.stamp) == (names.MAP_FRAME, BASE, pytest.approx(12.3))
-    assert sample.velocity_enu(back_yaw) == pytest.approx(velocity, abs=1e-12)
-    state = odometry_to_state(sample)
+    assert state_msgs.odometry_velocity_enu(odom, back_yaw) == pytest.approx(velocity, abs=1e-12)
+    state = odometry_to_state(odom)
     assert state.t == pytest.approx(12.3)
     np.testing.assert_allclose(state.position, position)
     np.testing.assert_allclose(state.velocity, velocity, atol=1e-12)
     assert state.yaw == back_yaw
-    planned = odometry_state(sample)
+    planned = odometry_state(odom)
     assert (planned.x, planned.y, planned.yaw) == (position[0], position[1], back_yaw)
+    # the same through the bytes on the wire: the readers subscribe raw (sar_common.cdr)
+    wire = decode_odometry(serialize_message(odom))
+    assert odometry_to_state(wire).t == state.t and odometry_state(wire) == planned
+    np.testing.assert_array_equal(odometry_to_state(wire).velocity, state.velocity)
     assert report_yaw(odom.pose.pose.orientation) == back_yaw
 
 
 def test_planner_refuses_a_non_finite_pose():
     msgs = _odometry((math.nan, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="non-finite"):
-        odometry_state(state_msgs.odometry_sample(msgs.odometry))
+        odometry_state(msgs.odometry)
 
 
 def test_bridge_odometry_twist_yaw_and_full_agree_when_level():

@@ -29,7 +29,7 @@ from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus, UavSear
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
-from sar_common.odometry_cdr import OdometryDecodeError, decode_odometry
+from sar_common.cdr import CdrDecodeError, decode_odometry
 from sar_common.ros import qos
 from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_raster, take_terrain, \
     time_to_seconds
@@ -75,7 +75,7 @@ class CoverageNode(Node):
                 CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE),
                 lambda msg, u=uav_id: self._on_capture(u, msg), qos.CAPTURES,  # what a link cut held back too
             )
-            self.create_subscription(  # raw: decoded by sar_common.odometry_cdr
+            self.create_subscription(  # raw: decoded by sar_common.cdr
                 Odometry, names.uav_topic(uav_id, names.ODOMETRY),
                 lambda data, u=uav_id: self._on_odometry(u, data), qos.RELIABLE, raw=True,
             )
@@ -122,12 +122,12 @@ class CoverageNode(Node):
 
     def _on_odometry(self, uav_id: str, data: bytes) -> None:
         try:
-            x, y, z = decode_odometry(data).position
-        except OdometryDecodeError as exc:
+            p = decode_odometry(data).pose.pose.position
+        except CdrDecodeError as exc:
             self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
             return
-        if not self._tracker.queue_odometry(uav_id, x, y, z):
-            self._tracker.process_odometry(uav_id, x, y, z)
+        if not self._tracker.queue_odometry(uav_id, p.x, p.y, p.z):
+            self._tracker.process_odometry(uav_id, p.x, p.y, p.z)
 
     def _process_capture(self, capture: CaptureIn) -> None:
         t_start = time.perf_counter()

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
@@ -35,12 +36,13 @@ from hedac_planner.epochs import EpochGate, FreeRunningEpochs
 from hedac_planner.lawnmower import search_polygon
 from hedac_planner.node_config import PlannerNodeConfig
 from sar_common import names
-from sar_common.odometry_cdr import OdometrySample, decode_odometry
+from sar_common.cdr import decode_odometry
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
-from sar_common.ros.conversions import polygon_from_msg, seconds_to_time
+from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
+from sar_common.ros.state_msgs import odometry_pose
 
 
 @dataclass(frozen=True)
@@ -52,9 +54,9 @@ class UavState:
     yaw: float
 
 
-def odometry_state(sample: OdometrySample) -> UavState:
-    """Position and yaw of an odometry; ValueError if not finite."""
-    (x, y, _), yaw = sample.position, sample.yaw
+def odometry_state(msg: Any) -> UavState:
+    """Position and yaw of an odometry (rclpy's message or rosbags'); ValueError if not finite."""
+    (x, y, _), yaw = odometry_pose(msg)
     if not all(math.isfinite(v) for v in (x, y, yaw)):
         raise ValueError(f"non-finite odometry pose ({x}, {y}, yaw {yaw})")
     return UavState(float(x), float(y), float(yaw))
@@ -116,7 +118,7 @@ class LockstepPlanner(Node):
         self._heading_pubs = {}
         self._route_pubs = {}
         for uav_id in self.uav_ids:
-            self.create_subscription(  # raw: decoded by sar_common.odometry_cdr
+            self.create_subscription(  # raw: decoded by sar_common.cdr
                 Odometry, names.uav_topic(uav_id, names.ODOMETRY),
                 lambda data, u=uav_id: self._on_odometry(u, data), qos.ODOMETRY, event_callbacks=self.qos_events,
                 raw=True,
@@ -167,12 +169,12 @@ class LockstepPlanner(Node):
 
     def _on_odometry(self, uav_id: str, data: bytes) -> None:
         try:
-            sample = decode_odometry(data)
-            state = odometry_state(sample)
-        except ValueError as exc:  # OdometryDecodeError included
+            msg = decode_odometry(data)
+            state = odometry_state(msg)
+        except ValueError as exc:  # CdrDecodeError included
             self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
             return
-        if self.gate.offer(uav_id, sample.stamp, state) is not None:
+        if self.gate.offer(uav_id, time_to_seconds(msg.header.stamp), state) is not None:
             # Plan from the executor's next cycle, not from here: messages that arrived with
             # this odometry (e.g. a camera capture the planner must account for) are taken
             # first, whatever order the executor serves the ready subscriptions in.

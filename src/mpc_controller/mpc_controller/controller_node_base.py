@@ -31,7 +31,7 @@ from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
 from sar_common import names
-from sar_common.odometry_cdr import OdometryDecodeError, decode_odometry
+from sar_common.cdr import CdrDecodeError, decode_odometry
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
@@ -84,7 +84,7 @@ class ControllerNodeBase(Node):
         self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
         self.create_subscription(Path, names.REFERENCE_ROUTE, self._on_route, qos.LATEST)
         self.create_subscription(HeadingReference, names.REFERENCE_HEADING, self._on_heading, qos.LATEST)
-        self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE, raw=True)  # odometry_cdr
+        self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE, raw=True)  # sar_common.cdr
         if self.link.settings.enabled:
             self.create_timer(0.1, self._check_link, clock=Clock(clock_type=ClockType.STEADY_TIME))
         c = self.node_config
@@ -156,14 +156,14 @@ class ControllerNodeBase(Node):
 
     def _on_odometry(self, data: bytes) -> None:
         try:
-            sample = decode_odometry(data)
-        except OdometryDecodeError as exc:  # no stamp to answer: nothing this node can do but say so
+            msg = decode_odometry(data)
+        except CdrDecodeError as exc:  # no stamp to answer: nothing this node can do but say so
             self._counters.undecodable_odometry += 1
             self.get_logger().error(f"ignoring odometry ({self._counters.undecodable_odometry} so far): {exc}",
                                     throttle_duration_sec=5.0)
             return
-        state = odometry_to_state(sample)
-        stamp = Time(sec=sample.sec, nanosec=sample.nanosec)
+        state = odometry_to_state(msg)
+        stamp = Time(sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec)
         if not state.finite:
             # Nothing to plan with: answer at once with a hover, never with NaN.
             self._counters.nan_odometry += 1

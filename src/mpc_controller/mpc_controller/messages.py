@@ -1,13 +1,16 @@
-"""The controller node's inputs as the controller's types: odometry (decoded from its raw
-bytes by :mod:`sar_common.odometry_cdr`) as a :class:`VehicleState`, the planner's Path as a
-:class:`Route`."""
+"""The controller node's inputs as the controller's types: odometry (rclpy's message, or
+rosbags' from :func:`sar_common.cdr.decode_odometry`) as a :class:`VehicleState`, the
+planner's Path as a :class:`Route`."""
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from nav_msgs.msg import Path
 
 from sar_common.frames import yaw_from_quaternion
-from sar_common.odometry_cdr import OdometrySample
+from sar_common.ros.conversions import time_to_seconds
+from sar_common.ros.state_msgs import odometry_pose, odometry_velocity_enu
 
 from mpc_controller.controller import VehicleState
 from mpc_controller.route_tracking import Route
@@ -17,10 +20,11 @@ def yaw_of(q) -> float:
     return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
-def odometry_to_state(sample: OdometrySample) -> VehicleState:
+def odometry_to_state(msg: Any) -> VehicleState:
     """Vehicle state in map ENU; the twist (body frame, REP-105) is rotated by the yaw."""
-    yaw = sample.yaw
-    return VehicleState(sample.stamp, np.array(sample.position, dtype=float), np.array(sample.velocity_enu(yaw)), yaw)
+    position, yaw = odometry_pose(msg)
+    velocity = np.array(odometry_velocity_enu(msg, yaw))
+    return VehicleState(time_to_seconds(msg.header.stamp), np.array(position, dtype=float), velocity, yaw)
 
 
 def path_to_route(msg: Path, fallback_heading: float | None = None) -> Route:

@@ -25,9 +25,9 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sar_common import names
-from sar_common.odometry_cdr import OdometryDecodeError, decode_odometry
+from sar_common.cdr import CdrDecodeError, decode_odometry
 from sar_common.ros import qos
-from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg
+from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
 from sar_live_view.node_config import VizConfig
@@ -91,7 +91,7 @@ class VizNode(Node):
         for topic in self._grid_pubs:
             self.create_subscription(RasterField, topic, lambda msg, t=topic: self._on_field(t, msg), qos.LATEST)
         for uav_id in self._uav_ids:
-            self.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY),  # raw: odometry_cdr
+            self.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY),  # raw: sar_common.cdr
                                      lambda data, u=uav_id: self._on_odometry(u, data), qos.RELIABLE, raw=True)
             self.create_subscription(Path, names.uav_topic(uav_id, names.REFERENCE_ROUTE),
                                      lambda msg, u=uav_id: self._on_route(u, msg), qos.LATEST)
@@ -130,25 +130,25 @@ class VizNode(Node):
 
     def _on_odometry(self, uav_id: str, data: bytes) -> None:
         try:
-            odometry = decode_odometry(data)
-        except OdometryDecodeError as exc:
+            msg = decode_odometry(data)
+        except CdrDecodeError as exc:
             self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
             return
-        t = odometry.stamp
-        x, y, z = odometry.position
+        t = time_to_seconds(msg.header.stamp)
+        p = msg.pose.pose.position
         if t - self._last_traj.get(uav_id, -np.inf) >= self._trajectory_period:
             self._last_traj[uav_id] = t
             trajectory = self._trajectories[uav_id]
-            trajectory.append(Point(x=x, y=y, z=z))
+            trajectory.append(Point(x=p.x, y=p.y, z=p.z))
             if len(trajectory) > TRAJECTORY_POINTS_MAX:
                 del trajectory[::2]
             self._markers_dirty = True
         if self._anchor is None or t - self._last_fix.get(uav_id, -np.inf) < self._fix_period:
             return
         self._last_fix[uav_id] = t
-        lat, lon, alt = self._anchor.to_geodetic(x, y, z)
+        lat, lon, alt = self._anchor.to_geodetic(p.x, p.y, p.z)
         fix = NavSatFix()
-        fix.header.stamp = Time(sec=odometry.sec, nanosec=odometry.nanosec)
+        fix.header.stamp = Time(sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec)
         fix.header.frame_id = names.uav_frame(uav_id, names.BASE_LINK)
         fix.status.status = NavSatStatus.STATUS_FIX
         fix.status.service = NavSatStatus.SERVICE_GPS

@@ -2,7 +2,7 @@
 
 sim_uav and the MAVLink bridge publish the same ``odom`` / ``pose`` / ``/tf`` triple and
 the same ``camera/capture``; the planners, the controllers, the coverage node and the viz node read the odometry back
-(raw, through :mod:`sar_common.odometry_cdr`).
+(raw, decoded by :mod:`sar_common.cdr`).
 Frames (REP-103/105): the pose in ``map`` (ENU), the twist in the child frame
 ``<uav>/base_link`` (x forward, y left, z up). The frame maths is :mod:`sar_common.frames`
 (pure, shared with the readers of recordings that have no rclpy).
@@ -16,12 +16,10 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TransformStamped
 from nav_msgs.msg import Odometry
-from rclpy.serialization import serialize_message
 from sar_interfaces.msg import CameraCapture
 from sensor_msgs.msg import CameraInfo, Image
 
 from sar_common import frames, names
-from sar_common.odometry_cdr import OdometrySample, decode_odometry
 from sar_common.presets import CameraSpec
 
 Vector3 = Sequence[float]
@@ -66,10 +64,20 @@ class StateMessages:
         self.transform.transform.rotation = o
 
 
-def odometry_sample(msg: Odometry) -> OdometrySample:
-    """The :class:`~sar_common.odometry_cdr.OdometrySample` of an Odometry object: what a
-    raw subscription's reader gets from the same message on the wire."""
-    return decode_odometry(serialize_message(msg))
+def odometry_pose(msg: Any) -> tuple[tuple[float, float, float], float]:
+    """Position in map and ENU yaw of a nav_msgs/Odometry (rclpy's, or rosbags' from
+    :func:`sar_common.cdr.decode_odometry`)."""
+    p = msg.pose.pose.position
+    q = msg.pose.pose.orientation
+    return (p.x, p.y, p.z), frames.yaw_from_quaternion(q.x, q.y, q.z, q.w)
+
+
+def odometry_velocity_enu(msg: Any, yaw: float) -> tuple[float, float, float]:
+    """The ENU velocity of a nav_msgs/Odometry whose twist is in its heading-only base_link
+    (REP-105), rotated by ``yaw`` (:func:`odometry_pose`)."""
+    lin = msg.twist.twist.linear
+    vx, vy = frames.body_to_map_velocity(lin.x, lin.y, yaw)
+    return vx, vy, lin.z
 
 
 def camera_capture(stamp: Time, uav_id: str, sequence: int, position: Vector3,

@@ -1,0 +1,75 @@
+"""sar_common.cdr (the raw odometry readers' decoder) against rclpy's own serializer, and
+its errors on bytes that are not the type (what a raw subscription may be handed)."""
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+
+from sar_common.cdr import CdrDecodeError, decode, decode_odometry
+
+
+def _message(rng: np.random.Generator, frame_len: int, child_len: int) -> Odometry:
+    msg = Odometry()
+    msg.header.frame_id = "m" * frame_len
+    msg.child_frame_id = "ü" * (child_len // 2) + "c" * (child_len % 2)  # multi-byte UTF-8 too
+    msg.header.stamp.sec = int(rng.integers(-2**31, 2**31))
+    msg.header.stamp.nanosec = int(rng.integers(0, 1_000_000_000))
+    v = rng.uniform(-1e4, 1e4, 13)
+    pose, twist = msg.pose.pose, msg.twist.twist
+    pose.position.x, pose.position.y, pose.position.z = (float(a) for a in v[:3])
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(a) for a in v[3:7])
+    twist.linear.x, twist.linear.y, twist.linear.z = (float(a) for a in v[7:10])
+    twist.angular.x, twist.angular.y, twist.angular.z = (float(a) for a in v[10:13])
+    msg.pose.covariance = rng.uniform(-1, 1, 36).tolist()
+    msg.twist.covariance = rng.uniform(-1, 1, 36).tolist()
+    return msg
+
+
+@pytest.mark.parametrize("frame_len", range(0, 9))
+@pytest.mark.parametrize("child_len", [0, 1, 5, 14, 15, 16, 17])
+def test_every_field_equals_the_message_for_every_string_alignment(frame_len: int, child_len: int) -> None:
+    msg = _message(np.random.default_rng(frame_len * 31 + child_len), frame_len, child_len)
+    got = decode_odometry(serialize_message(msg))
+    assert (got.header.stamp.sec, got.header.stamp.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+    assert (got.header.frame_id, got.child_frame_id) == (msg.header.frame_id, msg.child_frame_id)
+    for ours, theirs in ((got.pose.pose.position, msg.pose.pose.position), (got.twist.twist.linear, msg.twist.twist.linear),
+                         (got.twist.twist.angular, msg.twist.twist.angular)):
+        assert (ours.x, ours.y, ours.z) == (theirs.x, theirs.y, theirs.z)
+    o, q = got.pose.pose.orientation, msg.pose.pose.orientation
+    assert (o.x, o.y, o.z, o.w) == (q.x, q.y, q.z, q.w)
+    assert list(got.pose.covariance) == list(msg.pose.covariance)
+
+
+def test_non_finite_values_come_through_for_the_readers_to_judge() -> None:
+    msg = Odometry()
+    msg.pose.pose.position.x = math.nan
+    msg.twist.twist.linear.z = math.inf
+    got = decode_odometry(serialize_message(msg))
+    assert math.isnan(got.pose.pose.position.x) and got.twist.twist.linear.z == math.inf
+
+
+@pytest.mark.parametrize("data, reason", [
+    (b"", "0 bytes are no nav_msgs/msg/Odometry"),
+    (b"\x00\x07\x00\x00" + b"\x00" * 800, "encapsulation"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 1, 2, 500) + b"\x00" * 20, "nav_msgs/msg/Odometry"),
+    (b"\x00\x01\x00\x00" + struct.pack("<iII", 1, 2, 4) + b"map!" + b"\x00" * 700, "terminator"),
+])
+def test_bytes_that_are_no_odometry_say_why(data: bytes, reason: str) -> None:
+    with pytest.raises(CdrDecodeError, match=reason):
+        decode_odometry(data)
+
+
+def test_a_truncated_or_padded_message_is_refused_at_every_length() -> None:
+    data = serialize_message(_message(np.random.default_rng(1), 3, 14))
+    for length in range(len(data)):
+        with pytest.raises(CdrDecodeError):
+            decode_odometry(data[:length])
+    with pytest.raises(CdrDecodeError, match="size mismatch"):
+        decode_odometry(data + b"\x00" * 8)
+    with pytest.raises(CdrDecodeError, match="geometry_msgs/msg/TwistStamped"):
+        decode(data, "geometry_msgs/msg/TwistStamped")
