@@ -1,10 +1,12 @@
 """The controller nodes as separate processes in namespace /uav0, driven by this test: terrain,
 search area, routes and odometry in; setpoints stamped with the odometry stamp out, only
-once a route of the right planning epoch is held (lockstep), hover on NaN odometry."""
+once a route of the right planning epoch is held (lockstep), hover on NaN odometry, bytes that
+are no odometry reported and ignored."""
 from __future__ import annotations
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -172,7 +174,7 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
         h.close()
         output = stop(proc)
     assert "Traceback" not in output, output
-    assert "ignoring odometry (1 so far): 20 bytes are no nav_msgs/msg/Odometry" in output, output
+    assert re.search(r"ignoring odometry \(1 so far\): \d+ bytes are no nav_msgs/msg/Odometry", output), output
 
 
 def test_node_refuses_a_bad_parameter_and_exits():

@@ -195,6 +195,17 @@ def test_timeout_logs_counts_and_brakes(new_ros_context, tmp_path):
 
 
 @pytest.mark.timeout(90)
+def test_bytes_that_are_no_setpoint_are_reported_and_the_real_one_is_flown(new_ros_context, tmp_path):
+    params = {"uav_ids": ["uav0"], "start_height": 30.0, "max_sim_time": 1.0, "wait_for_coverage_ack": False,
+              "lockstep_timeout": 5.0}
+    peer, log, rc = run_sim(*new_ros_context(), params, tmp_path, garbage_at=frozenset({3}))
+    assert rc == 0, log[-3000:]
+    assert peer.clock == [k * DT_NS for k in range(11)]
+    assert re.search(r"uav0: ignoring setpoint: \d+ bytes are no geometry_msgs/msg/TwistStamped", log), log
+    assert counters_from_log(log)["uav0"]["setpoint_timeouts"] == 0  # the setpoint after the bytes was taken
+
+
+@pytest.mark.timeout(90)
 def test_coverage_ack_blocks_the_clock(new_ros_context, tmp_path):
     ctx, domain = new_ros_context()
     params = {

@@ -1,13 +1,14 @@
 """ROS messages read from their serialized (CDR) bytes, for raw subscriptions.
 
-Every lockstep step's odometry reaches four nodes (controller, coverage, planner, viz).
-rclpy's conversion of a nav_msgs/Odometry into its Python message objects cost each of
-them about as much CPU as the rest of the delivery (``bench/bench_message_cost.py``
-measures both). Those readers subscribe with ``raw=True`` and decode here with rosbags'
-typestore of the Jazzy message definitions: plain dataclasses with the same field names
-(``msg.header.stamp.sec``, ``msg.pose.pose.position.x``) in about a tenth of the time,
-and a clear error for bytes that are not the type (truncated, another encapsulation, a
-string without its terminator). No rclpy here.
+Every lockstep step's odometry reaches four nodes (controller, coverage, planner, viz)
+and its setpoint reaches the simulator. rclpy's conversion of a message into its Python
+objects cost each reader about as much CPU as the rest of the delivery
+(``bench/bench_message_cost.py`` measures both). Those readers subscribe with
+``raw=True`` and decode here with rosbags' typestore of the Jazzy message definitions:
+plain dataclasses with the same field names (``msg.header.stamp.sec``,
+``msg.pose.pose.position.x``) in about a tenth of the time, and a clear error for bytes
+that are not the type (truncated, another encapsulation, a string without its
+terminator). No rclpy here.
 """
 from __future__ import annotations
 
@@ -35,6 +36,7 @@ def decode(data: bytes, type_name: str) -> Any:
 
 
 ODOMETRY = "nav_msgs/msg/Odometry"
+TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 
 
 def decode_odometry(data: bytes) -> Any:

@@ -50,12 +50,14 @@ class EchoPeer(Node):
     """Terrain publisher, echo controller and recorder in the calling process."""
 
     def __init__(self, uav_ids: list[str], ground: float = 100.0, command: Command = default_command,
-                 answer_until: float = math.inf, ack: bool = False, context: object = None) -> None:
+                 answer_until: float = math.inf, ack: bool = False, context: object = None,
+                 garbage_at: frozenset[int] = frozenset()) -> None:
         super().__init__("sim_test_peer", context=context, start_parameter_services=False)
         self.uav_ids = list(uav_ids)
         self.command = command
         self.answer_until_ns = answer_until * NS if math.isfinite(answer_until) else math.inf
         self.ack = ack
+        self.garbage_at = garbage_at  # steps whose setpoint is preceded by bytes that are no TwistStamped
         self.clock: list[int] = []
         self.clock_wall: list[float] = []
         self.odom: dict[str, list[Odometry]] = {u: [] for u in uav_ids}
@@ -100,6 +102,8 @@ class EchoPeer(Node):
         out.twist.linear.x, out.twist.linear.y, out.twist.linear.z = cmd[0], cmd[1], cmd[2]
         out.twist.angular.z = cmd[3]
         self.sent[uav].append((t, cmd))
+        if k in self.garbage_at:
+            pub.publish(b"garbage")
         pub.publish(out)
 
     def _on_capture(self, uav: str, msg: CameraCapture) -> None:

@@ -29,7 +29,7 @@ from sar_interfaces.msg import CameraCapture, RasterField, SearchArea, SearchSta
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from sar_common import frames, names
+from sar_common import cdr, frames, names
 from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import polygon_from_msg, take_terrain
 from sar_common.ros.params import ParameterError, declare_dataclass
@@ -61,8 +61,8 @@ class _Io:
         self.capture_pub = node.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
         self.image_pub = node.create_publisher(Image, topic(names.CAMERA_IMAGE), qos.RELIABLE) if images else None
         self.info_pub = node.create_publisher(CameraInfo, topic(names.CAMERA_INFO), qos.RELIABLE) if images else None
-        self.setpoint_sub = node.create_subscription(TwistStamped, topic(names.SETPOINT),
-                                                     lambda msg: node._on_setpoint(self, msg), qos.RELIABLE)
+        self.setpoint_sub = node.create_subscription(TwistStamped, topic(names.SETPOINT),  # raw: sar_common.cdr
+                                                     lambda data: node._on_setpoint(self, data), qos.RELIABLE, raw=True)
         self.msgs = state_msgs.StateMessages(v.base_link)
 
 
@@ -141,7 +141,12 @@ class SimUav(Node):
     def _on_status(self, msg: SearchStatus) -> None:
         self._waits.status_heard({e.uav_id: int(e.images) for e in msg.uavs})
 
-    def _on_setpoint(self, io: _Io, msg: TwistStamped) -> None:
+    def _on_setpoint(self, io: _Io, data: bytes) -> None:
+        try:
+            msg = cdr.decode(data, cdr.TWIST_STAMPED)
+        except cdr.CdrDecodeError as exc:  # no stamp: the step it was meant for waits on
+            self.get_logger().error(f"{io.v.uav_id}: ignoring setpoint: {exc}", throttle_duration_sec=5.0)
+            return
         lin = msg.twist.linear
         self._waits.take_setpoint(io.v, state_msgs.time_to_ns(msg.header.stamp), lin.x, lin.y, lin.z,
                                   msg.twist.angular.z, msg.header.frame_id)
