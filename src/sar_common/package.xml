@@ -15,6 +15,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pymap3d-pip</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
