@@ -85,7 +85,10 @@ def test_late_home_then_offboard_denied(harness):
         fly_until(h, lambda: bool(peer.requests(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)), 20.0, "arming")
         armed_at = peer.requests(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)[0][0]
         assert armed_at > released
-        (takeoff,) = [p for _, c, p, _ in peer.commands if c == mavlink.MAV_CMD_NAV_TAKEOFF]
+        # the takeoff command follows the arming one: wait for it too, do not read it at once
+        takeoffs = lambda: [p for _, c, p, _ in peer.commands if c == mavlink.MAV_CMD_NAV_TAKEOFF]  # noqa: E731
+        fly_until(h, lambda: bool(takeoffs()), 20.0, "the takeoff command")
+        (takeoff,) = takeoffs()
         assert takeoff[6] == pytest.approx(HOME.altitude + TAKEOFF, abs=0.01)   # from HOME_POSITION
 
         # OFFBOARD denied: 4 requests with growing waits, then ERROR and hands off.
