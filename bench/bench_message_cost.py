@@ -8,9 +8,10 @@ spins) take them as rclpy message objects, or raw and decoded by sar_common.cdr 
 graph's odometry readers do). Each process reports its CPU seconds (all threads, DDS
 included) per message from the first message on.
 
-A lockstep step of the default mission publishes 5 messages (clock, odometry, pose, tf,
-setpoint) and delivers them 14 times (5 clock and 5 odometry readers, the recorder's pose
-and tf, the setpoint to the simulator and the recorder): with the per-message figures
+A lockstep step of the default mission publishes 3 messages (clock, odometry, setpoint)
+and delivers them 12 times (5 clock and 5 odometry readers, the setpoint to the simulator
+and the recorder), and every fifth step pose and tf to the recorder (sim_uav's
+pose_period, 0.5 s): with the per-message figures
 printed here, that is the graph's messaging cost per simulated step, beside the nodes' own
 work (bench/bench_core_loop.py). Absolute figures differ between machines: compare them
 side by side, and with bench/bench_mpc.py and bench/sim_uav_steps.py.

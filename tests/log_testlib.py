@@ -13,7 +13,7 @@ class RecordingLog:
     def warning(self, text: str) -> None:
         self.lines.append(("warning", text))
 
-    def error(self, text: str) -> None:
+    def error(self, text: str, **_rclpy_options) -> None:  # e.g. throttle_duration_sec
         self.lines.append(("error", text))
 
     def texts(self, level: str) -> list[str]:

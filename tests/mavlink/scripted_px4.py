@@ -39,7 +39,10 @@ class ScriptedPX4:
         self.params = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5, "GF_ACTION": 2, **(params or {})}
         self.position_on = True
         self.heartbeat_on = True
-        self.commands: list[tuple[float, int, tuple, int]] = []   # (time, command, params, result)
+        # (time, command, params, result) of each command's first send; a resend after a
+        # late ack (confirmation > 0) is the same request and goes to `retransmissions`
+        self.commands: list[tuple[float, int, tuple, int]] = []
+        self.retransmissions: list[tuple[float, int, tuple, int]] = []
         self.setpoints = 0
         self.last_setpoint = -1.0
         self._lock = threading.Lock()
@@ -170,7 +173,8 @@ class ScriptedPX4:
             else:
                 self.mode = (main, sub)
         with self._lock:
-            self.commands.append((time.monotonic(), c, p, result))
+            log = self.commands if msg.confirmation == 0 else self.retransmissions
+            log.append((time.monotonic(), c, p, result))
         self.conn.mav.command_ack_send(c, result if result is not None else ok, 0, 0,
                                        msg.get_srcSystem(), msg.get_srcComponent())
         if result == mavlink.MAV_RESULT_ACCEPTED:

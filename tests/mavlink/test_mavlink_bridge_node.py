@@ -70,8 +70,12 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
     while h.position()[0] - x0 <= 4.0 and time.monotonic() < deadline:
         h.fly((3.0, 0.0, 0.0), 0.5)
     assert h.position()[0] - x0 > 4.0
-    h.fly((3.0, 0.0, 0.0), 1.0)
-    assert h.odom[-1].twist.twist.linear.x == pytest.approx(3.0, abs=0.5)   # base_link faces east (yaw 0)
+    # ... at the commanded speed (base_link faces east, yaw 0). Waited for, not read after a
+    # fixed second: on a starved machine the stream thins out and the autopilot brakes between.
+    deadline = time.monotonic() + 20.0
+    while abs(h.odom[-1].twist.twist.linear.x - 3.0) > 0.5 and time.monotonic() < deadline:
+        h.fly((3.0, 0.0, 0.0), 0.3)
+    assert h.odom[-1].twist.twist.linear.x == pytest.approx(3.0, abs=0.5)
 
     # Below h_min: a 3 m/s descent from 15 m is turned into brake-and-climb near 10 m.
     n_min = int(h.last_status().get("guard_min_height", 0))

@@ -157,6 +157,17 @@ def test_mcap_holds_every_topic_and_decodes_to_the_published_values(hedac_run) -
     np.testing.assert_array_equal(steps, np.arange(len(steps)))  # from step 0, none missing
     # and the recorder, counting publisher sequence gaps itself, reports nothing lost
     assert summary_losses(run_dir) == {"total": 0}
+    # pose and tf every pose_period (0.5 s, sim_uav.yaml) from step 0, each the odometry's state
+    by_stamp = {(sec, nsec): (x, y, z) for sec, nsec, x, y, z in recorded_odometry}
+    poses = [((m.header.stamp.sec, m.header.stamp.nanosec), m.pose.position)
+             for _, m in read_topic(run_dir / "mission.mcap", "/uav0/pose")]
+    pose_steps = [sec * 10 + round(nsec / 1e8) for (sec, nsec), _ in poses]
+    assert pose_steps == list(range(0, len(steps), 5))
+    for stamp, p in poses:
+        assert (p.x, p.y, p.z) == by_stamp[stamp]
+    tf = read_topic(run_dir / "mission.mcap", "/tf")
+    assert len(tf) == len(poses)
+    assert all(m.transforms[0].child_frame_id == "uav0/base_link" for _, m in tf)
 
 
 def test_report_is_written(hedac_run) -> None:

@@ -25,7 +25,7 @@ from sar_common.parameters import parameter_fields
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import state_msgs
-from sar_common.ros.conversions import raster_to_msg, take_raster, take_terrain
+from sar_common.ros.conversions import raster_to_msg, take_message, take_raster, take_terrain
 from sar_common.ros.params import ParameterError
 from sar_mission.mcap_data import _yaw as report_yaw
 from sim_uav.sim_uav_node import SimUav
@@ -231,6 +231,23 @@ def test_take_terrain_hands_over_or_refuses():
     msg.width = 4
     assert take_terrain(msg, refuse, log) is None
     assert log.lines[-1] == ("error", "ignoring malformed terrain: terrain without a single finite cell")
+
+
+def test_take_message_decodes_or_logs_and_gives_none():
+    from geometry_msgs.msg import TwistStamped
+
+    msg = TwistStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 12, 300_000_000, "map"
+    msg.twist.linear.x, msg.twist.angular.z = 2.5, -0.25
+    data, log = serialize_message(msg), RecordingLog()
+    got = take_message(data, "geometry_msgs/msg/TwistStamped", log, "uav0: ignoring setpoint")
+    assert (got.header.stamp.sec, got.header.stamp.nanosec, got.header.frame_id) == (12, 300_000_000, "map")
+    assert (got.twist.linear.x, got.twist.angular.z) == (2.5, -0.25) and log.lines == []
+    # the stamp back as a publishable builtin_interfaces/Time, exact
+    assert state_msgs.time_msg(got.header.stamp) == msg.header.stamp
+    assert take_message(data[:-9], "geometry_msgs/msg/TwistStamped", log, "uav0: ignoring setpoint") is None
+    assert log.lines[-1][0] == "error"
+    assert log.lines[-1][1].startswith(f"uav0: ignoring setpoint: {len(data) - 9} bytes are no geometry_msgs/msg/TwistStamped")
 
 
 def test_take_raster_hands_over_grid_values_and_anchor_or_refuses():

@@ -29,9 +29,9 @@ from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus, UavSear
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
-from sar_common.cdr import CdrDecodeError, decode_odometry
+from sar_common import cdr
 from sar_common.ros import qos
-from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_raster, take_terrain, \
+from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_message, take_raster, take_terrain, \
     time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare_dataclass
@@ -121,11 +121,10 @@ class CoverageNode(Node):
             self._process_capture(capture)
 
     def _on_odometry(self, uav_id: str, data: bytes) -> None:
-        try:
-            p = decode_odometry(data).pose.pose.position
-        except CdrDecodeError as exc:
-            self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
+        msg = take_message(data, cdr.ODOMETRY, self.get_logger(), f"{uav_id}: ignoring odometry")
+        if msg is None:
             return
+        p = msg.pose.pose.position
         if not self._tracker.queue_odometry(uav_id, p.x, p.y, p.z):
             self._tracker.process_odometry(uav_id, p.x, p.y, p.z)
 

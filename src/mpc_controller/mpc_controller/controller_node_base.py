@@ -23,7 +23,6 @@ from typing import Callable
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
@@ -33,7 +32,7 @@ from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 from sar_common import names
 from sar_common.cdr import CdrDecodeError, decode_odometry
 from sar_common.presets import UavLimits, uav_limits
-from sar_common.ros import qos
+from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
@@ -163,7 +162,7 @@ class ControllerNodeBase(Node):
                                     throttle_duration_sec=5.0)
             return
         state = odometry_to_state(msg)
-        stamp = Time(sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec)
+        stamp = state_msgs.time_msg(msg.header.stamp)
         if not state.finite:
             # Nothing to plan with: answer at once with a hover, never with NaN.
             self._counters.nan_odometry += 1

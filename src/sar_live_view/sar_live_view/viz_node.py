@@ -14,7 +14,6 @@ import sys
 from typing import Any
 
 import numpy as np
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from rclpy.clock import Clock, ClockType
@@ -25,9 +24,9 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from sar_common import names
-from sar_common.cdr import CdrDecodeError, decode_odometry
-from sar_common.ros import qos
-from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, time_to_seconds
+from sar_common import cdr
+from sar_common.ros import qos, state_msgs
+from sar_common.ros.conversions import anchor_from_msg, polygon_from_msg, take_message, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
 from sar_live_view.node_config import VizConfig
@@ -129,10 +128,8 @@ class VizNode(Node):
             self._detections_dirty = True
 
     def _on_odometry(self, uav_id: str, data: bytes) -> None:
-        try:
-            msg = decode_odometry(data)
-        except CdrDecodeError as exc:
-            self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
+        msg = take_message(data, cdr.ODOMETRY, self.get_logger(), f"{uav_id}: ignoring odometry")
+        if msg is None:
             return
         t = time_to_seconds(msg.header.stamp)
         p = msg.pose.pose.position
@@ -148,7 +145,7 @@ class VizNode(Node):
         self._last_fix[uav_id] = t
         lat, lon, alt = self._anchor.to_geodetic(p.x, p.y, p.z)
         fix = NavSatFix()
-        fix.header.stamp = Time(sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec)
+        fix.header.stamp = state_msgs.time_msg(msg.header.stamp)
         fix.header.frame_id = names.uav_frame(uav_id, names.BASE_LINK)
         fix.status.status = NavSatStatus.STATUS_FIX
         fix.status.service = NavSatStatus.SERVICE_GPS

@@ -46,6 +46,11 @@ class LoopConfig:
         "pace of simulated time while the ground is unreachable (a cut of so many wall seconds lasts as long in "
         "flight); 0 = as fast as possible", min_value=0.0, max_value=1000.0))
     publish_tf: bool = field(default=True, metadata=param("publish /tf and /tf_static"))
+    # every delivery costs CPU on the lockstep's critical path (docs/ARCHITECTURE.md); pose and
+    # tf serve only viewers and the recording, odometry (every step) carries the same state
+    pose_period: float = field(default=0.5, metadata=param(
+        "publish pose and /tf every this many simulated seconds (0 = every step); odometry goes out every step",
+        min_value=0.0, max_value=60.0))
     publish_images: bool = field(default=False, metadata=param(
         "render and publish camera/image_raw + camera_info at each capture"))
     image_downscale: float = field(default=8.0, metadata=param(

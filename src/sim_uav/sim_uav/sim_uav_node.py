@@ -31,7 +31,7 @@ from std_msgs.msg import String
 
 from sar_common import cdr, frames, names
 from sar_common.ros import qos, state_msgs
-from sar_common.ros.conversions import polygon_from_msg, take_terrain
+from sar_common.ros.conversions import polygon_from_msg, take_message, take_terrain
 from sar_common.ros.params import ParameterError, declare_dataclass
 from sim_uav import people as people_model
 from sim_uav import world as sim_world
@@ -117,6 +117,8 @@ class SimUav(Node):
         self._run = SimRun(self._waits, c, Outputs(self._publish_state, self._publish_captures,
                                                    self._publish_ground_truth, self._publish_static_tf))
         self._clock_msg = Clock()
+        self._pose_period_ns = int(round(c.pose_period * 1e9))
+        self._next_pose_ns = 0
         self.get_logger().info(config_line(self._world, c))
 
     # ------------------------------------------------------------------ callbacks
@@ -142,10 +144,8 @@ class SimUav(Node):
         self._waits.status_heard({e.uav_id: int(e.images) for e in msg.uavs})
 
     def _on_setpoint(self, io: _Io, data: bytes) -> None:
-        try:
-            msg = cdr.decode(data, cdr.TWIST_STAMPED)
-        except cdr.CdrDecodeError as exc:  # no stamp: the step it was meant for waits on
-            self.get_logger().error(f"{io.v.uav_id}: ignoring setpoint: {exc}", throttle_duration_sec=5.0)
+        msg = take_message(data, cdr.TWIST_STAMPED, self.get_logger(), f"{io.v.uav_id}: ignoring setpoint")
+        if msg is None:  # no stamp: the step it was meant for waits on
             return
         lin = msg.twist.linear
         self._waits.take_setpoint(io.v, state_msgs.time_to_ns(msg.header.stamp), lin.x, lin.y, lin.z,
@@ -199,6 +199,10 @@ class SimUav(Node):
         stamp = state_msgs.ns_to_time(self._world.now_ns)
         self._clock_msg.clock = stamp
         self._clock_pub.publish(self._clock_msg)
+        now_ns = self._world.now_ns
+        with_pose = now_ns >= self._next_pose_ns
+        if with_pose:
+            self._next_pose_ns = now_ns + self._pose_period_ns
         transforms = []
         position = self._world.odometry_position
         for io in self._io:
@@ -206,9 +210,10 @@ class SimUav(Node):
             msgs = io.msgs
             msgs.update(stamp, position(s), *frames.heading_body_twist(s.yaw, (s.vx, s.vy, s.vz), s.yaw_rate))
             io.odom_pub.publish(msgs.odometry)
-            io.pose_pub.publish(msgs.pose)
-            transforms.append(msgs.transform)
-        if self._tf_pub is not None:
+            if with_pose:
+                io.pose_pub.publish(msgs.pose)
+                transforms.append(msgs.transform)
+        if with_pose and self._tf_pub is not None:
             self._tf_pub.publish(TFMessage(transforms=transforms))
 
     # ------------------------------------------------------------------ waits

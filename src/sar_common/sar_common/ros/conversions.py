@@ -15,6 +15,7 @@ from geometry_msgs.msg import Point, Point32, Polygon
 from sar_interfaces.msg import GeoAnchor as GeoAnchorMsg
 from sar_interfaces.msg import RasterField, SearchArea
 
+from sar_common import cdr
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.names import MAP_FRAME
@@ -123,6 +124,17 @@ def take_raster(msg: RasterField, accept: Callable[[GridSpec, np.ndarray, GeoAnc
         logger.error(f"ignoring malformed {what}: {exc}")
         return None
     return grid
+
+
+def take_message(data: bytes, type_name: str, logger: Any, what: str) -> Any | None:
+    """A raw subscription's callback: the message ``type_name`` decoded from ``data`` by
+    :mod:`sar_common.cdr`; bytes that are not one are logged as ``what`` with the reason
+    (throttled: a broken publisher repeats) and give None, and the node goes on."""
+    try:
+        return cdr.decode(data, type_name)
+    except cdr.CdrDecodeError as exc:
+        logger.error(f"{what}: {exc}", throttle_duration_sec=5.0)
+        return None
 
 
 def take_terrain(msg: RasterField, set_terrain: Callable[[GridSpec, np.ndarray], None], logger: Any) -> GridSpec | None:

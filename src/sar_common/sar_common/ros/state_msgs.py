@@ -32,6 +32,12 @@ def ns_to_time(ns: int) -> Time:
     return Time(sec=ns // NS, nanosec=ns % NS)
 
 
+def time_msg(stamp: Any) -> Time:
+    """builtin_interfaces/Time with the sec and nanosec of ``stamp``, e.g. of a message a
+    raw subscription decoded with sar_common.cdr (a rosbags dataclass, not publishable)."""
+    return Time(sec=stamp.sec, nanosec=stamp.nanosec)
+
+
 def time_to_ns(stamp: Any) -> int:
     """Integer nanoseconds of a builtin_interfaces/Time (exact)."""
     return stamp.sec * NS + stamp.nanosec
