@@ -110,7 +110,9 @@ def main() -> None:
     if args.role:
         subscriber(args.role.split("_")[0], args.role.endswith("_raw"), args.seconds)
         return
-    env = dict(os.environ, ROS_DOMAIN_ID=str(150 + os.getpid() % 50))  # away from the tests' domains
+    from sar_mission.harness import random_domain_id
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random_domain_id()))
     here = [sys.executable, __file__, "--rate", str(args.rate), "--seconds", str(args.seconds)]
     print(f"rclpy over {env.get('RMW_IMPLEMENTATION', 'the default rmw')}, {args.rate:g} Hz per topic for "
           f"{args.seconds:g} s, domain {env['ROS_DOMAIN_ID']}", flush=True)

@@ -21,10 +21,11 @@ from ament_index_python.packages import get_package_share_directory
 from rclpy.context import Context
 
 from sar_common.grid import GridSpec
+from sar_mission.harness import random_domain_id
 from sim_uav.echo_peer import EchoPeer, start_sim, stamp_ns, stop
 from sim_uav.world import SimWorld
 
-DOMAIN = 49
+DOMAIN = random_domain_id()  # not a fixed one: two benchmarks at once would cross-talk
 
 
 def run(n_uavs: int, steps: int, work: Path) -> tuple[float, str]:

@@ -10,11 +10,14 @@ too when the recording lacks its topics. ``--wait-for-acks MS`` makes the replay
 for reliable readers: a latched topic keeps its recorded depth (often 1), so at a high rate
 a slow reader could otherwise miss a sample its writer had already replaced. The replay
 waits only when a writer's history is full (every message of a depth-1 topic, every
-thousandth of a volatile one): a wait per message would follow the DDS heartbeat period.
+thousandth of a volatile one): a wait per message would follow the DDS heartbeat period,
+which is why the replay runs with the project's Fast DDS profile (0.1 s heartbeats,
+``sar_common.dds_profile``) unless the environment names another.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import threading
 import time
@@ -28,6 +31,7 @@ from rosgraph_msgs.msg import Clock
 
 from mission_recorder.schemas import import_message_type
 from sar_common import names
+from sar_common.dds_profile import with_default_profile
 from sar_live_view.replay import Pacer, RecordedTopic, ReplayError, recorded_messages, recorded_topics
 
 NODE_NAME = "replay"
@@ -165,6 +169,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"replay: not in the recording: {', '.join(unknown)}", file=sys.stderr)
             return 2
         topics = {t: topics[t] for t in args.topics}
+    # the project's profile, as the mission's nodes have it: its 0.1 s heartbeats bound the
+    # --wait-for-acks waits (Fast DDS's default 3 s made a lossless replay crawl)
+    with_default_profile(os.environ)
     rclpy.init()
     stop = threading.Event()
     live = None

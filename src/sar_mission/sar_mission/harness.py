@@ -27,6 +27,7 @@ from typing import Any, Callable
 
 import yaml
 
+from sar_common.dds_profile import PROFILE_VARIABLES, with_default_profile
 from sar_mission.mission_config import (
     MissionConfig,
     MissionConfigError,
@@ -111,11 +112,6 @@ class CpuMeter:
                  for name, cpu in self._end[1].items() if name in self._start[1]}, window)
 
 
-def fastdds_profile_path() -> Path:
-    """The Fast DDS profile of a mission (config/fastdds_profile.xml: large SHM segments, fast heartbeats)."""
-    return default_mission_path().parent / "fastdds_profile.xml"
-
-
 def _write_params(path: Path, params: dict[str, Any]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", encoding="utf-8") as handle:
@@ -167,7 +163,7 @@ def link_environment(env: dict[str, str], run_dir: Path, peers: list[str]) -> Pa
     """Point every node of this host at the link profile for ``peers`` (written into the run
     folder): UDPv4 only, unicast discovery (sar_mission.link_profile)."""
     profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
-    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+    for key in PROFILE_VARIABLES:
         env[key] = str(profile)
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # the profile's peers are the discovery
@@ -420,6 +416,12 @@ def _progress_line(sim_time: float, end_time: float, eta: float, images: int, wa
     )
 
 
+def random_domain_id() -> int:
+    """A ROS_DOMAIN_ID in 100-200 for one run (a mission, a benchmark), so that two at once
+    on one machine rarely share one (the tests' own domains live in network namespaces)."""
+    return random.Random(os.getpid() ^ time.time_ns()).randint(100, 200)
+
+
 def run_mission(
     config: MissionConfig,
     run_dir: Path,
@@ -444,7 +446,7 @@ def run_mission(
     with open(run_dir / "mission.yaml", "w", encoding="utf-8") as handle:
         yaml.safe_dump(config.to_dict(), handle, sort_keys=False)
     if domain_id is None:
-        domain_id = random.Random(os.getpid() ^ time.time_ns()).randint(100, 200)
+        domain_id = random_domain_id()
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
@@ -454,8 +456,8 @@ def run_mission(
         # this process's own participant (the monitor) is on the link too: same profile, read by
         # Fast DDS when the process's first participant is made
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
-    elif not (env.get("FASTRTPS_DEFAULT_PROFILES_FILE") or env.get("FASTDDS_DEFAULT_PROFILES_FILE")):
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(fastdds_profile_path())
+    else:
+        with_default_profile(env)
     env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))
     run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     end_time = config.end_time()

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable
 
+from sar_common.dds_profile import PROFILE_VARIABLES
 from sar_mission.link_profile import write_link_profile
 from sar_mission.mission_config import (
     ONBOARD_RECORDER,
@@ -80,7 +81,7 @@ def role_actions(mission_file: str, run_dir: Path, role: str, uavs: list[str], p
             raise ValueError("peers need set_environment (the link profile goes into the environment)")
         profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
         actions += [set_environment(key, str(profile))
-                    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")]
+                    for key in PROFILE_VARIABLES]
     for spec in specs:
         kwargs = {}
         if spec.namespace:

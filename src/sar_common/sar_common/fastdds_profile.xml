@@ -1,12 +1,15 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile the mission harness gives every node (FASTRTPS_DEFAULT_PROFILES_FILE),
-  unless the user already set one.
+  Fast DDS profile of the project's processes (sar_common.dds_profile): the mission harness
+  gives it to every node and `replay` takes it, unless the user already set one
+  (FASTRTPS_DEFAULT_PROFILES_FILE / FASTDDS_DEFAULT_PROFILES_FILE).
   - 32 MB shared-memory segments instead of 0.5 MB: a participant that falls behind (the
     recorder, during a fast simulated mission) no longer has samples dropped in transport;
   - writer heartbeats every 0.1 s instead of 3 s: a sample that was dropped anyway is
     repaired within a tenth of a second, also on rare topics such as /search/status, so
-    nothing published before the mission stops is missing from the recording.
+    nothing published before the mission stops is missing from the recording, and a
+    writer waiting for its readers' acknowledgements (replay - -wait-for-acks) waits a
+    tenth of a second, not three.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>

@@ -1,0 +1,22 @@
+"""The project's Fast DDS profile (``fastdds_profile.xml`` in this package: large
+shared-memory segments, writer heartbeats every 0.1 s; the file says why), and the one rule
+for using it: a process gets it unless the user already chose a profile of their own.
+Fast DDS reads the variable when a process makes its first participant, so it is set in
+the environment of the node processes, or in this process's before ``rclpy.init``. No rclpy here.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import MutableMapping
+
+PROFILE_FILE = Path(__file__).resolve().parent / "fastdds_profile.xml"
+PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def with_default_profile(env: MutableMapping[str, str]) -> bool:
+    """Point ``env`` (e.g. ``os.environ``) at :data:`PROFILE_FILE` unless it names a profile
+    already; True when it did."""
+    if any(env.get(key) for key in PROFILE_VARIABLES):
+        return False
+    env[PROFILE_VARIABLES[0]] = str(PROFILE_FILE)
+    return True
