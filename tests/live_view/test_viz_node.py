@@ -55,9 +55,9 @@ def graph(ros_domain):
     assert process.returncode == 0, out
 
 
-def test_viz_node_converts_fields_area_detections_and_odometry(graph):
-    from geometry_msgs.msg import Point32, Polygon
-    from nav_msgs.msg import OccupancyGrid, Odometry
+def test_viz_node_converts_fields_area_detections_and_pose(graph):
+    from geometry_msgs.msg import Point32, Polygon, PoseStamped
+    from nav_msgs.msg import OccupancyGrid
     from sar_interfaces.msg import Detection, DetectionArray, SearchArea, SearchZone
     from sensor_msgs.msg import NavSatFix
     from visualization_msgs.msg import MarkerArray
@@ -86,7 +86,7 @@ def test_viz_node_converts_fields_area_detections_and_odometry(graph):
         "m": node.create_publisher(type(raster_to_msg(grid, np.zeros(grid.shape), "m", "1", anchor)),
                                    names.UNDETECTED_DENSITY, qos.LATEST),
         "det": node.create_publisher(DetectionArray, names.uav_topic("uav0", names.DETECTIONS), qos.RELIABLE),
-        "odom": node.create_publisher(Odometry, names.uav_topic("uav0", names.ODOMETRY), qos.ODOMETRY),
+        "pose": node.create_publisher(PoseStamped, names.uav_topic("uav0", names.POSE), qos.RELIABLE),
     }
     assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in pub.values()), 60.0), "viz_node not up"
     elevation = np.arange(12, dtype=float).reshape(grid.shape) + 100.0
@@ -108,10 +108,11 @@ def test_viz_node_converts_fields_area_detections_and_odometry(graph):
     detections.detections = [Detection(ground_valid=True), Detection(ground_valid=False)]
     detections.detections[0].ground_position.x, detections.detections[0].ground_position.y = 30.0, 40.0
     pub["det"].publish(detections)
-    odom = Odometry()
-    odom.header.stamp.sec = 3
-    odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = 100.0, 200.0, 55.0
-    pub["odom"].publish(odom)
+    pub["pose"].publish(b"\x00\x01\x00\x00garbage")  # no PoseStamped: logged, and the node goes on
+    pose = PoseStamped()
+    pose.header.stamp.sec = 3
+    pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = 100.0, 200.0, 55.0
+    pub["pose"].publish(pose)
     assert wait_until(lambda: len(got.get(names.UNDETECTED_GRID, [])) >= 2 and names.DETECTION_MARKERS in got
                       and names.uav_topic("uav0", names.GNSS_FIX) in got and names.TERRAIN_GRID in got
                       and names.AREA_MARKERS in got, 30.0), sorted(got)

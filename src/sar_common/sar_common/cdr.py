@@ -1,7 +1,7 @@
 """ROS messages read from their serialized (CDR) bytes, for raw subscriptions.
 
-Every lockstep step's odometry reaches four nodes (controller, coverage, planner, viz)
-and its setpoint reaches the simulator. rclpy's conversion of a message into its Python
+Every lockstep step's odometry reaches three nodes (controller, coverage, planner) and
+its setpoint the simulator; the viz node reads the pose. rclpy's conversion of a message into its Python
 objects cost each reader about as much CPU as the rest of the delivery
 (``bench/bench_message_cost.py`` measures both). Those readers subscribe with
 ``raw=True`` and decode here with rosbags' typestore of the Jazzy message definitions:
@@ -37,6 +37,7 @@ def decode(data: bytes, type_name: str) -> Any:
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 
 
 def decode_odometry(data: bytes) -> Any:

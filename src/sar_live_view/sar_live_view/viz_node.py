@@ -5,7 +5,7 @@ topics are left as they are. Grids (``nav_msgs/OccupancyGrid``, scaled as
 :mod:`sar_live_view.viz` says) and route/detection markers are published at most
 ``rate_hz`` times per wall second, each only when its input changed; the terrain grid and
 the area markers are latched; each UAV's ``fix`` (``sensor_msgs/NavSatFix``) follows its
-odometry, at most once per ``fix_period`` simulated seconds.
+pose, at most once per ``fix_period`` simulated seconds.
 """
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import sys
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import Point
-from nav_msgs.msg import OccupancyGrid, Odometry, Path
+from geometry_msgs.msg import Point, PoseStamped
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sar_interfaces.msg import DetectionArray, RasterField, SearchArea
@@ -90,8 +90,10 @@ class VizNode(Node):
         for topic in self._grid_pubs:
             self.create_subscription(RasterField, topic, lambda msg, t=topic: self._on_field(t, msg), qos.LATEST)
         for uav_id in self._uav_ids:
-            self.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY),  # raw: sar_common.cdr
-                                     lambda data, u=uav_id: self._on_odometry(u, data), qos.RELIABLE, raw=True)
+            # the pose, not the odometry: a viewer's topic (the simulator sends it every
+            # pose_period, not every step), and no fix or trajectory point needs more
+            self.create_subscription(PoseStamped, names.uav_topic(uav_id, names.POSE),  # raw: sar_common.cdr
+                                     lambda data, u=uav_id: self._on_pose(u, data), qos.RELIABLE, raw=True)
             self.create_subscription(Path, names.uav_topic(uav_id, names.REFERENCE_ROUTE),
                                      lambda msg, u=uav_id: self._on_route(u, msg), qos.LATEST)
             self.create_subscription(DetectionArray, names.uav_topic(uav_id, names.DETECTIONS),
@@ -127,12 +129,12 @@ class VizNode(Node):
             self._detections[uav_id].extend(points)
             self._detections_dirty = True
 
-    def _on_odometry(self, uav_id: str, data: bytes) -> None:
-        msg = take_message(data, cdr.ODOMETRY, self.get_logger(), f"{uav_id}: ignoring odometry")
+    def _on_pose(self, uav_id: str, data: bytes) -> None:
+        msg = take_message(data, cdr.POSE_STAMPED, self.get_logger(), f"{uav_id}: ignoring pose")
         if msg is None:
             return
         t = time_to_seconds(msg.header.stamp)
-        p = msg.pose.pose.position
+        p = msg.pose.position
         if t - self._last_traj.get(uav_id, -np.inf) >= self._trajectory_period:
             self._last_traj[uav_id] = t
             trajectory = self._trajectories[uav_id]
