@@ -57,7 +57,7 @@ def test_composed_mission_computes_what_the_cores_compute_and_records_it(tmp_pat
     from rosbags.highlevel import AnyReader
 
     from sar_mission.core_loop import run_core_loop
-    from sar_mission.harness import COMPOSED_PROCESS, run_mission
+    from sar_mission.harness import COMPOSED_PROCESS, HARNESS_PROCESS, run_mission
     from sar_common import names
     from sar_mission.mcap_data import load_run
 
@@ -66,7 +66,7 @@ def test_composed_mission_computes_what_the_cores_compute_and_records_it(tmp_pat
     result = run_mission(config, run_dir, domain_id=ros_domain, progress=False, compose=True)
     assert result.ok, result.reason
     assert result.exit_codes == {COMPOSED_PROCESS: 0}
-    assert set(result.cpu_ms_per_sim_s) == {COMPOSED_PROCESS}
+    assert set(result.cpu_ms_per_sim_s) == {COMPOSED_PROCESS, HARNESS_PROCESS}
     assert result.summary["recording_losses"]["total"] == 0
 
     run = load_run(run_dir / "mission.mcap")

@@ -38,6 +38,7 @@ def decode(data: bytes, type_name: str) -> Any:
 ODOMETRY = "nav_msgs/msg/Odometry"
 TWIST_STAMPED = "geometry_msgs/msg/TwistStamped"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+CLOCK = "rosgraph_msgs/msg/Clock"
 
 
 def decode_odometry(data: bytes) -> Any:

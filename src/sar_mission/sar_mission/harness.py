@@ -74,8 +74,12 @@ class MissionResult:
     cpu_window_wall_s: float = 0.0  # the same window in wall seconds: its ratio is the loop's real-time factor
 
 
+HARNESS_PROCESS = "harness"  # this process: the mission monitor's DDS reader and the polling loop
+
+
 class CpuMeter:
-    """CPU time of each process over a window of simulated time (start-up excluded)."""
+    """CPU time of each process over a window of simulated time (start-up excluded), this
+    harness process among them: it reads every step's /clock too."""
 
     def __init__(self) -> None:
         self._start: tuple[float, dict[str, float]] | None = None
@@ -84,7 +88,9 @@ class CpuMeter:
 
     @staticmethod
     def _sample(processes: list[NodeProcess]) -> dict[str, float]:
-        return {p.name: cpu for p in processes if (cpu := p.cpu_seconds()) is not None}
+        sample = {p.name: cpu for p in processes if (cpu := p.cpu_seconds()) is not None}
+        sample[HARNESS_PROCESS] = time.process_time()  # every thread of this process
+        return sample
 
     @property
     def started(self) -> bool:
@@ -225,15 +231,15 @@ class MissionMonitor:
                  link_watch: LinkWatch | None = None) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         from nav_msgs.msg import Odometry
         from std_msgs.msg import String
         from sar_interfaces.msg import RasterField, SearchArea, SearchStatus
 
-        from sar_common import names
+        from sar_common import cdr, names
         from sar_common.ros import qos
-        from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, time_to_seconds
+        from sar_common.ros.conversions import anchor_from_msg, raster_from_msg, take_message, time_to_seconds
+        from sar_common.ros.node_main import default_executor
 
         self._context = Context()
         rclpy.init(context=self._context, domain_id=domain_id)
@@ -250,7 +256,10 @@ class MissionMonitor:
         self.terrain = None  # (GridSpec, elevation, GeoAnchor) of /terrain/elevation (MAVLink missions)
         self._terrain_event = threading.Event()
 
-        def on_clock(msg: Clock) -> None:
+        def on_clock(data: bytes) -> None:
+            msg = take_message(data, cdr.CLOCK, self._node.get_logger(), "ignoring /clock")
+            if msg is None:
+                return
             with self._lock:
                 self.sim_time = max(self.sim_time, time_to_seconds(msg.clock))
 
@@ -322,9 +331,11 @@ class MissionMonitor:
             self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_uav_odometry,
                                            qos.RELIABLE)
         if not self._wall_clock:
-            self._node.create_subscription(Clock, names.CLOCK, on_clock, 10)
+            # every simulated step's /clock reaches this process too: taken raw on the graph's
+            # executor, it costs a third of what a Python executor and message object did
+            self._node.create_subscription(Clock, names.CLOCK, on_clock, 10, raw=True)
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
-        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor = default_executor(self._context)
         self._executor.add_node(self._node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()

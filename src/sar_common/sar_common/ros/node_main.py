@@ -25,6 +25,7 @@ import threading
 from typing import Any, Callable
 
 import rclpy
+from rclpy.context import Context
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -40,16 +41,17 @@ EXIT_FAILED = 1
 EXIT_BAD_PARAMETER = 2
 
 
-def default_executor() -> Executor:
-    """The graph's executor: ``EventsExecutor`` unless ``SAR_EXECUTOR=single``."""
+def default_executor(context: Context | None = None) -> Executor:
+    """The graph's executor (on ``context``, default the global one): ``EventsExecutor``
+    unless ``SAR_EXECUTOR=single``."""
     choice = os.environ.get(EXECUTOR_ENV, "events").strip().lower() or "events"
     if choice not in EXECUTORS:
         raise ValueError(f"{EXECUTOR_ENV}={choice!r}: expected one of {', '.join(EXECUTORS)}")
     if choice == "single":
-        return SingleThreadedExecutor()
+        return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
 def with_message_info(callback: Callable[[Any, dict], None]) -> Callable[..., None]:
