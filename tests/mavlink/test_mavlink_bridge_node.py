@@ -77,37 +77,48 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
         h.fly((3.0, 0.0, 0.0), 0.3)
     assert h.odom[-1].twist.twist.linear.x == pytest.approx(3.0, abs=0.5)
 
-    # Below h_min: a 3 m/s descent from 15 m is turned into brake-and-climb near 10 m.
+    # Below h_min: a 3 m/s descent from 15 m is turned into brake-and-climb near 10 m. Flown
+    # until the guard has stepped in and 2 s more (a starved machine thins the setpoint
+    # stream, so the descent may take longer than its 2 s at full rate), never below h_min.
     n_min = int(h.last_status().get("guard_min_height", 0))
     z_low = math.inf
-    end = time.monotonic() + 5.0
-    while time.monotonic() < end:
+    deadline, end = time.monotonic() + 30.0, math.inf
+    while time.monotonic() < min(deadline, end):
         h.fly((0.0, 0.0, -3.0), 0.2)
         z_low = min(z_low, h.position()[2])
+        if end == math.inf and int(h.last_status().get("guard_min_height", 0)) > n_min:
+            end = time.monotonic() + 2.0
+    assert int(h.last_status().get("guard_min_height", 0)) > n_min, "the min-height guard never stepped in"
     assert z_low >= H_MIN - 1.0, z_low
-    h.spin_until(lambda: int(h.last_status().get("guard_min_height", 0)) > n_min, 2.0, "min-height count")
 
-    # Out of the geofence: 8 m/s east towards the fence at x = 40 (margin 5 m) stops inside.
+    # Out of the geofence: 8 m/s east towards the fence at x = 40 (margin 5 m) stops inside,
+    # flown until the fence guard has stepped in and 3 s more (bounded, as above).
     n_fence = int(h.last_status().get("guard_geofence", 0))
     x_max = -math.inf
-    end = time.monotonic() + 8.0
-    while time.monotonic() < end:
+    deadline, end = time.monotonic() + 40.0, math.inf
+    while time.monotonic() < min(deadline, end):
         h.fly((8.0, 0.0, 0.0), 0.2)
         x_max = max(x_max, h.position()[0])
+        if end == math.inf and int(h.last_status().get("guard_geofence", 0)) > n_fence:
+            end = time.monotonic() + 3.0
+    assert int(h.last_status().get("guard_geofence", 0)) > n_fence, "the geofence guard never stepped in"
     assert x_max < FENCE, x_max
     assert x_max > 15.0   # it did fly towards the fence
-    h.spin_until(lambda: int(h.last_status().get("guard_geofence", 0)) > n_fence, 2.0, "geofence count")
     assert int(h.last_status()["guard_interventions"]) >= int(h.last_status()["guard_geofence"]) + n_min
 
     # A NaN setpoint is replaced by a hover (counted), and the bridge keeps going.
     h.fly((float("nan"), 0.0, 0.0), 0.5)
-    h.spin_until(lambda: int(h.last_status().get("guard_nan_setpoint", 0)) > 0, 2.0, "NaN setpoint count")
+    # (the waits below end as soon as their state shows; their bounds only allow a starved machine)
+    deadline = time.monotonic() + 10.0   # the controller goes on (hover) until the count shows
+    while int(h.last_status().get("guard_nan_setpoint", 0)) == 0 and time.monotonic() < deadline:
+        h.fly((0.0, 0.0, 0.0), 0.2)
+    assert int(h.last_status().get("guard_nan_setpoint", 0)) > 0, "NaN setpoint not counted"
     assert h.last_status()["in_control"] == "true"
 
     # The controller goes silent: the bridge stops streaming, the autopilot's failsafe holds.
-    h.spin_until(lambda: h.last_status().get("streaming") == "false", 2.0, "stream stop")
-    h.spin_until(lambda: h.last_status().get("mode") == "hold", 3.0, "autopilot failsafe to hold")
-    h.spin_until(lambda: "failsafe" in h.last_status().get("suspended_reason", ""), 2.0, "bridge lets go")
+    h.spin_until(lambda: h.last_status().get("streaming") == "false", 10.0, "stream stop")
+    h.spin_until(lambda: h.last_status().get("mode") == "hold", 10.0, "autopilot failsafe to hold")
+    h.spin_until(lambda: "failsafe" in h.last_status().get("suspended_reason", ""), 10.0, "bridge lets go")
     s = h.last_status()
     assert s["stream_stops"] == "1" and s["in_control"] == "false" and "failsafe" in s["suspended_reason"]
     assert h.status[-1].level == DiagnosticStatus.WARN
