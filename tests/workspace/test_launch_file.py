@@ -94,7 +94,10 @@ def test_simulated_graph_with_mission_overrides(launch_module, tmp_path: Path) -
     assert {"mcap_recorder", "terrain_server", "coverage_node", "sim_uav"} <= executables
     assert "mavlink_bridge" not in executables
     assert graph[("", "coverage_node")]["status_period"] == 3.0  # the mission's override wins
-    assert graph[("", "coverage_node")]["use_sim_time"] is True  # on the simulator's /clock
+    # on the simulator's /clock, except the nodes that read no clock (stamped by their inputs)
+    assert graph[("", "hedac_planner")]["use_sim_time"] is True and graph[("", "mcap_recorder")]["use_sim_time"]
+    assert graph[("", "coverage_node")]["use_sim_time"] is False
+    assert graph[("uav0", "mpc_controller")]["use_sim_time"] is False
     assert graph[("", "mcap_recorder")]["output"].startswith(str((tmp_path / "run").resolve()))
 
 

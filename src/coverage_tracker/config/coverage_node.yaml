@@ -1,7 +1,7 @@
 # Defaults of coverage_node (coverage_tracker). Times in sim seconds unless stated.
 coverage_node:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false         # no clock read: every output carries its capture's stamp
     uav_ids: ['uav0']
     recall_table: ''            # recall of the detector that produces the detections; '' = config/recall_paper_table1.csv (the paper's
                                 # Table 1, image-free simulation); run_mission sets the table its mission implies (README)

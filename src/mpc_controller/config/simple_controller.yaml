@@ -2,7 +2,7 @@
 # UAV, run in the UAV's namespace (-r __ns:=/uav0). Units: SI (m, s, m/s).
 /**/simple_controller:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false             # no clock read: every setpoint carries its odometry's stamp
     uav_id: uav0
     uav_preset: matrice_210_v2        # sar_common presets (Table 2)
     goal_height: 55.0                 # flight height above terrain [m]; the minimum (35 m) and the

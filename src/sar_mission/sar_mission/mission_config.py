@@ -449,8 +449,11 @@ def node_parameters(
             "resolution": float(terrain.get("resolution", 5.0)),
             "seed": int(terrain.get("seed", config.seed)),
         },
+        # Nodes that stamp every output with its input's stamp read no clock: without
+        # use_sim_time they do not take the /clock of every step (docs/ARCHITECTURE.md,
+        # "Executors and the cost of a step"). The others follow the simulator's /clock.
         "coverage_node": {
-            "use_sim_time": True,
+            "use_sim_time": False,
             "uav_ids": ids,
             "run_id": run_id,
             "checkpoint_path": str(run_dir / "coverage_checkpoint.npz"),
@@ -484,7 +487,7 @@ def node_parameters(
     }
     for uav in config.uavs:
         params[f"controller_{uav.id}"] = {
-            "use_sim_time": True,
+            "use_sim_time": False,
             "uav_id": uav.id,
             "uav_preset": uav.preset,
             "goal_height": uav.goal_height,
