@@ -81,6 +81,17 @@ class Harness(RosSession):
                 next_send = time.monotonic() + 1.0 / rate
             self.executor.spin_once(timeout_sec=0.01)
 
+    def fly_until(self, predicate, timeout: float, what: str, velocity=(0.0, 0.0, 0.0), step: float = 0.2):
+        """Play the controller (``velocity``, a hover by default) until ``predicate()``, checked
+        every ``step`` wall s: a condition, not a fixed time, since a starved machine thins
+        the setpoint stream. AssertionError with the last status and the logs after ``timeout``."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            self.fly(velocity, step)
+        raise AssertionError(f"timed out waiting for {what}; last status {self.last_status()}\n{self.log_text()}")
+
     def last_status(self) -> dict[str, str]:
         return {kv.key: kv.value for kv in self.status[-1].values} if self.status else {}
 

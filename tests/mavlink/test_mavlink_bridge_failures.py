@@ -39,16 +39,6 @@ def log_has(h: Harness, severity: str, text: str) -> bool:
     return any(f"[{severity}]" in line and text in line for line in h.log_text().splitlines())
 
 
-def fly_until(h: Harness, predicate, timeout: float, what: str):
-    """Publish hover setpoints (the controller) until predicate() holds."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return
-        h.fly((0.0, 0.0, 0.0), 0.2)
-    raise AssertionError(f"timed out waiting for {what}; last status {h.last_status()}\n{h.log_text()}")
-
-
 @pytest.fixture
 def harness(tmp_path, ros_domain):
     made = []
@@ -71,8 +61,8 @@ def test_late_home_then_offboard_denied(harness):
                "-p", "engage_timeout:=30.0")
         scene(h)
         # Setpoints flow, everything else is ready, but home is unknown: no arming.
-        fly_until(h, lambda: "home position unknown" in h.last_status().get("prearm", ""), 20.0, "pre-arm refusal")
-        fly_until(h, lambda: log_has(h, "WARN", "HOME_POSITION request"), 10.0, "the failed home request logged")
+        h.fly_until(lambda: "home position unknown" in h.last_status().get("prearm", ""), 20.0, "pre-arm refusal")
+        h.fly_until(lambda: log_has(h, "WARN", "HOME_POSITION request"), 10.0, "the failed home request logged")
         assert log_has(h, "WARN", "not arming, pre-arm checks fail: home position unknown"), h.log_text()
         s = h.last_status()
         assert s["armed"] == "false" and s["home_known"] == "false" and h.status[-1].level == DiagnosticStatus.WARN
@@ -82,17 +72,17 @@ def test_late_home_then_offboard_denied(harness):
 
         peer.release_home()
         released = time.monotonic()
-        fly_until(h, lambda: bool(peer.requests(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)), 20.0, "arming")
+        h.fly_until(lambda: bool(peer.requests(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)), 20.0, "arming")
         armed_at = peer.requests(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)[0][0]
         assert armed_at > released
         # the takeoff command follows the arming one: wait for it too, do not read it at once
         takeoffs = lambda: [p for _, c, p, _ in peer.commands if c == mavlink.MAV_CMD_NAV_TAKEOFF]  # noqa: E731
-        fly_until(h, lambda: bool(takeoffs()), 20.0, "the takeoff command")
+        h.fly_until(lambda: bool(takeoffs()), 20.0, "the takeoff command")
         (takeoff,) = takeoffs()
         assert takeoff[6] == pytest.approx(HOME.altitude + TAKEOFF, abs=0.01)   # from HOME_POSITION
 
         # OFFBOARD denied: 4 requests with growing waits, then ERROR and hands off.
-        fly_until(h, lambda: h.last_status().get("control_error", ""), 30.0, "giving up on offboard")
+        h.fly_until(lambda: h.last_status().get("control_error", ""), 30.0, "giving up on offboard")
         s = h.last_status()
         assert "refused offboard 4 time(s)" in s["control_error"] and "DENIED" in s["control_error"]
         assert h.status[-1].level == DiagnosticStatus.ERROR and s["in_control"] == "false"
@@ -124,27 +114,27 @@ def test_stale_position_badsig_and_every_warning_logged(harness, tmp_path):
     try:
         bridge(h, "-p", f"signing_key_file:={key_file}", "-p", "position_timeout:=0.6", "-p", "heartbeat_timeout:=1.0")
         scene(h)
-        fly_until(h, lambda: h.last_status().get("in_control") == "true", 20.0, "in control")
+        h.fly_until(lambda: h.last_status().get("in_control") == "true", 20.0, "in control")
         assert h.status[-1].level == DiagnosticStatus.OK
 
         # Position stops, heartbeats go on: status stale (ERROR while flying), logged.
         peer.position_on = False
-        fly_until(h, lambda: h.last_status().get("position_stale") == "true", 10.0, "stale position")
+        h.fly_until(lambda: h.last_status().get("position_stale") == "true", 10.0, "stale position")
         assert h.status[-1].level == DiagnosticStatus.ERROR and "stale" in h.status[-1].message
         assert h.last_status()["link"] == "up"
         # the status topic can overtake the node's log line in its log file: wait for it, bounded
-        fly_until(h, lambda: log_has(h, "WARN", "position telemetry stale"), 10.0, "the stale position logged")
+        h.fly_until(lambda: log_has(h, "WARN", "position telemetry stale"), 10.0, "the stale position logged")
         peer.position_on = True
-        fly_until(h, lambda: h.last_status().get("position_stale") == "false", 10.0, "position back")
-        fly_until(h, lambda: h.status[-1].level == DiagnosticStatus.OK, 5.0, "status OK again")
+        h.fly_until(lambda: h.last_status().get("position_stale") == "false", 10.0, "position back")
+        h.fly_until(lambda: h.status[-1].level == DiagnosticStatus.OK, 5.0, "status OK again")
 
         # Wrong key: counted as bad signatures (not as unsigned) and logged.
         peer.send_wrong_key(5)
-        fly_until(h, lambda: int(h.last_status().get("badsig_rejected", 0)) >= 5, 10.0, "badsig count")
+        h.fly_until(lambda: int(h.last_status().get("badsig_rejected", 0)) >= 5, 10.0, "badsig count")
         s = h.last_status()
         assert int(s["badsig"]) >= 5 and s["unsigned_rejected"] == "0" and int(s["goodsig"]) > 0
         # the status topic can overtake the node's log line in its log file: wait for it, bounded
-        fly_until(h, lambda: log_has(h, "WARN", "wrong signature"), 10.0, "the bad signatures logged")
+        h.fly_until(lambda: log_has(h, "WARN", "wrong signature"), 10.0, "the bad signatures logged")
 
         # The controller goes silent: streaming stopped (WARN).
         h.spin_until(lambda: h.last_status().get("streaming") == "false", 5.0, "stream stop")

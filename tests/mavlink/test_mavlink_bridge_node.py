@@ -54,9 +54,7 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
     assert 0.0 < h.batteries[-1].percentage <= 1.0 and h.batteries[-1].voltage > 10.0
 
     # First setpoints: arm, take off to TAKEOFF, enter OFFBOARD.
-    deadline = time.monotonic() + 25.0
-    while h.last_status().get("in_control") != "true" and time.monotonic() < deadline:
-        h.fly((0.0, 0.0, 0.0), 0.2)
+    h.fly_until(lambda: h.last_status().get("in_control") == "true", 25.0, "the bridge in control")
     assert h.last_status().get("in_control") == "true", h.log_text()
     assert h.position()[2] == pytest.approx(TAKEOFF, abs=1.5)
     # it armed only after the pre-arm checks, the autopilot's own fence among them
@@ -66,15 +64,12 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
 
     # Setpoints move the aircraft: 3 m/s east.
     x0 = h.position()[0]
-    deadline = time.monotonic() + 30.0  # wall time: a loaded machine delivers fewer setpoints per second
-    while h.position()[0] - x0 <= 4.0 and time.monotonic() < deadline:
-        h.fly((3.0, 0.0, 0.0), 0.5)
+    h.fly_until(lambda: h.position()[0] - x0 > 4.0, 30.0, "4 m east", velocity=(3.0, 0.0, 0.0), step=0.5)
     assert h.position()[0] - x0 > 4.0
     # ... at the commanded speed (base_link faces east, yaw 0). Waited for, not read after a
     # fixed second: on a starved machine the stream thins out and the autopilot brakes between.
-    deadline = time.monotonic() + 20.0
-    while abs(h.odom[-1].twist.twist.linear.x - 3.0) > 0.5 and time.monotonic() < deadline:
-        h.fly((3.0, 0.0, 0.0), 0.3)
+    h.fly_until(lambda: abs(h.odom[-1].twist.twist.linear.x - 3.0) <= 0.5, 20.0, "the commanded speed",
+                velocity=(3.0, 0.0, 0.0), step=0.3)
     assert h.odom[-1].twist.twist.linear.x == pytest.approx(3.0, abs=0.5)
 
     # Below h_min: a 3 m/s descent from 15 m is turned into brake-and-climb near 10 m. Flown
@@ -109,9 +104,8 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
     # A NaN setpoint is replaced by a hover (counted), and the bridge keeps going.
     h.fly((float("nan"), 0.0, 0.0), 0.5)
     # (the waits below end as soon as their state shows; their bounds only allow a starved machine)
-    deadline = time.monotonic() + 10.0   # the controller goes on (hover) until the count shows
-    while int(h.last_status().get("guard_nan_setpoint", 0)) == 0 and time.monotonic() < deadline:
-        h.fly((0.0, 0.0, 0.0), 0.2)
+    # the controller goes on (hover) until the count shows
+    h.fly_until(lambda: int(h.last_status().get("guard_nan_setpoint", 0)) > 0, 10.0, "the NaN setpoint count")
     assert int(h.last_status().get("guard_nan_setpoint", 0)) > 0, "NaN setpoint not counted"
     assert h.last_status()["in_control"] == "true"
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from sar_common.dds_profile import PROFILE_FILE, PROFILE_VARIABLES, with_default_profile
+from sar_common.dds_profile import PROFILE_FILE, PROFILE_VARIABLES, use_profile, with_default_profile
 
 NS = {"dds": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
 
@@ -17,6 +17,14 @@ def test_the_profile_is_set_only_where_none_was_chosen():
         assert with_default_profile(mine) is False and mine == {key: "/etc/my_profile.xml"}
     empty = {PROFILE_VARIABLES[0]: ""}
     assert with_default_profile(empty) is True and empty[PROFILE_VARIABLES[0]] == str(PROFILE_FILE)
+
+
+def test_a_chosen_profile_goes_under_both_names():
+    env = {"FASTDDS_DEFAULT_PROFILES_FILE": "/old.xml"}
+    use_profile(env, "/run/fastdds_link.xml")
+    assert env == {"FASTRTPS_DEFAULT_PROFILES_FILE": "/run/fastdds_link.xml",
+                   "FASTDDS_DEFAULT_PROFILES_FILE": "/run/fastdds_link.xml"}
+    assert with_default_profile(env) is False  # the chosen one stays
 
 
 def test_the_installed_profile_has_the_fast_heartbeats_and_large_segments():

@@ -1,8 +1,8 @@
 """ROS messages read from their serialized (CDR) bytes, for raw subscriptions.
 
 Every lockstep step's odometry reaches three nodes (controller, coverage, planner) and
-its setpoint the simulator; the viz node reads the pose. rclpy's conversion of a message into its Python
-objects cost each reader about as much CPU as the rest of the delivery
+its setpoint the simulator; the viz node reads the pose. rclpy's conversion of a message
+into its Python objects cost each reader about as much CPU as the rest of the delivery
 (``bench/bench_message_cost.py`` measures both). Those readers subscribe with
 ``raw=True`` and decode here with rosbags' typestore of the Jazzy message definitions:
 plain dataclasses with the same field names (``msg.header.stamp.sec``,

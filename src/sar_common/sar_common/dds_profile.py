@@ -13,6 +13,12 @@ PROFILE_FILE = Path(__file__).resolve().parent / "fastdds_profile.xml"
 PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
+def use_profile(env: MutableMapping[str, str], profile: Path | str) -> None:
+    """Point ``env`` at ``profile`` under both variable names (Fast DDS reads either)."""
+    for key in PROFILE_VARIABLES:
+        env[key] = str(profile)
+
+
 def with_default_profile(env: MutableMapping[str, str]) -> bool:
     """Point ``env`` (e.g. ``os.environ``) at :data:`PROFILE_FILE` unless it names a profile
     already; True when it did."""

@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import yaml
 
-from sar_common.dds_profile import PROFILE_VARIABLES, with_default_profile
+from sar_common.dds_profile import use_profile, with_default_profile
 from sar_mission.mission_config import (
     MissionConfig,
     MissionConfigError,
@@ -169,8 +169,7 @@ def link_environment(env: dict[str, str], run_dir: Path, peers: list[str]) -> Pa
     """Point every node of this host at the link profile for ``peers`` (written into the run
     folder): UDPv4 only, unicast discovery (sar_mission.link_profile)."""
     profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
-    for key in PROFILE_VARIABLES:
-        env[key] = str(profile)
+    use_profile(env, profile)
     env.pop("ROS_LOCALHOST_ONLY", None)
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # the profile's peers are the discovery
     return profile
@@ -466,7 +465,7 @@ def run_mission(
         profile = link_environment(env, run_dir, peers)
         # this process's own participant (the monitor) is on the link too: same profile, read by
         # Fast DDS when the process's first participant is made
-        os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = os.environ["FASTDDS_DEFAULT_PROFILES_FILE"] = str(profile)
+        use_profile(os.environ, profile)
     else:
         with_default_profile(env)
     env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))

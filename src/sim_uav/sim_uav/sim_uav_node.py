@@ -196,10 +196,10 @@ class SimUav(Node):
         return due
 
     def _publish_state(self) -> None:
-        stamp = state_msgs.ns_to_time(self._world.now_ns)
+        now_ns = self._world.now_ns
+        stamp = state_msgs.ns_to_time(now_ns)
         self._clock_msg.clock = stamp
         self._clock_pub.publish(self._clock_msg)
-        now_ns = self._world.now_ns
         with_pose = now_ns >= self._next_pose_ns
         if with_pose:
             self._next_pose_ns = now_ns + self._pose_period_ns
