@@ -7,6 +7,7 @@
   <maintainer email="maintainers@uav-sar.org">UAV SAR maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sar_interfaces</exec_depend>
   <exec_depend>sar_common</exec_depend>

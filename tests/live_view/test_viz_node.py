@@ -136,3 +136,6 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
     lat, lon, alt = anchor.to_geodetic(100.0, 200.0, 55.0)
     assert (fix.latitude, fix.longitude, fix.altitude) == pytest.approx((float(lat), float(lon), float(alt)))
     assert fix.header.stamp.sec == 3 and fix.header.frame_id == "uav0/base_link"
+    # markers made after a pose carry its stamp: the node reads no clock (no use_sim_time here)
+    pub["det"].publish(detections)
+    assert wait_until(lambda: got[names.DETECTION_MARKERS][-1].markers[0].header.stamp.sec == 3, 30.0)

@@ -209,10 +209,14 @@ def test_recorder_sigint_records_every_type_exactly(tmp_path: Path, ros_domain: 
     assert decoded2[topics["status"]][2].uavs[1].uav_id == "uav1"
 
 
-def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int) -> None:
-    """SIGTERM closes the file; include/exclude work; stamps are simulated time.
+@pytest.mark.parametrize("clock_params", [{"use_sim_time": "true"}, {"log_time_from": "recorded_clock"}],
+                         ids=["node_clock", "recorded_clock"])
+def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int, clock_params: dict) -> None:
+    """SIGTERM closes the file; include/exclude work; stamps are simulated time, from the
+    node's clock under use_sim_time or from the /clock the recording takes.
 
-    Messages that arrive before the first /clock are held and stamped with it.
+    Messages that arrive before the first /clock are held and stamped with it. A /clock
+    message that is no Clock is recorded as it came and leaves the time as it was.
     """
     from builtin_interfaces.msg import Time
     from mcap.reader import make_reader
@@ -225,6 +229,7 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int) 
     session = RosSession(ros_domain)
     proc = None
     t0 = 1_000_000_000_000  # 1000 s of simulated time
+    recorded_clock = "log_time_from" in clock_params
     try:
         node = session.node
         latched = node.create_publisher(String, "/test/state", LATCHED)
@@ -235,7 +240,7 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int) 
         clock = node.create_publisher(Clock, "/clock", RELIABLE)
         proc = start_recorder(
             out, ros_domain, log, params_file=CONFIG,
-            params={"use_sim_time": "true", "topics_include": "['/test/.*', '/clock']",
+            params={**clock_params, "topics_include": "['/test/.*', '/clock']",
                     "topics_exclude": "['/test/excluded/.*']", "flush_period": "0.3"},
         )
         session.wait_for_subscribers([latched, kept, clock], timeout=15.0, proc=proc, log_path=log)
@@ -244,6 +249,8 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int) 
             clock.publish(Clock(clock=Time(sec=(t0 + k * 100_000_000) // 1_000_000_000,
                                            nanosec=(t0 + k * 100_000_000) % 1_000_000_000)))
             session.spin_for(0.05)
+            if k == 5 and recorded_clock:  # (rclpy's own /clock reader would take it as a time)
+                clock.publish(b"\x00\x01\x00\x00no")  # raw bytes too short for a Clock
             kept.publish(String(data=f"kept {k}"))
             dropped.publish(String(data=f"dropped {k}"))
             other.publish(String(data=f"other {k}"))
@@ -280,6 +287,12 @@ def test_recorder_sigterm_filters_and_sim_time(tmp_path: Path, ros_domain: int) 
     for k, stamp in enumerate(stamps):
         assert max(t0, t0 + (k - 2) * 100_000_000) <= stamp <= min(sim_end, t0 + (k + 2) * 100_000_000), (k, stamp)
     assert stamps[-1] - stamps[0] >= 5 * 100_000_000
+    clock_rows = [r for r in rows if r[0] == "/clock"]
+    assert len(clock_rows) == 10 + recorded_clock
+    if recorded_clock:  # each clock stamped with its own time, the bad one (recorded too) with the last
+        assert clock_rows[6][2].startswith(b"\x00\x01\x00\x00no")  # (the middleware pads it)
+        assert [stamp for _t, stamp, _d in clock_rows] == [t0 + k * 100_000_000 for k in (0, 1, 2, 3, 4, 5, 5, 6, 7, 8, 9)]
+        assert "no time taken" in text and "from the recorded /clock" in text
 
 
 def test_recorder_refuses_bad_parameters(tmp_path: Path, ros_domain: int) -> None:
@@ -289,6 +302,7 @@ def test_recorder_refuses_bad_parameters(tmp_path: Path, ros_domain: int) -> Non
         ({"topics_include": "['/ok', '(unclosed']"}, tmp_path / "a.mcap", "invalid regular expression"),
         ({}, tmp_path / "exists.mcap", "already exists"),
         ({"flush_period": "0.0"}, tmp_path / "b.mcap", "flush_period"),
+        ({"log_time_from": "recorded_clock", "topics_exclude": "['/clock']"}, tmp_path / "c.mcap", "needs /clock"),
     ]
     for params, out, message in cases:
         log = tmp_path / f"log_{out.stem}_{len(params)}.txt"

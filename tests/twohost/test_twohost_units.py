@@ -85,6 +85,8 @@ def test_split_parameters_turn_on_link_loss(tmp_path: Path) -> None:
     log = implied["onboard_recorder"]
     assert log["output"] == str(tmp_path / "onboard.mcap")
     assert "/uav0/setpoint/velocity" in log["topics_include"] and "/uav0/planner/route" not in log["topics_include"]
+    # stamped with simulated time from the /clock it records (no second /clock subscription)
+    assert log["log_time_from"] == "recorded_clock" and "/clock" in log["topics_include"]
 
 
 def test_link_profile_is_unicast_udp_between_hosts() -> None:

@@ -95,7 +95,10 @@ def test_simulated_graph_with_mission_overrides(launch_module, tmp_path: Path) -
     assert "mavlink_bridge" not in executables
     assert graph[("", "coverage_node")]["status_period"] == 3.0  # the mission's override wins
     # on the simulator's /clock, except the nodes that read no clock (stamped by their inputs)
-    assert graph[("", "hedac_planner")]["use_sim_time"] is True and graph[("", "mcap_recorder")]["use_sim_time"]
+    # the recorder's simulated time is the /clock it records: no second /clock subscription
+    assert graph[("", "mcap_recorder")]["log_time_from"] == "recorded_clock"
+    assert graph[("", "mcap_recorder")]["use_sim_time"] is False
+    assert graph[("", "hedac_planner")]["use_sim_time"] is False and graph[("", "viz_node")]["use_sim_time"] is False
     assert graph[("", "coverage_node")]["use_sim_time"] is False
     assert graph[("uav0", "mpc_controller")]["use_sim_time"] is False
     assert graph[("", "mcap_recorder")]["output"].startswith(str((tmp_path / "run").resolve()))
@@ -109,3 +112,4 @@ def test_mavlink_graph_has_a_bridge_per_uav_and_no_simulator(launch_module, tmp_
     bridge = graph[("uav0", "mavlink_bridge")]
     assert bridge["connection_url"] == url and bridge["uav_id"] == "uav0"
     assert all(params.get("use_sim_time") is False for params in graph.values())
+    assert graph[("", "mcap_recorder")]["log_time_from"] == "node_clock"  # system time: there is no /clock

@@ -1,7 +1,7 @@
 # HEDAC planner (hedac_planner.hedac_planner_node). Units: SI (m, s).
 hedac_planner:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false             # lockstep: epochs are odometry stamps, no clock read (free running plans on node time)
     uav_ids: ["uav0"]
     uav_presets: ["matrice_210_v2"]   # sar_common presets (Table 2), one per UAV id
     # eq. (5): alpha laplace(u) = beta u - m. Diffusion length L = sqrt(alpha / beta) = 100 m

@@ -1,7 +1,7 @@
 # Lawnmower baseline planner (hedac_planner.lawnmower_planner_node). Units: SI (m, s).
 lawnmower_planner:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false             # lockstep: epochs are odometry stamps, no clock read (free running plans on node time)
     uav_ids: ["uav0"]
     uav_presets: ["matrice_210_v2"]    # sar_common presets (Table 2), one per UAV id
     camera_presets: ["zenmuse_x5s"]    # sar_common presets (Table 3), one per UAV id (or one for all)

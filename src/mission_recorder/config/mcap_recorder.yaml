@@ -10,5 +10,7 @@ mcap_recorder:
     chunk_size: 1048576                  # bytes (uncompressed) per MCAP chunk
     compression: "zstd"                  # zstd | lz4 | none
     qos_depth: 2000                      # keep-last depth of each recording subscription (lag it absorbs)
-    pre_clock_buffer_mb: 64.0            # held until the first /clock under use_sim_time
+    log_time_from: "node_clock"          # node_clock (system, or simulated under use_sim_time) | recorded_clock
+                                         #   (simulated: the latest recorded /clock, no second /clock subscription)
+    pre_clock_buffer_mb: 64.0            # held until the first simulated time
     metadata: ""                         # JSON {record: {key: string}} written as MCAP metadata at the start

@@ -7,10 +7,12 @@ import os
 import time
 from dataclasses import dataclass, field
 
+from sar_common.names import CLOCK as CLOCK_TOPIC
 from sar_common.parameters import param
 
 from mission_recorder.mcap_writer import COMPRESSIONS, DEFAULT_ROS_DISTRO, RunWriter
 from mission_recorder.selection import TopicFilter
+from mission_recorder.stamps import LOG_TIME_SOURCES, NODE_CLOCK, RECORDED_CLOCK
 
 
 @dataclass(frozen=True)
@@ -33,8 +35,12 @@ class RecorderNodeConfig:
     qos_depth: int = field(default=2000, metadata=param(
         "keep-last depth of each recording subscription (samples the recorder may "
         "fall behind by before it loses any)", min_value=1, max_value=100000))
+    log_time_from: str = field(default=NODE_CLOCK, metadata=param(
+        "receive stamps from the node clock (system time, or simulated under use_sim_time), or from the "
+        "latest /clock this recording took (simulated time without a second /clock subscription)",
+        choices=sorted(LOG_TIME_SOURCES)))
     pre_clock_buffer_mb: float = field(default=64.0, metadata=param(
-        "MB of messages held until the first /clock under use_sim_time", min_value=0.0, max_value=4096.0))
+        "MB of messages held until the first simulated time", min_value=0.0, max_value=4096.0))
     metadata: str = field(default="", metadata=param(
         "JSON object {record name: {key: string value}} written as MCAP "
         "metadata records at the start ('' = none)"))
@@ -66,7 +72,11 @@ def parse_selection(c: RecorderNodeConfig) -> tuple[dict[str, dict[str, str]], T
     """The ``metadata`` records and the topic filter of ``c``; ValueError naming the bad parameter."""
     records = metadata_records(c.metadata)
     # an empty list on the command line or in YAML arrives as "not set" (None)
-    return records, TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
+    topic_filter = TopicFilter(list(c.topics_include or []), list(c.topics_exclude or []))
+    if c.log_time_from == RECORDED_CLOCK and not topic_filter(CLOCK_TOPIC):
+        raise ValueError(f"log_time_from '{RECORDED_CLOCK}' needs {CLOCK_TOPIC} in the recording, "
+                         "but topics_include / topics_exclude leave it out")
+    return records, topic_filter
 
 
 def open_writer(output: str, c: RecorderNodeConfig, records: dict[str, dict[str, str]]) -> RunWriter:
@@ -85,5 +95,9 @@ def open_writer(output: str, c: RecorderNodeConfig, records: dict[str, dict[str,
 
 def startup_text(output: str, c: RecorderNodeConfig, sim_time: bool) -> str:
     """The node's first log line: where it records, how often it flushes, which time it stamps."""
+    if c.log_time_from == RECORDED_CLOCK:
+        clock = f"simulated time from the recorded {CLOCK_TOPIC}"
+    else:
+        clock = "simulated time" if sim_time else "system time"
     return (f"recording to {output} (flush every {c.flush_period:g} s, {c.compression} chunks of "
-            f"{c.chunk_size} B, {'simulated' if sim_time else 'system'} time)")
+            f"{c.chunk_size} B, {clock})")

@@ -24,6 +24,8 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sar_common.cdr import CdrDecodeError
+from sar_common.names import CLOCK as CLOCK_TOPIC
 from sar_common.ros.node_main import run_node, with_message_info
 from sar_common.ros.params import ParameterError, declare_dataclass
 
@@ -32,7 +34,7 @@ from mission_recorder.losses import SequenceGapCounter, close_report
 from mission_recorder.node_config import RecorderNodeConfig, open_writer, output_path, parse_selection, startup_text
 from mission_recorder.schemas import SchemaNotFoundError, import_message_type
 from mission_recorder.selection import RequestedQos, adapt_request, offered_qos_yaml
-from mission_recorder.stamps import ClockWatch, PreClockBuffer
+from mission_recorder.stamps import RECORDED_CLOCK, ClockWatch, PreClockBuffer, clock_stamp_ns
 
 NODE_NAME = "mcap_recorder"
 # On stop, keep taking delivered messages until the graph is quiet (bounded).
@@ -64,6 +66,9 @@ class McapRecorderNode(Node):
         c: RecorderNodeConfig = declare_dataclass(self, RecorderNodeConfig)
         self._depth = c.qos_depth
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        # RECORDED_CLOCK: stamps from the /clock this node records (None until the first)
+        self._recorded_clock = c.log_time_from == RECORDED_CLOCK
+        self._recorded_now: int | None = None
         try:
             records, topic_filter = parse_selection(c)
         except ValueError as exc:
@@ -143,6 +148,8 @@ class McapRecorderNode(Node):
     # --- data -----------------------------------------------------------------
     def _log_time(self) -> int | None:
         """Receive stamp in ns, or None while simulated time has not started."""
+        if self._recorded_clock:
+            return self._recorded_now
         now = self.get_clock().now().nanoseconds
         if self._use_sim_time and now <= 0:
             return None
@@ -182,12 +189,20 @@ class McapRecorderNode(Node):
                 "the recorder fell behind; raise qos_depth or give it more CPU",
                 throttle_duration_sec=5.0,
             )
+        if self._recorded_clock and topic == CLOCK_TOPIC:
+            self._take_recorded_clock(data)
         stamp = self._log_time()
         if stamp is None:
             self._hold(topic, data)
             return
         self._drain(stamp)
         self._write(topic, data, stamp)
+
+    def _take_recorded_clock(self, data: bytes) -> None:
+        try:
+            self._recorded_now = clock_stamp_ns(data)
+        except CdrDecodeError as exc:  # recorded as it came; the time stays where it was
+            self.get_logger().error(f"{CLOCK_TOPIC}: no time taken from a message: {exc}", throttle_duration_sec=5.0)
 
     def _hold(self, topic: str, data: bytes) -> None:
         if not self._pending.hold(topic, data):

@@ -1,7 +1,10 @@
 """Receive stamps of the recording (no rclpy here).
 
-Messages are stamped on receipt with the node clock: simulated time under
-``use_sim_time``, otherwise system time; ``publish_time`` is the same receive stamp.
+Messages are stamped on receipt (``log_time_from``): with the node clock (:data:`NODE_CLOCK`:
+simulated time under ``use_sim_time``, otherwise system time), or with the latest ``/clock``
+the recording itself took (:data:`RECORDED_CLOCK`, :func:`clock_stamp_ns`: simulated time
+without the node's own ``/clock`` subscription, whose delivery every simulated step would
+cost once more); ``publish_time`` is the same receive stamp.
 Under simulated time the messages that arrive before the first ``/clock`` are held in a
 :class:`PreClockBuffer` and stamped with the first simulated time (when it is full they are
 written with time 0). A clock that goes back by more than :data:`CLOCK_BACK_TOLERANCE_NS`
@@ -11,7 +14,18 @@ from __future__ import annotations
 
 from collections import deque
 
+from sar_common import cdr
+
 CLOCK_BACK_TOLERANCE_NS = 1_000_000_000
+NODE_CLOCK = "node_clock"
+RECORDED_CLOCK = "recorded_clock"
+LOG_TIME_SOURCES = (NODE_CLOCK, RECORDED_CLOCK)
+
+
+def clock_stamp_ns(data: bytes) -> int:
+    """The time in a serialized rosgraph_msgs/Clock, in ns; CdrDecodeError for other bytes."""
+    clock = cdr.decode(data, cdr.CLOCK).clock
+    return int(clock.sec) * 1_000_000_000 + int(clock.nanosec)
 
 
 class PreClockBuffer:

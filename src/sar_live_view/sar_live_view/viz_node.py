@@ -5,7 +5,8 @@ topics are left as they are. Grids (``nav_msgs/OccupancyGrid``, scaled as
 :mod:`sar_live_view.viz` says) and route/detection markers are published at most
 ``rate_hz`` times per wall second, each only when its input changed; the terrain grid and
 the area markers are latched; each UAV's ``fix`` (``sensor_msgs/NavSatFix``) follows its
-pose, at most once per ``fix_period`` simulated seconds.
+pose, at most once per ``fix_period`` simulated seconds. The node reads no clock (run it
+with ``use_sim_time: false``): markers carry the latest pose's stamp.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import sys
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.clock import Clock, ClockType
@@ -72,6 +74,9 @@ class VizNode(Node):
         self._detections: dict[str, list[Point]] = {u: [] for u in self._uav_ids}
         self._markers_dirty = False
         self._detections_dirty = False
+        # Markers carry the latest pose's stamp (time 0, "the latest transform", before the
+        # first): the node reads no clock, so it need not take the /clock of every step.
+        self._latest_stamp = Time()
 
         self._grid_pubs = {
             names.UNDETECTED_DENSITY: self.create_publisher(OccupancyGrid, names.UNDETECTED_GRID, qos.LATEST),
@@ -134,6 +139,8 @@ class VizNode(Node):
         if msg is None:
             return
         t = time_to_seconds(msg.header.stamp)
+        if t > time_to_seconds(self._latest_stamp):
+            self._latest_stamp = state_msgs.time_msg(msg.header.stamp)
         p = msg.pose.position
         if t - self._last_traj.get(uav_id, -np.inf) >= self._trajectory_period:
             self._last_traj[uav_id] = t
@@ -193,7 +200,7 @@ class VizNode(Node):
     def _marker(self, ns: str, marker_id: int, kind: int, rgba: tuple, width: float) -> Marker:
         marker = Marker()
         marker.header.frame_id = names.MAP_FRAME
-        marker.header.stamp = self.get_clock().now().to_msg()
+        marker.header.stamp = self._latest_stamp
         marker.ns, marker.id, marker.type, marker.action = ns, marker_id, kind, Marker.ADD
         marker.pose.orientation.w = 1.0
         marker.scale.x = marker.scale.y = marker.scale.z = float(width)

@@ -429,7 +429,8 @@ def split_role_parameters(config: MissionConfig, implied: dict[str, dict[str, An
     if uavs:  # an onboard host: its flight log (the latched terrain and area once, to check it against)
         log = dict(implied["mcap_recorder"])
         log["output"] = str(Path(log["output"]).with_name("onboard.mcap"))
-        log["topics_include"] = ["/terrain/elevation", "/search/area", "/mission/events"] + [
+        # /clock too: the recorder's time source (log_time_from recorded_clock)
+        log["topics_include"] = [names.CLOCK, "/terrain/elevation", "/search/area", "/mission/events"] + [
             f"/{u}/{t}" for u in uavs for t in ("setpoint/velocity", "odom", "controller/status")]
         implied[ONBOARD_RECORDER] = log
 
@@ -451,7 +452,7 @@ def node_parameters(
         },
         # Nodes that stamp every output with its input's stamp read no clock: without
         # use_sim_time they do not take the /clock of every step (docs/ARCHITECTURE.md,
-        # "Executors and the cost of a step"). The others follow the simulator's /clock.
+        # "Executors and the cost of a step"); the recorder stamps with the /clock it records.
         "coverage_node": {
             "use_sim_time": False,
             "uav_ids": ids,
@@ -459,7 +460,7 @@ def node_parameters(
             "checkpoint_path": str(run_dir / "coverage_checkpoint.npz"),
         },
         "planner": {
-            "use_sim_time": True,
+            "use_sim_time": False,  # lockstep: its epochs are odometry stamps
             "uav_ids": ids,
             "uav_presets": uav_presets,
             "camera_presets": cameras,
@@ -479,10 +480,11 @@ def node_parameters(
             "max_sim_time": config.end_time() + 1.0,
         },
         "mcap_recorder": {
-            "use_sim_time": True,
+            "use_sim_time": False,  # simulated time all the same: from the /clock it records
+            "log_time_from": "recorded_clock",
             "output": str(run_dir / "mission.mcap"),
         },
-        "viz_node": {"use_sim_time": True, "uav_ids": ids},
+        "viz_node": {"use_sim_time": False, "uav_ids": ids},  # stamped by its inputs
         "live_view": {"use_sim_time": True, "port": config.live_view_port},
     }
     for uav in config.uavs:
@@ -631,6 +633,7 @@ def _mavlink_parameters(config: MissionConfig, params: dict[str, dict[str, Any]]
     params.pop("sim_uav", None)
     for entry in params.values():
         entry["use_sim_time"] = False
+    params["mcap_recorder"]["log_time_from"] = "node_clock"  # no /clock: system time
     params["planner"]["lockstep"] = False
     for index, uav in enumerate(config.uavs):
         params[f"controller_{uav.id}"]["lockstep"] = False
