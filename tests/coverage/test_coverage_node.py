@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus
 
 from ros_testlib import RosSession
@@ -90,8 +90,8 @@ class Harness(RosSession):
         self.prior_pub = self.node.create_publisher(RasterField, names.PRIOR_DENSITY, qos.LATCHED)
         self.capture_pubs: dict = {}
         self.renew_capture_publishers()
-        self.odom_pubs = {
-            u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.ODOMETRY) for u in uavs
+        self.pose_pubs = {
+            u: self.node.create_publisher(PoseStamped, names.uav_topic(u, names.POSE), qos.RELIABLE) for u in uavs
         }
         self.proc: subprocess.Popen | None = None
         self.node_logs: list[Path] = []
@@ -126,7 +126,7 @@ class Harness(RosSession):
         log = self.tmp / f"node_{len(self.node_logs)}.log"
         self.node_logs.append(log)
         self.proc = subprocess.Popen(args, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
-        pubs = list(self.capture_pubs.values()) + list(self.odom_pubs.values())
+        pubs = list(self.capture_pubs.values()) + list(self.pose_pubs.values())
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20.0, "node's subscriptions")
         if wait_status:  # after a SIGKILL the dead node's endpoints linger: wait for the new node itself
             n = len(self.status)
@@ -246,15 +246,15 @@ def test_coverage_node_eta_matches_pure_computation(harness_factory):
     assert status.uavs[0].gsd == pytest.approx(sensing.gsd_cm(camera_spec("zenmuse_x5s"), 55.0), rel=1e-9)
     assert status.uavs[0].footprint_area > 1000
     assert "capture 3 skipped" in h.log_text()
-    # Distance flown from odometry (horizontal), a NaN message skipped; the heartbeat re-sends the status.
+    # Distance flown from the poses (horizontal), a NaN message skipped; the heartbeat re-sends the status.
     for x, y in [(0.0, 0.0), (3.0, 4.0), (math.nan, 1.0), (3.0, 10.0)]:
-        odom = Odometry()
-        odom.header.frame_id = names.MAP_FRAME
-        odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = x, y, 50.0 + x
-        h.odom_pubs["uav0"].publish(odom)
+        pose = PoseStamped()
+        pose.header.frame_id = names.MAP_FRAME
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, 50.0 + x
+        h.pose_pubs["uav0"].publish(pose)
     h.spin_until(lambda: h.status and abs(h.status[-1].uavs[0].distance_flown - 11.0) < 1e-9, 5.0, "distance 11 m")
     assert h.status[-1].uavs[1].distance_flown == 0.0
-    assert "odometry with non-finite position" in h.log_text()
+    assert "pose with non-finite position" in h.log_text()
     # m after the last capture, as published for the planner.
     h.spin_until(lambda: any(m.revision == 6 for m in h.undetected), 5.0, "undetected field revision 6")
     m_grid, m = raster_from_msg([m for m in h.undetected if m.revision == 6][-1])

@@ -111,7 +111,7 @@ def test_odometry_adds_distance_and_rejects_non_finite():
     tracker.process_odometry("uav0", math.nan, 4.0, 50.0)
     assert tracker.state.uav("uav0").distance_flown == pytest.approx(5.0)
     assert tracker.state.counters.rejected_odometry == 1
-    assert "uav0: odometry with non-finite position (nan, 4.0, 50.0) skipped" in log.texts("error")
+    assert "uav0: pose with non-finite position (nan, 4.0, 50.0) skipped" in log.texts("error")
 
 
 # --------------------------------------------------------------------------- captures
@@ -227,7 +227,7 @@ def test_checkpoint_write_failure_is_logged_and_summary():
     tracker.process_capture(capture(1))
     tracker.process_times += [0.002, 0.004]
     assert tracker.summary() == (f"1 images, eta {tracker.state.eta():.6f}, valid True, rejected 0 captures and 0 "
-                                 "odometry messages, duplicates 0, missed 0, per-capture time median 3.0 ms, "
+                                 "poses, duplicates 0, missed 0, per-capture time median 3.0 ms, "
                                  "max 4.0 ms")
     assert CoverageTracker(CoverageNodeConfig(), TABLE, "r", RecordingLog()).summary() is None
     assert not CoverageTracker(CoverageNodeConfig(), TABLE, "r", RecordingLog()).save_checkpoint()

@@ -88,6 +88,8 @@ def test_agrees_with_the_dds_graph(tmp_path) -> None:
     assert loop.images == 30
     for t, eta in loop.eta_samples:
         assert graph_eta[round(t, 6)] == pytest.approx(eta, rel=0.0, abs=1e-9), f"eta at t = {t} s"
-    track = run.tracks["uav0"]
-    xy = track.position[track.t <= SHORT_S + 1e-9, :2]
+    track = run.tracks["uav0"]  # the distance as the coverage node sums it: between the poses (every 0.5 s)
+    at_poses = (track.t <= SHORT_S + 1e-9) & (np.abs(track.t / 0.5 - np.round(track.t / 0.5)) < 1e-6)
+    xy = track.position[at_poses, :2]
+    assert len(xy) == int(SHORT_S / 0.5) + 1
     assert float(np.hypot(*np.diff(xy, axis=0).T).sum()) == pytest.approx(loop.distance_flown["uav0"], rel=1e-9)

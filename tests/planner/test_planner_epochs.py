@@ -58,3 +58,15 @@ def test_time_going_back_resets():
 def test_bad_setup_raises(ids, period):
     with pytest.raises(ValueError):
         EpochGate(ids, period)
+
+
+def test_a_state_past_a_boundary_it_is_missing_from_names_that_boundary():
+    gate = EpochGate(["uav0", "uav1"], 1.0)
+    assert gate.missed_boundary("uav0", 0.0) is None       # the boundary itself
+    gate.offer("uav0", 0.0, "a")
+    assert gate.missed_boundary("uav0", 0.5) is None       # it has given epoch 0 its state
+    assert gate.missed_boundary("uav1", 0.5) == 0.0        # its state of t = 0 can no longer come
+    assert gate.offer("uav1", 0.0, "b") == 0
+    assert gate.missed_boundary("uav1", 0.7) is None       # epoch 1 is not due yet
+    assert gate.missed_boundary("uav1", 1.3) == 1.0        # e.g. poses every 0.3 s: none at 1.0
+    assert gate.missed_boundary("other", 1.3) is None      # not one of ours

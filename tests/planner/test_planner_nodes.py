@@ -1,5 +1,5 @@
 """hedac_planner and lawnmower_planner as separate processes over DDS: lockstep on epoch
-odometry from all UAVs, waiting for the first density, the potential against an
+poses from all UAVs, waiting for the first density, the potential against an
 independent sparse solve, heading and route; bad parameters stop the node clearly."""
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 import shapely
 import yaml
-from nav_msgs.msg import Odometry, Path as PathMsg
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path as PathMsg
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 from shapely.geometry import Polygon
 
@@ -49,12 +50,12 @@ def yaw_of(q) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
-def odometry(t: float, x: float, y: float, yaw: float) -> Odometry:
-    msg = Odometry()
+def pose(t: float, x: float, y: float, yaw: float) -> PoseStamped:
+    msg = PoseStamped()
     msg.header.stamp = seconds_to_time(t)
-    msg.header.frame_id = names.ODOM_FRAME
-    msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = x, y, 50.0
-    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    msg.header.frame_id = names.MAP_FRAME
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, 50.0
+    msg.pose.orientation.z, msg.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
     return msg
 
 
@@ -84,7 +85,7 @@ class Driver(RosSession):
                                           self.routes[u].append, qos.RELIABLE)
         self.m_pub = self.node.create_publisher(RasterField, names.UNDETECTED_DENSITY, qos.LATEST)
         self.area_pub = self.node.create_publisher(SearchArea, names.SEARCH_AREA, qos.LATCHED)
-        self.odom_pubs = {u: self.node.create_publisher(Odometry, names.uav_topic(u, names.ODOMETRY), qos.ODOMETRY)
+        self.pose_pubs = {u: self.node.create_publisher(PoseStamped, names.uav_topic(u, names.POSE), qos.POSE)
                           for u in UAVS}
         self.proc: subprocess.Popen | None = None
         self.log = tmp_path / "node.log"
@@ -98,7 +99,7 @@ class Driver(RosSession):
         return self.watch(self.proc, self.log)
 
     def wait_for_node(self):
-        pubs = list(self.odom_pubs.values()) + [self.area_pub]
+        pubs = list(self.pose_pubs.values()) + [self.area_pub]
         self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 30.0, "the planner's subscriptions")
 
     def publish_area(self):
@@ -112,8 +113,8 @@ class Driver(RosSession):
     def publish_m(self, m: np.ndarray, t: float, revision: int):
         self.m_pub.publish(raster_to_msg(GRID, m, "undetected", "1/m^2", PAPER_HOME, seconds_to_time(t), revision))
 
-    def publish_odom(self, uav: str, t: float, x: float, y: float, yaw: float):
-        self.odom_pubs[uav].publish(odometry(t, x, y, yaw))
+    def publish_pose(self, uav: str, t: float, x: float, y: float, yaw: float):
+        self.pose_pubs[uav].publish(pose(t, x, y, yaw))
 
     def close(self):
         if self.proc is not None and self.proc.poll() is None:
@@ -178,9 +179,9 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
     d.wait_for_node()
     start = {"uav0": (100.0, 100.0, 0.0), "uav1": (700.0, 500.0, math.pi)}
 
-    # Odometry at epoch 0 before any density: nothing is published.
+    # Poses at epoch 0 before any density: nothing is published.
     for u in UAVS:
-        d.publish_odom(u, 0.0, *start[u])
+        d.publish_pose(u, 0.0, *start[u])
     d.spin_until(lambda: "waiting for the first undetected density" in d.log.read_text(), 30.0,
                  "the planner saying what it waits for")
     d.spin_for(0.5)
@@ -221,11 +222,11 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
     # Not an epoch boundary, or not all UAVs: no plan.
     n_routes = len(d.routes["uav0"])
     for u in UAVS:
-        d.publish_odom(u, 1.3, *start[u])
-    d.publish_odom("uav0", 2.0, 110.0, 100.0, 0.0)
+        d.publish_pose(u, 1.3, *start[u])
+    d.publish_pose("uav0", 2.0, 110.0, 100.0, 0.0)
     d.spin_for(1.0)
     assert len(d.routes["uav0"]) == n_routes
-    d.publish_odom("uav1", 2.0, 690.0, 500.0, math.pi)
+    d.publish_pose("uav1", 2.0, 690.0, 500.0, math.pi)
     d.spin_until(lambda: len(d.routes["uav0"]) > n_routes and len(d.routes["uav1"]) > n_routes, 10.0, "epoch 2")
     assert time_to_seconds(d.routes["uav1"][-1].header.stamp) == pytest.approx(2.0)
     check_route(d.routes["uav0"][-1], 2.0, 110.0, 100.0, PRESETS[0])
@@ -235,7 +236,7 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
     d.publish_m(density(150.0, 550.0), 2.5, 2)
     d.spin_for(0.5)
     for u in UAVS:
-        d.publish_odom(u, 3.0, *start[u])
+        d.publish_pose(u, 3.0, *start[u])
     d.spin_until(lambda: len(d.potentials) == 2 and len(d.headings["uav1"]) > n_routes + 1, 10.0, "epoch 3")
     assert d.potentials[-1].revision == 3
     x, y, _ = start["uav1"]
@@ -248,7 +249,7 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
     d.m_pub.publish(bad)
     n = len(d.routes["uav0"])
     for u in UAVS:
-        d.publish_odom(u, 4.0, *start[u])
+        d.publish_pose(u, 4.0, *start[u])
     d.spin_until(lambda: len(d.routes["uav0"]) > n, 10.0, "epoch 4 after a malformed density")
     assert "ignoring malformed density" in d.log.read_text()
     assert len(d.potentials) == 2
@@ -282,7 +283,7 @@ def test_lawnmower_node_routes_without_potential(driver_factory):
             "-p", "camera_presets:=[zenmuse_x5s,mavic_2_enterprise_dual]", "-p", "route_horizon:=60.0")
     d.wait_for_node()
     for u in UAVS:
-        d.publish_odom(u, 0.0, -100.0, -100.0, 0.0)
+        d.publish_pose(u, 0.0, -100.0, -100.0, 0.0)
     d.spin_for(1.0)
     assert not any(d.routes.values())
     assert "waiting for the search area" in d.log.read_text()
@@ -307,21 +308,21 @@ def test_lawnmower_node_routes_without_potential(driver_factory):
     # The next epoch continues along the pattern from the new position.
     n = len(d.routes["uav0"])
     p = d.routes["uav0"][-1].poses[20].pose.position
-    d.publish_odom("uav0", 1.0, p.x, p.y, 0.0)
-    d.publish_odom("uav1", 1.0, -100.0, -100.0, 0.0)
+    d.publish_pose("uav0", 1.0, p.x, p.y, 0.0)
+    d.publish_pose("uav1", 1.0, -100.0, -100.0, 0.0)
     d.spin_until(lambda: len(d.routes["uav0"]) > n, 10.0, "lawnmower epoch 1")
     check_route(d.routes["uav0"][-1], 1.0, p.x, p.y, PRESETS[0], horizon=60.0)
 
 
-def test_planner_gets_the_boundary_odometry_sent_before_it_joined(driver_factory):
-    """A ground station matched again after a radio cut is a late joiner: the odometry of the
-    latest epoch boundary, sent before its reader matched, still reaches it (ODOMETRY keeps
-    5 s of history), so the lockstep planner plans that epoch without a new boundary."""
+def test_planner_gets_the_boundary_pose_sent_before_it_joined(driver_factory):
+    """A ground station matched again after a radio cut is a late joiner: the pose of the
+    latest epoch boundary, sent before its reader matched, still reaches it (POSE keeps
+    50 poses of history), so the lockstep planner plans that epoch without a new boundary."""
     d = driver_factory()
     d.publish_area()
     for t in (1.0, 1.1, 1.2):
         for u in UAVS:
-            d.publish_odom(u, t, -100.0, -100.0, 0.0)
+            d.publish_pose(u, t, -100.0, -100.0, 0.0)
     d.spin_for(0.2)
     d.start("hedac_planner.lawnmower_planner_node", CONFIG / "lawnmower_planner.yaml",
             "-p", "camera_presets:=[zenmuse_x5s,mavic_2_enterprise_dual]")
@@ -332,31 +333,31 @@ def test_planner_gets_the_boundary_odometry_sent_before_it_joined(driver_factory
 
 def test_hedac_node_free_running_plans_on_a_timer(driver_factory):
     """lockstep false (wall time, MAVLink bridge): epochs come from a timer every
-    planning_period, from the latest odometry of every UAV, whatever its stamp."""
+    planning_period, from the latest pose of every UAV, whatever its stamp."""
     d = driver_factory()
     d.start("hedac_planner.hedac_planner_node", CONFIG / "hedac_planner.yaml",
             "-p", "lockstep:=false", "-p", "planning_period:=0.5")
     d.wait_for_node()
     d.publish_area()
     d.publish_m(density(650.0, 150.0), 0.0, 1)
-    # Only one UAV's odometry (and not on an epoch boundary): no plan.
-    d.publish_odom("uav0", 12.37, 100.0, 100.0, 0.0)
+    # Only one UAV's pose (and not on an epoch boundary): no plan.
+    d.publish_pose("uav0", 12.37, 100.0, 100.0, 0.0)
     d.spin_for(1.5)
     assert not any(d.routes.values())
-    d.publish_odom("uav1", 12.41, 700.0, 500.0, math.pi)
+    d.publish_pose("uav1", 12.41, 700.0, 500.0, math.pi)
     d.spin_until(lambda: all(d.routes[u] for u in UAVS), 10.0, "free-running routes")
     first = d.routes["uav0"][-1]
     t_first = time_to_seconds(first.header.stamp)
     assert abs(t_first - time.time()) < 5.0, "the epoch is the node's (wall) time"
     check_route(first, t_first, 100.0, 100.0, PRESETS[0])
-    # Routes keep coming on the timer without new odometry ...
+    # Routes keep coming on the timer without new poses ...
     n = len(d.routes["uav0"])
     d.spin_for(2.0)
     assert 2 <= len(d.routes["uav0"]) - n <= 6
     stamps = [time_to_seconds(p.header.stamp) for p in d.routes["uav0"][n - 1:]]
     assert np.all(np.diff(stamps) > 0.3)
-    # ... and the next ones start from the latest odometry.
-    d.publish_odom("uav0", 13.01, 130.0, 120.0, 0.0)
+    # ... and the next ones start from the latest pose.
+    d.publish_pose("uav0", 13.01, 130.0, 120.0, 0.0)
     d.spin_until(lambda: abs(d.routes["uav0"][-1].poses[0].pose.position.x - 130.0) < 1e-6, 5.0,
                  "a route from the new position")
     last = d.routes["uav0"][-1]

@@ -17,7 +17,7 @@ from sim_uav import world as w
 from sim_uav.camera_render import scaled_spec
 from sim_uav.lockstep_waits import LockstepWaits
 from sim_uav.loop import (GroundLink, LoopConfig, PhaseTimes, RunStats, UavEndpoints, missing_peers,
-                          setpoint_report, start_line)
+                          pose_due, pose_period_ns, setpoint_report, start_line)
 
 from test_sim_world import GRID, GROUND, make_world, package_defaults
 from log_testlib import RecordingLog
@@ -57,17 +57,17 @@ def waits_for(world: w.SimWorld, waiter: ScriptedWaiter, timeout: float = 5.0,
 
 # --------------------------------------------------------------------------- missing_peers
 def test_missing_peers_names_each_absent_party():
-    config = LoopConfig(wait_for_odometry_readers="planner, controller", wait_for_recorder="rec",
-                        wait_for_image_subscriber="detector", publish_images=True)
-    readers = {("planner", "/uav0/odom"), ("controller", "/uav0/odom"), ("planner", "/uav1/odom"),
+    config = LoopConfig(wait_for_odometry_readers="controller", wait_for_pose_readers="planner",
+                        wait_for_recorder="rec", wait_for_image_subscriber="detector", publish_images=True)
+    readers = {("planner", "/uav0/pose"), ("controller", "/uav0/odom"), ("planner", "/uav1/odom"),
                ("rec", "/clock"), ("rec", "/uav0/odom"), ("rec", "/uav0/pose"), ("rec", "/uav0/camera/capture"),
                ("rec", "/uav1/odom"), ("rec", "/uav1/pose"), ("detector", "/uav0/camera/image_raw")}
     uavs = [endpoints("uav0", images=True), endpoints("uav1", matched=False, images=True)]
     missing = missing_peers(config, uavs, "/clock", "/search/status", False, lambda n, t: (n, t) in readers)
-    assert missing == ["controller of uav1", "controller on /uav1/odom",
+    assert missing == ["controller of uav1", "controller on /uav1/odom", "planner on /uav1/pose",
                        "coverage node (/search/status publisher)", "detector of uav1",
                        "rec on /uav1/camera/capture", "rec on /search/status"]
-    readers |= {("controller", "/uav1/odom"), ("detector", "/uav1/camera/image_raw"),
+    readers |= {("controller", "/uav1/odom"), ("planner", "/uav1/pose"), ("detector", "/uav1/camera/image_raw"),
                 ("rec", "/uav1/camera/capture"), ("rec", "/search/status")}
     uavs[1] = endpoints("uav1", images=True)
     assert missing_peers(config, uavs, "/clock", "/search/status", True, lambda n, t: (n, t) in readers) == []
@@ -87,6 +87,7 @@ def test_missing_peers_without_ack_images_or_names_waits_for_the_controllers_onl
 
 def test_odometry_readers_and_taken_camera():
     assert LoopConfig(wait_for_odometry_readers=" a, ,b ").odometry_readers == ["a", "b"]
+    assert LoopConfig(wait_for_pose_readers="planner").pose_readers == ["planner"]
     preset = camera_spec("zenmuse_x5s")
     assert LoopConfig().taken_camera(preset) is preset
     taken = LoopConfig(publish_images=True, image_downscale=8.0).taken_camera(preset)
@@ -217,3 +218,12 @@ def test_status_heard_acknowledges_and_restores_a_lost_link():
     assert log.lines[0][0] == "warning" and log.lines[0][1].startswith("ground link restored at t=0.000 s")
     assert events == [("ground_link_restored", {"captures_sent": {"uav0": 0, "uav1": 0},
                                                 "acknowledged": {"uav0": 3, "uav1": 1}})]
+
+
+def test_pose_goes_out_at_the_multiples_of_its_period_a_multiple_of_the_step():
+    dt_ns = 100_000_000
+    period = pose_period_ns(0.5, dt_ns)
+    assert [k for k in range(21) if pose_due(k * dt_ns, period)] == [0, 5, 10, 15, 20]  # the 1 s epochs among them
+    assert all(pose_due(k * dt_ns, pose_period_ns(0.0, dt_ns)) for k in range(3))  # 0: every step
+    with pytest.raises(ValueError, match="multiple of dt"):
+        pose_period_ns(0.25, dt_ns)

@@ -15,11 +15,12 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 
 from coverage_tracker import sensing
-from hedac_planner.planner_base import odometry_state
+from hedac_planner.planner_base import pose_state
 from mavlink_bridge import frames as mav_frames
 from mavlink_bridge.bridge_node import MavlinkBridge
 from mpc_controller.messages import odometry_to_state
 from sar_common import frames, names, presets
+from sar_common import cdr
 from sar_common.cdr import decode_odometry
 from sar_common.parameters import parameter_fields
 from sar_common.geodesy import GeoAnchor
@@ -117,11 +118,12 @@ def test_state_messages_round_trip_through_every_reader(yaw):
     np.testing.assert_allclose(state.position, position)
     np.testing.assert_allclose(state.velocity, velocity, atol=1e-12)
     assert state.yaw == back_yaw
-    planned = odometry_state(odom)
+    planned = pose_state(pose)  # the planner's epochs are poses
     assert (planned.x, planned.y, planned.yaw) == (position[0], position[1], back_yaw)
     # the same through the bytes on the wire: the readers subscribe raw (sar_common.cdr)
     wire = decode_odometry(serialize_message(odom))
-    assert odometry_to_state(wire).t == state.t and odometry_state(wire) == planned
+    assert odometry_to_state(wire).t == state.t
+    assert pose_state(cdr.decode(serialize_message(pose), cdr.POSE_STAMPED)) == planned
     np.testing.assert_array_equal(odometry_to_state(wire).velocity, state.velocity)
     assert report_yaw(odom.pose.pose.orientation) == back_yaw
 
@@ -129,7 +131,7 @@ def test_state_messages_round_trip_through_every_reader(yaw):
 def test_planner_refuses_a_non_finite_pose():
     msgs = _odometry((math.nan, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="non-finite"):
-        odometry_state(msgs.odometry)
+        pose_state(msgs.pose)
 
 
 def test_bridge_odometry_twist_yaw_and_full_agree_when_level():

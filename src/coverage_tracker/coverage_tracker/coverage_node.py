@@ -1,7 +1,7 @@
 """coverage_node: per-image coverage and eta bookkeeping (paper section 3.1), shared by all UAVs.
 
 Inputs: ``/terrain/elevation`` and ``/search/prior`` (latched RasterFields; the prior is NaN
-outside the search domain), and per UAV ``/<uav>/camera/capture`` and ``/<uav>/odom``.
+outside the search domain), and per UAV ``/<uav>/camera/capture`` and ``/<uav>/pose``.
 Outputs: ``/search/status`` (SearchStatus) right after every capture -- the simulator's
 lockstep acknowledgement, ``uavs[i].images`` counts every processed capture and
 ``header.stamp`` is the capture's stamp --; ``/search/undetected`` (m) after every capture and
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from nav_msgs.msg import Odometry
+from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus, UavSearchStatus
@@ -75,9 +75,11 @@ class CoverageNode(Node):
                 CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE),
                 lambda msg, u=uav_id: self._on_capture(u, msg), qos.CAPTURES,  # what a link cut held back too
             )
+            # the pose (at the simulator's pose_period), not the odometry of every step: the
+            # distance flown needs no more (a sum of the legs between poses)
             self.create_subscription(  # raw: decoded by sar_common.cdr
-                Odometry, names.uav_topic(uav_id, names.ODOMETRY),
-                lambda data, u=uav_id: self._on_odometry(u, data), qos.RELIABLE, raw=True,
+                PoseStamped, names.uav_topic(uav_id, names.POSE),
+                lambda data, u=uav_id: self._on_pose(u, data), qos.RELIABLE, raw=True,
             )
         if c.status_heartbeat_period > 0:
             self.create_timer(c.status_heartbeat_period, self._heartbeat, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -120,11 +122,11 @@ class CoverageNode(Node):
         if not self._tracker.queue_capture(capture):
             self._process_capture(capture)
 
-    def _on_odometry(self, uav_id: str, data: bytes) -> None:
-        msg = take_message(data, cdr.ODOMETRY, self.get_logger(), f"{uav_id}: ignoring odometry")
+    def _on_pose(self, uav_id: str, data: bytes) -> None:
+        msg = take_message(data, cdr.POSE_STAMPED, self.get_logger(), f"{uav_id}: ignoring pose")
         if msg is None:
             return
-        p = msg.pose.pose.position
+        p = msg.pose.position
         if not self._tracker.queue_odometry(uav_id, p.x, p.y, p.z):
             self._tracker.process_odometry(uav_id, p.x, p.y, p.z)
 

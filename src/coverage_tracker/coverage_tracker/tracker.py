@@ -221,7 +221,7 @@ class CoverageTracker:
     def process_odometry(self, uav_id: str, x: float, y: float, z: float) -> None:
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             self.state.counters.rejected_odometry += 1
-            self.log.error(f"{uav_id}: odometry with non-finite position ({x}, {y}, {z}) skipped")
+            self.log.error(f"{uav_id}: pose with non-finite position ({x}, {y}, {z}) skipped")
             return
         self.state.uav(uav_id).move_to(x, y)
 
@@ -322,7 +322,7 @@ class CoverageTracker:
         times = np.array(self.process_times) * 1e3
         c = self.state.counters
         line = (f"{c.images_total} images, eta {self.state.eta():.6f}, valid {self.state.valid}, "
-                f"rejected {c.rejected} captures and {c.rejected_odometry} odometry messages, "
+                f"rejected {c.rejected} captures and {c.rejected_odometry} poses, "
                 f"duplicates {c.duplicates}, missed {c.missed}")
         if times.size:
             line += f", per-capture time median {np.median(times):.1f} ms, max {times.max():.1f} ms"

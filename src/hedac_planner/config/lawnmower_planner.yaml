@@ -1,7 +1,7 @@
 # Lawnmower baseline planner (hedac_planner.lawnmower_planner_node). Units: SI (m, s).
 lawnmower_planner:
   ros__parameters:
-    use_sim_time: false             # lockstep: epochs are odometry stamps, no clock read (free running plans on node time)
+    use_sim_time: false             # lockstep: epochs are pose stamps, no clock read (free running plans on node time)
     uav_ids: ["uav0"]
     uav_presets: ["matrice_210_v2"]    # sar_common presets (Table 2), one per UAV id
     camera_presets: ["zenmuse_x5s"]    # sar_common presets (Table 3), one per UAV id (or one for all)
@@ -14,6 +14,7 @@ lawnmower_planner:
     reach_factor: 2.0                  # a survey point not reached within reach_factor x straight flight time
     reach_slack: 30.0                  #   + reach_slack [s] is skipped with a warning
     planning_period: 1.0               # epoch [s sim time]
-    lockstep: true                     # plan on the odometry at epoch boundaries; false: on a timer (wall time, MAVLink bridge)
+    lockstep: true                     # plan on the poses at epoch boundaries (planning_period a multiple of the
+                                       #   simulator's pose_period); false: on a timer (wall time, MAVLink bridge)
     route_horizon: 30.0                # route duration at full speed [s]
     route_step: 0.5                    # time between route points [s]

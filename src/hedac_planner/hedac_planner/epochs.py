@@ -1,9 +1,10 @@
 """Planning epochs of the lockstep protocol (docs/ARCHITECTURE.md), shared by both planners.
 
-The simulator publishes every UAV's odometry at each step ``t_k``. A planner replans at
-epoch boundaries only (``t`` a multiple of ``planning_period`` to within ``tolerance``),
-once the odometry stamped ``t`` has arrived from *all* UAVs; controllers answer the
-odometry at ``t`` only when they hold a route of an epoch covering ``t``.
+The simulator publishes every UAV's odometry at each step ``t_k`` and its pose at the
+multiples of ``pose_period``. A planner replans at epoch boundaries only (``t`` a multiple
+of ``planning_period``, itself a multiple of ``pose_period``, to within ``tolerance``), once
+the pose stamped ``t`` has arrived from *all* UAVs; controllers answer the odometry at ``t``
+only when they hold a route of an epoch covering ``t``.
 
 Free running (``lockstep: false``, e.g. a real aircraft behind the MAVLink bridge, on wall
 time): :class:`FreeRunningEpochs` makes an epoch on every planning timer tick, from the
@@ -85,12 +86,21 @@ class EpochGate(_PlannedEpochs, Generic[State]):
         self._pending = {e: b for e, b in self._pending.items() if e > k}
         return k
 
+    def missed_boundary(self, uav_id: str, t: float) -> float | None:
+        """The boundary of the next epoch if ``uav_id``'s state at ``t`` is past it and that
+        epoch has none of this UAV's: a UAV's states come in time order, so that one will
+        never come (states not at the boundaries, or the first ones missed); else None."""
+        k = 0 if self.last_complete is None else self.last_complete + 1
+        boundary = self.time_of(k)
+        if t > boundary + self.tolerance and uav_id in self.uav_ids and uav_id not in self._pending.get(k, {}):
+            return boundary
+        return None
+
     def reset(self) -> None:
         self._pending.clear()
         self.states = {}
         self.last_complete = None
         self.last_planned = None
-
 
 
 class FreeRunningEpochs(_PlannedEpochs, Generic[State]):

@@ -10,17 +10,17 @@ choose speed and climb along it.
 Inputs: ``names.UNDETECTED_DENSITY`` (RasterField m, NaN outside the domain; ``qos.LATEST``,
 so the coverage node must offer a transient-local profile), ``names.SEARCH_AREA``
 (latched: flight area and no-fly zones, which are removed from the domain too) and per
-UAV ``names.ODOMETRY``. The domain is the set of planning cells where m is not NaN (and,
+UAV ``names.POSE``. The domain is the set of planning cells where m is not NaN (and,
 once the search area is known, whose centre lies in the flight area outside no-fly
 zones). The solver is built when the first m arrives and rebuilt only when the planning
 grid or the domain changes; u is recomputed only when a new m arrived.
 
 Lockstep: the plan for epoch ``t`` (a multiple of ``planning_period``) is made when the
-odometry stamped ``t`` has arrived from every UAV and the latest m accounts for every image
+pose stamped ``t`` has arrived from every UAV and the latest m accounts for every image
 captured up to ``t``: the node counts the UAVs' ``camera/capture`` events (small messages
-the simulator sends a full acknowledgement round trip before the odometry) and waits for
+the simulator sends a full acknowledgement round trip before the pose) and waits for
 an m whose ``revision`` (= images the coverage node processed) reaches that count. Without
-this the large m could arrive after the odometry and the plan would depend on DDS timing.
+this the large m could arrive after the pose and the plan would depend on DDS timing.
 After ``density_wait_timeout`` wall seconds it plans with the m it has and logs a warning.
 Before the first m the node publishes nothing (logged once).
 ``names.POTENTIAL`` (RasterField 'potential', revision = epoch, stamp = t) is published at

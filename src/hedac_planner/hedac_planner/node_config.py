@@ -26,7 +26,8 @@ class PlannerNodeConfig:
     route_step: float = field(default=0.5, metadata=param(
         "time between route points at full speed [s]", min_value=0.01, max_value=10.0))
     lockstep: bool = field(default=True, metadata=param(
-        "plan on the odometry at epoch boundaries (lockstep); false: on a timer with the latest odometry"))
+        "plan on the poses at epoch boundaries (lockstep; planning_period a multiple of the simulator's "
+        "pose_period); false: on a timer with the latest pose"))
 
     def __post_init__(self) -> None:
         if not self.uav_ids:

@@ -1,5 +1,5 @@
 """What the HEDAC and lawnmower planner nodes share: parameters common to both, the
-lockstep on odometry at epoch boundaries, the search-area subscription and the per-UAV
+lockstep on the UAVs' poses at epoch boundaries, the search-area subscription and the per-UAV
 outputs (reference heading and route). Subclasses implement :meth:`ready` and :meth:`plan`.
 
 Outputs, per UAV and epoch ``t`` (``header.stamp = t``, frame ``map``):
@@ -11,7 +11,7 @@ Outputs, per UAV and epoch ``t`` (``header.stamp = t``, frame ``map``):
   the height).
 
 With ``lockstep: false`` (free running, e.g. on wall time behind the MAVLink bridge) the
-node plans on a timer every ``planning_period`` of node time with the latest odometry of
+node plans on a timer every ``planning_period`` of node time with the latest pose of
 every UAV instead (:class:`hedac_planner.epochs.FreeRunningEpochs`).
 
 Both are published with ``qos.LATEST`` (reliable, transient local), which matches both
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
-from nav_msgs.msg import Odometry, Path
+from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -36,13 +36,13 @@ from hedac_planner.epochs import EpochGate, FreeRunningEpochs
 from hedac_planner.lawnmower import search_polygon
 from hedac_planner.node_config import PlannerNodeConfig
 from sar_common import names
-from sar_common.cdr import decode_odometry
+from sar_common import cdr
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
 from sar_common.ros.node_main import run_node
 from sar_common.ros.params import declare_dataclass
-from sar_common.ros.state_msgs import odometry_pose
+from sar_common.ros.state_msgs import pose_position_yaw
 
 
 @dataclass(frozen=True)
@@ -54,11 +54,11 @@ class UavState:
     yaw: float
 
 
-def odometry_state(msg: Any) -> UavState:
-    """Position and yaw of an odometry (rclpy's message or rosbags'); ValueError if not finite."""
-    (x, y, _), yaw = odometry_pose(msg)
+def pose_state(msg: Any) -> UavState:
+    """Position and yaw of a geometry_msgs/PoseStamped (rclpy's or rosbags'); ValueError if not finite."""
+    (x, y, _), yaw = pose_position_yaw(msg.pose)
     if not all(math.isfinite(v) for v in (x, y, yaw)):
-        raise ValueError(f"non-finite odometry pose ({x}, {y}, yaw {yaw})")
+        raise ValueError(f"non-finite pose ({x}, {y}, yaw {yaw})")
     return UavState(float(x), float(y), float(yaw))
 
 
@@ -118,9 +118,11 @@ class LockstepPlanner(Node):
         self._heading_pubs = {}
         self._route_pubs = {}
         for uav_id in self.uav_ids:
+            # the pose, not the odometry: an epoch needs the state at its boundary only, and
+            # the simulator sends the pose at the multiples of its pose_period, not every step
             self.create_subscription(  # raw: decoded by sar_common.cdr
-                Odometry, names.uav_topic(uav_id, names.ODOMETRY),
-                lambda data, u=uav_id: self._on_odometry(u, data), qos.ODOMETRY, event_callbacks=self.qos_events,
+                PoseStamped, names.uav_topic(uav_id, names.POSE),
+                lambda data, u=uav_id: self._on_pose(u, data), qos.POSE, event_callbacks=self.qos_events,
                 raw=True,
             )
             self._heading_pubs[uav_id] = self.create_publisher(
@@ -167,16 +169,23 @@ class LockstepPlanner(Node):
         self.area_changed()
         self.try_plan()
 
-    def _on_odometry(self, uav_id: str, data: bytes) -> None:
+    def _on_pose(self, uav_id: str, data: bytes) -> None:
         try:
-            msg = decode_odometry(data)
-            state = odometry_state(msg)
+            msg = cdr.decode(data, cdr.POSE_STAMPED)
+            state = pose_state(msg)
         except ValueError as exc:  # CdrDecodeError included
-            self.get_logger().error(f"{uav_id}: ignoring odometry: {exc}", throttle_duration_sec=5.0)
+            self.get_logger().error(f"{uav_id}: ignoring pose: {exc}", throttle_duration_sec=5.0)
             return
-        if self.gate.offer(uav_id, time_to_seconds(msg.header.stamp), state) is not None:
+        t = time_to_seconds(msg.header.stamp)
+        missed = self.gate.missed_boundary(uav_id, t) if self.lockstep else None
+        if missed is not None:
+            self.get_logger().warning(
+                f"{uav_id}: no pose at the epoch boundary t = {missed:g} s (pose at {t:g} s): the epochs "
+                f"need one at every multiple of planning_period ({self.planning_period:g} s), so it must be a "
+                "multiple of the simulator's pose_period (or this node joined late)", throttle_duration_sec=10.0)
+        if self.gate.offer(uav_id, t, state) is not None:
             # Plan from the executor's next cycle, not from here: messages that arrived with
-            # this odometry (e.g. a camera capture the planner must account for) are taken
+            # this pose (e.g. a camera capture the planner must account for) are taken
             # first, whatever order the executor serves the ready subscriptions in.
             self._plan_trigger.reset()
 
@@ -185,12 +194,12 @@ class LockstepPlanner(Node):
         self.try_plan()
 
     def _on_planning_timer(self) -> None:
-        """Free running: a new epoch now from the latest odometry of every UAV."""
+        """Free running: a new epoch now from the latest pose of every UAV."""
         t = self.get_clock().now().nanoseconds * 1e-9
         if self.gate.tick(t) is not None:
             self.try_plan()
         elif not self._waiting_logged:
-            self.get_logger().info("waiting for the odometry of every UAV before planning", once=True)
+            self.get_logger().info("waiting for the pose of every UAV before planning", once=True)
 
     def try_plan(self) -> None:
         """Plan the latest complete epoch if it is not planned yet and the inputs are there."""

@@ -65,7 +65,7 @@ class MavlinkBridge(Node):
 
         topic = lambda rel: names.uav_topic(self._uav, rel)  # noqa: E731
         self._odom_pub = self.create_publisher(Odometry, topic(names.ODOMETRY), qos.ODOMETRY)
-        self._pose_pub = self.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
+        self._pose_pub = self.create_publisher(PoseStamped, topic(names.POSE), qos.POSE)
         self._fix_pub = self.create_publisher(NavSatFix, topic(names.GPS_FIX), qos.RELIABLE)
         self._battery_pub = self.create_publisher(BatteryState, topic(names.BATTERY), qos.RELIABLE)
         self._status_pub = self.create_publisher(DiagnosticStatus, topic(names.MAVLINK_STATUS), qos.RELIABLE)

@@ -10,9 +10,9 @@ the graph's lockstep order. Per sim step ``t_k``:
    :class:`sim_uav.world.SimWorld`);
 2. the captures due in ``(t_{k-1}, t_k]`` update the coverage (the sim waits for each
    acknowledgement before it publishes the state);
-3. the state at ``t_k``: the coverage adds the distance flown; at an epoch
-   (``t_k = j * planning_period``) the planner plans from the states at ``t_k`` and the
-   m that includes every capture up to ``t_k``;
+3. the state at ``t_k``; at a multiple of the simulator's ``pose_period`` (the pose) the
+   coverage adds the distance flown and, at an epoch (``t_k = j * planning_period``), the
+   planner plans from the states at ``t_k`` and the m that includes every capture up to ``t_k``;
 4. each controller answers the state at ``t_k`` with the route of that epoch.
 
 What the graph's messages do to the values is done here too, so that the loop computes
@@ -57,6 +57,7 @@ from sar_common.safety import limits_from_search_area
 from sar_mission.mission_config import MissionConfig, node_parameters, process_specs, resolved_parameters
 from sar_common import frames
 from sim_uav.kinematics import VehicleState
+from sim_uav.loop import pose_due, pose_period_ns
 from sim_uav.world import Capture, SimWorld
 from terrain_server.terrain import SearchWorld, build_search_world
 
@@ -333,6 +334,7 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
     grid = world.terrain.grid
     elevation32 = _as_float32(world.terrain.elevation)
     sim = _sim_world(params["sim_uav"], grid, elevation32)
+    pose_ns = pose_period_ns(float(params["sim_uav"]["pose_period"]), sim.dt_ns)
     coverage = _Coverage(params["coverage_node"], grid, elevation32, _as_float32(world.prior), world.terrain.anchor)
     planner = _Planner(params["planner"], world) if config.planner == "hedac" else _Lawnmower(params["planner"], world)
     controllers = {u.id: _Controller(params[f"controller_{u.id}"], config.controller, world, grid, elevation32)
@@ -356,11 +358,13 @@ def run_core_loop(config: MissionConfig, duration: float | None = None,
         # the state at now_ns goes out: coverage, planner at epochs, controllers
         t0 = clock()
         t = _stamp_seconds(now_ns)
-        for v in sim.vehicles:
-            coverage.state.uav(v.uav_id).move_to(v.state.x, v.state.y)
+        with_pose = pose_due(now_ns, pose_ns)  # the pose's readers: the coverage and the planner
+        if with_pose:
+            for v in sim.vehicles:
+                coverage.state.uav(v.uav_id).move_to(v.state.x, v.state.y)
         t1 = clock()
         epoch = None
-        for v in sim.vehicles:
+        for v in sim.vehicles if with_pose else ():
             epoch = planner.offer(v.uav_id, t, v.state.x, v.state.y, _yaw_as_received(v.state.yaw))
         if epoch is not None:
             for uav_id, route in planner.plan(grid, coverage).items():

@@ -18,6 +18,7 @@ import yaml
 from mpc_controller.node_config import ControllerNodeConfig
 from sar_common import names, presets
 from sar_common.parameters import field_default
+from sim_uav.loop import LoopConfig
 
 PLANNERS = ("hedac", "lawnmower")
 CONTROLLERS = ("mpc", "simple")
@@ -229,6 +230,13 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     nodes = data.get("nodes", {}) or {}
     if not isinstance(nodes, dict):
         raise MissionConfigError(f"{where}: 'nodes' must map node names to parameter overrides")
+    # the planner's epochs are the UAVs' poses, which the simulator sends at the multiples of
+    # its pose_period: an epoch between two would never come (the lockstep would stall)
+    pose_period = float((nodes.get("sim_uav") or {}).get("pose_period", field_default(LoopConfig, "pose_period")))
+    ratio = planning_period / pose_period if pose_period > 0 else 1.0
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise MissionConfigError(f"{where}: planning_period ({planning_period}) must be a multiple of "
+                                 f"nodes.sim_uav.pose_period ({pose_period}): the planner's epochs are poses")
     terrain = dict(data.get("terrain", {}) or {})
     h_min = _scenario(terrain, where).min_height_above_terrain
     for index, uav in enumerate(uavs):
@@ -460,7 +468,7 @@ def node_parameters(
             "checkpoint_path": str(run_dir / "coverage_checkpoint.npz"),
         },
         "planner": {
-            "use_sim_time": False,  # lockstep: its epochs are odometry stamps
+            "use_sim_time": False,  # lockstep: its epochs are pose stamps
             "uav_ids": ids,
             "uav_presets": uav_presets,
             "camera_presets": cameras,
@@ -475,8 +483,9 @@ def node_parameters(
             "seed": config.seed,
             "lockstep": True,
             "wait_for_recorder": "mcap_recorder",
-            # the lockstep's readers of step 0's odometry: the planner and the controllers
-            "wait_for_odometry_readers": ",".join([planner_executable(config)[1], controller_executable(config)[1]]),
+            # the lockstep's readers of step 0: the controllers (odometry) and the planner (pose)
+            "wait_for_odometry_readers": controller_executable(config)[1],
+            "wait_for_pose_readers": planner_executable(config)[1],
             "max_sim_time": config.end_time() + 1.0,
         },
         "mcap_recorder": {

@@ -23,7 +23,7 @@ sim_uav:
     ground_link_loss_real_time_factor: 1.0  # sim time pace while the ground is unreachable; 0 = as fast as possible
     setpoint_decay_time: 1.0             # decay to hover of a setpoint not renewed in time [s]; 0 = hover at once
     publish_tf: true                     # /tf and /tf_static (needs tf2_msgs)
-    pose_period: 0.5                     # [s sim] between pose and /tf messages (0 = every step); odometry every step
+    pose_period: 0.5                     # [s sim] pose and /tf at its multiples, a multiple of dt (0 = every step); odometry every step
     publish_images: false                # render camera/image_raw + camera_info at each capture
     image_downscale: 8.0                 # rendered resolution = preset's / this (same FOV): X5S 5280x2970 -> 660x371
     people_total: 78                     # people in the zones, in proportion to their expected people (Table 5)

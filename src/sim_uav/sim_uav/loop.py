@@ -46,11 +46,12 @@ class LoopConfig:
         "pace of simulated time while the ground is unreachable (a cut of so many wall seconds lasts as long in "
         "flight); 0 = as fast as possible", min_value=0.0, max_value=1000.0))
     publish_tf: bool = field(default=True, metadata=param("publish /tf and /tf_static"))
-    # every delivery costs CPU on the lockstep's critical path (docs/ARCHITECTURE.md); pose and
-    # tf serve only viewers and the recording, odometry (every step) carries the same state
+    # every delivery costs CPU on the lockstep's critical path (docs/ARCHITECTURE.md): pose and
+    # tf serve the readers that need no state between (viewers, the recording, the planner at
+    # its epochs, the coverage node's distance); odometry (every step) carries the same state
     pose_period: float = field(default=0.5, metadata=param(
-        "publish pose and /tf every this many simulated seconds (0 = every step); odometry goes out every step",
-        min_value=0.0, max_value=60.0))
+        "publish pose and /tf at every multiple of this many simulated seconds, itself a multiple of dt "
+        "(0 = every step); odometry goes out every step", min_value=0.0, max_value=60.0))
     publish_images: bool = field(default=False, metadata=param(
         "render and publish camera/image_raw + camera_info at each capture"))
     image_downscale: float = field(default=8.0, metadata=param(
@@ -66,6 +67,8 @@ class LoopConfig:
     wait_for_odometry_readers: str = field(default="", metadata=param(
         "before the first step, wait (startup_timeout) for nodes of these names (comma separated, e.g. the planner "
         "and the controller) to subscribe to every UAV's odometry ('' = only for some subscriber)"))
+    wait_for_pose_readers: str = field(default="", metadata=param(
+        "the same for every UAV's pose (comma separated, e.g. the planner, whose epochs are poses; '' = none)"))
 
     @property
     def max_ns(self) -> int:
@@ -79,7 +82,30 @@ class LoopConfig:
 
     @property
     def odometry_readers(self) -> list[str]:
-        return [name.strip() for name in self.wait_for_odometry_readers.split(",") if name.strip()]
+        return _names(self.wait_for_odometry_readers)
+
+    @property
+    def pose_readers(self) -> list[str]:
+        return _names(self.wait_for_pose_readers)
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def pose_period_ns(pose_period: float, dt_ns: int) -> int:
+    """``pose_period`` in ns (0: every step); ValueError unless it is a multiple of the step,
+    so that every multiple of it is a step (where the planner's epochs find their pose)."""
+    period_ns = int(round(pose_period * NS))
+    if period_ns % dt_ns:
+        raise ValueError(f"pose_period {pose_period:g} s must be a multiple of dt {dt_ns / NS:g} s (or 0)")
+    return period_ns
+
+
+def pose_due(now_ns: int, period_ns: int) -> bool:
+    """Whether pose and tf go out at ``now_ns``: at the multiples of the period (so at t = 0
+    and at every planning epoch that is a multiple of it), every step for 0."""
+    return period_ns <= 0 or now_ns % period_ns == 0
 
 
 class GroundLink:
@@ -148,6 +174,8 @@ def missing_peers(config: LoopConfig, uavs: list[UavEndpoints], clock_topic: str
     missing = [f"controller of {u.uav_id}" for u in uavs if not u.controller_matched]
     missing += [f"{reader} on {u.odom_topic}" for u in uavs for reader in config.odometry_readers
                 if not subscribed(reader, u.odom_topic)]
+    missing += [f"{reader} on {u.pose_topic}" for u in uavs for reader in config.pose_readers
+                if not subscribed(reader, u.pose_topic)]
     if config.wait_for_coverage_ack and not coverage_matched:
         missing.append(f"coverage node ({status_topic} publisher)")
     image_reader, recorder = config.wait_for_image_subscriber, config.wait_for_recorder

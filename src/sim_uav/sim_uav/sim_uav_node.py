@@ -37,7 +37,7 @@ from sim_uav import people as people_model
 from sim_uav import world as sim_world
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
 from sim_uav.lockstep_waits import LockstepWaits
-from sim_uav.loop import GroundLink, LoopConfig, UavEndpoints, config_line, missing_peers
+from sim_uav.loop import GroundLink, LoopConfig, UavEndpoints, config_line, missing_peers, pose_due, pose_period_ns
 from sim_uav.sim_run import Outputs, SimRun
 
 try:  # tf2_msgs is part of every ROS install but not of the PyPI wheels
@@ -57,7 +57,7 @@ class _Io:
         self.camera_frame = names.uav_frame(v.uav_id, names.CAMERA_OPTICAL_FRAME)
         topic = lambda relative: names.uav_topic(v.uav_id, relative)  # noqa: E731
         self.odom_pub = node.create_publisher(Odometry, topic(names.ODOMETRY), qos.ODOMETRY)
-        self.pose_pub = node.create_publisher(PoseStamped, topic(names.POSE), qos.RELIABLE)
+        self.pose_pub = node.create_publisher(PoseStamped, topic(names.POSE), qos.POSE)
         self.capture_pub = node.create_publisher(CameraCapture, topic(names.CAMERA_CAPTURE), qos.CAPTURES)
         self.image_pub = node.create_publisher(Image, topic(names.CAMERA_IMAGE), qos.RELIABLE) if images else None
         self.info_pub = node.create_publisher(CameraInfo, topic(names.CAMERA_INFO), qos.RELIABLE) if images else None
@@ -89,6 +89,7 @@ class SimUav(Node):
             self.get_logger().warning("use_sim_time is true, but sim_uav is the clock source: set it false")
         try:
             self._world = sim_world.SimWorld(fleet.specs(), world_config)
+            self._pose_period_ns = pose_period_ns(c.pose_period, self._world.dt_ns)
         except ValueError as exc:
             raise ParameterError(str(exc)) from exc
         self._images = c.publish_images
@@ -117,8 +118,6 @@ class SimUav(Node):
         self._run = SimRun(self._waits, c, Outputs(self._publish_state, self._publish_captures,
                                                    self._publish_ground_truth, self._publish_static_tf))
         self._clock_msg = Clock()
-        self._pose_period_ns = int(round(c.pose_period * 1e9))
-        self._next_pose_ns = 0
         self.get_logger().info(config_line(self._world, c))
 
     # ------------------------------------------------------------------ callbacks
@@ -200,9 +199,7 @@ class SimUav(Node):
         stamp = state_msgs.ns_to_time(now_ns)
         self._clock_msg.clock = stamp
         self._clock_pub.publish(self._clock_msg)
-        with_pose = now_ns >= self._next_pose_ns
-        if with_pose:
-            self._next_pose_ns = now_ns + self._pose_period_ns
+        with_pose = pose_due(now_ns, self._pose_period_ns)
         transforms = []
         position = self._world.odometry_position
         for io in self._io:

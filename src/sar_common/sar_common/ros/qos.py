@@ -47,3 +47,7 @@ ODOMETRY = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+# The pose (at the simulator's pose_period, 0.5 s): the same, since the lockstep planner's
+# epochs are poses (50 of them: 25 s of history).
+POSE = ODOMETRY

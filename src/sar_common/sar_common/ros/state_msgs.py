@@ -73,8 +73,12 @@ class StateMessages:
 def odometry_pose(msg: Any) -> tuple[tuple[float, float, float], float]:
     """Position in map and ENU yaw of a nav_msgs/Odometry (rclpy's, or rosbags' from
     :func:`sar_common.cdr.decode_odometry`)."""
-    p = msg.pose.pose.position
-    q = msg.pose.pose.orientation
+    return pose_position_yaw(msg.pose.pose)
+
+
+def pose_position_yaw(pose: Any) -> tuple[tuple[float, float, float], float]:
+    """Position and ENU yaw of a geometry_msgs/Pose (a PoseStamped's ``pose``, rclpy's or rosbags')."""
+    p, q = pose.position, pose.orientation
     return (p.x, p.y, p.z), frames.yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
