@@ -53,6 +53,7 @@ def graph(ros_domain):
     out, _ = process.communicate(timeout=30)
     session.close()
     assert process.returncode == 0, out
+    assert "ignoring a malformed /search/undetected" in out  # the garbage m the test sends, logged
 
 
 def test_viz_node_converts_fields_area_detections_and_pose(graph):
@@ -97,6 +98,8 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
     area.flight_area = square
     area.zones = [SearchZone(name="A", polygon=square, people=2.0)]
     pub["area"].publish(area)
+    pub["m"].publish(b"\x00\x01\x00\x00garbage")  # no RasterField: logged when due, and the node goes on
+    time.sleep(0.5)  # (the timer runs at 5 Hz: the bad one is the latest for a while)
     m0 = np.full(grid.shape, 4.0)
     m0[0, 0] = np.nan
     pub["m"].publish(raster_to_msg(grid, m0, "undetected", "1", anchor))

@@ -110,11 +110,15 @@ def test_bridge_flies_the_simulator_and_clamps_setpoints(harness):
     assert h.last_status()["in_control"] == "true"
 
     # The controller goes silent: the bridge stops streaming, the autopilot's failsafe holds.
+    # (Counted from here: a test process starved for a while above may have paused the
+    # stream already, which the bridge rightly counts too.)
+    stops_before = int(h.last_status().get("stream_stops", 0))
     h.spin_until(lambda: h.last_status().get("streaming") == "false", 10.0, "stream stop")
     h.spin_until(lambda: h.last_status().get("mode") == "hold", 10.0, "autopilot failsafe to hold")
     h.spin_until(lambda: "failsafe" in h.last_status().get("suspended_reason", ""), 10.0, "bridge lets go")
     s = h.last_status()
-    assert s["stream_stops"] == "1" and s["in_control"] == "false" and "failsafe" in s["suspended_reason"]
+    assert int(s["stream_stops"]) == stops_before + 1
+    assert s["in_control"] == "false" and "failsafe" in s["suspended_reason"]
     assert h.status[-1].level == DiagnosticStatus.WARN
 
 

@@ -252,6 +252,9 @@ def test_hedac_node_lockstep_potential_and_routes(driver_factory):
         d.publish_pose(u, 4.0, *start[u])
     d.spin_until(lambda: len(d.routes["uav0"]) > n, 10.0, "epoch 4 after a malformed density")
     assert "ignoring malformed density" in d.log.read_text()
+    d.m_pub.publish(b"\x00\x01\x00\x00garbage")  # bytes that are no RasterField at all: logged too
+    d.spin_until(lambda: "ignoring a density on /search/undetected: 12 bytes are no sar_interfaces/msg/RasterField"
+                 in d.log.read_text(), 10.0, "the undecodable density logged")
     assert len(d.potentials) == 2
     assert d.proc.poll() is None
 

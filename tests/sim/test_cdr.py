@@ -73,3 +73,23 @@ def test_a_truncated_or_padded_message_is_refused_at_every_length() -> None:
         decode_odometry(data + b"\x00" * 8)
     with pytest.raises(CdrDecodeError, match="geometry_msgs/msg/TwistStamped"):
         decode(data, "geometry_msgs/msg/TwistStamped")
+
+
+@pytest.mark.parametrize("units", ["", "1", "1/m^2", "ünïts"])  # every alignment of what follows the strings
+def test_the_projects_raster_field_decodes_to_the_same_values_and_a_numpy_array(units: str) -> None:
+    from sar_common.cdr import RASTER_FIELD
+    from sar_common.geodesy import GeoAnchor
+    from sar_common.grid import GridSpec
+    from sar_common.ros.conversions import raster_from_msg, raster_to_msg, seconds_to_time
+
+    grid = GridSpec(-12.5, 40.0, 5.0, 7, 3)
+    values = np.random.default_rng(len(units)).random(grid.shape)
+    values[1, 2] = np.nan
+    msg = raster_to_msg(grid, values, "undetected", units, GeoAnchor(45.2, 14.2, 1180.0), seconds_to_time(12.5), 2**40)
+    got = decode(serialize_message(msg), RASTER_FIELD)
+    assert isinstance(got.data, np.ndarray) and got.data.dtype == np.float32
+    assert (got.field_name, got.units, got.revision, got.header.stamp.sec) == ("undetected", units, 2**40, 12)
+    assert (got.anchor.latitude, got.anchor.longitude, got.anchor.altitude) == (45.2, 14.2, 1180.0)
+    ours, theirs = raster_from_msg(got), raster_from_msg(msg)
+    assert ours[0] == theirs[0] == grid
+    np.testing.assert_array_equal(ours[1], theirs[1])

@@ -32,6 +32,7 @@ import bisect
 import math
 import sys
 import time
+from typing import Any
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -40,11 +41,11 @@ from sar_interfaces.msg import CameraCapture, RasterField
 from hedac_planner.node_config import HedacNodeConfig
 from hedac_planner.planner_base import LockstepPlanner, UavState, run
 from hedac_planner.potential import HedacPotential
-from sar_common import names
+from sar_common import cdr, names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import qos
-from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_raster, time_to_seconds
+from sar_common.ros.conversions import raster_to_msg, seconds_to_time, take_message, take_raster, time_to_seconds
 from sar_common.ros.params import declare_dataclass
 
 
@@ -80,17 +81,21 @@ class HedacPlanner(LockstepPlanner):
                 event_callbacks=self.qos_events,
             )
         self._potential_pub = self.create_publisher(RasterField, names.POTENTIAL, qos.LATEST)
-        self.create_subscription(
-            RasterField, names.UNDETECTED_DENSITY, self._on_density, qos.LATEST, event_callbacks=self.qos_events
+        self.create_subscription(  # raw: decoded by sar_common.cdr (an eighth of rclpy's conversion)
+            RasterField, names.UNDETECTED_DENSITY, self._on_density, qos.LATEST, event_callbacks=self.qos_events,
+            raw=True,
         )
 
     # --- inputs ----------------------------------------------------------------------
-    def _on_density(self, msg: RasterField) -> None:
+    def _on_density(self, data: bytes) -> None:
+        msg = take_message(data, cdr.RASTER_FIELD, self.get_logger(), f"ignoring a density on {names.UNDETECTED_DENSITY}")
+        if msg is None:
+            return
         if take_raster(msg, lambda grid, m, anchor: self._set_density(grid, m, anchor, msg),
                        self.get_logger(), f"density on {names.UNDETECTED_DENSITY}") is not None:
             self.try_plan()
 
-    def _set_density(self, grid: GridSpec, m: np.ndarray, anchor: GeoAnchor, msg: RasterField) -> None:
+    def _set_density(self, grid: GridSpec, m: np.ndarray, anchor: GeoAnchor, msg: Any) -> None:
         if np.isinf(m).any():
             raise ValueError("infinite values")
         self._m = (grid, m, msg.units, anchor)

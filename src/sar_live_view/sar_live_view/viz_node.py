@@ -20,6 +20,7 @@ from geometry_msgs.msg import Point, PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sar_interfaces.msg import DetectionArray, RasterField, SearchArea
 from sensor_msgs.msg import NavSatFix, NavSatStatus
 from std_msgs.msg import ColorRGBA
@@ -64,7 +65,7 @@ class VizNode(Node):
         self._marker_height = c.marker_height
         self._trajectory_period = c.trajectory_period
         self._anchor = None
-        self._fields: dict[str, RasterField] = {}
+        self._fields: dict[str, bytes] = {}  # the latest of each field, serialized
         self._dirty: set[str] = set()
         self._m_high = 0.0  # running maximum of m: m only falls, so the first one sets the scale
         self._routes: dict[str, Path] = {}
@@ -93,7 +94,10 @@ class VizNode(Node):
         self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
         self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
         for topic in self._grid_pubs:
-            self.create_subscription(RasterField, topic, lambda msg, t=topic: self._on_field(t, msg), qos.LATEST)
+            # raw: a field (650 kB for m) comes with every capture, many per wall second, and
+            # rclpy's conversion costs ms; only the latest is decoded, when the timer publishes
+            self.create_subscription(RasterField, topic, lambda data, t=topic: self._on_field(t, data), qos.LATEST,
+                                     raw=True)
         for uav_id in self._uav_ids:
             # the pose, not the odometry: a viewer's topic (the simulator sends it every
             # pose_period, not every step), and no fix or trajectory point needs more
@@ -120,8 +124,8 @@ class VizNode(Node):
             self.get_logger().error(f"search area with an unusable anchor ({exc}): no NavSatFix")
         self._area_pub.publish(self._area_markers(msg))
 
-    def _on_field(self, topic: str, msg: RasterField) -> None:
-        self._fields[topic] = msg
+    def _on_field(self, topic: str, data: bytes) -> None:
+        self._fields[topic] = data
         self._dirty.add(topic)
 
     def _on_route(self, uav_id: str, msg: Path) -> None:
@@ -177,7 +181,11 @@ class VizNode(Node):
 
     def _publish(self) -> None:
         for topic in sorted(self._dirty):
-            field = self._fields[topic]
+            try:
+                field = deserialize_message(self._fields[topic], RasterField)
+            except RuntimeError as exc:  # rclpy's RMWError: bytes that are no RasterField
+                self.get_logger().error(f"ignoring a malformed {topic}: {exc}", throttle_duration_sec=10.0)
+                continue
             values = np.frombuffer(field.data, dtype=np.float32)
             if topic == names.UNDETECTED_DENSITY:
                 self._m_high = max(self._m_high, finite_range(values)[1])
