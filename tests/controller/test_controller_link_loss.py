@@ -4,32 +4,11 @@ a route planned after the one held ends it. A separate process over DDS, driven 
 from __future__ import annotations
 
 import math
-import threading
 
 import numpy as np
 import pytest
 
-from test_controller_node import Harness, odometry, route, start, stop
-
-class OutputReader:
-    """The node's output line by line as it comes (the test waits for log lines, not for time)."""
-
-    def __init__(self, proc) -> None:
-        self.lines: list[str] = []
-        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self._thread.start()
-
-    def _read(self, proc) -> None:
-        for line in proc.stdout:
-            self.lines.append(line)
-
-    def count(self, text: str) -> int:
-        return sum(text in line for line in list(self.lines))
-
-    def text(self) -> str:
-        self._thread.join(timeout=10.0)
-        return "".join(self.lines)
-
+from test_controller_node import Harness, log, odometry, route, start, stop
 
 def _phase(h: Harness) -> str | None:
     for status in reversed(h.statuses):
@@ -57,7 +36,6 @@ def test_routes_stop_keep_route_hold_return_home_hold(ros_domain: int) -> None:
     proc = start("mpc_controller.mpc_controller_node", "mpc_controller.yaml", ros_domain,
                  "-p", "link_loss_timeout:=1.0", "-p", "link_keep_route_time:=1.0", "-p", "link_hold_time:=1.0",
                  "-p", "link_return_home:=true", "-p", "link_home_radius:=15.0", "-p", "status_every_n_steps:=1")
-    output = OutputReader(proc)
     h = Harness(ros_domain)
     try:
         h.publish_world()
@@ -98,7 +76,8 @@ def test_routes_stop_keep_route_hold_return_home_hold(ros_domain: int) -> None:
         # A route planned after the loss, though behind the aircraft (epoch 3 at t = 4.1): the link is
         # back, and in lockstep again the odometry of epoch 4 waits for the planner to catch up.
         h.route_pub.publish(route(3.0, 10.0))
-        assert h.poll_until(lambda: output.count("link to the planner restored") == 1, 30.0), stop(proc)
+        # (the test waits for the node's log lines as they come, not for time)
+        assert h.poll_until(lambda: log(proc).count("link to the planner restored") == 1, 30.0), stop(proc)
         # (the odometry waits for the covering route: link_catch_up_time, 10 s, before a new loss)
         h.route_pub.publish(route(4.0, 10.0))
         v = answer(4.1, 10.5)
@@ -108,8 +87,7 @@ def test_routes_stop_keep_route_hold_return_home_hold(ros_domain: int) -> None:
         assert proc.poll() is None
     finally:
         h.close()
-        stop(proc)
-    text = output.text()
+        text = stop(proc)
     assert "Traceback" not in text, text
     assert "link lost (#1)" in text and "link lost (#2)" not in text and text.count("link to the planner restored") == 1
 

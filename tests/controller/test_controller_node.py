@@ -10,6 +10,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path as FsPath
 
 import numpy as np
@@ -32,11 +33,19 @@ NS = "/uav0"
 
 
 def start(module: str, config: str, domain: int, *extra: str) -> subprocess.Popen:
+    """The node as its own process; its output goes to a file that :func:`log` reads while it runs."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", module, "--ros-args", "-r", f"__ns:={NS}",
            "--params-file", str(PKG / "config" / config), *extra]
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+    output = tempfile.NamedTemporaryFile("w+", prefix="controller_", suffix=".log", delete=False)  # noqa: SIM115
+    with output:
+        proc = subprocess.Popen(cmd, env=env, stdout=output, stderr=subprocess.STDOUT, start_new_session=True)
+    proc.log_path = FsPath(output.name)
+    return proc
+
+
+def log(proc: subprocess.Popen) -> str:
+    return proc.log_path.read_text(errors="replace")
 
 
 def stop(proc: subprocess.Popen) -> str:
@@ -47,7 +56,9 @@ def stop(proc: subprocess.Popen) -> str:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=10)
-    return proc.stdout.read() if proc.stdout else ""
+    text = log(proc)
+    proc.log_path.unlink(missing_ok=True)
+    return text
 
 
 def odometry(t: float, x: float, z: float, speed: float, nan: bool = False) -> Odometry:
@@ -132,9 +143,11 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
         # A later step of the same epoch is answered at once.
         h.odom_pub.publish(odometry(0.1, 0.5, 60.0, 5.0))
         assert h.poll_until(lambda: h.setpoint_at(0.1) is not None, 10.0), stop(proc)
-        # Epoch 1 without its route: no answer (the node waits) ...
+        # Epoch 1 without its route (bytes that are no Path do not count): no answer (the node waits) ...
         h.odom_pub.publish(odometry(1.0, 5.0, 60.0, 5.0))
-        h.poll_until(lambda: False, 1.5)
+        h.route_pub.publish(b"\x00\x01\x00\x00not a path")
+        assert h.poll_until(lambda: "ignoring route (1 so far)" in log(proc), 30.0), stop(proc)
+        h.poll_until(lambda: False, 1.0)
         assert h.setpoint_at(1.0) is None
         # ... until the epoch-1 route arrives.
         h.route_pub.publish(route(1.0, 5.0))
@@ -152,6 +165,9 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
         assert h.poll_until(lambda: any(s.values and dict((kv.key, kv.value) for kv in s.values).get("nan_odometry") == "1"
                                         for s in h.statuses), 10.0)
         assert h.poll_until(lambda: any(dict((kv.key, kv.value) for kv in s.values).get("undecodable_odometry") == "1"
+                                        for s in h.statuses), 10.0)
+        # (the bytes sent as a route before epoch 1's: counted, and they did not count as one)
+        assert h.poll_until(lambda: any(dict((kv.key, kv.value) for kv in s.values).get("ignored_routes") == "1"
                                         for s in h.statuses), 10.0)
         last = {kv.key: kv.value for kv in h.statuses[-1].values}
         assert h.statuses[-1].hardware_id == "uav0"
@@ -175,6 +191,7 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
         output = stop(proc)
     assert "Traceback" not in output, output
     assert re.search(r"ignoring odometry \(1 so far\): \d+ bytes are no nav_msgs/msg/Odometry", output), output
+    assert re.search(r"ignoring route \(1 so far\): \d+ bytes are no nav_msgs/msg/Path", output), output
 
 
 def test_node_refuses_a_bad_parameter_and_exits():

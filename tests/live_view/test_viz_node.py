@@ -31,11 +31,13 @@ def wait_until(condition, timeout: float) -> bool:
 
 
 @pytest.fixture()
-def graph(ros_domain):
+def graph(ros_domain, tmp_path):
+    """(the test's node, a reader of the viz node's log so far)."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain)}
-    process = subprocess.Popen([str(EXECUTABLE), "--ros-args", "-p", "uav_ids:=[uav0]", "-p", "rate_hz:=5.0",
-                                "-p", "fix_period:=0.0"], env=env, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
+    log_path = tmp_path / "viz_node.log"
+    with open(log_path, "w") as log:
+        process = subprocess.Popen([str(EXECUTABLE), "--ros-args", "-p", "uav_ids:=[uav0]", "-p", "rate_hz:=5.0",
+                                    "-p", "fix_period:=0.0"], env=env, stdout=log, stderr=subprocess.STDOUT)
     session = RosSession(ros_domain, "viz_test")
     node = session.node
     stop = threading.Event()
@@ -46,19 +48,18 @@ def graph(ros_domain):
 
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
-    yield node
+    yield node, log_path.read_text
     stop.set()
     thread.join(timeout=5)
     process.terminate()
-    out, _ = process.communicate(timeout=30)
+    process.wait(timeout=30)
     session.close()
-    assert process.returncode == 0, out
-    assert "ignoring a malformed /search/undetected" in out  # the garbage m the test sends, logged
+    assert process.returncode == 0, log_path.read_text()
 
 
 def test_viz_node_converts_fields_area_detections_and_pose(graph):
     from geometry_msgs.msg import Point32, Polygon, PoseStamped
-    from nav_msgs.msg import OccupancyGrid
+    from nav_msgs.msg import OccupancyGrid, Path
     from sar_interfaces.msg import Detection, DetectionArray, SearchArea, SearchZone
     from sensor_msgs.msg import NavSatFix
     from visualization_msgs.msg import MarkerArray
@@ -66,7 +67,7 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
     from sar_common.ros import qos
     from sar_common.ros.conversions import anchor_to_msg, raster_to_msg
 
-    node = graph
+    node, log = graph
     got: dict[str, list] = {}
 
     def keep(topic):
@@ -76,6 +77,7 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
                                  (names.TERRAIN_GRID, OccupancyGrid, qos.LATCHED),
                                  (names.AREA_MARKERS, MarkerArray, qos.LATCHED),
                                  (names.DETECTION_MARKERS, MarkerArray, qos.LATEST),
+                                 (names.ROUTE_MARKERS, MarkerArray, qos.LATEST),
                                  (names.uav_topic("uav0", names.GNSS_FIX), NavSatFix, qos.RELIABLE)]:
         node.create_subscription(kind, topic, keep(topic), profile)
     anchor = GeoAnchor(45.0, 14.0, 500.0)
@@ -88,6 +90,7 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
                                    names.UNDETECTED_DENSITY, qos.LATEST),
         "det": node.create_publisher(DetectionArray, names.uav_topic("uav0", names.DETECTIONS), qos.RELIABLE),
         "pose": node.create_publisher(PoseStamped, names.uav_topic("uav0", names.POSE), qos.RELIABLE),
+        "route": node.create_publisher(Path, names.uav_topic("uav0", names.REFERENCE_ROUTE), qos.LATEST),
     }
     assert wait_until(lambda: all(p.get_subscription_count() > 0 for p in pub.values()), 60.0), "viz_node not up"
     elevation = np.arange(12, dtype=float).reshape(grid.shape) + 100.0
@@ -99,7 +102,7 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
     area.zones = [SearchZone(name="A", polygon=square, people=2.0)]
     pub["area"].publish(area)
     pub["m"].publish(b"\x00\x01\x00\x00garbage")  # no RasterField: logged when due, and the node goes on
-    time.sleep(0.5)  # (the timer runs at 5 Hz: the bad one is the latest for a while)
+    assert wait_until(lambda: "ignoring a malformed /search/undetected" in log(), 30.0), log()
     m0 = np.full(grid.shape, 4.0)
     m0[0, 0] = np.nan
     pub["m"].publish(raster_to_msg(grid, m0, "undetected", "1", anchor))
@@ -139,6 +142,24 @@ def test_viz_node_converts_fields_area_detections_and_pose(graph):
     lat, lon, alt = anchor.to_geodetic(100.0, 200.0, 55.0)
     assert (fix.latitude, fix.longitude, fix.altitude) == pytest.approx((float(lat), float(lon), float(alt)))
     assert fix.header.stamp.sec == 3 and fix.header.frame_id == "uav0/base_link"
+    # the planner's route as a line strip of its points (read raw); bytes that are no Path are skipped
+    pub["route"].publish(b"\x00\x01\x00\x00no path")
+    route = Path()
+    for x, y in [(100.0, 200.0), (110.0, 205.0), (120.0, 215.0)]:
+        point = PoseStamped()
+        point.pose.position.x, point.pose.position.y = x, y
+        route.poses.append(point)
+    pub["route"].publish(route)
+
+    def route_points():
+        for markers in got.get(names.ROUTE_MARKERS, []):
+            for marker in markers.markers:
+                if marker.ns == "routes":
+                    return [(q.x, q.y) for q in marker.points]
+        return None
+
+    assert wait_until(lambda: route_points() is not None, 30.0)
+    assert route_points() == [(100.0, 200.0), (110.0, 205.0), (120.0, 215.0)]
     # markers made after a pose carry its stamp: the node reads no clock (no use_sim_time here)
     pub["det"].publish(detections)
     assert wait_until(lambda: got[names.DETECTION_MARKERS][-1].markers[0].header.stamp.sec == 3, 30.0)

@@ -93,3 +93,38 @@ def test_the_projects_raster_field_decodes_to_the_same_values_and_a_numpy_array(
     ours, theirs = raster_from_msg(got), raster_from_msg(msg)
     assert ours[0] == theirs[0] == grid
     np.testing.assert_array_equal(ours[1], theirs[1])
+
+
+@pytest.mark.parametrize("frame_len", [0, 1, 3, 4, 7])
+def test_a_paths_poses_walked_from_its_bytes_are_the_messages(frame_len: int) -> None:
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+
+    from sar_common.cdr import decode_path_poses
+
+    rng = np.random.default_rng(frame_len)
+    msg = Path()
+    msg.header.frame_id = "f" * frame_len
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 500_000_000
+    for k in range(5):
+        pose = PoseStamped()
+        pose.header.frame_id = "p" * ((frame_len + k) % 6)  # every alignment of the pose after it
+        pose.header.stamp.sec = k
+        v = rng.uniform(-1e4, 1e4, 7)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(a) for a in v[:3])
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = (float(a) for a in v[3:])
+        msg.poses.append(pose)
+    stamp, poses = decode_path_poses(serialize_message(msg))
+    assert stamp == (12, 500_000_000)
+    expected = [[p.pose.position.x, p.pose.position.y, p.pose.position.z, p.pose.orientation.x,
+                 p.pose.orientation.y, p.pose.orientation.z, p.pose.orientation.w] for p in msg.poses]
+    np.testing.assert_array_equal(poses, np.array(expected))
+    assert decode_path_poses(serialize_message(Path()))[1].shape == (0, 7)
+    data = serialize_message(msg)
+    for cut in (3, 10, len(data) // 2, len(data) - 1):
+        with pytest.raises(CdrDecodeError, match="nav_msgs/msg/Path"):
+            decode_path_poses(data[:cut])
+    with pytest.raises(CdrDecodeError, match="nav_msgs/msg/Path"):  # a count no bytes could hold
+        count_at = 4 + 8 + 4 + (frame_len + 1 + 3) // 4 * 4  # encapsulation, stamp, frame_id, padding
+        decode_path_poses(data[:count_at] + struct.pack("<I", 10**6) + data[count_at + 4:])

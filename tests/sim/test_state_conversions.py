@@ -268,3 +268,15 @@ def test_take_raster_hands_over_grid_values_and_anchor_or_refuses():
 
     assert take_raster(msg, never, log, "prior") is None
     assert log.lines[-1][0] == "error" and log.lines[-1][1].startswith("ignoring malformed prior: anchor latitude")
+
+
+def test_an_anchor_of_integer_degrees_serializes():
+    """A GeoJSON's home may well be integer degrees: the anchor holds floats, so the message
+    it becomes serializes (a float64 field given an int aborts rclpy's serializer)."""
+    from sar_common.ros.conversions import anchor_from_msg, anchor_to_msg
+
+    anchor = GeoAnchor(45, 14, np.int64(500))
+    assert all(type(v) is float for v in (anchor.latitude, anchor.longitude, anchor.altitude))
+    msg = anchor_to_msg(anchor)
+    back = anchor_from_msg(take_message(serialize_message(msg), "sar_interfaces/msg/GeoAnchor", None, "anchor"))
+    assert back == GeoAnchor(45.0, 14.0, 500.0)

@@ -30,7 +30,7 @@ from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
 from sar_common import names
-from sar_common.cdr import CdrDecodeError, decode_odometry
+from sar_common.cdr import CdrDecodeError, decode_odometry, decode_path_poses
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
@@ -39,7 +39,7 @@ from sar_common.ros.params import declare_dataclass
 
 from mpc_controller import link_loss, node_status
 from mpc_controller.controller import EPOCH_EPS, Command, LockstepGate, TrackingSettings, VehicleState
-from mpc_controller.messages import odometry_to_state, path_to_route
+from mpc_controller.messages import odometry_to_state, poses_to_route
 from mpc_controller.node_config import ControllerNodeConfig
 from mpc_controller.route_tracking import Route, Terrain
 
@@ -81,7 +81,7 @@ class ControllerNodeBase(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, names.CONTROLLER_STATUS, qos.RELIABLE)
         self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED)
         self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)
-        self.create_subscription(Path, names.REFERENCE_ROUTE, self._on_route, qos.LATEST)
+        self.create_subscription(Path, names.REFERENCE_ROUTE, self._on_route, qos.LATEST, raw=True)  # sar_common.cdr
         self.create_subscription(HeadingReference, names.REFERENCE_HEADING, self._on_heading, qos.LATEST)
         self.create_subscription(Odometry, names.ODOMETRY, self._on_odometry, qos.RELIABLE, raw=True)  # sar_common.cdr
         if self.link.settings.enabled:
@@ -134,13 +134,16 @@ class ControllerNodeBase(Node):
         if math.isfinite(msg.heading):
             self.heading = float(msg.heading)
 
-    def _on_route(self, msg: Path) -> None:
+    def _on_route(self, data: bytes) -> None:
         try:
-            route = path_to_route(msg, self.heading)
-        except ValueError as exc:
-            self.get_logger().error(f"ignoring route: {exc}")
+            (sec, nanosec), poses = decode_path_poses(data)
+            route = poses_to_route(poses, self.heading)
+        except ValueError as exc:  # CdrDecodeError included
+            self._counters.ignored_routes += 1
+            self.get_logger().error(f"ignoring route ({self._counters.ignored_routes} so far): {exc}",
+                                    throttle_duration_sec=5.0)
             return
-        epoch = time_to_seconds(msg.header.stamp)
+        epoch = sec + nanosec * 1e-9  # (time_to_seconds' sum)
         meaning = self._watch.on_route(epoch, time.monotonic())
         if meaning == link_loss.STALE:
             return  # a route from before the loss, delivered late: keep the link-loss behaviour

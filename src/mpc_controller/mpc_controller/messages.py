@@ -1,6 +1,7 @@
 """The controller node's inputs as the controller's types: odometry (rclpy's message, or
 rosbags' from :func:`sar_common.cdr.decode_odometry`) as a :class:`VehicleState`, the
-planner's Path as a :class:`Route`."""
+planner's Path (rclpy's, or its poses from :func:`sar_common.cdr.decode_path_poses`) as a
+:class:`Route`."""
 from __future__ import annotations
 
 from typing import Any
@@ -29,10 +30,18 @@ def odometry_to_state(msg: Any) -> VehicleState:
 
 def path_to_route(msg: Path, fallback_heading: float | None = None) -> Route:
     """The planner's Path as a Route (headings from the pose orientations)."""
-    if not msg.poses:
+    poses = np.array([[ps.pose.position.x, ps.pose.position.y, ps.pose.position.z, ps.pose.orientation.x,
+                       ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w] for ps in msg.poses],
+                     dtype=float).reshape(-1, 7)
+    return poses_to_route(poses, fallback_heading)
+
+
+def poses_to_route(poses: np.ndarray, fallback_heading: float | None = None) -> Route:
+    """A Route from a Path's ``(N, 7)`` poses (``x, y, z, qx, qy, qz, qw``, as
+    :func:`sar_common.cdr.decode_path_poses` gives them)."""
+    if len(poses) == 0:
         raise ValueError("empty route")
-    pts = np.array([[ps.pose.position.x, ps.pose.position.y] for ps in msg.poses], dtype=float)
-    headings = np.array([yaw_of(ps.pose.orientation) for ps in msg.poses], dtype=float)
-    if len(pts) == 1 and fallback_heading is not None:
+    headings = np.array([yaw_from_quaternion(*q) for q in poses[:, 3:7].tolist()], dtype=float)
+    if len(poses) == 1 and fallback_heading is not None:
         headings[0] = fallback_heading
-    return Route(pts, headings)
+    return Route(np.ascontiguousarray(poses[:, :2], dtype=float), headings)

@@ -20,6 +20,7 @@ class StepCounters:
     steps: int = 0
     nan_odometry: int = 0
     undecodable_odometry: int = 0  # bytes that were no Odometry (ignored: there is no stamp to answer)
+    ignored_routes: int = 0  # routes refused (no Path, or no poses): the last good one stays
     errors: int = 0
     step_time: float = 0.0  # [s] wall time in controller steps (for the cost breakdown)
 
@@ -47,6 +48,7 @@ def status_values(stamp_s: float, command: Command, controller: Any, counters: S
         ("hovers", str(stats.hovers)),
         ("nan_odometry", str(counters.nan_odometry)),
         ("undecodable_odometry", str(counters.undecodable_odometry)),
+        ("ignored_routes", str(counters.ignored_routes)),
         ("step_errors", str(counters.errors)),
         ("solver_status", stats.last_status),
         ("solve_time_ms", f"{1e3 * stats.last_solve_time:.3f}" if math.isfinite(stats.last_solve_time) else "nan"),

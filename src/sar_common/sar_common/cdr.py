@@ -13,9 +13,12 @@ encapsulation, a string without its terminator). No rclpy here.
 """
 from __future__ import annotations
 
+import struct
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 class CdrDecodeError(ValueError):
@@ -73,3 +76,48 @@ RASTER_FIELD = "sar_interfaces/msg/RasterField"  # its float32[] data: a numpy a
 def decode_odometry(data: bytes) -> Any:
     """A nav_msgs/Odometry (rosbags dataclass) from its CDR bytes."""
     return decode(data, ODOMETRY)
+
+
+def decode_path_poses(data: bytes) -> tuple[tuple[int, int], np.ndarray]:
+    """A nav_msgs/Path's header stamp ``(sec, nanosec)`` and its poses as an ``(N, 7)`` array
+    of ``x, y, z, qx, qy, qz, qw`` (map frame as sent; the poses' own headers are checked
+    and skipped). The controllers take a route every planning epoch: 121 PoseStamped cost
+    rclpy 2.7 ms and rosbags 1.5 ms as objects, this walk about a tenth of that."""
+    try:
+        return _walk_path(memoryview(data))
+    except (struct.error, ValueError, IndexError) as exc:
+        raise CdrDecodeError(f"{len(data)} bytes are no nav_msgs/msg/Path: {exc}") from None
+
+
+def _walk_path(buf: memoryview) -> tuple[tuple[int, int], np.ndarray]:
+    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+        raise ValueError("not a plain CDR encapsulation")
+    order = "<" if buf[1] == 1 else ">"
+    body = buf[4:]  # CDR aligns every primitive to its size from here
+    u32 = struct.Struct(order + "I")
+    stamp = struct.Struct(order + "iI")
+    pose = struct.Struct(order + "7d")
+
+    def skip_string(offset: int) -> int:
+        offset += -offset % 4
+        (length,) = u32.unpack_from(body, offset)
+        end = offset + 4 + length
+        if length == 0 or end > len(body) or body[end - 1] != 0:
+            raise ValueError(f"bad string at byte {offset}")
+        return end
+
+    sec, nanosec = stamp.unpack_from(body, 0)
+    offset = skip_string(8)
+    offset += -offset % 4
+    (count,) = u32.unpack_from(body, offset)
+    offset += 4
+    if count * 69 > len(body) - offset:  # a pose takes at least 8 stamp, 5 string and 56 pose bytes
+        raise ValueError(f"{count} poses cannot fit in the {len(body) - offset} bytes left")
+    poses = np.empty((count, 7))
+    for k in range(count):
+        offset += -offset % 4
+        offset = skip_string(offset + 8)
+        offset += -offset % 8
+        poses[k] = pose.unpack_from(body, offset)
+        offset += 56
+    return (sec, nanosec), poses

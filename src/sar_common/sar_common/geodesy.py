@@ -19,6 +19,10 @@ class GeoAnchor:
     altitude: float   # [m]
 
     def __post_init__(self) -> None:
+        # floats whatever came in (a GeoJSON's integer degrees, numpy scalars): a ROS message's
+        # float64 field takes an int and its serializer then aborts the process
+        for name in ("latitude", "longitude", "altitude"):
+            object.__setattr__(self, name, float(getattr(self, name)))
         if not (-90.0 <= self.latitude <= 90.0) or not np.isfinite(self.latitude):
             raise ValueError(f"anchor latitude {self.latitude} out of [-90, 90]")
         if not (-180.0 <= self.longitude <= 180.0) or not np.isfinite(self.longitude):

@@ -68,7 +68,7 @@ class VizNode(Node):
         self._fields: dict[str, bytes] = {}  # the latest of each field, serialized
         self._dirty: set[str] = set()
         self._m_high = 0.0  # running maximum of m: m only falls, so the first one sets the scale
-        self._routes: dict[str, Path] = {}
+        self._routes: dict[str, np.ndarray] = {}  # (N, 3) route points per UAV
         self._trajectories: dict[str, list[Point]] = {u: [] for u in self._uav_ids}
         self._last_traj: dict[str, float] = {}
         self._last_fix: dict[str, float] = {}
@@ -103,8 +103,8 @@ class VizNode(Node):
             # pose_period, not every step), and no fix or trajectory point needs more
             self.create_subscription(PoseStamped, names.uav_topic(uav_id, names.POSE),  # raw: sar_common.cdr
                                      lambda data, u=uav_id: self._on_pose(u, data), qos.RELIABLE, raw=True)
-            self.create_subscription(Path, names.uav_topic(uav_id, names.REFERENCE_ROUTE),
-                                     lambda msg, u=uav_id: self._on_route(u, msg), qos.LATEST)
+            self.create_subscription(Path, names.uav_topic(uav_id, names.REFERENCE_ROUTE),  # raw: sar_common.cdr
+                                     lambda data, u=uav_id: self._on_route(u, data), qos.LATEST, raw=True)
             self.create_subscription(DetectionArray, names.uav_topic(uav_id, names.DETECTIONS),
                                      lambda msg, u=uav_id: self._on_detections(u, msg), qos.RELIABLE)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -128,8 +128,12 @@ class VizNode(Node):
         self._fields[topic] = data
         self._dirty.add(topic)
 
-    def _on_route(self, uav_id: str, msg: Path) -> None:
-        self._routes[uav_id] = msg
+    def _on_route(self, uav_id: str, data: bytes) -> None:
+        try:
+            self._routes[uav_id] = cdr.decode_path_poses(data)[1][:, :3]
+        except cdr.CdrDecodeError as exc:
+            self.get_logger().error(f"{uav_id}: ignoring route: {exc}", throttle_duration_sec=5.0)
+            return
         self._markers_dirty = True
 
     def _on_detections(self, uav_id: str, msg: DetectionArray) -> None:
@@ -241,8 +245,7 @@ class VizNode(Node):
         for index, uav_id in enumerate(self._uav_ids):
             if uav_id in self._routes:
                 route = self._marker("routes", index, Marker.LINE_STRIP, uav_colour(index), 3.0)
-                route.points = [Point(x=p.pose.position.x, y=p.pose.position.y, z=p.pose.position.z)
-                                for p in self._routes[uav_id].poses]
+                route.points = [Point(x=x, y=y, z=z) for x, y, z in self._routes[uav_id].tolist()]
                 out.markers.append(route)
             if len(self._trajectories[uav_id]) >= 2:
                 rgba = uav_colour(index)
