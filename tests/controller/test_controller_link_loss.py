@@ -10,6 +10,7 @@ import pytest
 
 from test_controller_node import Harness, log, odometry, route, start, stop
 
+
 def _phase(h: Harness) -> str | None:
     for status in reversed(h.statuses):
         values = {kv.key: kv.value for kv in status.values}
