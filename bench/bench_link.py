@@ -34,9 +34,15 @@ sys.path.insert(0, str(REPO / "tests" / "twohost"))
 from netns_testlib import make_network  # noqa: E402
 from twohost_testlib import RoleRun, role_args, run_roles, wait_until  # noqa: E402
 
+from sar_mission.mission_config import GROUND_PROCESSES  # noqa: E402
+
 DOMAIN = 75
-GROUND_NODES = {"mcap_recorder", "terrain_server", "coverage_node", "hedac_planner", "lawnmower_planner",
-                "mission_monitor"}
+# The ground role's node names: its processes (the mission's one list; the planner process is
+# one of the two planner nodes) and its harness's monitor. (The aircraft's harness has a
+# monitor of the same name, reading its /clock and odometry on board: counted as a ground
+# reader here, since the graph shows names, not hosts.)
+GROUND_NODES = ({p for p in GROUND_PROCESSES if p != "planner"}
+                | {"hedac_planner", "lawnmower_planner", "mission_monitor"})
 GRAPH_SCRIPT = r"""
 import json, sys, time, rclpy
 rclpy.init()
