@@ -159,7 +159,7 @@ def tune(lengths: list[float], duration: float) -> None:
         return tuple(route[2])
 
     etas = fly(lawnmower_step)
-    print(f"  lawnmower (20 % side overlap): eta at 500/1000/1500 s = " + " / ".join(f"{e:.3f}" for e in etas))
+    print("  lawnmower (20 % side overlap): eta at 500/1000/1500 s = " + " / ".join(f"{e:.3f}" for e in etas))
 
 
 def main() -> None:

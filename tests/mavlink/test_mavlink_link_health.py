@@ -1,7 +1,6 @@
 """Telemetry health at the protocol layer: stale position (unit), TIMESYNC with the
 simulator and answering the autopilot's requests, wrong-key packets counted apart from
 unsigned ones, and a GCS beside the bridge through ``gcs_url``."""
-import math
 import time
 
 import pytest

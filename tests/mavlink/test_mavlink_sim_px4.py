@@ -5,7 +5,6 @@ physics step they come from."""
 import math
 import time
 
-import pytest
 from mavlink_testlib import HOST, wait_until
 from pymavlink import mavutil
 

@@ -3,7 +3,6 @@ refuses a table that does not reach the GSD it flies at (no silent eta = 0)."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 

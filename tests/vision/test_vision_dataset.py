@@ -1,6 +1,5 @@
 """Dataset generator (seeded, YOLO labels, GSD per image) and a smoke run of the training script."""
 import csv
-import math
 
 import cv2
 import numpy as np

@@ -84,6 +84,6 @@ def test_int8_model_keeps_most_of_the_float_recall(held_out):
             h, fp = match(boxes, d.boxes, d.scores, 0.5)
             hits, fps, people = hits + h, fps + fp, people + len(boxes)
         found[name] = (hits, fps, people)
-    (hf, ff, n), (hq, fq, _) = found["float"], found["int8"]
+    (hf, ff, _), (hq, fq, _) = found["float"], found["int8"]
     assert hq >= 0.8 * hf, found
     assert hq / max(hq + fq, 1) >= 0.8 * hf / max(hf + ff, 1), found
