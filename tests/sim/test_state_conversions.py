@@ -271,8 +271,8 @@ def test_take_raster_hands_over_grid_values_and_anchor_or_refuses():
 
 
 def test_an_anchor_of_integer_degrees_serializes():
-    """A GeoJSON's home may well be integer degrees: the anchor holds floats, so the message
-    it becomes serializes (a float64 field given an int aborts rclpy's serializer)."""
+    """An anchor made of ints (or numpy scalars) holds floats, so the message it becomes
+    serializes (a float64 field given an int aborts rclpy's serializer)."""
     from sar_common.ros.conversions import anchor_from_msg, anchor_to_msg
 
     anchor = GeoAnchor(45, 14, np.int64(500))

@@ -19,8 +19,8 @@ class GeoAnchor:
     altitude: float   # [m]
 
     def __post_init__(self) -> None:
-        # floats whatever came in (a GeoJSON's integer degrees, numpy scalars): a ROS message's
-        # float64 field takes an int and its serializer then aborts the process
+        # floats whatever a caller passes (ints, numpy scalars): a ROS message's float64 field
+        # takes an int, and rclpy's serializer then aborts the process
         for name in ("latitude", "longitude", "altitude"):
             object.__setattr__(self, name, float(getattr(self, name)))
         if not (-90.0 <= self.latitude <= 90.0) or not np.isfinite(self.latitude):
