@@ -40,6 +40,8 @@ def test_default_mission_is_the_papers_flight_1(default_data: dict) -> None:
         (("mission", "dt"), 0.5, "below 10 Hz"),
         (("mission", "dt"), -0.1, "positive"),
         (("mission", "planning_period"), 0.25, "multiple of dt"),
+        (("mission", "planning_period"), 0.3, r"multiple of nodes.sim_uav.pose_period \(0.5\)"),  # epochs are poses
+        (("nodes", "sim_uav", "pose_period"), 0.4, r"multiple of nodes.sim_uav.pose_period \(0.4\)"),
         (("mission", "end", "eta_target"), 1.5, "eta_target"),
         (("mission", "end", "sim_time"), float("nan"), "sim_time"),
     ],

@@ -35,8 +35,7 @@ from shapely.geometry.base import BaseGeometry
 from hedac_planner.epochs import EpochGate, FreeRunningEpochs
 from hedac_planner.lawnmower import search_polygon
 from hedac_planner.node_config import PlannerNodeConfig
-from sar_common import names
-from sar_common import cdr
+from sar_common import cdr, names
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds

@@ -1,13 +1,11 @@
 """The controller node's inputs as the controller's types: odometry (rclpy's message, or
 rosbags' from :func:`sar_common.cdr.decode_odometry`) as a :class:`VehicleState`, the
-planner's Path (rclpy's, or its poses from :func:`sar_common.cdr.decode_path_poses`) as a
-:class:`Route`."""
+planner's Path (its poses from :func:`sar_common.cdr.decode_path_poses`) as a :class:`Route`."""
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
-from nav_msgs.msg import Path
 
 from sar_common.frames import yaw_from_quaternion
 from sar_common.ros.conversions import time_to_seconds
@@ -17,23 +15,11 @@ from mpc_controller.controller import VehicleState
 from mpc_controller.route_tracking import Route
 
 
-def yaw_of(q) -> float:
-    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
-
-
 def odometry_to_state(msg: Any) -> VehicleState:
     """Vehicle state in map ENU; the twist (body frame, REP-105) is rotated by the yaw."""
     position, yaw = odometry_pose(msg)
     velocity = np.array(odometry_velocity_enu(msg, yaw))
     return VehicleState(time_to_seconds(msg.header.stamp), np.array(position, dtype=float), velocity, yaw)
-
-
-def path_to_route(msg: Path, fallback_heading: float | None = None) -> Route:
-    """The planner's Path as a Route (headings from the pose orientations)."""
-    poses = np.array([[ps.pose.position.x, ps.pose.position.y, ps.pose.position.z, ps.pose.orientation.x,
-                       ps.pose.orientation.y, ps.pose.orientation.z, ps.pose.orientation.w] for ps in msg.poses],
-                     dtype=float).reshape(-1, 7)
-    return poses_to_route(poses, fallback_heading)
 
 
 def poses_to_route(poses: np.ndarray, fallback_heading: float | None = None) -> Route:

@@ -75,6 +75,12 @@ def _camera(entry: Any, where: str) -> CameraConfig:
     return CameraConfig(images=flags["images"] or flags["detector"], downscale=downscale, detector=flags["detector"])
 
 
+def _multiple_of(value: float, step: float) -> bool:
+    """Whether ``value`` is a whole number (at least 1) of ``step``s, to within 1e-6 of a step."""
+    ratio = value / step
+    return round(ratio) >= 1 and abs(ratio - round(ratio)) <= 1e-6
+
+
 def _live_view(mission: dict[str, Any], where: str) -> tuple[bool, bool, int]:
     """``mission.viz`` (bool) and ``mission.live_view`` (bool or ``{enabled, port}``)."""
     viz = mission.get("viz", True)
@@ -187,8 +193,7 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
         raise MissionConfigError(f"{where}: mission.dt = {dt} s gives setpoints below 10 Hz; use <= 0.1")
     planning_period = _positive(mission.get("planning_period", field_default(ControllerNodeConfig, "planning_period")),
                                 f"{where}: mission.planning_period")
-    ratio = planning_period / dt
-    if abs(ratio - round(ratio)) > 1e-6:
+    if not _multiple_of(planning_period, dt):
         raise MissionConfigError(f"{where}: planning_period ({planning_period}) must be a multiple of dt ({dt})")
     end = mission.get("end", {}) or {}
     eta_target = float(end.get("eta_target", 1.0))
@@ -233,8 +238,7 @@ def parse_mission(data: dict[str, Any], source: str = "") -> MissionConfig:
     # the planner's epochs are the UAVs' poses, which the simulator sends at the multiples of
     # its pose_period: an epoch between two would never come (the lockstep would stall)
     pose_period = float((nodes.get("sim_uav") or {}).get("pose_period", field_default(LoopConfig, "pose_period")))
-    ratio = planning_period / pose_period if pose_period > 0 else 1.0
-    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+    if pose_period > 0 and not _multiple_of(planning_period, pose_period):
         raise MissionConfigError(f"{where}: planning_period ({planning_period}) must be a multiple of "
                                  f"nodes.sim_uav.pose_period ({pose_period}): the planner's epochs are poses")
     terrain = dict(data.get("terrain", {}) or {})
