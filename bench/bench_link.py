@@ -39,8 +39,8 @@ from sar_mission.mission_config import GROUND_PROCESSES  # noqa: E402
 DOMAIN = 75
 # The ground role's node names: its processes (the mission's one list; the planner process is
 # one of the two planner nodes) and its harness's monitor. (The aircraft's harness has a
-# monitor of the same name, reading its /clock and odometry on board: counted as a ground
-# reader here, since the graph shows names, not hosts.)
+# monitor of the same name, reading its UAV's pose on board: counted as a ground reader
+# here, since the graph shows names, not hosts.)
 GROUND_NODES = ({p for p in GROUND_PROCESSES if p != "planner"}
                 | {"hedac_planner", "lawnmower_planner", "mission_monitor"})
 GRAPH_SCRIPT = r"""

@@ -63,7 +63,9 @@ def test_late_home_then_offboard_denied(harness):
         # Setpoints flow, everything else is ready, but home is unknown: no arming.
         h.fly_until(lambda: "home position unknown" in h.last_status().get("prearm", ""), 20.0, "pre-arm refusal")
         h.fly_until(lambda: log_has(h, "WARN", "HOME_POSITION request"), 10.0, "the failed home request logged")
-        assert log_has(h, "WARN", "not arming, pre-arm checks fail: home position unknown"), h.log_text()
+        # the status and the log line come from different threads: wait for the line too
+        h.fly_until(lambda: log_has(h, "WARN", "not arming, pre-arm checks fail: home position unknown"), 10.0,
+                    "the pre-arm refusal logged")
         s = h.last_status()
         assert s["armed"] == "false" and s["home_known"] == "false" and h.status[-1].level == DiagnosticStatus.WARN
         assert int(s["home_request_failures"]) >= 1 and int(s["prearm_refusals"]) >= 1
@@ -92,7 +94,8 @@ def test_late_home_then_offboard_denied(harness):
         for gap, backoff in zip(gaps, (0.2, 0.4, 0.8)):
             assert gap >= backoff, gaps
         assert log_has(h, "WARN", "entering offboard refused (1 of at most 4)"), h.log_text()
-        assert log_has(h, "ERROR", "gave up entering offboard"), h.log_text()
+        # control_error is in the status before the bridge has logged why: wait for the line
+        h.fly_until(lambda: log_has(h, "ERROR", "gave up entering offboard"), 10.0, "the give-up logged")
 
         # It lands and disarms (the pilot): the bridge never arms again by itself.
         peer.disarm()

@@ -46,7 +46,7 @@ def test_two_aircraft_on_two_onboard_hosts(tmp_path: Path, network) -> None:
 def test_mavlink_autopilot_on_the_aircraft_host(tmp_path: Path, network) -> None:
     """With the MAVLink autopilot the aircraft's host runs its bridge and the vehicle
     simulator (MAVLink on the host's own loopback, inside its namespace), the ground the rest."""
-    duration = 40.0  # wall seconds since the first odometry
+    duration = 40.0  # wall seconds since the first pose
     net = network("t13d", ["g", "a"], 16)
     runs = ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
     for run in runs:

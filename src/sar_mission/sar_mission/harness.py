@@ -79,7 +79,7 @@ HARNESS_PROCESS = "harness"  # this process: the mission monitor's DDS reader an
 
 class CpuMeter:
     """CPU time of each process over a window of simulated time (start-up excluded), this
-    harness process among them: it reads every step's /clock too."""
+    harness process among them (it reads the first UAV's pose)."""
 
     def __init__(self) -> None:
         self._start: tuple[float, dict[str, float]] | None = None
@@ -219,19 +219,21 @@ def _vehicle_home_args(anchor: Any, index: int, terrain: Any = None, terrain_fil
 
 
 class MissionMonitor:
-    """A small rclpy node that follows /clock and /search/status for progress and end conditions.
+    """A small rclpy node that follows the simulated time and /search/status for progress and
+    end conditions. The simulated time is the stamp of ``sim_uav_id``'s pose (every
+    ``pose_period``, 0.5 s): all UAVs share the simulator's clock, and /clock would wake this
+    process at every step for nothing the end condition or the progress line need.
 
     With ``uav_ids`` (wall-time missions, e.g. the MAVLink autopilot: no /clock) the mission
-    time is the wall time since the first odometry of any of those UAVs. It also keeps the
+    time is the wall time since the first pose of any of those UAVs. It also keeps the
     search area's anchor (:meth:`wait_for_anchor`).
     """
 
     def __init__(self, domain_id: int, uav_ids: list[str] | None = None,
-                 link_watch: LinkWatch | None = None) -> None:
+                 link_watch: LinkWatch | None = None, sim_uav_id: str | None = None) -> None:
         import rclpy
         from rclpy.context import Context
-        from rosgraph_msgs.msg import Clock
-        from nav_msgs.msg import Odometry
+        from geometry_msgs.msg import PoseStamped
         from std_msgs.msg import String
         from sar_interfaces.msg import RasterField, SearchArea, SearchStatus
 
@@ -249,18 +251,11 @@ class MissionMonitor:
         self.images = 0
         self.anchor = None
         self._wall_clock = bool(uav_ids)
-        self._first_odometry: float | None = None  # monotonic wall time
+        self._first_pose: float | None = None  # monotonic wall time (wall-clock missions)
         self._lock = threading.Lock()
         self._anchor_event = threading.Event()
         self.terrain = None  # (GridSpec, elevation, GeoAnchor) of /terrain/elevation (MAVLink missions)
         self._terrain_event = threading.Event()
-
-        def on_clock(data: bytes) -> None:
-            msg = take_message(data, cdr.CLOCK, self._node.get_logger(), "ignoring /clock")
-            if msg is None:
-                return
-            with self._lock:
-                self.sim_time = max(self.sim_time, time_to_seconds(msg.clock))
 
         def on_status(msg: SearchStatus) -> None:
             with self._lock:
@@ -276,11 +271,6 @@ class MissionMonitor:
             with self._lock:
                 self.anchor = anchor
             self._anchor_event.set()
-
-        def on_odometry(_msg: Odometry) -> None:
-            with self._lock:
-                if self._first_odometry is None:
-                    self._first_odometry = time.monotonic()
 
         self._node.create_subscription(SearchArea, names.SEARCH_AREA, on_area, qos.LATCHED)
         if uav_ids:  # the MAVLink vehicle simulators fly over the mission's terrain
@@ -317,22 +307,27 @@ class MissionMonitor:
                 publish_link_events(events)
 
             self._node.create_timer(0.5, poll_link)
-        for uav_id in sorted(set(uav_ids or []) | watched):
-            def on_uav_odometry(msg: Odometry, uav_id: str = uav_id) -> None:
-                if self._wall_clock:
-                    on_odometry(msg)
-                if uav_id in watched and self._watching_link:
-                    with self._lock:
-                        event = link_watch.heard(uav_id, time.monotonic(), time_to_seconds(msg.header.stamp))
-                    if event is not None:
-                        publish_link_events([event])
+        # One pose subscription per UAV heard (raw, decoded by sar_common.cdr): the simulated
+        # time, the wall-clock mission's start, the link watch. The pose comes every
+        # pose_period (2 Hz); the odometry would wake this process at every step.
+        for uav_id in sorted(set(uav_ids or []) | watched | ({sim_uav_id} if sim_uav_id else set())):
+            def on_pose(data: bytes, uav_id: str = uav_id) -> None:
+                msg = take_message(data, cdr.POSE_STAMPED, self._node.get_logger(), f"ignoring {uav_id}'s pose")
+                if msg is None:
+                    return
+                stamp = time_to_seconds(msg.header.stamp)
+                with self._lock:
+                    if self._wall_clock and self._first_pose is None:
+                        self._first_pose = time.monotonic()
+                    if not self._wall_clock and uav_id == sim_uav_id:
+                        self.sim_time = max(self.sim_time, stamp)
+                    watching = uav_id in watched and self._watching_link
+                    event = link_watch.heard(uav_id, time.monotonic(), stamp) if watching else None
+                if event is not None:
+                    publish_link_events([event])
 
-            self._node.create_subscription(Odometry, names.uav_topic(uav_id, names.ODOMETRY), on_uav_odometry,
-                                           qos.RELIABLE)
-        if not self._wall_clock:
-            # every simulated step's /clock reaches this process too: taken raw on the graph's
-            # executor, it costs a third of what a Python executor and message object did
-            self._node.create_subscription(Clock, names.CLOCK, on_clock, 10, raw=True)
+            self._node.create_subscription(PoseStamped, names.uav_topic(uav_id, names.POSE), on_pose,
+                                           qos.RELIABLE, raw=True)
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
         self._executor = default_executor(self._context)
         self._executor.add_node(self._node)
@@ -348,8 +343,8 @@ class MissionMonitor:
 
     def snapshot(self) -> tuple[float, float, bool, int]:
         with self._lock:
-            if self._wall_clock and self._first_odometry is not None:
-                self.sim_time = time.monotonic() - self._first_odometry
+            if self._wall_clock and self._first_pose is not None:
+                self.sim_time = time.monotonic() - self._first_pose
             return self.sim_time, self.eta, self.status_valid, self.images
 
     def stop_link_watch(self) -> None:
@@ -489,7 +484,8 @@ def run_mission(
         nodes = [p for p in nodes if p.name != GROUND_GATE] + [p for p in nodes if p.name == GROUND_GATE]
         gate_names = {GROUND_GATE}
     watch = LinkWatch(config.uav_ids) if role == "ground" else None
-    monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None, watch)
+    monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None, watch,
+                             sim_uav_id=config.uav_ids[0])
     wall_start = time.monotonic()
     cpu_meter = CpuMeter()
     reason, ok = "", False
@@ -549,7 +545,7 @@ def run_mission(
                 reason = "the coverage bookkeeping reported an invalid state (see logs/coverage_node.log)"
                 break
             if sim_time >= end_time - 1e-6:
-                clock = "mission time (wall clock since the first odometry)" if config.autopilot == "mavlink" \
+                clock = "mission time (wall clock since the first pose)" if config.autopilot == "mavlink" \
                     else "simulated time"
                 ok, reason = True, f"{clock} reached {end_time:.0f} s"
                 break

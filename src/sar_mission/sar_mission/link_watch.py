@@ -1,7 +1,7 @@
 """Ground-side view of the radio link: when an aircraft went silent and came back (no rclpy).
 
-The ground station hears each aircraft through its odometry. :class:`LinkWatch` is fed the
-wall time (and simulated time) of every odometry message per UAV and, polled, says when a
+The ground station hears each aircraft through its pose. :class:`LinkWatch` is fed the
+wall time (and simulated time) of every pose message per UAV and, polled, says when a
 UAV has been silent for ``timeout_s`` wall seconds (``link_lost``) and when it is heard
 again (``link_restored``, with the gap in wall and simulated seconds). The harness of the
 ground role publishes these as ``/mission/events`` (source ``link_watch``), so the recording

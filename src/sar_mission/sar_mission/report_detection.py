@@ -119,8 +119,10 @@ def detection_report(mcap_path: Path, run: RunData, out: Path,
                      radius: float = DETECTION_MATCH_RADIUS_M) -> dict | None:
     """``summary["detection"]`` and figure14.png when the MCAP holds detections (else None)."""
     from sar_common.names import PEOPLE_GROUND_TRUTH
-    from sar_mission.mcap_data import load_detections
+    from sar_mission.mcap_data import DETECTIONS_TYPE, load_detections
 
+    if DETECTIONS_TYPE not in run.topics.values():
+        return None  # no detector ran: spare the second pass over the recording (half a second)
     data = load_detections(mcap_path)
     if data is None:
         return None

@@ -271,8 +271,8 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             try:
                 node.close()
-            except Exception:  # noqa: BLE001 - best effort at shutdown
-                pass
+            except (Exception, KeyboardInterrupt):  # noqa: BLE001 - best effort at shutdown; the
+                pass  # harness's SIGINT may meet a sim closing after its max_sim_time
         if rclpy.ok():
             rclpy.shutdown()
     return code

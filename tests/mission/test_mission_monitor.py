@@ -1,0 +1,65 @@
+"""The harness's MissionMonitor over real DDS: the simulated time is the first UAV's pose stamp
+(not every step's /clock), a pose that is no PoseStamped leaves it as it was, and the ground's
+link watch hears each aircraft through its pose."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from sar_mission.harness import MissionMonitor
+from sar_mission.link_watch import LinkWatch
+
+pytestmark = pytest.mark.slow
+
+
+def _wait(predicate, timeout: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_context):
+    from geometry_msgs.msg import PoseStamped
+
+    from sar_common import names
+    from sar_common.ros import qos
+
+    context, domain = new_ros_context()
+    monitor = MissionMonitor(domain, sim_uav_id="uav0", link_watch=LinkWatch(["uav1"]))
+    import rclpy
+
+    node = rclpy.create_node("pose_source", context=context)
+    try:
+        pubs = {u: node.create_publisher(PoseStamped, names.uav_topic(u, names.POSE), qos.POSE)
+                for u in ("uav0", "uav1")}
+        assert _wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values())), "monitor not matched"
+
+        def pose(sec: int, nanosec: int = 0) -> PoseStamped:
+            msg = PoseStamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            msg.header.frame_id = names.MAP_FRAME
+            return msg
+
+        pubs["uav0"].publish(pose(12, 500_000_000))
+        assert _wait(lambda: monitor.snapshot()[0] == pytest.approx(12.5)), monitor.snapshot()
+        # another UAV's pose is heard by the link watch but does not set the simulated time
+        pubs["uav1"].publish(pose(40))
+        # bytes that are no PoseStamped: ignored (logged), the time stays, the monitor goes on
+        pubs["uav0"].publish(b"\x00\x01\x00\x00\x07")
+        pubs["uav0"].publish(pose(13))
+        assert _wait(lambda: monitor.snapshot()[0] == pytest.approx(13.0)), monitor.snapshot()
+        # time never runs backwards on an older (repaired, late) pose
+        pubs["uav0"].publish(pose(11))
+        time.sleep(0.5)
+        assert monitor.snapshot()[0] == pytest.approx(13.0)
+        # uav1, silent since its pose at t = 40 s: the link watch's timer declares it lost
+        assert _wait(lambda: any(e["event"] == "link_lost" for e in monitor.link_events)), monitor.link_events
+        (lost,) = [e for e in monitor.link_events if e["event"] == "link_lost"]
+        assert lost["uav_id"] == "uav1" and lost["t"] == 40.0
+    finally:
+        node.destroy_node()
+        monitor.close()
