@@ -14,15 +14,7 @@ from sar_live_view.replay import Pacer, ReplayError, recorded_topics
 from sar_live_view.stream import ClientQueues
 from sar_live_view.viz import closed_ring, detection_probability, occupancy_values, polygon_centroid
 from sar_mission.mission_config import MissionConfigError, default_mission_path, parse_mission, process_specs
-
-
-def wait_until(condition, timeout: float = 30.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.01)
-    return condition()
+from wait_testlib import wait_until
 
 
 def test_a_blocked_sender_never_blocks_offers_and_drops_are_counted_per_client_and_topic():
@@ -51,7 +43,7 @@ def test_a_blocked_sender_never_blocks_offers_and_drops_are_counted_per_client_a
     assert sum(stats[1].dropped_by_topic.values()) == stats[1].dropped
     assert set(stats[2].dropped_by_topic) == {"/b"}
     release.set()
-    assert wait_until(lambda: queues.queued() == 0)
+    assert wait_until(lambda: queues.queued() == 0, 30.0)
     # the newest messages are kept: the last 5 of client 2 are b95..b99
     assert [d for c, _, d in sent if c == 2][-5:] == [b"b%d" % i for i in range(95, 100)]
     queues.close()
@@ -88,7 +80,7 @@ def test_round_robin_between_clients():
     for i in range(10):
         queues.offer("/t", b"m", i)
     gate.set()
-    assert wait_until(lambda: len(order) == 20)
+    assert wait_until(lambda: len(order) == 20, 30.0)
     # after the first message (taken before the gate), no client gets two in a row while both wait
     assert all(a != b for a, b in zip(order[1:-1], order[2:-1]))
     queues.close()

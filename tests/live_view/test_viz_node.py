@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import subprocess
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -14,20 +13,12 @@ from ros_testlib import RosSession
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
+from wait_testlib import wait_until
 
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[2]
 EXECUTABLE = REPO / "ros2_ws" / "install" / "sar_live_view" / "lib" / "sar_live_view" / "viz_node"
-
-
-def wait_until(condition, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.05)
-    return condition()
 
 
 @pytest.fixture()

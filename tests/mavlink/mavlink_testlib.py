@@ -11,17 +11,9 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from mavlink_bridge.session import AutopilotSession, SessionConfig  # noqa: E402
 from sim_uav.px4_sim import VehicleSim  # noqa: E402
+from wait_testlib import wait_until  # noqa: E402,F401 - the MAVLink tests' wait, from the shared one
 
 HOST = "127.0.0.1"
-
-
-def wait_until(predicate, timeout: float, poll: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(poll)
-    return bool(predicate())
 
 
 def home_known(session) -> bool:

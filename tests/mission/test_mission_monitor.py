@@ -9,17 +9,9 @@ import pytest
 
 from sar_mission.harness import MissionMonitor
 from sar_mission.link_watch import LinkWatch
+from wait_testlib import wait_until
 
 pytestmark = pytest.mark.slow
-
-
-def _wait(predicate, timeout: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
 
 
 def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_context):
@@ -36,7 +28,7 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
     try:
         pubs = {u: node.create_publisher(PoseStamped, names.uav_topic(u, names.POSE), qos.POSE)
                 for u in ("uav0", "uav1")}
-        assert _wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values())), "monitor not matched"
+        assert wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 20.0), "monitor not matched"
 
         def pose(sec: int, nanosec: int = 0) -> PoseStamped:
             msg = PoseStamped()
@@ -45,19 +37,19 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
             return msg
 
         pubs["uav0"].publish(pose(12, 500_000_000))
-        assert _wait(lambda: monitor.snapshot()[0] == pytest.approx(12.5)), monitor.snapshot()
+        assert wait_until(lambda: monitor.snapshot()[0] == pytest.approx(12.5), 20.0), monitor.snapshot()
         # another UAV's pose is heard by the link watch but does not set the simulated time
         pubs["uav1"].publish(pose(40))
         # bytes that are no PoseStamped: ignored (logged), the time stays, the monitor goes on
         pubs["uav0"].publish(b"\x00\x01\x00\x00\x07")
         pubs["uav0"].publish(pose(13))
-        assert _wait(lambda: monitor.snapshot()[0] == pytest.approx(13.0)), monitor.snapshot()
+        assert wait_until(lambda: monitor.snapshot()[0] == pytest.approx(13.0), 20.0), monitor.snapshot()
         # time never runs backwards on an older (repaired, late) pose
         pubs["uav0"].publish(pose(11))
         time.sleep(0.5)
         assert monitor.snapshot()[0] == pytest.approx(13.0)
         # uav1, silent since its pose at t = 40 s: the link watch's timer declares it lost
-        assert _wait(lambda: any(e["event"] == "link_lost" for e in monitor.link_events)), monitor.link_events
+        assert wait_until(lambda: any(e["event"] == "link_lost" for e in monitor.link_events), 20.0), monitor.link_events
         (lost,) = [e for e in monitor.link_events if e["event"] == "link_lost"]
         assert lost["uav_id"] == "uav1" and lost["t"] == 40.0
     finally:
