@@ -334,6 +334,9 @@ class TerrainMpc:
             with self._quiet():
                 self._qp = ca.conic("mpc_qp", c.solver,
                                     {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(self.n_con, nv)}, opts)
+            # H and A never change: converted to casadi once, not at every call (converting the
+            # numpy matrices took half of a 0.3 ms DAQP call on the 2-core machine)
+            self._hess_dm, self._a_dm = ca.DM(self._hess), ca.DM(self._a)
             self._nlp = None
             return
         # IPOPT: decision y, mapped to x = (v, w, slack); objective 0.5 x'Hx + g'x, g a parameter.
@@ -556,7 +559,7 @@ class TerrainMpc:
         x0 = np.clip(x0, lbx, ubx)
         if self._qp is not None:
             with self._quiet():
-                sol = self._qp(h=self._hess, g=g, a=self._a, lba=lba, uba=uba, lbx=lbx, ubx=ubx, x0=x0)
+                sol = self._qp(h=self._hess_dm, g=g, a=self._a_dm, lba=lba, uba=uba, lbx=lbx, ubx=ubx, x0=x0)
             stats = self._qp.stats()
             x = np.asarray(sol["x"]).reshape(-1)
         elif c.formulation == "nlp":
