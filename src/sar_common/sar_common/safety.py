@@ -162,6 +162,7 @@ class SetpointGuard:
         if limits.geofence is not None:
             self._fence = allowed_area(limits.geofence, limits.no_fly_zones, limits.margin)
             shapely.prepare(self._fence)
+            self._fence_boundary = self._fence.boundary  # shapely builds it anew at each access
 
     # --- public -----------------------------------------------------------
     @property
@@ -172,7 +173,8 @@ class SetpointGuard:
         """Whether points lie inside the (shrunk) geofence; all True without a fence."""
         if self._fence is None:
             return np.ones(np.broadcast(np.asarray(x), np.asarray(y)).shape, dtype=bool)
-        return shapely.contains_xy(self._fence, x, y) | shapely.intersects_xy(self._fence.boundary, x, y)
+        # on the boundary counts as inside: a point intersects the polygon (one prepared test)
+        return shapely.intersects_xy(self._fence, x, y)
 
     def check(self, position: np.ndarray, velocity: np.ndarray, yaw_rate: float) -> GuardResult:
         """A safe version of the setpoint ``velocity`` (3,), ``yaw_rate`` at ``position`` (3,)."""
@@ -269,7 +271,7 @@ class SetpointGuard:
 
     def _nearest_boundary_point(self, xy: np.ndarray) -> np.ndarray:
         """Nearest point of the allowed area's boundary: the fence or a no-fly zone's edge."""
-        point = shapely.ops.nearest_points(self._fence.boundary, Point(float(xy[0]), float(xy[1])))[0]
+        point = shapely.ops.nearest_points(self._fence_boundary, Point(float(xy[0]), float(xy[1])))[0]
         return np.array([point.x, point.y])
 
     def _predicted_path(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
