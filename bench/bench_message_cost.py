@@ -9,10 +9,10 @@ graph's odometry readers do). Each process reports its CPU seconds (all threads,
 included) per message from the first message on.
 
 A lockstep step of the default mission publishes 3 messages (clock, odometry, setpoint)
-and delivers them 11 times (5 clock readers: the planner, the viz node, the recorder's
-clock and its recording, the harness's monitor; 4 odometry readers; the setpoint to the
-simulator and the recorder), and every fifth step pose (to the viz node and the recorder)
-and tf (to the recorder), sim_uav's pose_period being 0.5 s: with the per-message figures
+and delivers them 5 times (the clock to the recorder; the odometry to the controller and
+the recorder; the setpoint to the simulator and the recorder), and every fifth step the
+pose (to the planner, the coverage node, the viz node, the harness's monitor and the
+recorder) and tf (to the recorder), sim_uav's pose_period being 0.5 s: with the per-message figures
 printed here, that is the graph's messaging cost per simulated step, beside the nodes' own
 work (bench/bench_core_loop.py). Absolute figures differ between machines: compare them
 side by side, and with bench/bench_mpc.py and bench/sim_uav_steps.py.

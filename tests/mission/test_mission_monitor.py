@@ -15,6 +15,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_context):
+    import rclpy
     from geometry_msgs.msg import PoseStamped
 
     from sar_common import names
@@ -22,13 +23,12 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
 
     context, domain = new_ros_context()
     monitor = MissionMonitor(domain, sim_uav_id="uav0", link_watch=LinkWatch(["uav1"]))
-    import rclpy
-
     node = rclpy.create_node("pose_source", context=context)
     try:
         pubs = {u: node.create_publisher(PoseStamped, names.uav_topic(u, names.POSE), qos.POSE)
                 for u in ("uav0", "uav1")}
-        assert wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 20.0), "monitor not matched"
+        matched = lambda: all(p.get_subscription_count() >= 1 for p in pubs.values())  # noqa: E731
+        assert wait_until(matched, 20.0), "monitor not matched"
 
         def pose(sec: int, nanosec: int = 0) -> PoseStamped:
             msg = PoseStamped()
@@ -49,7 +49,8 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
         time.sleep(0.5)
         assert monitor.snapshot()[0] == pytest.approx(13.0)
         # uav1, silent since its pose at t = 40 s: the link watch's timer declares it lost
-        assert wait_until(lambda: any(e["event"] == "link_lost" for e in monitor.link_events), 20.0), monitor.link_events
+        lost_heard = lambda: any(e["event"] == "link_lost" for e in monitor.link_events)  # noqa: E731
+        assert wait_until(lost_heard, 20.0), monitor.link_events
         (lost,) = [e for e in monitor.link_events if e["event"] == "link_lost"]
         assert lost["uav_id"] == "uav1" and lost["t"] == 40.0
     finally:
