@@ -14,6 +14,9 @@ one more for module fixtures and tests that need several), so that a node a prev
 left behind in the same worker cannot reach the next test's. ``context`` is an rclpy context
 on such a domain, ``new_ros_context`` makes as many as a test needs.
 
+Every participant of the suite runs with the project's Fast DDS profile (as the harness's
+nodes do; ``sar_common.dds_profile``) unless the caller's environment names one.
+
 Needs root (CI and the development machines run as root). Without it, a parallel run stops
 at once with the reason; ``-n 0`` (or a plain ``python -m pytest``) runs serially as before.
 """
@@ -93,6 +96,12 @@ def pytest_configure(config: pytest.Config) -> None:
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if worker:
         _own_network_namespace(worker)
+    # Every participant of the suite (this process's and the nodes it starts) gets the Fast
+    # DDS profile the harness gives its nodes, unless the caller chose one: its 0.5 s
+    # announcements spare the tests' late starters the default's 0-3 s discovery waits.
+    from sar_common.dds_profile import with_default_profile
+
+    with_default_profile(os.environ)
 
 
 def _time_budget(item: pytest.Item, default: float) -> float:

@@ -45,6 +45,7 @@ def launch_module(monkeypatch):
     stubs["launch"].LaunchDescription = _Recorded
     stubs["launch.actions"].DeclareLaunchArgument = _Recorded
     stubs["launch.actions"].OpaqueFunction = _Recorded
+    stubs["launch.actions"].SetEnvironmentVariable = _Recorded
     stubs["launch.substitutions"].LaunchConfiguration = _LaunchConfiguration
     stubs["launch_ros.actions"].Node = _Recorded
     for name, module in stubs.items():
@@ -57,13 +58,19 @@ def launch_module(monkeypatch):
     return module
 
 
-def _graph(module, mission: Path, run_dir: Path) -> dict[tuple[str, str], dict]:
+def _actions(module, mission: Path, run_dir: Path) -> list[_Recorded]:
     _LaunchConfiguration.values = {"mission": str(mission), "run_dir": str(run_dir), "live": "false"}
     description = module.generate_launch_description()
     (opaque,) = [a for a in description.args[0] if a.kwargs.get("function")]
+    return opaque.kwargs["function"](None)
+
+
+def _graph(module, mission: Path, run_dir: Path) -> dict[tuple[str, str], dict]:
     graph = {}
-    for node in opaque.kwargs["function"](None):
+    for node in _actions(module, mission, run_dir):
         kw = node.kwargs
+        if "package" not in kw:  # an environment variable
+            continue
         merged: dict = {}
         for entry in kw["parameters"]:
             if isinstance(entry, str):  # a package's default YAML file
@@ -113,3 +120,16 @@ def test_mavlink_graph_has_a_bridge_per_uav_and_no_simulator(launch_module, tmp_
     assert bridge["connection_url"] == url and bridge["uav_id"] == "uav0"
     assert all(params.get("use_sim_time") is False for params in graph.values())
     assert graph[("", "mcap_recorder")]["log_time_from"] == "node_clock"  # system time: there is no /clock
+
+
+def test_nodes_get_the_projects_dds_profile_unless_the_user_chose_one(launch_module, tmp_path: Path,
+                                                                      monkeypatch) -> None:
+    from sar_common.dds_profile import PROFILE_FILE, PROFILE_VARIABLES
+
+    mission = _mission(tmp_path, "sim", {})
+    for key in PROFILE_VARIABLES:
+        monkeypatch.delenv(key, raising=False)
+    environment = [a.args for a in _actions(launch_module, mission, tmp_path / "run") if "package" not in a.kwargs]
+    assert environment == [("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE_FILE))]
+    monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", "/etc/my_profile.xml")
+    assert [a for a in _actions(launch_module, mission, tmp_path / "run") if "package" not in a.kwargs] == []

@@ -9,7 +9,13 @@
     repaired within a tenth of a second, also on rare topics such as /search/status, so
     nothing published before the mission stops is missing from the recording, and a
     writer waiting for its readers' acknowledgements (replay - -wait-for-acks) waits a
-    tenth of a second, not three.
+    tenth of a second, not three;
+  - a participant announcement every 0.5 s instead of 3 s: when the first exchange between a
+    new participant and the others misses (here about one start in four), discovery waits
+    for the next announcement, up to 3 s, and a mission's start waits for three discoveries in
+    a row (recorder, simulator, harness). bench/bench_discovery.py, 15 starts of a late
+    subscriber: its first latched sample after 0.13 s mean, 0.52 s at worst, against 0.61 s
+    and 2.8 s with Fast DDS's defaults; an idle participant's CPU 2.7 against 1.5 ms a second.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -26,6 +32,14 @@
     </transport_descriptors>
     <participant profile_name="sar_participant" is_default_profile="true">
       <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>500000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
         <userTransports>
           <transport_id>sar_shm</transport_id>
           <transport_id>sar_udp</transport_id>

@@ -16,7 +16,7 @@ use ``run_mission --autopilot mavlink`` for that).
 from pathlib import Path
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -29,7 +29,8 @@ def _nodes(context, *args, **kwargs):
     run_dir = Path(LaunchConfiguration("run_dir").perform(context)).expanduser().resolve()
     live = LaunchConfiguration("live").perform(context).lower() in ("1", "true")
     # the harness's graph (mission_config.process_specs), every node in its own process
-    return role_actions(mission_file, run_dir, "all", [], [], Node, None, package_default_files, live=live)
+    return role_actions(mission_file, run_dir, "all", [], [], Node, SetEnvironmentVariable, package_default_files,
+                        live=live)
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -463,6 +463,10 @@ def run_mission(
         use_profile(os.environ, profile)
     else:
         with_default_profile(env)
+        # the monitor's participant too: with Fast DDS's 3 s announcements it could discover
+        # the recorder and the simulator seconds late (a process that made a participant
+        # already keeps the profile it had)
+        with_default_profile(os.environ)
     env.setdefault("MPLCONFIGDIR", str(run_dir / ".mplconfig"))
     run_id = f"{config.name}-{uuid.uuid4().hex[:8]}"
     end_time = config.end_time()

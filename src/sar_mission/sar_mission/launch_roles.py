@@ -7,10 +7,11 @@ so this module imports neither ``launch`` nor ``launch_ros``.
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Callable
 
-from sar_common.dds_profile import PROFILE_VARIABLES
+from sar_common.dds_profile import PROFILE_FILE, PROFILE_VARIABLES
 from sar_mission.link_profile import write_link_profile
 from sar_mission.mission_config import (
     ONBOARD_RECORDER,
@@ -65,7 +66,8 @@ def role_launch_description(role: str, launch: Any, actions: Any, substitutions:
 def role_actions(mission_file: str, run_dir: Path, role: str, uavs: list[str], peers: list[str],
                  node: Callable[..., Any], set_environment: Callable[..., Any] | None,
                  default_params: Callable[[str, str], list[str]], live: bool = False) -> list[Any]:
-    """Environment actions for the link profile (with ``peers``), then one ``node(...)`` per
+    """Environment actions for the link profile (with ``peers``; without, the project's
+    profile unless the environment names one), then one ``node(...)`` per
     process of this host, parameters: package defaults < mission implied < ``nodes:``.
     The graph is mission_config's (:func:`role_process_specs`), the one the harness starts;
     ``live`` adds the Foxglove server whatever the mission says."""
@@ -82,6 +84,9 @@ def role_actions(mission_file: str, run_dir: Path, role: str, uavs: list[str], p
         profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
         actions += [set_environment(key, str(profile))
                     for key in PROFILE_VARIABLES]
+    elif set_environment is not None and not any(os.environ.get(key) for key in PROFILE_VARIABLES):
+        # the harness's profile for its nodes (sar_common.dds_profile), unless the user chose one
+        actions.append(set_environment(PROFILE_VARIABLES[0], str(PROFILE_FILE)))
     for spec in specs:
         kwargs = {}
         if spec.namespace:
