@@ -3,8 +3,6 @@
 link watch hears each aircraft through its pose."""
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from sar_mission.harness import MissionMonitor
@@ -44,9 +42,12 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
         pubs["uav0"].publish(b"\x00\x01\x00\x00\x07")
         pubs["uav0"].publish(pose(13))
         assert wait_until(lambda: monitor.snapshot()[0] == pytest.approx(13.0), 20.0), monitor.snapshot()
-        # time never runs backwards on an older (repaired, late) pose
+        # bytes that are no PoseStamped were not counted as a pose heard
+        assert monitor.poses_heard["uav0"] == 2
+        assert wait_until(lambda: monitor.poses_heard["uav1"] == 1, 20.0), monitor.poses_heard
+        # time never runs backwards on an older (repaired, late) pose: once it is taken
         pubs["uav0"].publish(pose(11))
-        time.sleep(0.5)
+        assert wait_until(lambda: monitor.poses_heard["uav0"] == 3, 20.0), monitor.poses_heard
         assert monitor.snapshot()[0] == pytest.approx(13.0)
         # uav1, silent since its pose at t = 40 s: the link watch's timer declares it lost
         lost_heard = lambda: any(e["event"] == "link_lost" for e in monitor.link_events)  # noqa: E731

@@ -21,6 +21,7 @@ import sys
 import threading
 import time
 import uuid
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -253,6 +254,7 @@ class MissionMonitor:
         self._wall_clock = bool(uav_ids)
         self._first_pose: float | None = None  # monotonic wall time (wall-clock missions)
         self._lock = threading.Lock()
+        self.poses_heard: Counter[str] = Counter()  # decoded poses per UAV id, those ignored not counted
         self._anchor_event = threading.Event()
         self.terrain = None  # (GridSpec, elevation, GeoAnchor) of /terrain/elevation (MAVLink missions)
         self._terrain_event = threading.Event()
@@ -317,6 +319,7 @@ class MissionMonitor:
                     return
                 stamp = time_to_seconds(msg.header.stamp)
                 with self._lock:
+                    self.poses_heard[uav_id] += 1
                     if self._wall_clock and self._first_pose is None:
                         self._first_pose = time.monotonic()
                     if not self._wall_clock and uav_id == sim_uav_id:
