@@ -203,3 +203,38 @@ def test_nan_state_gives_a_hover_setpoint():
         cmd = controller.step(VehicleState(0.2, np.array([0.0, 0.0, 60.0]), np.zeros(3), 0.0), lib.DT)
         assert cmd.mode in ("mpc", "simple") and np.all(np.isfinite(cmd.velocity))
         assert controller.stats.hovers == 2
+
+
+def test_take_off_from_the_ground_climbs_without_solving_then_the_mpc_flies():
+    """From the ground (below the minimum height, where no plan exists) the controller climbs
+    in mode take_off without a solve or a fallback, the guard's climb counted apart; from
+    the first step at the minimum the MPC flies, and a later dip below it is no take-off."""
+    from mpc_controller.controller import TAKE_OFF, VehicleState
+    from mpc_controller.node_status import OK, WARN, level_and_message
+
+    limits = uav_limits("matrice_210_v2")
+    controller = MpcTrackingController(limits)
+    ground = 12.0
+    trace = lib.fly(controller, lib.flat(GRID, ground), lib.straight_route(), np.array([0.0, 0.0, ground]), 30.0)
+    climbing = [m == TAKE_OFF for m in trace.modes]
+    n = controller.stats.take_off_steps
+    assert n > 0 and climbing == [True] * n + [False] * (len(climbing) - n)  # one phase, at the start
+    agl_at_steps = trace.height_above_terrain[:-1]
+    assert np.all(agl_at_steps[:n] < H_MIN) and agl_at_steps[n] >= H_MIN
+    assert np.all(np.hypot(trace.setpoint[:n, 0], trace.setpoint[:n, 1]) < 1e-9)  # straight up
+    assert controller.stats.fallbacks == 0 and controller.stats.solves > 0
+    assert set(trace.modes[n:]) == {"mpc"}
+    during = sum(len(notes) for notes in trace.interventions[:n])
+    assert during > 0 and controller.stats.take_off_interventions == during
+    assert controller.guard.total_interventions >= during
+    lib.assert_trace_within_limits(trace, limits)
+    # the status of a take-off step: OK while the guard only keeps it climbing
+    dip = controller.step(VehicleState(30.0, np.array([0.0, 0.0, ground + 10.0]), np.zeros(3), 0.0), 0.1)
+    assert dip.mode != TAKE_OFF  # below the minimum again, after it was above: no take-off
+    assert level_and_message(dip)[0] == WARN  # the guard's brake and climb
+    fresh = MpcTrackingController(limits)
+    fresh.set_terrain(lib.flat(GRID, ground))
+    fresh.set_route(lib.straight_route())
+    first = fresh.step(VehicleState(0.0, np.array([0.0, 0.0, ground]), np.zeros(3), 0.0), 0.1)
+    assert first.mode == TAKE_OFF and level_and_message(first) == (
+        OK, "take_off (climbing to the minimum height above the terrain)")

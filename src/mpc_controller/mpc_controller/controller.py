@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -40,6 +40,7 @@ from mpc_controller.mpc import MpcConfig, MpcPlan, MpcState, TerrainMpc
 from mpc_controller.route_tracking import Route, Terrain, follow_route, route_deviation, terrain_profile
 
 EPOCH_EPS = 1e-6  # [s] tolerance on stamps (they come as integer nanoseconds)
+TAKE_OFF = "take_off"  # the mode (and plan status) of the climb to the minimum height after the start
 
 
 def planning_epoch(t: float, period: float) -> float:
@@ -162,6 +163,8 @@ class ControllerStats:
     steps: int = 0
     solves: int = 0
     fallbacks: int = 0
+    take_off_steps: int = 0                 # below the minimum height since the start: climbing, no MPC
+    take_off_interventions: int = 0         # the guard's interventions in those steps
     hovers: int = 0
     last_status: str = ""
     last_solve_time: float = math.nan
@@ -282,6 +285,7 @@ class MpcTrackingController(RouteController):
         self.mpc = TerrainMpc(uav, self.config)
         self._plan: MpcPlan | None = None
         self._plan_t = -math.inf
+        self._taking_off = True  # until the vehicle is first at or above the minimum height
 
     def _inputs_changed(self) -> None:
         self._force_replan = True
@@ -330,6 +334,8 @@ class MpcTrackingController(RouteController):
                  plan: MpcPlan | None, replanned: bool) -> Command:
         # What was commanded (after the guard) becomes the start of the next plan.
         result, height = self._apply_guard(state, velocity, yaw_rate)
+        if mode == TAKE_OFF:
+            self.stats.take_off_interventions += len(result.interventions)
         if result.intervened and any(n not in ("yaw_rate_limit",) for n in result.interventions):
             self._force_replan = True
         return Command(result.velocity, result.yaw_rate, mode, result, plan, replanned, height)
@@ -354,8 +360,26 @@ class MpcTrackingController(RouteController):
         tau = self.settings.response_time
         return self._cmd_vh, self._cmd_vz, z + tau * (measured_z - self._cmd_vz), tau * (along - self._cmd_vh)
 
+    def _below_minimum_since_start(self, state: VehicleState) -> bool:
+        """The take-off: from the start until the vehicle is first at or above the minimum
+        height above the terrain below it (unknown terrain ends it: the MPC and guard judge)."""
+        if self._taking_off:
+            height = float(state.position[2] - self.terrain.height(float(state.position[0]), float(state.position[1])))
+            self._taking_off = height < self.min_height
+        return self._taking_off
+
     def _speeds(self, state: VehicleState, dt: float, projection) -> tuple[float, float, str, MpcPlan | None, bool]:
         assert self.route is not None and self.terrain is not None
+        if self._below_minimum_since_start(state):
+            # No plan can keep a minimum the vehicle is still below: every solve would be
+            # infeasible and end in the brake-and-climb fallback. Climb with that plan at
+            # once, counted as take-off steps, not as solves and fallbacks.
+            v_h0, v_z0, z0, _ = self._initial_state(state)
+            self._plan = replace(self.mpc.fallback_plan(MpcState(z0, v_h0, v_z0)), status=TAKE_OFF)
+            self._plan_t = state.t
+            self.stats.take_off_steps += 1
+            v_h, v_z = self._plan.velocity_at(dt)
+            return v_h, v_z, TAKE_OFF, self._plan, True
         if self._plan is None:
             due = "first"
         elif self._force_replan:

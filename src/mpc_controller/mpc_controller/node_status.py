@@ -6,9 +6,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from sar_common.safety import INTERVENTIONS
+from sar_common.safety import INTERVENTIONS, MIN_HEIGHT
 
-from mpc_controller.controller import Command
+from mpc_controller.controller import TAKE_OFF, Command
 
 OK, WARN, ERROR = 0, 1, 2
 
@@ -26,9 +26,12 @@ class StepCounters:
 
 
 def level_and_message(command: Command) -> tuple[int, str]:
-    """WARN for a fallback or a guard intervention, ERROR for a hover."""
+    """WARN for a fallback or a guard intervention, ERROR for a hover; OK for the take-off's
+    climb, whose guard keeps the vehicle climbing to the minimum height it starts below."""
     if command.mode == "hover":
         return ERROR, "hover (no usable odometry or a failed step)"
+    if command.mode == TAKE_OFF and (command.guard is None or set(command.guard.interventions) <= {MIN_HEIGHT}):
+        return OK, "take_off (climbing to the minimum height above the terrain)"
     if command.mode == "fallback" or (command.guard is not None and command.guard.intervened):
         return WARN, command.mode
     return OK, command.mode
@@ -45,6 +48,8 @@ def status_values(stamp_s: float, command: Command, controller: Any, counters: S
         ("steps", str(counters.steps)),
         ("solves", str(stats.solves)),
         ("fallbacks", str(stats.fallbacks)),
+        ("take_off_steps", str(stats.take_off_steps)),
+        ("take_off_interventions", str(stats.take_off_interventions)),
         ("hovers", str(stats.hovers)),
         ("nan_odometry", str(counters.nan_odometry)),
         ("undecodable_odometry", str(counters.undecodable_odometry)),

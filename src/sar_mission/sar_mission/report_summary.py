@@ -28,7 +28,8 @@ summary.json layout (units in the key names; null where a quantity is unavailabl
                 horizontal_accel_magnitude_m_s2 {max}, vertical_accel_m_s2 {min, max, limit_min,
                 limit_max}, turn_rate_rad_s {max, limit_max}, height_above_terrain_m {min, mean,
                 limit_min, goal, mean_minus_goal}, altitude_m {max, limit_max}, no_fly_time_s,
-                max_outside_flight_area_m, controller {solves, fallbacks, guard_interventions,
+                max_outside_flight_area_m, controller {solves, fallbacks, take_off_steps,
+                guard_interventions, take_off_interventions (those of the take-off's steps),
                 solver_status, solve_time_ms {mean, p95, max}} (keys present only if published)
     violations: [{uav, quantity, bound, value, limit, time_s, first_time_s, samples}]  (empty when
                 all good; value/time_s: the worst sample, first_time_s: the first one beyond)
@@ -108,7 +109,7 @@ def _controller_summary(run: RunData, uav: str) -> dict | None:
     if series is None:
         return None
     out: dict[str, Any] = {}
-    for key in ("solves", "fallbacks", "guard_interventions"):
+    for key in ("solves", "fallbacks", "take_off_steps", "guard_interventions", "take_off_interventions"):
         if key in series.values and np.isfinite(series.values[key]).any():
             out[key] = int(series.values[key][np.isfinite(series.values[key])][-1])
     if "solver_status" in series.last:
