@@ -52,4 +52,6 @@ def test_upload_read_back_and_breach(sim_factory, session_factory):
         assert wait_until(lambda: sim.counters["fence_breaches"] == 1, 10.0), (sim.state, sim.mode_name)
         assert sim.mode_name == "AUTO.LOITER" and 19.0 < sim.state.x < 23.0
         assert wait_until(lambda: bool(s.suspended_reason), 2.0)  # the session lets go, no fight
-    assert any("Geofence violated" in tx for _, tx in s.events)
+    # the autopilot's STATUSTEXT: the session hands its events to a thread of their own
+    # (event_dispatch), so the event can come after the heartbeat that suspended it
+    assert wait_until(lambda: any("Geofence violated" in tx for _, tx in s.events), 5.0), s.events
