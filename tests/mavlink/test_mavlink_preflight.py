@@ -90,8 +90,10 @@ def test_session_gives_up_on_a_denying_autopilot(session_factory):
             n = len(peer.requests(mavlink.MAV_CMD_DO_SET_MODE, main_mode=6))
             assert n == 3
             assert not wait_until(lambda: len(peer.requests(mavlink.MAV_CMD_DO_SET_MODE, main_mode=6)) > n, 2.0)
+            # the events come through their own thread (event_dispatch), in order: "gave up" last
+            gave_up = lambda: any(lv == "error" and "gave up" in tx for lv, tx in s.events)  # noqa: E731
+            assert wait_until(gave_up, 10.0), s.events
             assert sum(lv == "warn" and "entering offboard refused" in tx for lv, tx in s.events) == 2
-            assert any(lv == "error" and "gave up" in tx for lv, tx in s.events)
             peer.deny_offboard = False        # the operator fixed it and engages again
             assert s.start_offboard(timeout=5.0) and not s.control_error
     finally:
