@@ -107,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lrf", type=float, default=0.01, help="final learning rate as a fraction of lr0")
     ap.add_argument("--warmup-epochs", type=float, default=1.0,
                     help="0 when continuing: the warm-up's bias lr of 0.1 would wreck trained weights")
+    ap.add_argument("--close-mosaic", type=int, default=2,
+                    help="epochs at the end without mosaic (the tiles as the detector meets them)")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--onnx", action="store_true", help="also export <out>.onnx")
     ap.add_argument("--smoke", action="store_true", help="tiny dataset, 1 epoch, small images (CI)")
@@ -138,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         res = train(a.data, a.out, a.epochs, a.imgsz, a.batch, a.seed, export_onnx=a.onnx, threads=a.threads,
                     project=project, nbs=a.nbs, init=a.init, warmup_epochs=a.warmup_epochs,
-                    lr0=a.lr0, lrf=a.lrf, name="train2" if a.init else "train")
+                    close_mosaic=a.close_mosaic, lr0=a.lr0, lrf=a.lrf, name="train2" if a.init else "train")
     for k, v in res.items():
         print(f"{k}: {v}")
     return 0
