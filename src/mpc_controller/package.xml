@@ -15,7 +15,6 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-casadi-pip</exec_depend>
   <exec_depend>python3-shapely</exec_depend>
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from sar_common.grid import GridSpec
 
 from mpc_controller.route_tracking import (
-    Route, Terrain, commanded_yaw_rate, desired_course, follow_route, terrain_profile,
+    Route, Terrain, commanded_yaw_rate, desired_course, follow_route, running_max, terrain_profile,
 )
 
 
@@ -154,3 +154,18 @@ def test_envelope_tangents_bound_the_terrain_everywhere(seed, slope, guess_frac)
     e = max(ag[0] + slope * guess, bg[0] - slope * guess, fg[0])
     exact = np.max(prof.height - slope * np.maximum(0.0, np.abs(guess - prof.s) - radius - 2 * prof.spacing))
     assert e <= exact + 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=120), st.integers(0, 40))
+def test_running_max_is_scipys_maximum_filter1d_with_nearest_ends(values, half):
+    from scipy.ndimage import maximum_filter1d  # the reference the controller no longer imports
+
+    x = np.array(values)
+    np.testing.assert_array_equal(running_max(x, 2 * half + 1), maximum_filter1d(x, size=2 * half + 1, mode="nearest"))
+
+
+def test_running_max_refuses_an_even_or_empty_window():
+    for width in (0, 2, -1):
+        with pytest.raises(ValueError, match="odd window"):
+            running_max(np.zeros(5), width)

@@ -77,6 +77,18 @@ def test_one_nadir_camera_orientation(yaw):
     np.testing.assert_allclose(sensing.rotation_from_quaternion(q), sensing.nadir_optical_rotation(yaw), atol=1e-12)
 
 
+def test_one_quaternion_to_matrix_is_scipys_rotation_and_refuses_zero_and_nan():
+    from scipy.spatial.transform import Rotation  # the independent reference (the nodes no longer import it)
+
+    rng = np.random.default_rng(3)
+    for q in rng.normal(size=(500, 4)) * rng.uniform(0.01, 10.0, size=(500, 1)):  # not unit: normalised first
+        np.testing.assert_allclose(frames.rotation_from_quaternion(q), Rotation.from_quat(q).as_matrix(), atol=1e-12)
+    assert sensing.rotation_from_quaternion is frames.rotation_from_quaternion is mav_frames.rotation_from_quaternion
+    for bad in ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1e-9], [math.nan, 0.0, 0.0, 1.0], [math.inf, 0.0, 0.0, 1.0]):
+        with pytest.raises(ValueError, match="invalid orientation quaternion"):
+            frames.rotation_from_quaternion(bad)
+
+
 def test_time_conversions_are_exact():
     for ns in (0, 1, 999_999_999, 1_000_000_000, 123_456_789_012_345_678):
         stamp = state_msgs.ns_to_time(ns)

@@ -59,9 +59,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from sar_common.frames import camera_optical_orientation
+from sar_common.frames import camera_optical_orientation, rotation_from_quaternion
 from sar_common.grid import GridSpec
 from sar_common.presets import CameraSpec
 
@@ -89,15 +88,6 @@ def nadir_optical_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """Quaternion ``(x, y, z, w)`` of :func:`nadir_optical_rotation` (for ``camera_pose.orientation``):
     the one nadir camera orientation, :func:`sar_common.frames.camera_optical_orientation`."""
     return camera_optical_orientation(float(yaw))
-
-
-def rotation_from_quaternion(q) -> np.ndarray:
-    """Rotation matrix of a quaternion ``(x, y, z, w)``; it is normalised, a zero or NaN one is refused."""
-    q = np.asarray(q, dtype=float).reshape(4)
-    norm = float(np.linalg.norm(q))
-    if not np.isfinite(norm) or norm < 1e-6:
-        raise ValueError(f"invalid orientation quaternion {q.tolist()} (zero or not finite)")
-    return Rotation.from_quat(q / norm).as_matrix()
 
 
 def _as_rotation(orientation, yaw: float) -> np.ndarray:

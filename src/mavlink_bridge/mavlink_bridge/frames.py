@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from sar_common.frames import heading_body_twist, yaw_quaternion
+from sar_common.frames import heading_body_twist, rotation_from_quaternion, yaw_quaternion
 from sar_common.geodesy import GeoAnchor
 
 # POSITION_TARGET_TYPEMASK bits (MAVLink common.xml); each bit set = field ignored.
@@ -203,22 +203,6 @@ def _quat_from_rot(rot: np.ndarray) -> tuple[float, float, float, float]:
     if w < 0.0:
         n = -n
     return x / n, y / n, z / n, w / n
-
-
-def rotation_from_quaternion(q) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) -> 3x3 rotation matrix."""
-    x, y, z, w = (float(c) for c in q)
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if not (n > 0.0 and math.isfinite(n)):
-        raise ValueError(f"invalid quaternion {q}")
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def attitude_ned_to_enu_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:

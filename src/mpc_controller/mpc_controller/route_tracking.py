@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d
 
 from sar_common.geodesy import wrap_angle
 from sar_common.grid import GridSpec
@@ -203,6 +202,16 @@ def desired_course(projection: Projection, lookahead: float) -> float:
     return float(wrap_angle(projection.heading - math.atan2(projection.lateral_error, lookahead)))
 
 
+def running_max(values: np.ndarray, width: int) -> np.ndarray:
+    """Maximum over the centred window of odd ``width`` at every sample, the ends extended
+    with the edge values (scipy.ndimage's ``maximum_filter1d(mode="nearest")``; numpy only:
+    importing scipy.ndimage was about half of the controller's start)."""
+    if width < 1 or width % 2 == 0:
+        raise ValueError(f"running_max needs an odd window width >= 1, got {width}")
+    padded = np.pad(np.asarray(values, dtype=float), width // 2, mode="edge")
+    return np.lib.stride_tricks.sliding_window_view(padded, width).max(axis=1)
+
+
 @dataclass(frozen=True)
 class TerrainProfile:
     """Terrain and curvature along the route ahead, on a regular grid of distance ``s``.
@@ -271,7 +280,7 @@ class TerrainProfile:
         if radius < 0 or slope <= 0:
             raise ValueError("envelope radius must be >= 0 and slope > 0")
         width = 2 * int(math.ceil(radius / self.spacing)) + 1
-        dilated = maximum_filter1d(self.height, size=width, mode="nearest")
+        dilated = running_max(self.height, width)
         plus = np.maximum.accumulate(dilated + slope * self.s)                  # max over sigma <= s
         minus = np.maximum.accumulate((dilated - slope * self.s)[::-1])[::-1]   # max over sigma >= s
         return TerrainEnvelope(self.s, dilated, plus, minus, slope, self.spacing)

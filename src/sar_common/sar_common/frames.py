@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from sar_common.names import MAP_FRAME
 
 Quaternion = tuple[float, float, float, float]
@@ -40,6 +42,24 @@ def yaw_quaternion(yaw: float) -> Quaternion:
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     """ENU yaw (rotation about z, ZYX convention) of the orientation ``(x, y, z, w)``."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def rotation_from_quaternion(q) -> np.ndarray:
+    """3x3 rotation matrix of the quaternion ``(x, y, z, w)``, normalised first; a zero or
+    non-finite one is refused (ValueError). The formula, not scipy's ``Rotation``: importing
+    scipy.spatial cost each node that needs this about 0.3 s of its start."""
+    x, y, z, w = (float(c) for c in np.asarray(q, dtype=float).reshape(4))
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm) or norm < 1e-6:
+        raise ValueError(f"invalid orientation quaternion {[x, y, z, w]} (zero or not finite)")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return np.array(
+        [
+            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
+            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
+            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+        ]
+    )
 
 
 def quat_multiply(a: Quaternion, b: Quaternion) -> Quaternion:

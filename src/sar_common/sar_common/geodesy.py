@@ -9,7 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
+
+# pymap3d is imported where it converts: most nodes import this module for its helpers and
+# never convert, and pymap3d (its datetime/ECI machinery) adds 50-90 ms to each node's start.
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,8 @@ class GeoAnchor:
         lat = np.asarray(latitude, dtype=float)
         lon = np.asarray(longitude, dtype=float)
         alt = np.full_like(lat, self.altitude) if altitude is None else np.asarray(altitude, dtype=float)
+        import pymap3d
+
         return pymap3d.geodetic2enu(lat, lon, alt, self.latitude, self.longitude, self.altitude)
 
     def to_geodetic(self, x, y, z=None):
@@ -42,6 +46,8 @@ class GeoAnchor:
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         z = np.zeros_like(x) if z is None else np.asarray(z, dtype=float)
+        import pymap3d
+
         return pymap3d.enu2geodetic(x, y, z, self.latitude, self.longitude, self.altitude)
 
 
