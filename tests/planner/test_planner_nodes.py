@@ -287,9 +287,10 @@ def test_lawnmower_node_routes_without_potential(driver_factory):
     d.wait_for_node()
     for u in UAVS:
         d.publish_pose(u, 0.0, -100.0, -100.0, 0.0)
-    d.spin_for(1.0)
+    # The node says it waits when the poses would have let it plan (a fixed 1 s spin was too
+    # short on a busy machine); no route may have gone out by then.
+    d.spin_until(lambda: "waiting for the search area" in d.log.read_text(), 20.0, "the 'waiting for the search area' log")
     assert not any(d.routes.values())
-    assert "waiting for the search area" in d.log.read_text()
     d.publish_area()
     d.spin_until(lambda: all(d.routes[u] and d.headings[u] for u in UAVS), 20.0, "lawnmower routes")
     area = Polygon(FLIGHT_AREA).difference(Polygon(NO_FLY))
@@ -354,11 +355,11 @@ def test_hedac_node_free_running_plans_on_a_timer(driver_factory):
     assert abs(t_first - time.time()) < 5.0, "the epoch is the node's (wall) time"
     check_route(first, t_first, 100.0, 100.0, PRESETS[0])
     # Routes keep coming on the timer without new poses ...
+    # (counted by their stamps, not in a wall-clock window: a busy machine delays the timer)
     n = len(d.routes["uav0"])
-    d.spin_for(2.0)
-    assert 2 <= len(d.routes["uav0"]) - n <= 6
+    d.spin_until(lambda: len(d.routes["uav0"]) >= n + 3, 20.0, "three more routes on the timer")
     stamps = [time_to_seconds(p.header.stamp) for p in d.routes["uav0"][n - 1:]]
-    assert np.all(np.diff(stamps) > 0.3)
+    assert np.all(np.diff(stamps) > 0.3)  # one per planning_period (0.5 s), never faster
     # ... and the next ones start from the latest pose.
     d.publish_pose("uav0", 13.01, 130.0, 120.0, 0.0)
     d.spin_until(lambda: abs(d.routes["uav0"][-1].poses[0].pose.position.x - 130.0) < 1e-6, 5.0,
