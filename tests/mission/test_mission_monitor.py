@@ -57,3 +57,22 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
     finally:
         node.destroy_node()
         monitor.close()
+
+
+def test_close_stops_the_spin_thread_before_it_destroys_the_node(new_ros_context):
+    """Destroying the node while the other thread still spins could wait forever for a
+    publisher in use (a harness hung so once after its mission, in a busy CI run)."""
+    _context, domain = new_ros_context()
+    monitor = MissionMonitor(domain, sim_uav_id="uav0", link_watch=LinkWatch(["uav1"]))
+    spinning_at_destroy = []
+    destroy = monitor._node.destroy_node
+
+    def destroy_after_checking() -> None:
+        spinning_at_destroy.append(monitor._thread.is_alive())
+        destroy()
+
+    monitor._node.destroy_node = destroy_after_checking
+    assert wait_until(lambda: monitor._thread.is_alive(), 5.0)
+    monitor.close()
+    assert spinning_at_destroy == [False]
+    assert not monitor._thread.is_alive()

@@ -55,6 +55,7 @@ ANCHOR_TIMEOUT_S = 120.0  # [wall s] for the terrain server's search area (MAVLi
 RECORDER_NODE = "mcap_recorder"
 RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the recorder to subscribe to them
 GROUND_GATE = "coverage_node"  # the simulator waits for its /search/status (sim_uav wait_for_coverage_ack)
+MONITOR_STOP_TIMEOUT_S = 10.0  # [wall s] for the monitor's spin thread to return (spin_once waits 0.1 s)
 ONBOARD_LINGER_S = 5.0  # [wall s] an aircraft's nodes stay up after the end: the ground takes the last samples
 
 
@@ -334,11 +335,12 @@ class MissionMonitor:
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
         self._executor = default_executor(self._context)
         self._executor.add_node(self._node)
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
-        while self._context.ok():
+        while not self._stop.is_set() and self._context.ok():
             try:
                 self._executor.spin_once(timeout_sec=0.1)
             except Exception:  # context shut down while spinning
@@ -397,14 +399,22 @@ class MissionMonitor:
         return missing
 
     def close(self) -> None:
+        """Stop the spin thread first, then destroy the node: destroying it while the other
+        thread spins could wait forever for a publisher still in use (a harness hung there
+        once after its mission had ended, in a busy CI run)."""
         import rclpy
 
+        self._stop.set()
+        self._thread.join(timeout=MONITOR_STOP_TIMEOUT_S)
         try:
-            self._executor.shutdown(timeout_sec=1.0)
-            self._node.destroy_node()
+            if self._thread.is_alive():  # a callback that does not return: leave the node to the exit
+                print(f"[mission] warning: the monitor's thread did not stop within {MONITOR_STOP_TIMEOUT_S:.0f} s",
+                      file=sys.stderr, flush=True)
+            else:
+                self._executor.shutdown(timeout_sec=1.0)
+                self._node.destroy_node()
         finally:
             rclpy.shutdown(context=self._context)
-        self._thread.join(timeout=2.0)
 
 
 def recorder_topic_filter(run_dir: Path) -> Callable[[str], bool]:
