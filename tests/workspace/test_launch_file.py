@@ -127,9 +127,12 @@ def test_nodes_get_the_projects_dds_profile_unless_the_user_chose_one(launch_mod
     from sar_common.dds_profile import PROFILE_FILE, PROFILE_VARIABLES
 
     mission = _mission(tmp_path, "sim", {})
+
+    def environment() -> list[tuple]:
+        return [a.args for a in _actions(launch_module, mission, tmp_path / "run") if "package" not in a.kwargs]
+
     for key in PROFILE_VARIABLES:
         monkeypatch.delenv(key, raising=False)
-    environment = [a.args for a in _actions(launch_module, mission, tmp_path / "run") if "package" not in a.kwargs]
-    assert environment == [("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE_FILE))]
+    assert environment() == [("FASTRTPS_DEFAULT_PROFILES_FILE", str(PROFILE_FILE))]
     monkeypatch.setenv("FASTDDS_DEFAULT_PROFILES_FILE", "/etc/my_profile.xml")
-    assert [a for a in _actions(launch_module, mission, tmp_path / "run") if "package" not in a.kwargs] == []
+    assert environment() == []

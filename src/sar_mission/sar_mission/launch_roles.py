@@ -11,7 +11,7 @@ import os
 from pathlib import Path
 from typing import Any, Callable
 
-from sar_common.dds_profile import PROFILE_FILE, PROFILE_VARIABLES
+from sar_common.dds_profile import PROFILE_VARIABLES, default_profile_variables
 from sar_mission.link_profile import write_link_profile
 from sar_mission.mission_config import (
     ONBOARD_RECORDER,
@@ -84,9 +84,9 @@ def role_actions(mission_file: str, run_dir: Path, role: str, uavs: list[str], p
         profile = write_link_profile(run_dir / "fastdds_link.xml", peers)
         actions += [set_environment(key, str(profile))
                     for key in PROFILE_VARIABLES]
-    elif set_environment is not None and not any(os.environ.get(key) for key in PROFILE_VARIABLES):
+    elif set_environment is not None:
         # the harness's profile for its nodes (sar_common.dds_profile), unless the user chose one
-        actions.append(set_environment(PROFILE_VARIABLES[0], str(PROFILE_FILE)))
+        actions += [set_environment(key, value) for key, value in default_profile_variables(os.environ).items()]
     for spec in specs:
         kwargs = {}
         if spec.namespace:
