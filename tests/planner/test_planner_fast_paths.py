@@ -68,3 +68,47 @@ def test_potential_point_inside_equals_the_vectorised_one_near_every_edge() -> N
     assert np.array_equal(vectorised, point)
     assert potential._interior_cells().sum() > 0.8 * potential.solver.mask.sum()  # the fast path serves most cells
     assert vectorised.any() and not vectorised.all()
+
+
+def test_wrap_angle_of_a_float_equals_the_array_arithmetic() -> None:
+    import math
+
+    from sar_common.geodesy import wrap_angle
+
+    rng = np.random.default_rng(3)
+    angles = np.concatenate([rng.uniform(-50.0, 50.0, 20000), [math.pi, -math.pi, 0.0, -0.0, 3 * math.pi,
+                                                               -3 * math.pi, 2 * math.pi, 1e-300, -1e-300, 1e10]])
+    fast = [wrap_angle(float(a)) for a in angles]
+    assert all(type(w) is float for w in fast)
+    reference = wrap_angle(angles)  # the array path
+    assert np.array_equal(np.array(fast), reference)
+    assert [math.copysign(1.0, w) for w in fast] == np.copysign(1.0, reference).tolist()
+
+
+def test_route_message_is_the_one_built_from_rclpy_objects() -> None:
+    """planner_base.route_to_path serializes the route itself: the same Path as building it
+    pose by pose from rclpy's message classes (the planner's former way)."""
+    import math
+
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
+    from rclpy.serialization import deserialize_message
+
+    from hedac_planner.planner_base import route_to_path
+    from sar_common.ros.conversions import seconds_to_time
+
+    rng = np.random.default_rng(4)
+    for count, t in ((0, 0.0), (1, 12.3), (121, 1499.9), (121, 3.0000000004)):
+        route = np.column_stack([rng.uniform(-1e4, 1e4, count), rng.uniform(-1e4, 1e4, count),
+                                 rng.uniform(-4.0, 4.0, count)])
+        expected = Path()
+        expected.header.frame_id = "map"
+        expected.header.stamp = seconds_to_time(t)
+        for k, (x, y, heading) in enumerate(route):
+            pose = PoseStamped()
+            pose.header.frame_id = "map"
+            pose.header.stamp = seconds_to_time(t + k * 0.25)
+            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+            pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * heading), math.cos(0.5 * heading)
+            expected.poses.append(pose)
+        assert deserialize_message(route_to_path(route, t, 0.25), Path) == expected

@@ -128,3 +128,39 @@ def test_a_paths_poses_walked_from_its_bytes_are_the_messages(frame_len: int) ->
     with pytest.raises(CdrDecodeError, match="nav_msgs/msg/Path"):  # a count no bytes could hold
         count_at = 4 + 8 + 4 + (frame_len + 1 + 3) // 4 * 4  # encapsulation, stamp, frame_id, padding
         decode_path_poses(data[:count_at] + struct.pack("<I", 10**6) + data[count_at + 4:])
+
+
+@pytest.mark.parametrize("frame_len", [0, 1, 3, 4, 7])
+@pytest.mark.parametrize("count", [0, 1, 4])
+def test_an_encoded_path_is_what_rclpy_reads(frame_len: int, count: int) -> None:
+    from nav_msgs.msg import Path
+    from rclpy.serialization import deserialize_message
+
+    from sar_common.cdr import decode_path_poses, encode_path
+
+    rng = np.random.default_rng(10 * frame_len + count)
+    poses = rng.uniform(-1e4, 1e4, (count, 7))
+    stamps = [int(s) for s in rng.integers(-2**31 * 10**9, 2**31 * 10**9, count)]
+    frame = "ü" * (frame_len // 2) + "f" * (frame_len % 2)  # every alignment, multi-byte UTF-8 too
+    data = encode_path(12_500_000_001, frame, poses, stamps)
+    msg = deserialize_message(data, Path)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (12, 500_000_001, frame)
+    assert len(msg.poses) == count
+    for row, stamp, pose in zip(poses, stamps, msg.poses):
+        assert (pose.header.stamp.sec, pose.header.stamp.nanosec) == divmod(stamp, 1_000_000_000)
+        assert pose.header.frame_id == frame
+        p, o = pose.pose.position, pose.pose.orientation
+        assert [p.x, p.y, p.z, o.x, o.y, o.z, o.w] == row.tolist()
+    assert decode_path_poses(data)[0] == (12, 500_000_001)
+    np.testing.assert_array_equal(decode_path_poses(data)[1], poses.reshape(-1, 7))
+
+
+def test_encode_path_refuses_poses_that_are_not_rows_of_seven() -> None:
+    from sar_common.cdr import encode_path
+
+    with pytest.raises(ValueError, match=r"\(N, 7\)"):
+        encode_path(0, "map", np.zeros((2, 3)), [0, 0])
+    with pytest.raises(ValueError, match="1 pose stamps for 2 poses"):
+        encode_path(0, "map", np.zeros((2, 7)), [0])
+    with pytest.raises(ValueError, match="CDR cannot hold"):  # seconds beyond int32
+        encode_path(2**31 * 10**9, "map", np.zeros((0, 7)), [])

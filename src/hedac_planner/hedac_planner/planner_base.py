@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import Pose, PoseStamped, Quaternion, Vector3
+from geometry_msgs.msg import PoseStamped, Vector3
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import QoSRequestedIncompatibleQoSInfo, SubscriptionEventCallbacks
@@ -35,7 +35,7 @@ from shapely.geometry.base import BaseGeometry
 from hedac_planner.epochs import EpochGate, FreeRunningEpochs
 from hedac_planner.lawnmower import search_polygon
 from hedac_planner.node_config import PlannerNodeConfig
-from sar_common import cdr, names
+from sar_common import cdr, frames, names
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos
 from sar_common.ros.conversions import polygon_from_msg, seconds_to_time, time_to_seconds
@@ -61,25 +61,12 @@ def pose_state(msg: Any) -> UavState:
     return UavState(float(x), float(y), float(yaw))
 
 
-def yaw_quaternion(yaw: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
-
-
-def route_to_path(route: np.ndarray, t: float, step: float) -> Path:
-    """nav_msgs/Path of (N, 3) rows x, y, heading; pose k stamped ``t + k * step``."""
-    path = Path()
-    path.header.frame_id = names.MAP_FRAME
-    path.header.stamp = seconds_to_time(t)
-    for k, (x, y, heading) in enumerate(np.asarray(route, dtype=float)):
-        pose = PoseStamped()
-        pose.header.frame_id = names.MAP_FRAME
-        pose.header.stamp = seconds_to_time(t + k * step)
-        pose.pose = Pose()
-        pose.pose.position.x = float(x)
-        pose.pose.position.y = float(y)
-        pose.pose.orientation = yaw_quaternion(float(heading))
-        path.poses.append(pose)
-    return path
+def route_to_path(route: np.ndarray, t: float, step: float) -> bytes:
+    """The serialized nav_msgs/Path of (N, 3) rows x, y, heading in the map frame (z 0,
+    orientation the heading's yaw); pose k stamped ``t + k * step`` (as seconds_to_time rounds)."""
+    poses = [(x, y, 0.0, *frames.yaw_quaternion(heading)) for x, y, heading in np.asarray(route, dtype=float).reshape(-1, 3).tolist()]
+    stamps = [int(round((t + k * step) * 1e9)) for k in range(len(poses))]
+    return cdr.encode_path(int(round(t * 1e9)), names.MAP_FRAME, poses, stamps)
 
 
 class LockstepPlanner(Node):

@@ -89,6 +89,65 @@ def decode_path_poses(data: bytes) -> tuple[tuple[int, int], np.ndarray]:
         raise CdrDecodeError(f"{len(data)} bytes are no nav_msgs/msg/Path: {exc}") from None
 
 
+def encode_path(stamp_ns: int, frame_id: str, poses: np.ndarray, pose_stamps_ns: Any) -> bytes:
+    """The CDR bytes (little-endian) of a nav_msgs/Path: header ``stamp_ns`` and
+    ``frame_id``, one PoseStamped per row ``x, y, z, qx, qy, qz, qw`` of ``poses`` (N, 7)
+    stamped ``pose_stamps_ns[k]`` in the same frame; for ``Publisher.publish(bytes)``.
+
+    The inverse of :func:`decode_path_poses`. The planner sends a route of 121 poses every
+    epoch: rclpy took 4.3 ms to build it as objects and 1.4 ms to convert them at publish,
+    this one ``struct.pack`` a small fraction of that."""
+    poses = np.asarray(poses, dtype=float)
+    if poses.size == 0:
+        poses = poses.reshape(0, 7)
+    if poses.ndim != 2 or poses.shape[1] != 7:
+        raise ValueError(f"poses must be (N, 7) x, y, z, qx, qy, qz, qw; got shape {poses.shape}")
+    stamps = [stamp_parts(int(ns)) for ns in pose_stamps_ns]
+    if len(stamps) != len(poses):
+        raise ValueError(f"{len(stamps)} pose stamps for {len(poses)} poses")
+    frame = frame_id.encode("utf-8") + b"\0"
+    values: list[Any] = [*stamp_parts(int(stamp_ns)), len(frame), frame, len(poses)]
+    for (sec, nanosec), row in zip(stamps, poses.tolist()):
+        values += (sec, nanosec, len(frame), frame, *row)
+    try:
+        return b"\x00\x01\x00\x00" + _path_layout(len(frame), len(poses)).pack(*values)
+    except struct.error as exc:  # a stamp beyond builtin_interfaces/Time's int32 seconds
+        raise ValueError(f"a Path that CDR cannot hold: {exc}") from None
+
+
+def stamp_parts(nanoseconds: int) -> tuple[int, int]:
+    """builtin_interfaces/Time's ``(sec, nanosec)`` of a time in integer nanoseconds."""
+    return nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000
+
+
+@lru_cache(maxsize=32)
+def _path_layout(frame_bytes: int, count: int) -> struct.Struct:
+    """The little-endian struct of a Path body with ``count`` poses whose frame ids (the
+    header's and every pose's) take ``frame_bytes`` bytes with their terminator; the padding
+    follows CDR's alignment of each primitive to its size, counted from the body's start."""
+    fields, offset = ["<"], 0
+
+    def put(code: str, size: int, align: int) -> None:
+        nonlocal offset
+        pad = -offset % align
+        if pad:
+            fields.append(f"{pad}x")
+        fields.append(code)
+        offset += pad + size
+
+    def header() -> None:
+        put("iI", 8, 4)
+        put("I", 4, 4)
+        put(f"{frame_bytes}s", frame_bytes, 1)
+
+    header()
+    put("I", 4, 4)
+    for _ in range(count):
+        header()
+        put("7d", 56, 8)
+    return struct.Struct("".join(fields))
+
+
 def _walk_path(buf: memoryview) -> tuple[tuple[int, int], np.ndarray]:
     if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
         raise ValueError("not a plain CDR encapsulation")

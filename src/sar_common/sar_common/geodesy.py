@@ -6,6 +6,7 @@ plane and the ellipsoid (under 1 m at 3 km) is below the DEM's accuracy.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,4 +58,8 @@ PAPER_HOME = GeoAnchor(latitude=45.2368, longitude=14.2031, altitude=0.0)
 
 def wrap_angle(angle):
     """Wrap radians to [-pi, pi)."""
+    if type(angle) is float:
+        # The per-step callers (route prediction, tracking) pass Python floats: the same
+        # floor-mod arithmetic without numpy's scalar overhead (a tenth of the cost).
+        return (angle + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

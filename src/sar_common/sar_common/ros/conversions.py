@@ -96,8 +96,8 @@ def polygon_from_msg(msg: Polygon) -> np.ndarray:
 
 
 def seconds_to_time(seconds: float) -> Time:
-    nanoseconds = int(round(seconds * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    sec, nanosec = cdr.stamp_parts(int(round(seconds * 1e9)))
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def time_to_seconds(stamp: Time) -> float:
