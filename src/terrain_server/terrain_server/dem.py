@@ -21,18 +21,18 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import rasterio
-import rasterio.errors
-from pyproj import CRS, Transformer
-from rasterio.enums import Resampling
-from rasterio.windows import Window
-from scipy import ndimage, sparse
-from scipy.sparse.linalg import spsolve
 
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
+
+if TYPE_CHECKING:
+    from pyproj import CRS
+
+# rasterio, pyproj and scipy.sparse (a third of a second) are imported where a GeoTIFF is
+# read: every terrain server imports this module, most start on the built-in terrain.
 
 DEFAULT_MAX_MISSING_FRACTION = 0.05
 FILL_BAND = 40  # [cells] beyond this distance from data, holes take the nearest value
@@ -100,6 +100,9 @@ def read_geotiff(
         raise ValueError(f"required mask shape {required.shape} != grid shape {grid.shape}")
     if not path.is_file():
         raise DemError(f"DEM file {path} does not exist")
+    import rasterio
+    import rasterio.errors
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
@@ -112,6 +115,11 @@ def read_geotiff(
 
 def _read(dataset, path: Path, anchor: GeoAnchor, grid: GridSpec, required: np.ndarray,
           max_missing: float) -> tuple[np.ndarray, DemInfo]:
+    import rasterio.errors
+    from pyproj import CRS, Transformer
+    from rasterio.enums import Resampling
+    from rasterio.windows import Window
+
     if dataset.driver != "GTiff":
         raise DemError(f"DEM {path} is a {dataset.driver} raster, not a GeoTIFF")
     if dataset.count != 1:
@@ -247,6 +255,9 @@ def fill_holes(z: np.ndarray, band: int = FILL_BAND) -> np.ndarray:
     data (a DEM ending inside the margin) first take the nearest value, which bounds the
     sparse solve to a band around the data.
     """
+    from scipy import ndimage, sparse
+    from scipy.sparse.linalg import spsolve
+
     z = np.array(z, dtype=float)
     unknown = ~np.isfinite(z)
     n = int(unknown.sum())
