@@ -210,3 +210,39 @@ def test_no_fly_margin_grows_the_zone_and_zones_need_a_fence():
         SafetyLimits(35.0, math.inf, None, 0.0, (NO_FLY,))
     with pytest.raises(ValueError, match="no-fly zone"):
         SafetyLimits(35.0, math.inf, SQUARE, 0.0, (np.array([[0.0, 0.0], [1.0, 1.0]]),))
+
+
+def _numpy_predicted_path(g: SetpointGuard, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
+    """The guard's predicted path as whole-array numpy (how it was computed until the
+    per-point version): linspace over the hold and brake time, clip, minimum."""
+    speed = math.hypot(velocity[0], velocity[1])
+    a_h = abs(g.uav.horizontal_accel_min)
+    vz = float(velocity[2])
+    a_z = g.uav.vertical_accel_max if vz < 0 else abs(g.uav.vertical_accel_min)
+    t_end = g.horizon_s + max(speed / a_h, abs(vz) / a_z if a_z > 0 else 0.0)
+    reach = speed * g.horizon_s + speed * speed / (2.0 * a_h)
+    n = max(2, int(math.ceil(reach / g.sample_spacing)) + 1, int(math.ceil(t_end / 0.25)) + 1)
+    t = np.linspace(0.0, t_end, n)
+    tb = np.clip(t - g.horizon_s, 0.0, None)
+
+    def travelled(v0: float, decel: float) -> np.ndarray:
+        hold = v0 * np.minimum(t, g.horizon_s)
+        if decel <= 0 or v0 == 0:
+            return hold + v0 * tb
+        tt = np.minimum(tb, abs(v0) / decel)
+        return hold + v0 * tt - math.copysign(0.5 * decel, v0) * tt * tt
+
+    d_h, d_z = travelled(speed, a_h), travelled(vz, a_z)
+    direction = velocity[:2] / speed if speed > 1e-9 else np.zeros(2)
+    return np.column_stack([position[0] + d_h * direction[0], position[1] + d_h * direction[1], position[2] + d_z])
+
+
+@pytest.mark.parametrize("horizon", [0.0, 0.5, 3.0])
+def test_predicted_path_equals_the_whole_array_arithmetic(horizon: float) -> None:
+    g = guard(horizon=horizon)
+    rng = np.random.default_rng(int(10 * horizon))
+    for _ in range(2000):
+        position = rng.uniform(-2000.0, 2000.0, 3)
+        velocity = rng.uniform(-25.0, 25.0, 3) * rng.choice([0.0, 1e-10, 0.01, 1.0], 3)
+        np.testing.assert_array_equal(np.column_stack(g._predicted_path(position, velocity)),
+                                      _numpy_predicted_path(g, position, velocity))

@@ -274,51 +274,59 @@ class SetpointGuard:
         point = shapely.ops.nearest_points(self._fence_boundary, Point(float(xy[0]), float(xy[1])))[0]
         return np.array([point.x, point.y])
 
-    def _predicted_path(self, position: np.ndarray, velocity: np.ndarray) -> np.ndarray:
-        """(K, 3) points: hold the setpoint for the horizon, then brake both axes at the limits."""
-        speed = math.hypot(velocity[0], velocity[1])
+    def _predicted_path(self, position: np.ndarray, velocity: np.ndarray) -> tuple[list[float], list[float], list[float]]:
+        """x, y and z lists of K points: hold the setpoint for the horizon, then brake both
+        axes at the limits. Python floats (about 15 points a check, every control step:
+        numpy's per-call cost was most of the guard's time), the arithmetic of numpy's
+        ``linspace``, ``clip`` and ``minimum`` element by element."""
+        px, py, pz = float(position[0]), float(position[1]), float(position[2])
+        vx, vy, vz = float(velocity[0]), float(velocity[1]), float(velocity[2])
+        speed = math.hypot(vx, vy)
         a_h = abs(self.uav.horizontal_accel_min)
-        vz = float(velocity[2])
         a_z = self.uav.vertical_accel_max if vz < 0 else abs(self.uav.vertical_accel_min)
+        horizon = self.horizon_s
         t_stop = max(speed / a_h, abs(vz) / a_z if a_z > 0 else 0.0)
-        t_end = self.horizon_s + t_stop
+        t_end = horizon + t_stop
         reach = self._horizontal_reach(speed)
         n = max(2, int(math.ceil(reach / self.sample_spacing)) + 1, int(math.ceil(t_end / 0.25)) + 1)
-        t = np.linspace(0.0, t_end, n)
-        tb = np.clip(t - self.horizon_s, 0.0, None)  # time spent braking
+        spacing = t_end / (n - 1)
+        times = [k * spacing if spacing != 0.0 else k / (n - 1) * t_end for k in range(n - 1)] + [t_end]
 
-        def travelled(v0: float, decel: float) -> np.ndarray:
-            hold = v0 * np.minimum(t, self.horizon_s)
-            if decel <= 0 or v0 == 0:
-                return hold + v0 * tb
-            tt = np.minimum(tb, abs(v0) / decel)
-            return hold + v0 * tt - math.copysign(0.5 * decel, v0) * tt * tt
+        def travelled(v0: float, decel: float) -> list[float]:
+            out = []
+            stop_after = abs(v0) / decel if decel > 0 and v0 != 0 else 0.0
+            half_decel = math.copysign(0.5 * decel, v0)
+            for t in times:
+                hold = v0 * min(t, horizon)
+                braking = max(t - horizon, 0.0)
+                if decel <= 0 or v0 == 0:
+                    out.append(hold + v0 * braking)
+                else:
+                    tt = min(braking, stop_after)
+                    out.append(hold + v0 * tt - half_decel * tt * tt)
+            return out
 
         d_h = travelled(speed, a_h)
         d_z = travelled(vz, a_z)
-        direction = velocity[:2] / speed if speed > 1e-9 else np.zeros(2)
-        pts = np.empty((n, 3))
-        pts[:, :2] = position[:2] + d_h[:, None] * direction
-        pts[:, 2] = position[2] + d_z
-        return pts
+        ux, uy = (vx / speed, vy / speed) if speed > 1e-9 else (0.0, 0.0)
+        return [px + d * ux for d in d_h], [py + d * uy for d in d_h], [pz + d for d in d_z]
 
     def _clearance_ok(self, position: np.ndarray, velocity: np.ndarray,
                       notes: list[str]) -> tuple[bool, np.ndarray]:
         """Whether the predicted path keeps the minimum height, and the velocity to go on with."""
-        pts = self._predicted_path(position, velocity)
-        ground = np.asarray(self.terrain_height_fn(pts[:, 0], pts[:, 1]), dtype=float).reshape(-1)
-        unknown = ~np.isfinite(ground)
-        if np.any(unknown):
+        xs, ys, zs = self._predicted_path(position, velocity)
+        ground = np.asarray(self.terrain_height_fn(np.array(xs), np.array(ys)), dtype=float).reshape(-1).tolist()
+        known = [(z, g) for z, g in zip(zs, ground) if math.isfinite(g)]
+        if len(known) < len(ground):
             # Unknown terrain: judge on what is known and allow no descent.
             notes.append(TERRAIN_UNKNOWN)
             if velocity[2] < 0.0:
                 velocity = velocity.copy()
                 velocity[2] = 0.0
-            ground = ground[~unknown]
-            pts = pts[~unknown]
-            if ground.size == 0:
+            if not known:
                 return True, velocity
-        return bool(np.all(pts[:, 2] - ground >= self.limits.min_height_above_terrain)), velocity
+        h_min = self.limits.min_height_above_terrain
+        return all(z - g >= h_min for z, g in known), velocity
 
     def _ceiling(self, position: np.ndarray, velocity: np.ndarray, climbing_for_terrain: bool,
                  notes: list[str]) -> np.ndarray:
