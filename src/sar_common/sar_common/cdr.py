@@ -1,4 +1,5 @@
-"""ROS messages read from their serialized (CDR) bytes, for raw subscriptions.
+"""ROS messages read from their serialized (CDR) bytes, for raw subscriptions, and the
+planner's route written as bytes (:func:`encode_path`).
 
 Every lockstep step's odometry reaches the controller and its setpoint the simulator; the
 planner, the coverage node and the viz node read the pose, the planner every m (a raster
@@ -9,7 +10,9 @@ Jazzy message definitions, the project's own registered from their installed ``.
 files: plain dataclasses with the same field names (``msg.header.stamp.sec``,
 ``msg.pose.pose.position.x``; numeric arrays as numpy arrays) in about a tenth of the time
 (an eighth for m), and a clear error for bytes that are not the type (truncated, another
-encapsulation, a string without its terminator). No rclpy here.
+encapsulation, a string without its terminator). The planner's route goes the other way:
+121 PoseStamped a planning epoch cost rclpy about as much CPU to build and convert as
+the planner's HEDAC solve, so it packs the Path's bytes itself. No rclpy here.
 """
 from __future__ import annotations
 
@@ -95,8 +98,9 @@ def encode_path(stamp_ns: int, frame_id: str, poses: np.ndarray, pose_stamps_ns:
     stamped ``pose_stamps_ns[k]`` in the same frame; for ``Publisher.publish(bytes)``.
 
     The inverse of :func:`decode_path_poses`. The planner sends a route of 121 poses every
-    epoch: rclpy took 4.3 ms to build it as objects and 1.4 ms to convert them at publish,
-    this one ``struct.pack`` a small fraction of that."""
+    epoch: rclpy took 4.3 ms to build it as objects and 1.4 ms to convert them at publish;
+    this ``struct.pack`` of a cached layout takes 0.39 ms. Padding bytes are zero (rclpy's
+    serializer leaves them unset), so compare decoded messages, not bytes."""
     poses = np.asarray(poses, dtype=float)
     if poses.size == 0:
         poses = poses.reshape(0, 7)
