@@ -53,6 +53,36 @@ def test_non_finite_values_come_through_for_the_readers_to_judge() -> None:
     assert math.isnan(got.pose.pose.position.x) and got.twist.twist.linear.z == math.inf
 
 
+def _packed_odometry(order: str, frame: str, child: str, values: list[float]) -> bytes:
+    """An Odometry's CDR bytes packed by hand in either byte order (rclpy writes only little-endian)."""
+    body = bytearray(struct.pack(order + "iI", 7, 250))
+    for text in (frame, child):
+        body += b"\0" * (-len(body) % 4)
+        raw = text.encode() + b"\0"
+        body += struct.pack(order + "I", len(raw)) + raw
+    body += b"\0" * (-len(body) % 8)
+    body += struct.pack(order + "85d", *values)
+    return (b"\x00\x00" if order == ">" else b"\x00\x01") + b"\x00\x00" + bytes(body)
+
+
+def test_a_big_endian_odometry_reads_the_same_as_little_endian() -> None:
+    values = np.random.default_rng(5).uniform(-1e3, 1e3, 85).tolist()
+    little, big = (decode_odometry(_packed_odometry(o, "map", "uav0/base_link", values)) for o in "<>")
+    rclpy_read = _message(np.random.default_rng(0), 3, 14)  # the hand packing agrees with rclpy's
+    assert decode_odometry(_packed_odometry("<", rclpy_read.header.frame_id, rclpy_read.child_frame_id, [
+        *(getattr(rclpy_read.pose.pose.position, a) for a in "xyz"),
+        *(getattr(rclpy_read.pose.pose.orientation, a) for a in "xyzw"), *rclpy_read.pose.covariance,
+        *(getattr(rclpy_read.twist.twist.linear, a) for a in "xyz"),
+        *(getattr(rclpy_read.twist.twist.angular, a) for a in "xyz"), *rclpy_read.twist.covariance,
+    ])).pose.pose == decode_odometry(serialize_message(rclpy_read)).pose.pose
+    for got in (little, big):
+        assert got.header.stamp == (7, 250) and (got.header.frame_id, got.child_frame_id) == ("map", "uav0/base_link")
+        assert tuple(got.pose.pose.position) + tuple(got.pose.pose.orientation) == tuple(values[:7])
+        assert got.pose.covariance.tolist() == values[7:43]
+        assert tuple(got.twist.twist.linear) + tuple(got.twist.twist.angular) == tuple(values[43:49])
+        assert got.twist.covariance.tolist() == values[49:]
+
+
 @pytest.mark.parametrize("data, reason", [
     (b"", "0 bytes are no nav_msgs/msg/Odometry"),
     (b"\x00\x07\x00\x00" + b"\x00" * 800, "encapsulation"),

@@ -1,5 +1,5 @@
 """The controller node's inputs as the controller's types: odometry (rclpy's message, or
-rosbags' from :func:`sar_common.cdr.decode_odometry`) as a :class:`VehicleState`, the
+the tuples of :func:`sar_common.cdr.decode_odometry`) as a :class:`VehicleState`, the
 planner's Path (its poses from :func:`sar_common.cdr.decode_path_poses`) as a :class:`Route`."""
 from __future__ import annotations
 

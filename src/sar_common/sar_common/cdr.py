@@ -10,7 +10,9 @@ Jazzy message definitions, the project's own registered from their installed ``.
 files: plain dataclasses with the same field names (``msg.header.stamp.sec``,
 ``msg.pose.pose.position.x``; numeric arrays as numpy arrays) in about a tenth of the time
 (an eighth for m), and a clear error for bytes that are not the type (truncated, another
-encapsulation, a string without its terminator). The planner's route goes the other way:
+encapsulation, a string without its terminator). The two messages of every step and
+epoch are walked with ``struct`` instead, into tuples of the same field names: the
+odometry (:func:`decode_odometry`) and the route's poses (:func:`decode_path_poses`). The planner's route goes the other way:
 121 PoseStamped a planning epoch cost rclpy about as much CPU to build and convert as
 the planner's HEDAC solve, so it packs the Path's bytes itself. No rclpy here.
 """
@@ -19,7 +21,7 @@ from __future__ import annotations
 import struct
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -76,9 +78,120 @@ CLOCK = "rosgraph_msgs/msg/Clock"
 RASTER_FIELD = "sar_interfaces/msg/RasterField"  # its float32[] data: a numpy array (rclpy's copy costs 8x)
 
 
-def decode_odometry(data: bytes) -> Any:
-    """A nav_msgs/Odometry (rosbags dataclass) from its CDR bytes."""
-    return decode(data, ODOMETRY)
+class Time(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+class Header(NamedTuple):
+    stamp: Time
+    frame_id: str
+
+
+class Vector3(NamedTuple):  # also geometry_msgs/Point: the same fields
+    x: float
+    y: float
+    z: float
+
+
+class Quaternion(NamedTuple):
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+class Pose(NamedTuple):
+    position: Vector3
+    orientation: Quaternion
+
+
+class Twist(NamedTuple):
+    linear: Vector3
+    angular: Vector3
+
+
+class PoseWithCovariance(NamedTuple):
+    pose: Pose
+    covariance: np.ndarray  # (36,) float64
+
+
+class TwistWithCovariance(NamedTuple):
+    twist: Twist
+    covariance: np.ndarray  # (36,) float64
+
+
+class Odometry(NamedTuple):
+    """nav_msgs/Odometry's fields as :func:`decode_odometry` reads them (the message's names)."""
+
+    header: Header
+    child_frame_id: str
+    pose: PoseWithCovariance
+    twist: TwistWithCovariance
+
+
+def decode_odometry(data: bytes) -> Odometry:
+    """A nav_msgs/Odometry from its CDR bytes, walked with ``struct``.
+
+    Every lockstep step's odometry reaches the controller on its critical path: rosbags'
+    decoder took about 30 us a message hot and 0.24 ms of CPU in the running controller
+    (its code cold after the other processes ran); this walk a fraction of either."""
+    try:
+        return _walk_odometry(memoryview(data))
+    except (struct.error, ValueError, IndexError) as exc:  # UnicodeDecodeError is a ValueError
+        raise CdrDecodeError(f"{len(data)} bytes are no {ODOMETRY}: {exc}") from None
+
+
+def _body_and_order(buf: memoryview) -> tuple[memoryview, str]:
+    """The CDR body after the 4-byte encapsulation header, and its byte order for struct."""
+    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
+        raise ValueError("not a plain CDR encapsulation")
+    return buf[4:], "<" if buf[1] == 1 else ">"  # CDR aligns every primitive to its size from the body's start
+
+
+def _string_end(body: memoryview, offset: int, u32: struct.Struct) -> tuple[int, int]:
+    """(start of the characters, end past the terminator) of the CDR string at ``offset``
+    (aligned to 4 here); ValueError for a length the bytes cannot hold or a missing terminator."""
+    offset += -offset % 4
+    (length,) = u32.unpack_from(body, offset)
+    end = offset + 4 + length
+    if length == 0 or end > len(body) or body[end - 1] != 0:
+        raise ValueError(f"bad string at byte {offset} (length {length}, no terminator within the message)")
+    return offset + 4, end
+
+
+_POSE_BYTES, _COVARIANCE_BYTES, _TWIST_BYTES = 7 * 8, 36 * 8, 6 * 8
+
+
+@lru_cache(maxsize=2)
+def _odometry_layout(order: str) -> tuple[struct.Struct, struct.Struct, struct.Struct, struct.Struct, np.dtype]:
+    return (struct.Struct(order + "I"), struct.Struct(order + "iI"), struct.Struct(order + "7d"),
+            struct.Struct(order + "6d"), np.dtype(order + "f8"))
+
+
+def _walk_odometry(buf: memoryview) -> Odometry:
+    body, order = _body_and_order(buf)
+    u32, stamp, pose, twist, f8 = _odometry_layout(order)
+    sec, nanosec = stamp.unpack_from(body, 0)
+    start, offset = _string_end(body, 8, u32)
+    frame_id = bytes(body[start:offset - 1]).decode("utf-8")
+    start, offset = _string_end(body, offset, u32)
+    child_frame_id = bytes(body[start:offset - 1]).decode("utf-8")
+    offset += -offset % 8  # the doubles of pose, covariance, twist and covariance follow unpadded
+    if len(body) - offset != 2 * _COVARIANCE_BYTES + _POSE_BYTES + _TWIST_BYTES:
+        raise ValueError(f"size mismatch: {len(body) - offset} bytes after the frame ids, the pose and twist "
+                         f"with their covariances take {2 * _COVARIANCE_BYTES + _POSE_BYTES + _TWIST_BYTES}")
+    p = pose.unpack_from(body, offset)
+    offset += _POSE_BYTES
+    pose_covariance = np.frombuffer(body, f8, 36, offset)  # read-only views of the bytes, as decoded
+    offset += _COVARIANCE_BYTES
+    t = twist.unpack_from(body, offset)
+    twist_covariance = np.frombuffer(body, f8, 36, offset + _TWIST_BYTES)
+    return Odometry(
+        Header(Time(sec, nanosec), frame_id), child_frame_id,
+        PoseWithCovariance(Pose(Vector3(p[0], p[1], p[2]), Quaternion(p[3], p[4], p[5], p[6])), pose_covariance),
+        TwistWithCovariance(Twist(Vector3(t[0], t[1], t[2]), Vector3(t[3], t[4], t[5])), twist_covariance),
+    )
 
 
 def decode_path_poses(data: bytes) -> tuple[tuple[int, int], np.ndarray]:
@@ -153,24 +266,12 @@ def _path_layout(frame_bytes: int, count: int) -> struct.Struct:
 
 
 def _walk_path(buf: memoryview) -> tuple[tuple[int, int], np.ndarray]:
-    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise ValueError("not a plain CDR encapsulation")
-    order = "<" if buf[1] == 1 else ">"
-    body = buf[4:]  # CDR aligns every primitive to its size from here
+    body, order = _body_and_order(buf)
     u32 = struct.Struct(order + "I")
     stamp = struct.Struct(order + "iI")
     pose = struct.Struct(order + "7d")
-
-    def skip_string(offset: int) -> int:
-        offset += -offset % 4
-        (length,) = u32.unpack_from(body, offset)
-        end = offset + 4 + length
-        if length == 0 or end > len(body) or body[end - 1] != 0:
-            raise ValueError(f"bad string at byte {offset}")
-        return end
-
     sec, nanosec = stamp.unpack_from(body, 0)
-    offset = skip_string(8)
+    offset = _string_end(body, 8, u32)[1]
     offset += -offset % 4
     (count,) = u32.unpack_from(body, offset)
     offset += 4
@@ -179,7 +280,7 @@ def _walk_path(buf: memoryview) -> tuple[tuple[int, int], np.ndarray]:
     poses = np.empty((count, 7))
     for k in range(count):
         offset += -offset % 4
-        offset = skip_string(offset + 8)
+        offset = _string_end(body, offset + 8, u32)[1]
         offset += -offset % 8
         poses[k] = pose.unpack_from(body, offset)
         offset += 56

@@ -71,7 +71,7 @@ class StateMessages:
 
 
 def odometry_pose(msg: Any) -> tuple[tuple[float, float, float], float]:
-    """Position in map and ENU yaw of a nav_msgs/Odometry (rclpy's, or rosbags' from
+    """Position in map and ENU yaw of a nav_msgs/Odometry (rclpy's, or the tuples of
     :func:`sar_common.cdr.decode_odometry`)."""
     return pose_position_yaw(msg.pose.pose)
 
