@@ -194,3 +194,63 @@ def test_encode_path_refuses_poses_that_are_not_rows_of_seven() -> None:
         encode_path(0, "map", np.zeros((2, 7)), [0])
     with pytest.raises(ValueError, match="CDR cannot hold"):  # seconds beyond int32
         encode_path(2**31 * 10**9, "map", np.zeros((0, 7)), [])
+
+
+@pytest.mark.parametrize("frame_len", range(0, 9))
+def test_stamped_pose_twist_and_clock_walked_from_their_bytes_are_the_messages(frame_len: int) -> None:
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from rosgraph_msgs.msg import Clock
+
+    from sar_common.cdr import CLOCK, POSE_STAMPED, TWIST_STAMPED
+
+    rng = np.random.default_rng(frame_len)
+    v = rng.uniform(-1e4, 1e4, 13).tolist()
+    frame = "ü" * (frame_len // 2) + "f" * (frame_len % 2)
+    pose, twist, clock = PoseStamped(), TwistStamped(), Clock()
+    for msg in (pose, twist):
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = -5 + frame_len, 999_999_999
+    p, o = pose.pose.position, pose.pose.orientation
+    p.x, p.y, p.z, o.x, o.y, o.z, o.w = v[:7]
+    lin, ang = twist.twist.linear, twist.twist.angular
+    lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = v[7:]
+    clock.clock.sec, clock.clock.nanosec = 2**31 - 1, frame_len
+    got_pose, got_twist = decode(serialize_message(pose), POSE_STAMPED), decode(serialize_message(twist), TWIST_STAMPED)
+    for got in (got_pose, got_twist):
+        assert (got.header.stamp.sec, got.header.stamp.nanosec, got.header.frame_id) == (-5 + frame_len, 999_999_999,
+                                                                                          frame)
+    assert tuple(got_pose.pose.position) + tuple(got_pose.pose.orientation) == tuple(v[:7])
+    assert tuple(got_twist.twist.linear) + tuple(got_twist.twist.angular) == tuple(v[7:])
+    assert decode(serialize_message(clock), CLOCK).clock == (2**31 - 1, frame_len)
+    for data, type_name in ((serialize_message(pose), POSE_STAMPED), (serialize_message(twist), TWIST_STAMPED),
+                            (serialize_message(clock), CLOCK)):
+        for length in range(len(data)):
+            with pytest.raises(CdrDecodeError, match=type_name):
+                decode(data[:length], type_name)
+        with pytest.raises(CdrDecodeError, match="size mismatch"):
+            decode(data + b"\x00" * 8, type_name)
+
+
+@pytest.mark.parametrize("frame_len, child_len", [(0, 0), (3, 14), (4, 15), (5, 16), (7, 17), (8, 1)])
+def test_encoded_odometry_and_clock_are_what_rclpy_reads(frame_len: int, child_len: int) -> None:
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+
+    from sar_common.cdr import encode_clock, encode_odometry
+
+    expected = _message(np.random.default_rng(child_len), frame_len, child_len)
+    expected.pose.covariance = [0.0] * 36  # the encoder writes zero covariances
+    expected.twist.covariance = [0.0] * 36
+    pose, twist = expected.pose.pose, expected.twist.twist
+    stamp_ns = expected.header.stamp.sec * 1_000_000_000 + expected.header.stamp.nanosec
+    data = encode_odometry(stamp_ns, expected.header.frame_id, expected.child_frame_id,
+                           (pose.position.x, pose.position.y, pose.position.z),
+                           (pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w),
+                           (twist.linear.x, twist.linear.y, twist.linear.z),
+                           (twist.angular.x, twist.angular.y, twist.angular.z))
+    assert deserialize_message(data, Odometry) == expected
+    assert len(data) == len(serialize_message(expected))
+    clock = deserialize_message(encode_clock(stamp_ns), Clock)
+    assert (clock.clock.sec, clock.clock.nanosec) == (expected.header.stamp.sec, expected.header.stamp.nanosec)
+    with pytest.raises(ValueError, match="CDR cannot hold"):
+        encode_clock(2**31 * 1_000_000_000)

@@ -62,6 +62,12 @@ def _installed_definition(type_name: str) -> str | None:
 
 def decode(data: bytes, type_name: str) -> Any:
     """The message ``type_name`` (e.g. ``nav_msgs/msg/Odometry``) serialized in ``data``."""
+    walker = _WALKERS.get(type_name)
+    if walker is not None:
+        try:
+            return walker(memoryview(data))
+        except (struct.error, ValueError, IndexError) as exc:  # UnicodeDecodeError is a ValueError
+            raise CdrDecodeError(f"{len(data)} bytes are no {type_name}: {exc}") from None
     store = _typestore()
     if type_name not in store.types:
         raise CdrDecodeError(f"no definition of {type_name} (is its package installed and sourced?)")
@@ -121,6 +127,20 @@ class TwistWithCovariance(NamedTuple):
     covariance: np.ndarray  # (36,) float64
 
 
+class PoseStamped(NamedTuple):
+    header: Header
+    pose: Pose
+
+
+class TwistStamped(NamedTuple):
+    header: Header
+    twist: Twist
+
+
+class Clock(NamedTuple):
+    clock: Time
+
+
 class Odometry(NamedTuple):
     """nav_msgs/Odometry's fields as :func:`decode_odometry` reads them (the message's names)."""
 
@@ -131,15 +151,8 @@ class Odometry(NamedTuple):
 
 
 def decode_odometry(data: bytes) -> Odometry:
-    """A nav_msgs/Odometry from its CDR bytes, walked with ``struct``.
-
-    Every lockstep step's odometry reaches the controller on its critical path: rosbags'
-    decoder took about 30 us a message hot and 0.24 ms of CPU in the running controller
-    (its code cold after the other processes ran); this walk a fraction of either."""
-    try:
-        return _walk_odometry(memoryview(data))
-    except (struct.error, ValueError, IndexError) as exc:  # UnicodeDecodeError is a ValueError
-        raise CdrDecodeError(f"{len(data)} bytes are no {ODOMETRY}: {exc}") from None
+    """A nav_msgs/Odometry from its CDR bytes (:func:`decode`, walked with ``struct``)."""
+    return decode(data, ODOMETRY)
 
 
 def _body_and_order(buf: memoryview) -> tuple[memoryview, str]:
@@ -161,26 +174,41 @@ def _string_end(body: memoryview, offset: int, u32: struct.Struct) -> tuple[int,
 
 
 _POSE_BYTES, _COVARIANCE_BYTES, _TWIST_BYTES = 7 * 8, 36 * 8, 6 * 8
+_ODOMETRY_DOUBLES_BYTES = _POSE_BYTES + _COVARIANCE_BYTES + _TWIST_BYTES + _COVARIANCE_BYTES
 
 
 @lru_cache(maxsize=2)
-def _odometry_layout(order: str) -> tuple[struct.Struct, struct.Struct, struct.Struct, struct.Struct, np.dtype]:
+def _layout(order: str) -> tuple[struct.Struct, struct.Struct, struct.Struct, struct.Struct, np.dtype]:
+    """uint32, Time, Pose (7 doubles), Twist (6 doubles) and float64 in one byte order."""
     return (struct.Struct(order + "I"), struct.Struct(order + "iI"), struct.Struct(order + "7d"),
             struct.Struct(order + "6d"), np.dtype(order + "f8"))
 
 
-def _walk_odometry(buf: memoryview) -> Odometry:
-    body, order = _body_and_order(buf)
-    u32, stamp, pose, twist, f8 = _odometry_layout(order)
+def _walk_header(body: memoryview, u32: struct.Struct, stamp: struct.Struct) -> tuple[Header, int]:
+    """std_msgs/Header at the body's start and the offset after it."""
     sec, nanosec = stamp.unpack_from(body, 0)
     start, offset = _string_end(body, 8, u32)
-    frame_id = bytes(body[start:offset - 1]).decode("utf-8")
+    return Header(Time(sec, nanosec), bytes(body[start:offset - 1]).decode("utf-8")), offset
+
+
+def _doubles_at(body: memoryview, offset: int, size: int, what: str) -> int:
+    """The 8-aligned offset of the ``size`` bytes of doubles that end the message."""
+    offset += -offset % 8
+    if len(body) - offset != size:
+        raise ValueError(f"size mismatch: {len(body) - offset} bytes after the strings, {what} take {size}")
+    return offset
+
+
+def _walk_odometry(buf: memoryview) -> Odometry:
+    """Every lockstep step's odometry reaches the controller on its critical path: rosbags'
+    decoder took about 30 us hot and 0.24 ms of CPU in the running controller (its code
+    cold after the other processes ran), this walk 0.10 ms there."""
+    body, order = _body_and_order(buf)
+    u32, stamp, pose, twist, f8 = _layout(order)
+    header, offset = _walk_header(body, u32, stamp)
     start, offset = _string_end(body, offset, u32)
     child_frame_id = bytes(body[start:offset - 1]).decode("utf-8")
-    offset += -offset % 8  # the doubles of pose, covariance, twist and covariance follow unpadded
-    if len(body) - offset != 2 * _COVARIANCE_BYTES + _POSE_BYTES + _TWIST_BYTES:
-        raise ValueError(f"size mismatch: {len(body) - offset} bytes after the frame ids, the pose and twist "
-                         f"with their covariances take {2 * _COVARIANCE_BYTES + _POSE_BYTES + _TWIST_BYTES}")
+    offset = _doubles_at(body, offset, _ODOMETRY_DOUBLES_BYTES, "the pose and twist with their covariances")
     p = pose.unpack_from(body, offset)
     offset += _POSE_BYTES
     pose_covariance = np.frombuffer(body, f8, 36, offset)  # read-only views of the bytes, as decoded
@@ -188,10 +216,71 @@ def _walk_odometry(buf: memoryview) -> Odometry:
     t = twist.unpack_from(body, offset)
     twist_covariance = np.frombuffer(body, f8, 36, offset + _TWIST_BYTES)
     return Odometry(
-        Header(Time(sec, nanosec), frame_id), child_frame_id,
+        header, child_frame_id,
         PoseWithCovariance(Pose(Vector3(p[0], p[1], p[2]), Quaternion(p[3], p[4], p[5], p[6])), pose_covariance),
         TwistWithCovariance(Twist(Vector3(t[0], t[1], t[2]), Vector3(t[3], t[4], t[5])), twist_covariance),
     )
+
+
+def _walk_pose_stamped(buf: memoryview) -> PoseStamped:
+    body, order = _body_and_order(buf)
+    u32, stamp, pose, _, _ = _layout(order)
+    header, offset = _walk_header(body, u32, stamp)
+    p = pose.unpack_from(body, _doubles_at(body, offset, _POSE_BYTES, "the pose's 7 doubles"))
+    return PoseStamped(header, Pose(Vector3(p[0], p[1], p[2]), Quaternion(p[3], p[4], p[5], p[6])))
+
+
+def _walk_twist_stamped(buf: memoryview) -> TwistStamped:
+    """The simulator takes a setpoint every step: rosbags' decoder cost it 0.18 ms of CPU."""
+    body, order = _body_and_order(buf)
+    u32, stamp, _, twist, _ = _layout(order)
+    header, offset = _walk_header(body, u32, stamp)
+    t = twist.unpack_from(body, _doubles_at(body, offset, _TWIST_BYTES, "the twist's 6 doubles"))
+    return TwistStamped(header, Twist(Vector3(t[0], t[1], t[2]), Vector3(t[3], t[4], t[5])))
+
+
+def _walk_clock(buf: memoryview) -> Clock:
+    body, order = _body_and_order(buf)
+    if len(body) != 8:
+        raise ValueError(f"size mismatch: {len(body)} bytes, a Clock takes 8")
+    return Clock(Time(*_layout(order)[1].unpack_from(body, 0)))
+
+
+# The messages of every step walked with struct; the rest goes to rosbags' typestore.
+_WALKERS = {ODOMETRY: _walk_odometry, POSE_STAMPED: _walk_pose_stamped, TWIST_STAMPED: _walk_twist_stamped,
+            CLOCK: _walk_clock}
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """The CDR bytes of a rosgraph_msgs/Clock at ``stamp_ns``, for ``Publisher.publish(bytes)``."""
+    try:
+        return b"\x00\x01\x00\x00" + _layout("<")[1].pack(*stamp_parts(int(stamp_ns)))
+    except struct.error as exc:
+        raise ValueError(f"a Clock that CDR cannot hold: {exc}") from None
+
+
+def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str, position: Any, orientation: Any,
+                    linear: Any, angular: Any) -> bytes:
+    """The CDR bytes (little-endian) of a nav_msgs/Odometry with zero covariances.
+
+    The simulator publishes one every step: rclpy's conversion of its message object cost
+    44 us hot (a tenth of that as bytes), several times more in the running simulator."""
+    frame, child = frame_id.encode("utf-8") + b"\0", child_frame_id.encode("utf-8") + b"\0"
+    try:
+        return b"\x00\x01\x00\x00" + _odometry_struct(len(frame), len(child)).pack(
+            *stamp_parts(int(stamp_ns)), len(frame), frame, len(child), child,
+            *position, *orientation, *linear, *angular)
+    except struct.error as exc:
+        raise ValueError(f"an Odometry that CDR cannot hold: {exc}") from None
+
+
+@lru_cache(maxsize=8)
+def _odometry_struct(frame_bytes: int, child_bytes: int) -> struct.Struct:
+    """An Odometry body for these frame id lengths (with terminators), covariances zero."""
+    after_frame = 12 + frame_bytes
+    after_child = after_frame + -after_frame % 4 + 4 + child_bytes
+    return struct.Struct(f"<iII{frame_bytes}s{-after_frame % 4}xI{child_bytes}s{-after_child % 8}x"
+                         f"7d{_COVARIANCE_BYTES}x6d{_COVARIANCE_BYTES}x")
 
 
 def decode_path_poses(data: bytes) -> tuple[tuple[int, int], np.ndarray]:

@@ -117,7 +117,6 @@ class SimUav(Node):
                                     self._event)
         self._run = SimRun(self._waits, c, Outputs(self._publish_state, self._publish_captures,
                                                    self._publish_ground_truth, self._publish_static_tf))
-        self._clock_msg = Clock()
         self.get_logger().info(config_line(self._world, c))
 
     # ------------------------------------------------------------------ callbacks
@@ -195,21 +194,24 @@ class SimUav(Node):
         return due
 
     def _publish_state(self) -> None:
+        # /clock and odometry go out every step as bytes packed here (sar_common.cdr): rclpy's
+        # conversion of their objects was most of the simulator's own work per step.
         now_ns = self._world.now_ns
-        stamp = state_msgs.ns_to_time(now_ns)
-        self._clock_msg.clock = stamp
-        self._clock_pub.publish(self._clock_msg)
+        self._clock_pub.publish(cdr.encode_clock(now_ns))
         with_pose = pose_due(now_ns, self._pose_period_ns)
+        stamp = state_msgs.ns_to_time(now_ns) if with_pose else None
         transforms = []
         position = self._world.odometry_position
         for io in self._io:
             s = io.v.state
-            msgs = io.msgs
-            msgs.update(stamp, position(s), *frames.heading_body_twist(s.yaw, (s.vx, s.vy, s.vz), s.yaw_rate))
-            io.odom_pub.publish(msgs.odometry)
+            p = position(s)
+            orientation, linear, angular = frames.heading_body_twist(s.yaw, (s.vx, s.vy, s.vz), s.yaw_rate)
+            io.odom_pub.publish(cdr.encode_odometry(now_ns, names.MAP_FRAME, io.v.base_link, p, orientation, linear,
+                                                    angular))
             if with_pose:
-                io.pose_pub.publish(msgs.pose)
-                transforms.append(msgs.transform)
+                io.msgs.update(stamp, p, orientation, linear, angular)
+                io.pose_pub.publish(io.msgs.pose)
+                transforms.append(io.msgs.transform)
         if with_pose and self._tf_pub is not None:
             self._tf_pub.publish(TFMessage(transforms=transforms))
 

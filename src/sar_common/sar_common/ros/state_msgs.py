@@ -54,7 +54,7 @@ class StateMessages:
     def update(self, stamp: Time, position: Vector3, orientation: frames.Quaternion,
                linear_body: Vector3, angular_body: Vector3) -> None:
         """All three at ``stamp``: ``position`` / ``orientation`` in map, the twist in base_link
-        (floats, numpy's included; no conversion: sim_uav runs this per UAV and step)."""
+        (floats, numpy's included; no conversion: sim_uav runs this per UAV at each pose)."""
         odom = self.odometry
         odom.header.stamp = self.pose.header.stamp = self.transform.header.stamp = stamp
         pose = odom.pose.pose
