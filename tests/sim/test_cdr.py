@@ -254,3 +254,22 @@ def test_encoded_odometry_and_clock_are_what_rclpy_reads(frame_len: int, child_l
     assert (clock.clock.sec, clock.clock.nanosec) == (expected.header.stamp.sec, expected.header.stamp.nanosec)
     with pytest.raises(ValueError, match="CDR cannot hold"):
         encode_clock(2**31 * 1_000_000_000)
+
+
+@pytest.mark.parametrize("frame_len", range(0, 9))
+def test_an_encoded_twist_stamped_is_what_rclpy_reads(frame_len: int) -> None:
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.serialization import deserialize_message
+
+    from sar_common.cdr import TWIST_STAMPED, encode_twist_stamped
+
+    v = np.random.default_rng(frame_len).uniform(-30.0, 30.0, 6).tolist()
+    frame = "ü" * (frame_len // 2) + "m" * (frame_len % 2)
+    data = encode_twist_stamped(12_000_000_345 + frame_len, frame, v[:3], v[3:])
+    msg = deserialize_message(data, TwistStamped)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (12, 345 + frame_len, frame)
+    lin, ang = msg.twist.linear, msg.twist.angular
+    assert [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z] == v
+    assert decode(data, TWIST_STAMPED).twist == ((*v[:3],), (*v[3:],))
+    with pytest.raises(ValueError, match="CDR cannot hold"):
+        encode_twist_stamped(-2**31 * 1_000_000_000 - 1, frame, v[:3], v[3:])

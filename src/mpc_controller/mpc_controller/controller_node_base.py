@@ -30,7 +30,7 @@ from rclpy.node import Node
 from sar_interfaces.msg import HeadingReference, RasterField, SearchArea
 
 from sar_common import names
-from sar_common.cdr import CdrDecodeError, decode_odometry, decode_path_poses
+from sar_common.cdr import CdrDecodeError, decode_odometry, decode_path_poses, encode_twist_stamped
 from sar_common.presets import UavLimits, uav_limits
 from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import raster_from_msg, safety_limits_from_msg, time_to_seconds
@@ -260,12 +260,9 @@ class ControllerNodeBase(Node):
         w = float(command.yaw_rate)
         if not (np.all(np.isfinite(v)) and math.isfinite(w)):  # the last line of defence
             v, w = np.zeros(3), 0.0
-        msg = TwistStamped()
-        msg.header.stamp = stamp
-        msg.header.frame_id = names.MAP_FRAME
-        msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = float(v[0]), float(v[1]), float(v[2])
-        msg.twist.angular.z = w
-        self.setpoint_pub.publish(msg)
+        # as bytes packed here (sar_common.cdr): the step's one message out, on the loop's critical path
+        self.setpoint_pub.publish(encode_twist_stamped(state_msgs.time_to_ns(stamp), names.MAP_FRAME,
+                                                       (float(v[0]), float(v[1]), float(v[2])), (0.0, 0.0, w)))
         self._counters.steps += 1
         self._last_command = command
         if self._counters.steps % self.node_config.status_every_n_steps == 0 or command.mode != self._last_mode:

@@ -274,13 +274,30 @@ def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str, position:
         raise ValueError(f"an Odometry that CDR cannot hold: {exc}") from None
 
 
-@lru_cache(maxsize=8)
+def encode_twist_stamped(stamp_ns: int, frame_id: str, linear: Any, angular: Any) -> bytes:
+    """The CDR bytes (little-endian) of a geometry_msgs/TwistStamped: the controller's setpoint
+    of every step (rclpy's conversion of the object cost 29 us hot, several times that there)."""
+    frame = frame_id.encode("utf-8") + b"\0"
+    after_frame = 12 + len(frame)
+    try:
+        return b"\x00\x01\x00\x00" + _struct(f"<iII{len(frame)}s{-after_frame % 8}x6d").pack(
+            *stamp_parts(int(stamp_ns)), len(frame), frame, *linear, *angular)
+    except struct.error as exc:
+        raise ValueError(f"a TwistStamped that CDR cannot hold: {exc}") from None
+
+
+@lru_cache(maxsize=32)
+def _struct(layout: str) -> struct.Struct:
+    """struct's compiled layout, kept: the encoders of every step ask for the same few."""
+    return struct.Struct(layout)
+
+
 def _odometry_struct(frame_bytes: int, child_bytes: int) -> struct.Struct:
     """An Odometry body for these frame id lengths (with terminators), covariances zero."""
     after_frame = 12 + frame_bytes
     after_child = after_frame + -after_frame % 4 + 4 + child_bytes
-    return struct.Struct(f"<iII{frame_bytes}s{-after_frame % 4}xI{child_bytes}s{-after_child % 8}x"
-                         f"7d{_COVARIANCE_BYTES}x6d{_COVARIANCE_BYTES}x")
+    return _struct(f"<iII{frame_bytes}s{-after_frame % 4}xI{child_bytes}s{-after_child % 8}x"
+                   f"7d{_COVARIANCE_BYTES}x6d{_COVARIANCE_BYTES}x")
 
 
 def decode_path_poses(data: bytes) -> tuple[tuple[int, int], np.ndarray]:
