@@ -253,10 +253,7 @@ _WALKERS = {ODOMETRY: _walk_odometry, POSE_STAMPED: _walk_pose_stamped, TWIST_ST
 
 def encode_clock(stamp_ns: int) -> bytes:
     """The CDR bytes of a rosgraph_msgs/Clock at ``stamp_ns``, for ``Publisher.publish(bytes)``."""
-    try:
-        return b"\x00\x01\x00\x00" + _layout("<")[1].pack(*stamp_parts(int(stamp_ns)))
-    except struct.error as exc:
-        raise ValueError(f"a Clock that CDR cannot hold: {exc}") from None
+    return _serialized(_layout("<")[1], stamp_parts(int(stamp_ns)), "Clock")
 
 
 def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str, position: Any, orientation: Any,
@@ -266,12 +263,9 @@ def encode_odometry(stamp_ns: int, frame_id: str, child_frame_id: str, position:
     The simulator publishes one every step: rclpy's conversion of its message object cost
     44 us hot (a tenth of that as bytes), several times more in the running simulator."""
     frame, child = frame_id.encode("utf-8") + b"\0", child_frame_id.encode("utf-8") + b"\0"
-    try:
-        return b"\x00\x01\x00\x00" + _odometry_struct(len(frame), len(child)).pack(
-            *stamp_parts(int(stamp_ns)), len(frame), frame, len(child), child,
-            *position, *orientation, *linear, *angular)
-    except struct.error as exc:
-        raise ValueError(f"an Odometry that CDR cannot hold: {exc}") from None
+    return _serialized(_odometry_struct(len(frame), len(child)),
+                       (*stamp_parts(int(stamp_ns)), len(frame), frame, len(child), child, *position, *orientation,
+                        *linear, *angular), "Odometry")
 
 
 def encode_twist_stamped(stamp_ns: int, frame_id: str, linear: Any, angular: Any) -> bytes:
@@ -279,11 +273,17 @@ def encode_twist_stamped(stamp_ns: int, frame_id: str, linear: Any, angular: Any
     of every step (rclpy's conversion of the object cost 29 us hot, several times that there)."""
     frame = frame_id.encode("utf-8") + b"\0"
     after_frame = 12 + len(frame)
+    return _serialized(_struct(f"<iII{len(frame)}s{-after_frame % 8}x6d"),
+                       (*stamp_parts(int(stamp_ns)), len(frame), frame, *linear, *angular), "TwistStamped")
+
+
+def _serialized(layout: struct.Struct, values: Any, type_name: str) -> bytes:
+    """Little-endian CDR: the encapsulation header and ``values`` packed in ``layout``;
+    ValueError for a value the layout cannot hold (a stamp beyond Time's int32 seconds)."""
     try:
-        return b"\x00\x01\x00\x00" + _struct(f"<iII{len(frame)}s{-after_frame % 8}x6d").pack(
-            *stamp_parts(int(stamp_ns)), len(frame), frame, *linear, *angular)
+        return b"\x00\x01\x00\x00" + layout.pack(*values)
     except struct.error as exc:
-        raise ValueError(f"a TwistStamped that CDR cannot hold: {exc}") from None
+        raise ValueError(f"a {type_name} that CDR cannot hold: {exc}") from None
 
 
 @lru_cache(maxsize=32)
@@ -332,10 +332,7 @@ def encode_path(stamp_ns: int, frame_id: str, poses: np.ndarray, pose_stamps_ns:
     values: list[Any] = [*stamp_parts(int(stamp_ns)), len(frame), frame, len(poses)]
     for (sec, nanosec), row in zip(stamps, poses.tolist()):
         values += (sec, nanosec, len(frame), frame, *row)
-    try:
-        return b"\x00\x01\x00\x00" + _path_layout(len(frame), len(poses)).pack(*values)
-    except struct.error as exc:  # a stamp beyond builtin_interfaces/Time's int32 seconds
-        raise ValueError(f"a Path that CDR cannot hold: {exc}") from None
+    return _serialized(_path_layout(len(frame), len(poses)), values, "Path")
 
 
 def stamp_parts(nanoseconds: int) -> tuple[int, int]:
