@@ -119,6 +119,25 @@ def test_over_budget_solve_falls_back():
     assert plan.v_h[-1] == 0.0
 
 
+def test_the_budget_counts_cpu_time_not_the_time_the_os_gave_others(monkeypatch):
+    """A solve descheduled for seconds (a busy machine: wall time jumps, CPU time does not)
+    plans exactly what it plans on an idle one: the budget never cuts its terrain iterations."""
+    import mpc_controller.mpc as mpc_module
+
+    state, terrain = MpcState(z=55.0, v_h=8.0, v_z=0.0), lib.ridge(GRID, 100.0, 50.0, 30.0)
+    idle = mpc_for(M210, solve_time_budget=0.5)
+    expected = idle.solve(state, profile(idle, terrain))
+    real = mpc_module.time.perf_counter
+    jumps = iter(range(10**6))
+    monkeypatch.setattr(mpc_module.time, "perf_counter", lambda: real() + 10.0 * next(jumps))
+    busy = mpc_for(M210, solve_time_budget=0.5)
+    plan = busy.solve(state, profile(busy, terrain))
+    assert plan.success and plan.status == expected.status and plan.iterations == expected.iterations
+    np.testing.assert_array_equal(plan.v_h, expected.v_h)
+    np.testing.assert_array_equal(plan.v_z, expected.v_z)
+    assert plan.solve_time >= 10.0  # the wall time it took is still what is reported
+
+
 def test_ceiling_is_respected_and_too_low_a_ceiling_is_infeasible():
     mpc = mpc_for(M210)
     prof = profile(mpc, lib.ridge(GRID, 100.0, 50.0, 30.0))

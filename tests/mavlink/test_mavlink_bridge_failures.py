@@ -140,8 +140,9 @@ def test_stale_position_badsig_and_every_warning_logged(harness, tmp_path):
         h.fly_until(lambda: log_has(h, "WARN", "wrong signature"), 10.0, "the bad signatures logged")
 
         # The controller goes silent: streaming stopped (WARN).
-        h.spin_until(lambda: h.last_status().get("streaming") == "false", 5.0, "stream stop")
-        h.spin_until(lambda: log_has(h, "WARN", "streaming stopped"), 5.0, "stream stop logged")
+        h.spin_until(lambda: h.last_status().get("streaming") == "false", 10.0, "stream stop")
+        # bounded like the other log lines above (5 s was too short in a busy fresh-clone CI run)
+        h.spin_until(lambda: log_has(h, "WARN", "streaming stopped"), 10.0, "stream stop logged")
 
         # Heartbeats stop: ERROR in the log and in the status published right after it.
         peer.heartbeat_on = False

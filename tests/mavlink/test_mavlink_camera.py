@@ -49,7 +49,11 @@ def test_time_based_trigger_reports_each_image_with_pose(sim_factory, session_fa
         got, trig = list(images), list(triggers)
     index = [m.image_index for m, _ in got]
     assert index == list(range(index[0], index[0] + len(index)))       # consecutive, none lost on loopback
-    assert [t.seq for t in trig[: len(got)]] == index[: len(trig[: len(got)])]
+    seqs = [t.seq for t in trig]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))           # triggers consecutive too
+    # Each image's CAMERA_TRIGGER carries its number. The first image's trigger may have
+    # come before the callback was added (a trigger precedes its image): match by number.
+    assert set(index[1:]) <= set(seqs) and seqs[0] <= index[1]
     utc = np.array([m.time_utc for m, _ in got]) * 1e-6
     assert np.diff(utc) == pytest.approx(0.5, abs=0.03)               # TRIG_INTERVAL
     assert abs(utc[-1] - time.time()) < 2.0                            # UTC of the exposure

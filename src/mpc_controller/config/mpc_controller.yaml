@@ -15,7 +15,7 @@
     substeps: 6                       # terrain-constraint sub-points per step (every 0.5 s)
     formulation: qp                   # qp (v_h, v_z decision variables) | nlp (rho, phi; IPOPT)
     solver: daqp                      # daqp | qpoases | osqp | ipopt (see bench/bench_mpc.py)
-    solve_time_budget: 0.5            # [s] wall time per solve; over it -> brake-and-climb fallback (p95 is ~1-10 ms)
+    solve_time_budget: 0.5            # [s] CPU time per solve (not wall: lockstep runs stay reproducible on a busy machine); over it -> brake-and-climb fallback (p95 is ~1-10 ms)
     # MPC re-solve period [s sim time]; 0 = every sim step (10 Hz). A re-solve is also due at
     # once on a guard intervention, a route that leaves the old one by more than
     # route_change_tolerance, or the vehicle leaving the tube below. The choice of 1 s and its

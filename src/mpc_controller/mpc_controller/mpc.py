@@ -100,8 +100,11 @@ class MpcConfig:
     # daqp: fastest and silent in bench/bench_mpc.py
     solver: str = field(default="daqp", metadata=param(
         "QP solver (daqp, qpoases, osqp, ipopt); nlp needs ipopt", choices=QP_SOLVERS))
+    # CPU time of the controller's thread, not wall time: the time the OS gives other
+    # processes does not count, so a lockstep simulation on a busy machine flies what it
+    # flies on an idle one (a wall-time budget cut the terrain iterations short there).
     solve_time_budget: float = field(default=0.5, metadata=param(
-        "wall-time budget of one MPC solve [s]; over it -> fallback", min_value=1e-3, max_value=60.0))
+        "CPU-time budget of one MPC solve [s]; over it -> fallback", min_value=1e-3, max_value=60.0))
     terrain_iterations: int = field(default=2, metadata=param(
         "re-solves with the terrain tangents at the new solution", min_value=0, max_value=20))
 
@@ -398,7 +401,7 @@ class TerrainMpc:
         guess and warm-starts the solver. Returns a plan whose ``status`` says whether it
         can be flown (``success``); if not, it is :meth:`fallback_plan` (brake and climb).
         """
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.thread_time()
         c, lim = self.config, self.limits
         n = c.horizon_steps
         h_min = c.min_height if min_height is None else float(min_height)
@@ -438,7 +441,7 @@ class TerrainMpc:
         if best is not None:
             status = "optimal" if solver_status == "optimal" else "suboptimal"
             for _ in range(c.terrain_iterations):  # tangents at the new solution
-                if time.perf_counter() - started > c.solve_time_budget:
+                if time.thread_time() - cpu_started > c.solve_time_budget:
                     break
                 s_now = self._ps @ np.concatenate([[v0], best[:n]])
                 calls += 1
@@ -451,13 +454,14 @@ class TerrainMpc:
                 status = "optimal" if st == "optimal" else "suboptimal"
                 if moved < profile.spacing:
                     break
-        elapsed = time.perf_counter() - started
+        elapsed = time.perf_counter() - started  # reported; the budget counts CPU time
+        over_budget = time.thread_time() - cpu_started > c.solve_time_budget
         plan = None
         if best is not None:
             plan = self._make_plan(best, v0, w0, z0, profile, h_min, status, solver_status, calls)
             if plan.min_clearance < h_min - 1e-3:
                 plan, status = None, "unverified"  # should not happen: the envelope is conservative
-            elif elapsed > c.solve_time_budget:
+            elif over_budget:
                 plan, status = None, "over_budget"
         if plan is None:
             self.failures += 1
