@@ -10,11 +10,12 @@ Jazzy message definitions, the project's own registered from their installed ``.
 files: plain dataclasses with the same field names (``msg.header.stamp.sec``,
 ``msg.pose.pose.position.x``; numeric arrays as numpy arrays) in about a tenth of the time
 (an eighth for m), and a clear error for bytes that are not the type (truncated, another
-encapsulation, a string without its terminator). The two messages of every step and
-epoch are walked with ``struct`` instead, into tuples of the same field names: the
-odometry (:func:`decode_odometry`) and the route's poses (:func:`decode_path_poses`). The planner's route goes the other way:
-121 PoseStamped a planning epoch cost rclpy about as much CPU to build and convert as
-the planner's HEDAC solve, so it packs the Path's bytes itself. No rclpy here.
+encapsulation, a string without its terminator). The messages of every step are walked
+with ``struct`` instead (odometry, PoseStamped, TwistStamped, Clock: NamedTuples with the
+same field names; a route's poses as an array), and the ones the simulator, the
+controller and the planner publish are packed here as bytes (``encode_*``): in the
+running graph rclpy's objects cost several times a microbenchmark's figure
+(docs/ARCHITECTURE.md, "Executors and the cost of a step"). No rclpy here.
 """
 from __future__ import annotations
 
@@ -370,9 +371,7 @@ def _path_layout(frame_bytes: int, count: int) -> struct.Struct:
 
 def _walk_path(buf: memoryview) -> tuple[tuple[int, int], np.ndarray]:
     body, order = _body_and_order(buf)
-    u32 = struct.Struct(order + "I")
-    stamp = struct.Struct(order + "iI")
-    pose = struct.Struct(order + "7d")
+    u32, stamp, pose, _, _ = _layout(order)
     sec, nanosec = stamp.unpack_from(body, 0)
     offset = _string_end(body, 8, u32)[1]
     offset += -offset % 4

@@ -34,7 +34,7 @@ def ns_to_time(ns: int) -> Time:
 
 def time_msg(stamp: Any) -> Time:
     """builtin_interfaces/Time with the sec and nanosec of ``stamp``, e.g. of a message a
-    raw subscription decoded with sar_common.cdr (a rosbags dataclass, not publishable)."""
+    raw subscription decoded with sar_common.cdr (a tuple or rosbags dataclass, not publishable)."""
     return Time(sec=stamp.sec, nanosec=stamp.nanosec)
 
 
