@@ -150,6 +150,31 @@ def test_a_failsafe_after_the_stream_stopped_resumes_with_policy_resume_only():
         assert ("failsafe" in c.suspended_reason) is not keeps
 
 
+def test_a_failsafe_before_the_io_thread_saw_the_stream_stop_is_still_the_failsafe():
+    """On a busy machine the autopilot's offboard-loss failsafe can come before the I/O
+    thread's next stream(): the stale target says the stream had stopped."""
+    rig = Rig(recovery_policy="hold", setpoint_timeout=0.5)
+    c = engaged(rig)
+    rig.now += 0.6  # ROS silent, and no stream() since
+    assert c.streaming
+    sent = len(rig.sent)
+    rig.host.mode = Mode.HOLD
+    assert c.on_mode(Mode.HOLD) is True
+    c.on_left_offboard(Mode.HOLD)
+    assert not c.streaming and rig.stats["stream_stops"] == 1 and len(rig.sent) == sent
+    assert c.suspended_reason == "autopilot failsafe to hold after the setpoint stream stopped"
+    assert [t for t in rig.texts("warn") if "streaming stopped" in t]
+    # a fresh target when the autopilot leaves offboard: an override, and nothing more is sent
+    rig = Rig(recovery_policy="hold", setpoint_timeout=0.5)
+    c = engaged(rig)
+    rig.now += 0.4
+    sent = len(rig.sent)
+    rig.host.mode = Mode.HOLD
+    assert c.on_mode(Mode.HOLD) is True
+    c.on_left_offboard(Mode.HOLD)
+    assert "override" in c.suspended_reason and len(rig.sent) == sent and rig.stats["stream_stops"] == 0
+
+
 def test_link_loss_with_hold_lets_go_and_commands_hold_on_recovery():
     rig = Rig(recovery_policy="hold")
     c = engaged(rig)

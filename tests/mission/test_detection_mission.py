@@ -87,8 +87,11 @@ def test_detections_arrive_and_are_recorded(detection_run):
         assert (img.width, img.height, img.encoding) == (660, 371, "rgb8")
         assert (info.width, info.height) == (660, 371)
         assert info.k[0] == pytest.approx(330.0 / math.tan(cap.horizontal_fov / 2))
-    # the detector answered (nearly) every image, georeferenced with the capture of its stamp
-    assert len(detections) >= 0.8 * len(captures), (len(detections), len(captures))
+    # the detector answered every image, whatever the machine's speed: the simulation sends
+    # each only once the last is answered and the harness waits for the last answer at the end
+    assert sorted(stamp(d) for d in detections) == sorted(capture_at)
+    events = [json.loads(e.data) for e in read_topic(mcap, "/mission/events")]
+    assert not [e for e in events if e.get("party") == "detector"], events
     for d in detections:
         cap = capture_at[stamp(d)]
         assert d.uav_id == "uav0" and (d.image_width, d.image_height) == (660, 371)

@@ -1,6 +1,7 @@
 """The harness's MissionMonitor over real DDS: the simulated time is the first UAV's pose stamp
-(not every step's /clock), a pose that is no PoseStamped leaves it as it was, and the ground's
-link watch hears each aircraft through its pose."""
+(not every step's /clock), a pose that is no PoseStamped leaves it as it was, the ground's
+link watch hears each aircraft through its pose, and the wait at the end for the detectors'
+answers to their UAVs' last captures."""
 from __future__ import annotations
 
 import pytest
@@ -54,6 +55,64 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
         assert wait_until(lost_heard, 20.0), monitor.link_events
         (lost,) = [e for e in monitor.link_events if e["event"] == "link_lost"]
         assert lost["uav_id"] == "uav1" and lost["t"] == 40.0
+    finally:
+        node.destroy_node()
+        monitor.close()
+
+
+def test_the_end_waits_for_each_detectors_answer_to_its_latest_capture(new_ros_context):
+    import threading
+    import time
+
+    import rclpy
+    from sar_interfaces.msg import CameraCapture, DetectionArray
+
+    from sar_common import names
+    from sar_common.ros import qos
+
+    context, domain = new_ros_context()
+    monitor = MissionMonitor(domain, sim_uav_id="uav0", detector_uav_ids=["uav0", "uav1"])
+    node = rclpy.create_node("camera_and_detector", context=context)
+    try:
+        captures = {u: node.create_publisher(CameraCapture, names.uav_topic(u, names.CAMERA_CAPTURE), qos.CAPTURES)
+                    for u in ("uav0", "uav1")}
+        answers = {u: node.create_publisher(DetectionArray, names.uav_topic(u, names.DETECTIONS), qos.RELIABLE)
+                   for u in ("uav0", "uav1")}
+        pubs = [*captures.values(), *answers.values()]
+        assert wait_until(lambda: all(p.get_subscription_count() >= 1 for p in pubs), 20.0), "monitor not matched"
+
+        def stamped(msg_type: type, uav_id: str, sec: int):
+            msg = msg_type()
+            msg.header.stamp.sec, msg.uav_id = sec, uav_id
+            return msg
+
+        assert monitor.wait_for_detections(0.1) == {}  # nothing captured: nothing to wait for
+        for sec in (2, 4):
+            captures["uav0"].publish(stamped(CameraCapture, "uav0", sec))
+        captures["uav1"].publish(stamped(CameraCapture, "uav1", 2))
+        answers["uav0"].publish(stamped(DetectionArray, "uav0", 2))
+        answers["uav0"].publish(b"\x00\x01")  # no header: ignored
+        expected = {"uav0": 4.0, "uav1": 2.0}
+        assert wait_until(lambda: monitor.unanswered_captures() == expected, 20.0), monitor.unanswered_captures()
+        # answers still coming: the wait goes on past the idle timeout's length in total
+        def answer_later() -> None:
+            time.sleep(0.6)
+            answers["uav1"].publish(stamped(DetectionArray, "uav1", 2))
+            time.sleep(0.6)
+            answers["uav0"].publish(stamped(DetectionArray, "uav0", 4))
+
+        thread = threading.Thread(target=answer_later)
+        thread.start()
+        try:
+            assert monitor.wait_for_detections(idle_timeout=20.0) == {}
+        finally:
+            thread.join()
+        # a capture never answered: given up after the idle timeout, and named
+        captures["uav1"].publish(stamped(CameraCapture, "uav1", 6))
+        assert wait_until(lambda: monitor.unanswered_captures() == {"uav1": 6.0}, 20.0)
+        started = time.monotonic()
+        assert monitor.wait_for_detections(idle_timeout=0.3) == {"uav1": 6.0}
+        assert time.monotonic() - started >= 0.3
     finally:
         node.destroy_node()
         monitor.close()

@@ -273,3 +273,18 @@ def test_an_encoded_twist_stamped_is_what_rclpy_reads(frame_len: int) -> None:
     assert decode(data, TWIST_STAMPED).twist == ((*v[:3],), (*v[3:],))
     with pytest.raises(ValueError, match="CDR cannot hold"):
         encode_twist_stamped(-2**31 * 1_000_000_000 - 1, frame, v[:3], v[3:])
+
+
+def test_header_stamp_of_a_detection_array_without_decoding_it() -> None:
+    from sar_interfaces.msg import Detection, DetectionArray
+
+    from sar_common.cdr import header_stamp_ns
+
+    msg = DetectionArray(uav_id="uav0", image_sequence=12, detections=[Detection(class_name="person")])
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 1234, 999_999_999, "uav0/camera"
+    assert header_stamp_ns(serialize_message(msg)) == 1234 * 1_000_000_000 + 999_999_999
+    big = b"\x00\x00\x00\x00" + struct.pack(">iI", -3, 7) + b"\x00" * 8  # big-endian, negative seconds
+    assert header_stamp_ns(big) == -3 * 1_000_000_000 + 7
+    for bad in (b"", b"\x00\x01\x00\x00\x01", b"\x00\x07\x00\x00" + b"\x00" * 12):
+        with pytest.raises(CdrDecodeError, match="start with no std_msgs/Header"):
+            header_stamp_ns(bad)

@@ -73,6 +73,15 @@ def test_missing_peers_names_each_absent_party():
     assert missing_peers(config, uavs, "/clock", "/search/status", True, lambda n, t: (n, t) in readers) == []
 
 
+def test_missing_peers_waits_for_each_detections_publisher_only_with_wait_for_detections():
+    uavs = [endpoints("uav0", images=True), replace(endpoints("uav1", images=True), detector_matched=False)]
+    always = lambda n, t: True  # noqa: E731
+    waiting = LoopConfig(publish_images=True, wait_for_detections=True)
+    assert missing_peers(waiting, uavs, "/clock", "/search/status", True, always) == ["detections publisher of uav1"]
+    for config in (LoopConfig(publish_images=True), LoopConfig(wait_for_detections=True)):  # off; images off
+        assert missing_peers(config, uavs, "/clock", "/search/status", True, always) == []
+
+
 def test_missing_peers_without_ack_images_or_names_waits_for_the_controllers_only():
     config = LoopConfig(wait_for_coverage_ack=False, wait_for_image_subscriber="detector")  # images off
     never = lambda n, t: False  # noqa: E731
@@ -137,10 +146,11 @@ def test_start_line_and_zone_tally():
 # --------------------------------------------------------------------------- figures
 def test_phase_times_are_means_per_step():
     phases = PhaseTimes()
-    assert phases.means(0) == {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0}
+    assert phases.means(0) == {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0, "wait_detections": 0.0}
     phases.add(0.3, 0.1, 0.0)
-    phases.add(0.1, 0.3, 0.2)
-    assert phases.means(2) == pytest.approx({"work": 0.2, "wait_ack": 0.1, "wait_setpoints": 0.2})
+    phases.add(0.1, 0.3, 0.2, 0.4)
+    assert phases.means(2) == pytest.approx({"work": 0.2, "wait_ack": 0.1, "wait_setpoints": 0.2,
+                                             "wait_detections": 0.2})
 
 
 def test_run_stats_progress_every_period_and_summary_the_tests_parse():
@@ -203,6 +213,37 @@ def test_pace_free_brakes_only_the_silent_vehicles():
     waits.setpoint_answered(a)  # uav1 never answered: silent since wall 0
     waits.pace_free(wall_start=0.0, real_time_factor=0.0)
     assert a.held.vx == 4.0 and 0.0 < b.held.vx < min(4.0, b.state.vx)
+
+
+def test_wait_for_detection_waits_for_the_answer_to_the_last_image_by_its_stamp():
+    world = make_world(uav_ids=["uav0", "uav1"])
+    v, other = world.by_id["uav0"], world.by_id["uav1"]
+    # before any image, and once the last image is answered, there is nothing to wait for
+    waiter = ScriptedWaiter()
+    waits, log, events = waits_for(world, waiter, timeout=5.0)
+    waits.wait_for_detection(v)
+    assert waiter.timeouts == []
+    # image at 2 s out: the answers to an older image and to the other UAV's do not end the wait
+    v.last_image_ns = 2 * w.NS
+    waiter.deliveries = [lambda: waits.detection_heard(v, 1 * w.NS), lambda: waits.detection_heard(other, 2 * w.NS),
+                         lambda: waits.detection_heard(v, 2 * w.NS), lambda: pytest.fail("spun after the answer")]
+    waits.wait_for_detection(v)
+    assert len(waiter.timeouts) == 3 and 0.0 < min(waiter.timeouts) and max(waiter.timeouts) <= 5.0
+    assert (v.images_detected, v.detected_image_ns, other.images_detected, v.detection_timeouts) == (2, 2 * w.NS, 1, 0)
+    assert waits.detection_wait_s > 0.0 and log.lines == [] and events == []
+    # an image never answered costs one timeout; the next image waits for its own answer only
+    waits, log, events = waits_for(world, ScriptedWaiter(), timeout=0.02)
+    v.last_image_ns = 4 * w.NS
+    waits.wait_for_detection(v)
+    assert v.detection_timeouts == 1 and waits.detection_wait_s >= 0.02
+    assert log.texts("warning") == ["lockstep: uav0's detector did not answer the image stamped 4.000 s within "
+                                    "0.02 s (timeout #1); going on"]
+    assert events == [("lockstep_timeout", {"uav_id": "uav0", "party": "detector"})]
+    v.last_image_ns = 6 * w.NS
+    waits.waiter.deliveries = [lambda: waits.detection_heard(v, 6 * w.NS)]
+    waits.wait_for_detection(v)
+    assert v.detection_timeouts == 1 and v.detected_image_ns == 6 * w.NS
+    assert world.counters()["uav0"]["images_detected"] == 3 and world.counters()["uav0"]["detection_timeouts"] == 1
 
 
 def test_status_heard_acknowledges_and_restores_a_lost_link():

@@ -138,7 +138,8 @@ def test_lockstep_run_steps_to_max_sim_time_with_captures_acks_and_phase_events(
     assert [name for name, _ in events] == ["started", "phases", "finished"]
     assert events[0][1] == {"uav_ids": ["uav0", "uav1"], "dt": 0.1, "lockstep": True}
     phases = events[1][1]
-    assert phases["steps"] == steps and set(phases["wall_s_per_step"]) == {"work", "wait_ack", "wait_setpoints"}
+    assert phases["steps"] == steps and set(phases["wall_s_per_step"]) == {"work", "wait_ack", "wait_setpoints",
+                                                                              "wait_detections"}
     assert events[2][1] == {"steps": steps, "counters": counters}
     assert all(mean >= 0.0 for mean in run.phase_means().values())
     assert log.texts("info")[-1].startswith(f"max_sim_time reached: {steps} steps in ")

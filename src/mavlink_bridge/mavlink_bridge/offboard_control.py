@@ -203,7 +203,17 @@ class OffboardControl:
         """The autopilot left OFFBOARD while we fly. With the stream running that is a
         pilot (or autopilot) override: let go and never fight it. With the stream stopped
         (ROS silent, or the link was down) it is the autopilot's failsafe: resume later if
-        the policy says so, otherwise let go and wait for the operator."""
+        the policy says so, otherwise let go and wait for the operator.
+
+        A target older than ``setpoint_timeout`` means the stream had stopped, even if the
+        I/O thread (starved on a busy machine) has not yet said so: the autopilot's failsafe
+        can then come first, and it is still the failsafe, not an override."""
+        now = self._clock()
+        with self._lock:
+            target = self._target
+            stale = target is None or now - target.stamp > self.config.setpoint_timeout
+        if stale:
+            self.stream(now)  # what the I/O thread would have found: the stream stopped
         failsafe = self._stream_since is None
         policy = RecoveryPolicy(self.config.recovery_policy)
         if failsafe and policy is RecoveryPolicy.RESUME:

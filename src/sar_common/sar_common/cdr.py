@@ -336,6 +336,18 @@ def encode_path(stamp_ns: int, frame_id: str, poses: np.ndarray, pose_stamps_ns:
     return _serialized(_path_layout(len(frame), len(poses)), values, "Path")
 
 
+def header_stamp_ns(data: bytes) -> int:
+    """The header stamp, in integer nanoseconds, of any message whose first field is a
+    std_msgs/Header (e.g. a DetectionArray: its answer to an image is known by the stamp,
+    without decoding the detections)."""
+    try:
+        body, order = _body_and_order(memoryview(data))
+        sec, nanosec = _layout(order)[1].unpack_from(body, 0)
+    except (struct.error, ValueError) as exc:
+        raise CdrDecodeError(f"{len(data)} bytes start with no std_msgs/Header: {exc}") from None
+    return sec * 1_000_000_000 + nanosec
+
+
 def stamp_parts(nanoseconds: int) -> tuple[int, int]:
     """builtin_interfaces/Time's ``(sec, nanosec)`` of a time in integer nanoseconds."""
     return nanoseconds // 1_000_000_000, nanoseconds % 1_000_000_000

@@ -13,6 +13,7 @@ equivalent for real ROS 2 installs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -57,6 +58,9 @@ RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the rec
 GROUND_GATE = "coverage_node"  # the simulator waits for its /search/status (sim_uav wait_for_coverage_ack)
 MONITOR_STOP_TIMEOUT_S = 10.0  # [wall s] for the monitor's spin thread to return (spin_once waits 0.1 s)
 ONBOARD_LINGER_S = 5.0  # [wall s] an aircraft's nodes stay up after the end: the ground takes the last samples
+# [wall s] at the end, the detectors' answers to their last images are awaited while they keep
+# coming; this long without one, the rest is given up (a detector answers an image in ~1 s)
+DETECTION_DRAIN_IDLE_S = 20.0
 
 
 @dataclass
@@ -232,12 +236,13 @@ class MissionMonitor:
     """
 
     def __init__(self, domain_id: int, uav_ids: list[str] | None = None,
-                 link_watch: LinkWatch | None = None, sim_uav_id: str | None = None) -> None:
+                 link_watch: LinkWatch | None = None, sim_uav_id: str | None = None,
+                 detector_uav_ids: list[str] | None = None) -> None:
         import rclpy
         from rclpy.context import Context
         from geometry_msgs.msg import PoseStamped
         from std_msgs.msg import String
-        from sar_interfaces.msg import RasterField, SearchArea, SearchStatus
+        from sar_interfaces.msg import CameraCapture, DetectionArray, RasterField, SearchArea, SearchStatus
 
         from sar_common import cdr, names
         from sar_common.ros import qos
@@ -333,6 +338,26 @@ class MissionMonitor:
             self._node.create_subscription(PoseStamped, names.uav_topic(uav_id, names.POSE), on_pose,
                                            qos.RELIABLE, raw=True)
         self._node.create_subscription(SearchStatus, names.SEARCH_STATUS, on_status, qos.RELIABLE)
+        # The latest capture and the latest image answered per UAV with a detector, by stamp
+        # (raw: only the header is read), for the wait at the end (wait_for_detections).
+        self.last_capture_ns: dict[str, int] = {}
+        self.last_detected_ns: dict[str, int] = {}
+        self._last_detection_wall = time.monotonic()
+        for uav_id in detector_uav_ids or []:
+            def on_capture(data: bytes, uav_id: str = uav_id) -> None:
+                with contextlib.suppress(cdr.CdrDecodeError), self._lock:
+                    self.last_capture_ns[uav_id] = max(self.last_capture_ns.get(uav_id, -1), cdr.header_stamp_ns(data))
+
+            def on_detections(data: bytes, uav_id: str = uav_id) -> None:
+                with contextlib.suppress(cdr.CdrDecodeError), self._lock:
+                    stamp_ns = cdr.header_stamp_ns(data)
+                    self.last_detected_ns[uav_id] = max(self.last_detected_ns.get(uav_id, -1), stamp_ns)
+                    self._last_detection_wall = time.monotonic()
+
+            self._node.create_subscription(CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE), on_capture,
+                                           qos.CAPTURES, raw=True)
+            self._node.create_subscription(DetectionArray, names.uav_topic(uav_id, names.DETECTIONS), on_detections,
+                                           qos.RELIABLE, raw=True)
         self._executor = default_executor(self._context)
         self._executor.add_node(self._node)
         self._stop = threading.Event()
@@ -351,6 +376,26 @@ class MissionMonitor:
             if self._wall_clock and self._first_pose is not None:
                 self.sim_time = time.monotonic() - self._first_pose
             return self.sim_time, self.eta, self.status_valid, self.images
+
+    def unanswered_captures(self) -> dict[str, float]:
+        """Per UAV with a detector whose latest capture is newer than its latest answered image,
+        that capture's stamp [s]."""
+        with self._lock:
+            return {uav_id: stamp / 1e9 for uav_id, stamp in self.last_capture_ns.items()
+                    if self.last_detected_ns.get(uav_id, -1) < stamp}
+
+    def wait_for_detections(self, idle_timeout: float) -> dict[str, float]:
+        """Until every detector answered its UAV's latest capture, while answers keep coming
+        (at most ``idle_timeout`` wall seconds without one); what is still unanswered."""
+        with self._lock:
+            self._last_detection_wall = time.monotonic()
+        while True:
+            missing = self.unanswered_captures()
+            with self._lock:
+                idle = time.monotonic() - self._last_detection_wall
+            if not missing or idle > idle_timeout:
+                return missing
+            time.sleep(0.05)
 
     def stop_link_watch(self) -> None:
         """The mission is over: the aircraft going quiet now is no link loss."""
@@ -501,8 +546,9 @@ def run_mission(
         nodes = [p for p in nodes if p.name != GROUND_GATE] + [p for p in nodes if p.name == GROUND_GATE]
         gate_names = {GROUND_GATE}
     watch = LinkWatch(config.uav_ids) if role == "ground" else None
+    detector_uav_ids = [p.name.removeprefix("detector_") for p in nodes if p.name.startswith("detector_")]
     monitor = MissionMonitor(domain_id, config.uav_ids if config.autopilot == "mavlink" else None, watch,
-                             sim_uav_id=config.uav_ids[0])
+                             sim_uav_id=config.uav_ids[0], detector_uav_ids=detector_uav_ids)
     wall_start = time.monotonic()
     cpu_meter = CpuMeter()
     reason, ok = "", False
@@ -595,6 +641,12 @@ def run_mission(
         simulators = [p for p in nodes if p.name in simulator_names]
         others = [p for p in nodes if p not in simulators]
         exit_codes = stop_all(simulators)
+        if ok and detector_uav_ids:  # what the detectors were sent is answered and recorded before they stop
+            unanswered = monitor.wait_for_detections(DETECTION_DRAIN_IDLE_S)
+            if unanswered:
+                print(f"[mission] warning: no detections for the last images of {unanswered} (capture stamps [s]) "
+                      f"within {DETECTION_DRAIN_IDLE_S:.0f} s of the last answer; stopping the detectors",
+                      file=sys.stderr, flush=True)
         if simulators or role == "ground":  # the ground's recorder takes what the aircraft sent last
             time.sleep(SETTLE_BEFORE_STOP_S)
         exit_codes.update(stop_all(others, grace=10.0 if compose else 5.0))

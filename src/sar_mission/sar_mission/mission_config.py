@@ -349,7 +349,7 @@ def process_specs(config: MissionConfig) -> list[ProcessSpec]:
     ]
     for uav in config.uavs:
         specs.append(ProcessSpec(f"controller_{uav.id}", controller_pkg, controller_exe, controller_exe, "/" + uav.id))
-    if config.camera.detector:  # YOLO on the sim's images; not in lockstep (it counts its own drops)
+    if config.camera.detector:  # YOLO on the sim's images, each image once it answered the last
         for uav in config.uavs:
             specs.append(ProcessSpec(f"detector_{uav.id}", "yolo_detector", "yolo_detector", "yolo_detector",
                                      "/" + uav.id))
@@ -622,8 +622,12 @@ def _camera_parameters(config: MissionConfig, params: dict[str, dict[str, Any]])
     sim["publish_images"] = True
     sim["image_downscale"] = float(config.camera.downscale)
     if config.camera.detector:
-        # The first images must not go out before the detectors (slow to load) listen.
+        # The first images must not go out before the detectors (slow to load) listen, and
+        # each only once its detector answered the last: a detector in wall time beside a
+        # simulation faster than real time would otherwise drop images as the machine's
+        # speed decides (its queue keeps the newest).
         sim["wait_for_image_subscriber"] = "yolo_detector"
+        sim["wait_for_detections"] = True
         for uav in config.uavs:
             params[f"detector_{uav.id}"] = {
                 "use_sim_time": True,

@@ -32,3 +32,4 @@ sim_uav:
     people_walk_speed: 0.0               # largest walking speed [m/s]; 0 = everyone still
     ground_truth_period: 5.0             # [s sim] between /evaluation/people updates while people walk
     wait_for_image_subscriber: ""        # node name (e.g. yolo_detector) to wait for on the images before step 1
+    wait_for_detections: false           # each image only once the UAV's detector answered the last (detector in the loop)

@@ -1,7 +1,7 @@
 """The waits of sim_uav (no rclpy here: it spins the node's
 :class:`sim_uav.fast_wait.SubscriptionWaiter`): at startup for the terrain and the peers;
 in a lockstep step for the coverage node's acknowledgements of the captures, for every
-controller's setpoint, and the pace while the ground is unreachable
+controller's setpoint, for the detectors' answers to the last images, and the pace while the ground is unreachable
 (:class:`sim_uav.loop.GroundLink`); free-running, the real-time pace. Every wait of a step
 is bounded by ``timeout`` wall seconds; what timed out is counted, logged (the first few,
 then every 100th) and, once, sent to ``/mission/events``. The setpoints come in here too
@@ -26,6 +26,7 @@ class LockstepWaits:
         self.event = event        # (event name, **fields) to /mission/events
         # [monotonic s] per UAV id, the last setpoint that answered a step (free-running decay)
         self.answered_wall = {v.uav_id: 0.0 for v in world.vehicles}
+        self.detection_wait_s = 0.0  # [wall s] spent in wait_for_detection, summed
 
     def setpoint_answered(self, v: SimVehicle) -> None:
         self.answered_wall[v.uav_id] = time.monotonic()
@@ -143,6 +144,37 @@ class LockstepWaits:
             if remaining <= 0.0:
                 return
             self.waiter.spin_once(min(remaining, 0.1))
+
+    @staticmethod
+    def detection_heard(v: SimVehicle, image_stamp_ns: int) -> None:
+        """``v``'s detector answered the image stamped ``image_stamp_ns``."""
+        v.images_detected += 1
+        v.detected_image_ns = max(v.detected_image_ns, image_stamp_ns)
+
+    def wait_for_detection(self, v: SimVehicle) -> None:
+        """Before ``v``'s next image: until its detector answered the last image (by stamp, so
+        an image it never answers costs one timeout, not one per image after it), at most
+        ``timeout`` wall seconds; a timeout is counted, logged and, the first, an event."""
+        if v.detected_image_ns >= v.last_image_ns:
+            return
+        start = time.monotonic()
+        deadline = start + self.timeout
+        try:
+            while v.detected_image_ns < v.last_image_ns:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    v.detection_timeouts += 1
+                    if should_log(v.detection_timeouts):
+                        self.log.warning(
+                            f"lockstep: {v.uav_id}'s detector did not answer the image stamped "
+                            f"{v.last_image_ns / NS:.3f} s within {self.timeout} s (timeout #{v.detection_timeouts}); "
+                            "going on")
+                    if v.detection_timeouts == 1:
+                        self.event("lockstep_timeout", uav_id=v.uav_id, party="detector")
+                    return
+                self.waiter.spin_once(remaining)
+        finally:
+            self.detection_wait_s += time.monotonic() - start
 
     def wait_for_setpoints(self) -> None:
         deadline = time.monotonic() + self.timeout

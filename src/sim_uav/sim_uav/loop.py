@@ -56,6 +56,11 @@ class LoopConfig:
         "render and publish camera/image_raw + camera_info at each capture"))
     image_downscale: float = field(default=8.0, metadata=param(
         "rendered resolution = camera preset's / this (same FOV, GSD x this)", min_value=1.0, max_value=256.0))
+    # a detector in the loop runs in wall time: without this wait a fast simulation outruns
+    # it and its queue drops images, so what it finds depends on the machine's speed
+    wait_for_detections: bool = field(default=False, metadata=param(
+        "with images, before a UAV's next image wait (lockstep_timeout) until its detector answered the last one "
+        "on <uav>/detections (then it sees every image, on a machine of any speed)"))
     wait_for_image_subscriber: str = field(default="", metadata=param(
         "before the first step, wait (startup_timeout) for a node of this name to subscribe to every UAV's images "
         "('' = do not wait)"))
@@ -161,6 +166,7 @@ class UavEndpoints:
     pose_topic: str
     capture_topic: str
     image_topic: str | None  # None: images off
+    detector_matched: bool = True  # a detections writer matched (wait_for_detections)
 
 
 def missing_peers(config: LoopConfig, uavs: list[UavEndpoints], clock_topic: str, status_topic: str,
@@ -182,6 +188,8 @@ def missing_peers(config: LoopConfig, uavs: list[UavEndpoints], clock_topic: str
     if config.publish_images and image_reader:
         missing += [f"{image_reader} of {u.uav_id}" for u in uavs
                     if u.image_topic is not None and not subscribed(image_reader, u.image_topic)]
+    if config.publish_images and config.wait_for_detections:  # its first answer must not be lost
+        missing += [f"detections publisher of {u.uav_id}" for u in uavs if not u.detector_matched]
     if recorder:
         topics = [clock_topic] + [t for u in uavs for t in (u.odom_topic, u.pose_topic, u.capture_topic)]
         if config.wait_for_coverage_ack:
@@ -192,16 +200,18 @@ def missing_peers(config: LoopConfig, uavs: list[UavEndpoints], clock_topic: str
 
 class PhaseTimes:
     """Wall seconds the loop spent in each phase, summed over the steps: ``work`` (stepping
-    and publishing), ``wait_ack`` (coverage acknowledgements), ``wait_setpoints``."""
+    and publishing), ``wait_ack`` (coverage acknowledgements), ``wait_setpoints``,
+    ``wait_detections`` (the detectors' answers to the last images, ``wait_for_detections``)."""
 
     def __init__(self) -> None:
-        self.totals = {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0}
+        self.totals = {"work": 0.0, "wait_ack": 0.0, "wait_setpoints": 0.0, "wait_detections": 0.0}
 
-    def add(self, wait_setpoints: float, work: float, wait_ack: float) -> None:
+    def add(self, wait_setpoints: float, work: float, wait_ack: float, wait_detections: float = 0.0) -> None:
         t = self.totals
         t["wait_setpoints"] += wait_setpoints
         t["work"] += work
         t["wait_ack"] += wait_ack
+        t["wait_detections"] += wait_detections
 
     def means(self, steps: int) -> dict[str, float]:
         """Mean wall seconds per step in each phase over ``steps`` (at least 1)."""

@@ -3,7 +3,8 @@
 :class:`SimRun` orders what a run does (docs/ARCHITECTURE.md, "Simulated time and
 lockstep"): wait for the terrain, start the vehicles, wait for the people's zones and the
 peers; then each step waits for the setpoints (lockstep) or keeps the pace (free-running),
-advances the world, publishes the captures, waits for their acknowledgements and publishes
+advances the world, publishes the captures (with ``wait_for_detections``, each image once
+its UAV's detector answered the last), waits for their acknowledgements and publishes
 the new state, timing each phase (:class:`sim_uav.loop.PhaseTimes`). The waits are
 :class:`sim_uav.lockstep_waits.LockstepWaits`; what goes out on topics is the node's
 (:class:`Outputs`).
@@ -89,6 +90,7 @@ class SimRun:
                 self.phases.add(t1 - t0, 0.0, 0.0)
                 break
             waits.pace_without_ground()
+            detection_wait = waits.detection_wait_s
             due = out.captures(world.advance())
             if world.ground_truth_due():
                 out.ground_truth()
@@ -97,12 +99,16 @@ class SimRun:
                 waits.wait_for_acks(due)
             t3 = clock()
             out.state()
-            self.phases.add(t1 - t0, clock() - t3 + t2 - t1, t3 - t2)
+            detection_wait = waits.detection_wait_s - detection_wait
+            self.phases.add(t1 - t0, clock() - t3 + t2 - t1 - detection_wait, t3 - t2, detection_wait)
             if world.step_count % PHASE_EVENT_STEPS == 0:
                 waits.event("phases", steps=world.step_count, wall_s_per_step=self.phase_means())
             line = stats.progress(time.monotonic(), world.now_ns, world.dt_ns, world.step_count, world.counters)
             if line is not None:
                 self.log.info(line)
+        if config.publish_images and config.wait_for_detections:
+            for v in world.vehicles:  # the last images' answers, before the end
+                waits.wait_for_detection(v)
         if not lockstep:
             waits.spin_until(time.monotonic() + FREE_RUN_FLUSH_S)
         self.log.info(stats.summary(time.monotonic(), waits.waiter.blocked_time, time.process_time(),

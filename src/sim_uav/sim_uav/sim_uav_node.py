@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from rosgraph_msgs.msg import Clock
-from sar_interfaces.msg import CameraCapture, RasterField, SearchArea, SearchStatus
+from sar_interfaces.msg import CameraCapture, DetectionArray, RasterField, SearchArea, SearchStatus
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
@@ -52,7 +52,7 @@ CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknow
 class _Io:
     """One vehicle's topics and reused messages."""
 
-    def __init__(self, node: SimUav, v: sim_world.SimVehicle, images: bool) -> None:
+    def __init__(self, node: SimUav, v: sim_world.SimVehicle, images: bool, detections: bool) -> None:
         self.v = v
         self.camera_frame = names.uav_frame(v.uav_id, names.CAMERA_OPTICAL_FRAME)
         topic = lambda relative: names.uav_topic(v.uav_id, relative)  # noqa: E731
@@ -63,6 +63,9 @@ class _Io:
         self.info_pub = node.create_publisher(CameraInfo, topic(names.CAMERA_INFO), qos.RELIABLE) if images else None
         self.setpoint_sub = node.create_subscription(TwistStamped, topic(names.SETPOINT),  # raw: sar_common.cdr
                                                      lambda data: node._on_setpoint(self, data), qos.RELIABLE, raw=True)
+        self.detections_sub = node.create_subscription(  # raw: only the stamp of the image answered is read
+            DetectionArray, topic(names.DETECTIONS), lambda data: node._on_detections(self, data), qos.RELIABLE,
+            raw=True) if images and detections else None
         self.msgs = state_msgs.StateMessages(v.base_link)
 
 
@@ -109,9 +112,11 @@ class SimUav(Node):
         subs = [self.create_subscription(RasterField, names.TERRAIN_ELEVATION, self._on_terrain, qos.LATCHED),
                 self._status_sub,
                 self.create_subscription(SearchArea, names.SEARCH_AREA, self._on_area, qos.LATCHED)]
-        self._io = [_Io(self, v, self._images) for v in self._world.vehicles]
+        self._wait_detections = self._images and c.wait_for_detections
+        self._io = [_Io(self, v, self._images, self._wait_detections) for v in self._world.vehicles]
         self._io_of = {io.v.uav_id: io for io in self._io}
         subs += [io.setpoint_sub for io in self._io]
+        subs += [io.detections_sub for io in self._io if io.detections_sub is not None]
         self._waiter = SubscriptionWaiter(self, subs)
         self._waits = LockstepWaits(self._world, self._waiter, self._link, c.lockstep_timeout, self.get_logger(),
                                     self._event)
@@ -149,6 +154,14 @@ class SimUav(Node):
         self._waits.take_setpoint(io.v, state_msgs.time_to_ns(msg.header.stamp), lin.x, lin.y, lin.z,
                                   msg.twist.angular.z, msg.header.frame_id)
 
+    def _on_detections(self, io: _Io, data: bytes) -> None:
+        try:
+            stamp_ns = cdr.header_stamp_ns(data)
+        except cdr.CdrDecodeError as exc:
+            self.get_logger().error(f"{io.v.uav_id}: ignoring detections: {exc}", throttle_duration_sec=5.0)
+            return
+        self._waits.detection_heard(io.v, stamp_ns)
+
     # ------------------------------------------------------------------ publishing
     def _event(self, event: str, **fields) -> None:
         payload = {"source": "sim_uav", "event": event, "t": self._world.now_ns / NS, **fields}
@@ -175,6 +188,7 @@ class SimUav(Node):
             return
         stamp = state_msgs.ns_to_time(capture.t_ns)
         io.image_pub.publish(state_msgs.rgb8_image(result.image, stamp, io.camera_frame))
+        io.v.last_image_ns = capture.t_ns
         io.info_pub.publish(state_msgs.pinhole_camera_info(
             result.spec.image_width, result.spec.image_height, sim_world.camera_intrinsics(result.spec),
             stamp, io.camera_frame))
@@ -185,6 +199,8 @@ class SimUav(Node):
         for c in captures:
             v, io, s = c.vehicle, self._io_of[c.vehicle.uav_id], c.state
             if self._images:  # the image goes out before its capture event
+                if self._wait_detections:
+                    self._waits.wait_for_detection(v)
                 self._publish_image(io, c)
             io.capture_pub.publish(state_msgs.camera_capture(state_msgs.ns_to_time(c.t_ns), v.uav_id, c.sequence,
                                                              (s.x, s.y, s.z), c.orientation,
@@ -220,7 +236,9 @@ class SimUav(Node):
         uavs = [UavEndpoints(io.v.uav_id,
                              io.setpoint_sub.get_publisher_count() > 0 and io.odom_pub.get_subscription_count() > 0,
                              io.odom_pub.topic_name, io.pose_pub.topic_name, io.capture_pub.topic_name,
-                             io.image_pub.topic_name if io.image_pub is not None else None) for io in self._io]
+                             io.image_pub.topic_name if io.image_pub is not None else None,
+                             io.detections_sub is None or io.detections_sub.get_publisher_count() > 0)
+                for io in self._io]
         return missing_peers(self._config, uavs, self._clock_pub.topic_name, names.SEARCH_STATUS,
                              self._status_sub.get_publisher_count() > 0, self._subscribed)
 

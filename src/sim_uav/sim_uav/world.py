@@ -233,6 +233,10 @@ class SimVehicle:
         self.captures_sent = 0
         self.images_acked = 0
         self.images_rendered = 0
+        self.last_image_ns = -1           # stamp of the last image published
+        self.detected_image_ns = -1       # the latest image stamp its detector answered
+        self.images_detected = 0
+        self.detection_timeouts = 0
         self.setpoint_timeouts = 0
         self.ack_timeouts = 0
         self.rejected_setpoints = 0
@@ -245,6 +249,8 @@ class SimVehicle:
             "captures": self.captures_sent,
             "images_rendered": self.images_rendered,
             "images_acked": self.images_acked,
+            "images_detected": self.images_detected,
+            "detection_timeouts": self.detection_timeouts,
             "setpoint_timeouts": self.setpoint_timeouts,
             "ack_timeouts": self.ack_timeouts,
             "rejected_setpoints": self.rejected_setpoints,
