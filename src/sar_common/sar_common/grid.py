@@ -89,20 +89,31 @@ class GridSpec:
             raise ValueError(f"array shape {values.shape} does not match grid shape {self.shape}")
         if type(x) in _SCALARS and type(y) in _SCALARS and math.isfinite(x) and math.isfinite(y):
             return self._sample_point(values, float(x), float(y))
+        height, width = self.shape
         row, col = self.fractional_index(x, y)
-        row = np.clip(row, 0.0, self.height - 1.0)
-        col = np.clip(col, 0.0, self.width - 1.0)
-        r0 = np.minimum(np.floor(row).astype(int), max(self.height - 2, 0))
-        c0 = np.minimum(np.floor(col).astype(int), max(self.width - 2, 0))
-        r1 = np.minimum(r0 + 1, self.height - 1)
-        c1 = np.minimum(c0 + 1, self.width - 1)
+        row = np.clip(row, 0.0, height - 1.0)
+        col = np.clip(col, 0.0, width - 1.0)
+        with np.errstate(invalid="ignore"):  # NaN coordinates: refused below
+            r0 = np.minimum(np.floor(row).astype(int), max(height - 2, 0))
+            c0 = np.minimum(np.floor(col).astype(int), max(width - 2, 0))
+        if r0.size and (r0.min() < 0 or c0.min() < 0):
+            raise IndexError("sample_bilinear: non-finite point coordinates")
         fr = row - r0
         fc = col - c0
+        # The four corners gathered from the flat array (a fancy 2-D index costs twice as
+        # much); the same products in the same order as the textbook formula.
+        i00 = r0 * width
+        i00 += c0
+        i01 = i00 + 1 if width > 1 else i00
+        i10 = i00 + width if height > 1 else i00
+        i11 = i10 + 1 if width > 1 else i10
+        flat = values.ravel()
+        one_minus_fr, one_minus_fc = 1 - fr, 1 - fc
         return (
-            values[r0, c0] * (1 - fr) * (1 - fc)
-            + values[r0, c1] * (1 - fr) * fc
-            + values[r1, c0] * fr * (1 - fc)
-            + values[r1, c1] * fr * fc
+            flat.take(i00) * one_minus_fr * one_minus_fc
+            + flat.take(i01) * one_minus_fr * fc
+            + flat.take(i10) * fr * one_minus_fc
+            + flat.take(i11) * fr * fc
         )
 
     def _sample_point(self, values: np.ndarray, x: float, y: float) -> np.float64:

@@ -78,33 +78,55 @@ def value_noise(x: np.ndarray, y: np.ndarray, scale: float, seed: int) -> np.nda
 
     The lattice values are hashed once over the points' lattice box and gathered (four
     lookups per point instead of four hashes); sparse points far apart hash directly.
+    The arithmetic runs in place (an image's worth of temporaries costs as much as the
+    operations), in the order of ``a + (b - a) tx`` blended by ``1 - ty`` and ``ty``.
     """
     fx = np.asarray(x, dtype=np.float64) / scale
     fy = np.asarray(y, dtype=np.float64) / scale
-    ix, iy = np.floor(fx), np.floor(fy)
-    tx = (fx - ix).astype(np.float32)
-    ty = (fy - iy).astype(np.float32)
-    tx = tx * tx * (3 - 2 * tx)
-    ty = ty * ty * (3 - 2 * ty)
     if fx.size == 0:
         return np.zeros(fx.shape, dtype=np.float32)
+    ix, iy = np.floor(fx), np.floor(fy)
+    tx = np.subtract(fx, ix, out=fx).astype(np.float32)
+    ty = np.subtract(fy, iy, out=fy).astype(np.float32)
+    for t in (tx, ty):  # smoothstep t * t * (3 - 2 t)
+        s = 2 * t
+        np.subtract(3, s, out=s)
+        t *= t
+        t *= s
     ix0, iy0 = int(ix.min()), int(iy.min())
     nx, ny = int(ix.max()) - ix0 + 2, int(iy.max()) - iy0 + 2
     if nx * ny <= 4 * fx.size + 4096:
         lattice = _hash01(np.arange(ix0, ix0 + nx, dtype=np.int64)[None, :],
                           np.arange(iy0, iy0 + ny, dtype=np.int64)[:, None], seed).ravel()
-        flat = (iy - iy0).astype(np.intp) * nx + (ix - ix0).astype(np.intp)
+        iy -= iy0
+        ix -= ix0
+        flat = iy.astype(np.intp)
+        flat *= nx
+        flat += ix.astype(np.intp)
         a = lattice.take(flat)
-        b = lattice.take(flat + 1)
-        c = lattice.take(flat + nx)
-        d = lattice.take(flat + nx + 1)
+        flat += 1
+        b = lattice.take(flat)
+        flat += nx - 1
+        c = lattice.take(flat)
+        flat += 1
+        d = lattice.take(flat)
     else:
         ix, iy = ix.astype(np.int64), iy.astype(np.int64)
         a = _hash01(ix, iy, seed)
         b = _hash01(ix + 1, iy, seed)
         c = _hash01(ix, iy + 1, seed)
         d = _hash01(ix + 1, iy + 1, seed)
-    return (a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty
+    b -= a
+    b *= tx
+    b += a            # along x at the lower row
+    d -= c
+    d *= tx
+    d += c            # along x at the upper row
+    np.subtract(1, ty, out=tx)
+    b *= tx
+    d *= ty
+    b += d
+    return b
 
 
 def _upsampler(full: tuple[int, int], factor: int):
@@ -163,7 +185,9 @@ def fbm(x: np.ndarray, y: np.ndarray, scale: float, octaves: int, seed: int, pix
     for f, octs in groups.items():
         if f == 1:
             for s, a, k in octs:
-                total += a * value_noise(x, y, s, seed + 101 * k)
+                octave = value_noise(x, y, s, seed + 101 * k)
+                octave *= a
+                total += octave
             continue
         rows, cols, up = _upsampler(x.shape, f)
         xs, ys = x[np.ix_(rows, cols)], y[np.ix_(rows, cols)]
@@ -183,11 +207,15 @@ class Sun:
         return -np.array([math.cos(self.azimuth), math.sin(self.azimuth)])
 
 
+def tree_crowns(x: np.ndarray, y: np.ndarray, seed: int, pixel: float) -> np.ndarray:
+    """Tree crown mask at ground points (denser where a 60 m field says so)."""
+    density = value_noise(x, y, 60.0, seed + 7)
+    return fbm(x, y, 5.0, 3, seed + 11, pixel) > (0.80 - 0.22 * density)
+
+
 def vegetation(x: np.ndarray, y: np.ndarray, seed: int, pixel: float) -> tuple[np.ndarray, np.ndarray]:
     """(tree crown mask, shrub mask) at ground points; canopies occlude people."""
-    density = value_noise(x, y, 60.0, seed + 7)
-    t = fbm(x, y, 5.0, 3, seed + 11, pixel)
-    trees = t > (0.80 - 0.22 * density)
+    trees = tree_crowns(x, y, seed, pixel)
     s = fbm(x, y, 1.6, 3, seed + 13, pixel)
     shrubs = (s > 0.70) & ~trees
     return trees, shrubs
@@ -214,7 +242,7 @@ def ground_colour(x: np.ndarray, y: np.ndarray, seed: int, pixel: float, sun: Su
     trees, shrubs = vegetation(x, y, seed, pixel)
     # Tree shadows: the crown mask seen from the shadow's end (crowns about 5 m high).
     sd = sun.shadow_direction() * (5.0 / math.tan(sun.elevation))
-    shade, _ = vegetation(x - sd[0], y - sd[1], seed, pixel)
+    shade = tree_crowns(x - sd[0], y - sd[1], seed, pixel)  # shrubs cast none
     col[shade & ~trees] *= 0.5
     leaf = fbm(x, y, 0.6, 4, seed + 6, pixel)[..., None]
     tree_col = np.array([30, 62, 28], np.float32) * (0.6 + 0.8 * leaf)
@@ -395,11 +423,19 @@ def ground_points(grid: GridSpec, elevation: np.ndarray, cam: np.ndarray, rotati
     ci = np.clip(np.searchsorted(cols, np.arange(w), side="right") - 1, 0, len(cols) - 2)
     good = smooth[np.ix_(ri, ci)]
     t = up(np.nan_to_num(t_l)).astype(np.float64)
-    flat_t, flat_dirs = t.reshape(-1), dirs.reshape(-1, 3)
+    flat_t = t.reshape(-1)
+    # the rays' components, contiguous: the first gap takes nearly every pixel
+    dx, dy, dz = (np.ascontiguousarray(dirs[..., k]).reshape(-1) for k in range(3))
 
     def gap(tt: np.ndarray, where: np.ndarray) -> np.ndarray:
-        p = cam + tt[:, None] * flat_dirs[where]
-        return p[:, 2] - grid.sample_bilinear(elevation, p[:, 0], p[:, 1])
+        """Height of the points at ranges ``tt`` along the rays ``where`` above the DEM."""
+        if where.size == dx.size:  # every pixel: no gather
+            ex, ey, ez = dx, dy, dz
+        else:
+            ex, ey, ez = dx.take(where), dy.take(where), dz.take(where)
+        z = tt * ez
+        z += cam[2]
+        return z - grid.sample_bilinear(elevation, cam[0] + tt * ex, cam[1] + tt * ey)
 
     # Linear interpolation of the range is second-order exact on smooth ground: only the
     # pixels it leaves off the surface take Newton steps along their ray.
