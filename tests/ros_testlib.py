@@ -19,6 +19,8 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+from wait_testlib import scaled
+
 
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
     """The environment of a node process on ``domain_id``."""
@@ -69,8 +71,8 @@ class RosSession:
             self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
 
     def poll_until(self, predicate: Callable[[], Any], timeout: float) -> bool:
-        """Spin until ``predicate()`` or ``timeout`` s; its last value (for tests that assert it)."""
-        deadline = time.monotonic() + timeout
+        """Spin until ``predicate()`` or ``scaled(timeout)`` s; its last value (for tests that assert it)."""
+        deadline = time.monotonic() + scaled(timeout)
         while time.monotonic() < deadline:
             if predicate():
                 return True
@@ -78,9 +80,9 @@ class RosSession:
         return bool(predicate())
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float, what: str = "a condition") -> None:
-        """Spin until ``predicate()``; AssertionError (with the watched logs) after ``timeout`` s
-        or as soon as a watched node process exits."""
-        deadline = time.monotonic() + timeout
+        """Spin until ``predicate()``; AssertionError (with the watched logs) after
+        ``scaled(timeout)`` s or as soon as a watched node process exits."""
+        deadline = time.monotonic() + scaled(timeout)
         while time.monotonic() < deadline:
             if predicate():
                 return
@@ -88,7 +90,7 @@ class RosSession:
             self.executor.spin_once(timeout_sec=0.02)
         if predicate():
             return
-        raise AssertionError(f"timed out after {timeout:g} s waiting for {what}\n{self.logs()}")
+        raise AssertionError(f"timed out after {scaled(timeout):g} s waiting for {what}\n{self.logs()}")
 
     def wait_for_subscribers(self, publishers: list[Any], timeout: float, proc: subprocess.Popen | None = None,
                              log_path: Path | None = None, what: str = "the node's subscriptions") -> None:

@@ -147,7 +147,7 @@ def test_node_answers_odometry_in_lockstep(module, config, ros_domain):
         h.odom_pub.publish(odometry(1.0, 5.0, 60.0, 5.0))
         h.route_pub.publish(b"\x00\x01\x00\x00not a path")
         assert h.poll_until(lambda: "ignoring route (1 so far)" in log(proc), 30.0), stop(proc)
-        h.poll_until(lambda: False, 1.0)
+        h.spin_for(1.0)
         assert h.setpoint_at(1.0) is None
         # ... until the epoch-1 route arrives.
         h.route_pub.publish(route(1.0, 5.0))
@@ -258,11 +258,11 @@ def test_free_running_node_answers_odometry_at_once(ros_domain):
                             h.route_pub.get_subscription_count() > 0, 60.0), stop(proc)
         # No route yet: no answer.
         h.odom_pub.publish(odometry(1000.0, 0.0, 60.0, 5.0))
-        h.poll_until(lambda: False, 1.0)
+        h.spin_for(1.0)
         assert h.setpoint_at(1000.0) is None
         # A route of epoch 0 answers odometry stamped 1000.3 s, 1007.55 s, ... at once.
         h.route_pub.publish(route(0.0, 0.0))
-        h.poll_until(lambda: False, 0.5)
+        h.spin_for(0.5)
         for t in (1000.3, 1007.55, 1031.0):
             h.odom_pub.publish(odometry(t, 0.0, 60.0, 5.0))
             assert h.poll_until(lambda: h.setpoint_at(t) is not None, 10.0), stop(proc)
@@ -274,7 +274,7 @@ def test_free_running_node_answers_odometry_at_once(ros_domain):
             ps.pose.position.x, ps.pose.position.y = 0.0, 5.0 * k
             ps.pose.orientation.z, ps.pose.orientation.w = math.sin(math.pi / 4), math.cos(math.pi / 4)
         h.route_pub.publish(north)
-        h.poll_until(lambda: False, 0.5)
+        h.spin_for(0.5)
         h.odom_pub.publish(odometry(1031.1, 0.0, 60.0, 5.0))
         assert h.poll_until(lambda: h.setpoint_at(1031.1) is not None, 10.0), stop(proc)
         sp = h.setpoint_at(1031.1)

@@ -14,6 +14,7 @@ from geometry_msgs.msg import PoseStamped
 from sar_interfaces.msg import CameraCapture, RasterField, SearchStatus
 
 from ros_testlib import RosSession
+from wait_testlib import scaled
 from sar_common import names
 from sar_common.geodesy import PAPER_HOME
 from sar_common.grid import GridSpec
@@ -167,7 +168,7 @@ class Harness(RosSession):
     def publish_until_status(self, uav: str, msg, images_total: int, timeout=20.0) -> SearchStatus:
         """Publish a capture until its status arrives: a just-restarted node's reader may not
         be matched yet when the first copy goes out, and the node ignores repeated sequences."""
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + scaled(timeout)
         while time.monotonic() < deadline:
             self.capture_pubs[uav].publish(msg)
             self.spin_for(1.0)

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 
 from js_client import report, start_client
+from wait_testlib import scaled
 from sar_common import names
 from sar_mission.harness import run_mission
 from sar_mission.mission_config import default_mission_path, load_mission
@@ -41,7 +42,7 @@ def free_port() -> int:
 
 
 def wait_for_port(port: int, timeout: float, alive) -> bool:
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + scaled(timeout)
     while time.monotonic() < deadline and alive():
         try:
             with socket.create_connection(("127.0.0.1", port), timeout=0.5):

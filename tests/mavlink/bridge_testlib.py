@@ -17,6 +17,7 @@ from sar_interfaces.msg import RasterField, SearchArea
 from sensor_msgs.msg import BatteryState, NavSatFix
 
 from ros_testlib import RosSession
+from wait_testlib import scaled
 from sar_common import names
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
@@ -83,8 +84,9 @@ class Harness(RosSession):
     def fly_until(self, predicate, timeout: float, what: str, velocity=(0.0, 0.0, 0.0), step: float = 0.2):
         """Play the controller (``velocity``, a hover by default) until ``predicate()``, checked
         every ``step`` wall s: a condition, not a fixed time, since a starved machine thins
-        the setpoint stream. AssertionError with the last status and the logs after ``timeout``."""
-        deadline = time.monotonic() + timeout
+        the setpoint stream. AssertionError with the last status and the logs after
+        ``scaled(timeout)``."""
+        deadline = time.monotonic() + scaled(timeout)
         while time.monotonic() < deadline:
             if predicate():
                 return

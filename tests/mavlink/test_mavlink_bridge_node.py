@@ -13,6 +13,7 @@ import time
 import numpy as np
 import pytest
 from bridge_testlib import FENCE, H_MIN, HOME, PARAMS, TAKEOFF, UAV, Harness, scene
+from wait_testlib import scaled
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from sar_common import names
@@ -127,13 +128,13 @@ def _call(h, srv_type, name: str, request, timeout: float, while_waiting=None):
     client = h.node.create_client(srv_type, names.uav_topic(UAV, name))
     h.spin_until(client.service_is_ready, 10.0, f"service {name}")
     future = client.call_async(request)
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + scaled(timeout)
     while not future.done() and time.monotonic() < deadline:
         if while_waiting is not None:
             while_waiting()
         else:
             h.executor.spin_once(timeout_sec=0.02)
-    assert future.done(), f"{name}: no answer in {timeout} s\n{h.log_text()}"
+    assert future.done(), f"{name}: no answer in {scaled(timeout)} s\n{h.log_text()}"
     return future.result()
 
 

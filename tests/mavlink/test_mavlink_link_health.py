@@ -5,6 +5,7 @@ import time
 
 import pytest
 from mavlink_testlib import FAST, HOST, wait_until
+from wait_testlib import scaled
 from pymavlink import mavutil
 
 from mavlink_bridge.link_health import StalenessMonitor, TimeSync
@@ -85,7 +86,7 @@ def test_gcs_beside_the_bridge(sim_factory, session_factory):
         gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                                   0, 0, 0, 0, 0, 0)
         got = {}
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + scaled(3.0)
         while len(got) < 2 and time.monotonic() < deadline:
             m = gcs.recv_match(type=["COMMAND_ACK", "AUTOPILOT_VERSION"], blocking=True, timeout=0.2)
             if m is not None and (m.get_type() == "AUTOPILOT_VERSION" or m.target_system == 255):

@@ -3,6 +3,7 @@ their own, the failsafe parameters read back from the simulator, and the session
 a peer that denies OFFBOARD: bounded requests with back-off, then it gives up."""
 import pytest
 from mavlink_testlib import FAST, HOST, Streamer, wait_until
+from wait_testlib import stays_false
 from scripted_px4 import ScriptedPX4
 
 from mavlink_bridge import preflight
@@ -89,7 +90,7 @@ def test_session_gives_up_on_a_denying_autopilot(session_factory):
             assert not s.want_control and s.suspended_reason == s.control_error
             n = len(peer.requests(mavlink.MAV_CMD_DO_SET_MODE, main_mode=6))
             assert n == 3
-            assert not wait_until(lambda: len(peer.requests(mavlink.MAV_CMD_DO_SET_MODE, main_mode=6)) > n, 2.0)
+            assert stays_false(lambda: len(peer.requests(mavlink.MAV_CMD_DO_SET_MODE, main_mode=6)) > n, 2.0)
             # the events come through their own thread (event_dispatch), in order: "gave up" last
             gave_up = lambda: any(lv == "error" and "gave up" in tx for lv, tx in s.events)  # noqa: E731
             assert wait_until(gave_up, 10.0), s.events

@@ -5,6 +5,7 @@ import os
 
 import pytest
 from mavlink_testlib import HOST, wait_until
+from wait_testlib import stays_false
 from pymavlink import mavutil
 
 from mavlink_bridge.link import load_signing_key, mavlink
@@ -81,7 +82,7 @@ def test_forged_packet_with_a_stolen_header_is_rejected(sim_factory, key_file):
         buf = bytearray(msg.pack(gcs.mav))
         buf[10] ^= 0x01  # inside the payload
         gcs.write(bytes(buf))
-        assert not wait_until(lambda: sim.armed, 0.5)
+        assert stays_false(lambda: sim.armed, 0.5)
         assert sim.counters["commands"] == 0
         gcs.mav.send(gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
         assert wait_until(lambda: sim.armed, 5.0)  # the genuine one is accepted

@@ -6,6 +6,7 @@ import math
 import time
 
 from mavlink_testlib import HOST, wait_until
+from wait_testlib import scaled
 from pymavlink import mavutil
 
 from mavlink_bridge import frames
@@ -17,7 +18,7 @@ def _gcs(port, sysid=200, comp=190):
 
 
 def _ack(conn, command, timeout=3.0):
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + scaled(timeout)
     while time.monotonic() < deadline:
         msg = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
         if msg is not None and msg.command == command:
@@ -77,7 +78,7 @@ def test_routes_between_its_links(sim_factory):
             conn.mav.heartbeat_send(kind, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
         def heard(conn, pred, timeout=3.0):
-            deadline = time.monotonic() + timeout
+            deadline = time.monotonic() + scaled(timeout)
             while time.monotonic() < deadline:
                 m = conn.recv_match(blocking=True, timeout=0.1)
                 if m is not None and pred(m):

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from wait_testlib import scaled
+
 CONFIG = Path(__file__).resolve().parents[2] / "src" / "hedac_planner" / "config" / "lawnmower_planner.yaml"
 
 
@@ -26,7 +28,7 @@ def test_goal_heights_per_uav_set_the_line_spacing(tmp_path, ros_domain) -> None
             "-p", "goal_heights:=[55.0,80.0]"), env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)),
             stdout=out, stderr=subprocess.STDOUT)
         try:
-            deadline = time.monotonic() + 60.0
+            deadline = time.monotonic() + scaled(60.0)
             while "line spacing" not in log.read_text(errors="replace") and time.monotonic() < deadline:
                 assert proc.poll() is None, log.read_text(errors="replace")
                 time.sleep(0.2)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from recorder_helpers import RosSession, kill_quietly, read_log, ros_env, start_recorder
+from wait_testlib import scaled
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -117,13 +118,13 @@ def test_recorder_closes_file_on_rclpy_shutdown(tmp_path: Path, context) -> None
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(recorder)
         executor.add_node(peer)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + scaled(15.0)
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         assert pub.get_subscription_count() > 0
         for k in range(7):
             pub.publish(String(data=str(k)))
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + scaled(30.0)
         while recorder._writer.message_counts().get("/test/inproc", 0) < 7 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
     finally:

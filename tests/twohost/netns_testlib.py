@@ -13,6 +13,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from wait_testlib import scaled
+
 SUBNET = "10.213.{net}.{host}"
 
 
@@ -119,7 +121,7 @@ def make_lone_host(name: str) -> Network:
 
 
 def _wait_links_up(network: Network, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + scaled(timeout)
     for host in network.hosts:
         while True:
             state = subprocess.run(["ip", "-n", host.name, "-o", "link", "show", host.link],

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from netns_testlib import Host
+from wait_testlib import scaled
 
 PROGRESS = re.compile(r"\[mission\] t =\s*([0-9.]+)")
 REPO = Path(__file__).resolve().parents[2]
@@ -88,13 +89,13 @@ def role_args(config: Path, duration: float, domain_id: int, role: str, peers: l
 
 def run_roles(runs: list[RoleRun], timeout: float, during: Callable[[list[RoleRun]], None] | None = None) -> None:
     """Start every role, call ``during`` (it may act on the link while they run), wait for
-    all to exit within ``timeout`` wall seconds; whatever is left is stopped."""
+    all to exit within ``scaled(timeout)`` wall seconds; whatever is left is stopped."""
     try:
         for run in runs:
             run.start()
         if during is not None:
             during(runs)
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + scaled(timeout)
         for run in runs:
             remaining = max(deadline - time.monotonic(), 1.0)
             try:
