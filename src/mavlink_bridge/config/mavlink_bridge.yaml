@@ -35,7 +35,7 @@ mavlink_bridge:
     signing_key_file: ""                   # MAVLink 2 signing key (32 bytes or 64 hex digits); "" = off
     uav_preset: "matrice_210_v2"           # Table 2 limits for the guard
     geofence_margin: 5.0                   # flight area shrunk by this much
-    guard_horizon: 0.5                     # guard look-ahead [s]
+    guard_horizon: 1.0                     # guard look-ahead [s]: telemetry age + command latency + response
     require_limits: true                   # no setpoint forwarded before search area and terrain
     auto_engage: true                      # arm, take off, enter OFFBOARD on the first setpoints
     auto_takeoff: true

@@ -28,7 +28,11 @@ class BridgeConfig:
     signing_key_file: str = field(default="", metadata=param("MAVLink 2 signing key file ('' = no signing)"))
     geofence_margin: float = field(default=5.0, metadata=param(
         "geofence shrunk by [m]", min_value=0.0, max_value=1000.0))
-    guard_horizon: float = field(default=0.5, metadata=param(
+    # The bridge judges a setpoint on telemetry that crossed the link: the setpoint is held
+    # for the horizon before braking, so it must cover the telemetry's age, the command's
+    # latency and the autopilot's response (the time sync saw +0.45 and +0.65 s on a loaded
+    # machine, where 0.5 s let the aircraft brake past the margin to the fence itself).
+    guard_horizon: float = field(default=1.0, metadata=param(
         "guard look-ahead holding the setpoint [s]", min_value=0.0, max_value=10.0))
     require_limits: bool = field(default=True, metadata=param(
         "forward no setpoint before the search area and terrain are known"))
