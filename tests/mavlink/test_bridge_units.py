@@ -30,8 +30,9 @@ def home(anchor: GeoAnchor = ANCHOR) -> VehicleTelemetry:
                                home_altitude=anchor.altitude)
 
 
-def state(position=(0.0, 0.0, 50.0), yaw: float = 0.0) -> frames.EnuState:
-    return frames.EnuState(np.array(position, dtype=float), np.zeros(3), yaw, 0.0, yaw_quaternion(yaw), (0.0, 0.0, 0.0))
+def state(position=(0.0, 0.0, 50.0), yaw: float = 0.0, velocity=(0.0, 0.0, 0.0), yaw_rate: float = 0.0) -> frames.EnuState:
+    return frames.EnuState(np.array(position, dtype=float), np.array(velocity, dtype=float), yaw, yaw_rate,
+                           yaw_quaternion(yaw), (0.0, 0.0, yaw_rate))
 
 
 def ready_gate(ground: float = 0.0) -> SetpointGate:
@@ -65,8 +66,44 @@ def test_state_is_fresh_for_state_max_age_only():
     assert anchor.fresh_state(0.0) is None
     s = state()
     anchor.set_state(s, 100.0)
-    assert anchor.fresh_state(100.0 + bridge_state.STATE_MAX_AGE) is s
+    np.testing.assert_array_equal(anchor.fresh_state(100.0 + bridge_state.STATE_MAX_AGE).position, s.position)
     assert anchor.fresh_state(100.0 + bridge_state.STATE_MAX_AGE + 1e-3) is None
+    # freshness counts from the receipt, however old the sample (a clock offset still settling)
+    anchor.set_state(s, 200.0, taken=150.0)
+    assert anchor.fresh_state(200.5) is not None and anchor.fresh_state(201.1) is None
+
+
+def test_state_is_dead_reckoned_from_when_it_was_taken():
+    anchor = bridge_state.MapAnchor()
+    s = state((10.0, 20.0, 50.0), yaw=math.pi - 0.1, velocity=(8.0, -2.0, -1.0), yaw_rate=0.4)
+    anchor.set_state(s, received=100.2, taken=100.0)   # 0.2 s on the link and in the reader
+    now = anchor.fresh_state(100.5)
+    np.testing.assert_allclose(now.position, [14.0, 19.0, 49.5])
+    assert now.yaw == pytest.approx(math.pi - 0.1 + 0.2 - 2 * math.pi)   # wrapped
+    np.testing.assert_allclose(now.velocity, s.velocity)
+    # by at most STATE_MAX_AGE (a sample stamped far in the past is not flown on and on)
+    anchor.set_state(s, received=100.0, taken=90.0)
+    np.testing.assert_allclose(anchor.fresh_state(100.5).position[:2], [10.0 + 8.0 * bridge_state.STATE_MAX_AGE,
+                                                                         20.0 - 2.0 * bridge_state.STATE_MAX_AGE])
+    # a stamp ahead of the receipt is taken at the receipt: never reckoned backwards
+    anchor.set_state(s, received=100.0, taken=100.3)
+    np.testing.assert_allclose(anchor.fresh_state(100.0).position, s.position)
+
+
+def test_guard_brakes_earlier_on_telemetry_that_is_older():
+    """8 m/s towards the fence (x = 200, margin 5): accepted from the sample's position, but
+    braked where the aircraft is once the sample is 0.6 s old (4.8 m further on)."""
+    anchor = bridge_state.MapAnchor()
+    gate = ready_gate()
+    brake = abs(uav_limits("matrice_210_v2").horizontal_accel_min)
+    reach = 8.0 * 0.5 + 8.0 ** 2 / (2.0 * brake)            # the guard's hold-then-brake distance
+    x = 195.0 - reach - 1.0                                 # the stop point 1 m inside the fence
+    anchor.set_state(state((x, 0.0, 50.0), velocity=(8.0, 0.0, 0.0)), received=10.0, taken=10.0)
+    out = bridge_state.guard_setpoint(gate, "map", BASE_LINK, (8.0, 0.0, 0.0), 0.0, anchor.fresh_state(10.0))
+    np.testing.assert_allclose(out.velocity_ned, [0.0, 8.0, 0.0])
+    assert not out.warnings
+    out = bridge_state.guard_setpoint(gate, "map", BASE_LINK, (8.0, 0.0, 0.0), 0.0, anchor.fresh_state(10.6))
+    assert out.velocity_ned[1] < 8.0 and any("geofence" in w for w in out.warnings)
 
 
 def test_anchor_is_safe_across_threads():

@@ -87,6 +87,13 @@ def test_odometry_stamps_go_forward_at_most_at_the_rate():
     taken = [t for t in got if t is not None]
     assert taken == sorted(taken) and len(set(taken)) == len(taken)
     assert 9 <= len(taken) <= 13           # 1 s of samples at 10 Hz, a burst of 2 allowed
+    # when the latest sample was taken, published or not (the guard reckons from it)
+    assert stamps.last_taken == pytest.approx(100.0 + 0.02 * 49 + 0.005, abs=1e-9)
+    stamps.take(0.99, 100.0 + 0.99 + 0.005)
+    assert stamps.last_taken == pytest.approx(100.995, abs=1e-9)
+    # a sample that queued behind a 0.4 s stall of the reader keeps its time, not its receipt's
+    stamps.take(1.0, 101.4 + 0.005)
+    assert stamps.last_taken == pytest.approx(101.005, abs=1e-9)
     every = OdometryStamps(rate=0.0)
     assert all(every.take(0.02 * k, 100.0 + 0.02 * k) is not None for k in range(50))
     assert every.take(0.98, 101.3) is None   # the last sample again: never published twice

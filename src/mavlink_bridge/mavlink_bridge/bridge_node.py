@@ -210,12 +210,14 @@ class MavlinkBridge(Node):
         if state is None:
             return
         now = time.monotonic()
-        self._anchor.set_state(state, now)
         # stamped when the autopilot took the sample (its time_boot_ms), not on receipt
         received = t.global_time if t.global_time is not None else now
         taken, note = self._stamps.take(  # ROS - monotonic read in a bracket: a pause between reads is no offset
             t.time_boot_ms * 1e-3, received,
             lambda: bracketed_offset(lambda: self.get_clock().now().nanoseconds * 1e-9, time.monotonic))
+        # the guard dead-reckons from when the sample was taken (the link's delay and any
+        # stall of this thread included)
+        self._anchor.set_state(state, now, self._stamps.odometry.last_taken)
         if note is not None:  # the stamps jumped (first sample, reboot, estimate far off)
             self._log(*note)
         if taken is None:

@@ -3,6 +3,7 @@ the latest position for the guard, the node's counters and which repeated warnin
 log, the pre-arm record, and one ROS setpoint through the guard into NED."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 from dataclasses import dataclass, field
@@ -32,7 +33,8 @@ class MapAnchor:
         self._geo: frames.GeoFrame | None = None
         self._source = ""
         self._state: frames.EnuState | None = None
-        self._state_time = -math.inf
+        self._state_time = -math.inf   # received [s, monotonic]
+        self._taken_time = -math.inf   # sampled by the autopilot [s, monotonic]
 
     def set_search_area(self, anchor: GeoAnchor) -> bool:
         """Anchor at the search area; whether the anchor changed."""
@@ -56,16 +58,33 @@ class MapAnchor:
         with self._lock:
             return self._geo, self._source
 
-    def set_state(self, state: frames.EnuState, now: float) -> None:
+    def set_state(self, state: frames.EnuState, received: float, taken: float | None = None) -> None:
+        """The latest state, received at ``received`` and sampled by the autopilot at
+        ``taken`` [s, monotonic] (None: at receipt)."""
         with self._lock:
-            self._state, self._state_time = state, now
+            self._state, self._state_time = state, received
+            self._taken_time = received if taken is None else min(taken, received)
 
     def fresh_state(self, now: float) -> frames.EnuState | None:
-        """The latest state unless older than STATE_MAX_AGE [s, monotonic]."""
+        """The latest state, None if received more than STATE_MAX_AGE [s, monotonic] before
+        ``now``; dead-reckoned to ``now`` from when it was taken, by at most STATE_MAX_AGE:
+        the guard judges a setpoint from where the aircraft is, not from where it was (at
+        8 m/s, telemetry 0.5 s old is 4 m behind)."""
         with self._lock:
-            if self._state is None or now - self._state_time > STATE_MAX_AGE:
-                return None
-            return self._state
+            state, received, taken = self._state, self._state_time, self._taken_time
+        if state is None or now - received > STATE_MAX_AGE:
+            return None
+        return dead_reckoned(state, min(now - taken, STATE_MAX_AGE))
+
+
+def dead_reckoned(state: frames.EnuState, age: float) -> frames.EnuState:
+    """``state``'s position and yaw moved on by ``age`` [s] at its velocity and yaw rate
+    (what the guard and the base_link frame use; the rest is kept). A negative age, a
+    stamp slightly ahead of the local clock, counts as 0."""
+    if not age > 0.0:
+        return state
+    return dataclasses.replace(state, position=state.position + state.velocity * age,
+                               yaw=frames.wrap_pi(state.yaw + state.yaw_rate * age))
 
 
 class Counters:

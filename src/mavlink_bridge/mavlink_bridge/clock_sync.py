@@ -125,11 +125,12 @@ class OdometryStamps:
         self.sync = BootClockSync()
         self._limit = TokenBucket(rate) if rate > 0 else None
         self._last = -math.inf
+        self.last_taken = -math.inf  # when the latest sample was taken, published or not
 
     def take(self, boot_s: float, received: float) -> float | None:
         """The stamp of the sample taken at autopilot boot time ``boot_s``, received at
         ``received``; None if it is not to be published."""
-        taken = self.sync.sample_time(boot_s, received)
+        taken = self.last_taken = self.sync.sample_time(boot_s, received)
         if taken <= self._last or (self._limit is not None and not self._limit.allow(taken)):
             return None
         self._last = taken
