@@ -65,7 +65,14 @@ def pixel_rays(u, v, spec: CameraSpec, rotation: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float).reshape(-1)
     local = np.column_stack(((u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)))
     d = local @ np.asarray(rotation, dtype=float).T
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
+    # |d| summed as np.linalg.norm sums a row of three (the same bits), without the cost of
+    # its reduction along a short axis (half the function's time on an image's rays)
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    norm = x * x
+    norm += y * y
+    norm += z * z
+    d /= np.sqrt(norm, out=norm)[:, None]
+    return d
 
 
 def project_points(points_enu, camera_position, rotation: np.ndarray, spec: CameraSpec):

@@ -229,9 +229,15 @@ def ground_colour(x: np.ndarray, y: np.ndarray, seed: int, pixel: float, sun: Su
     grain = fbm(x, y, 0.8, 6, seed + 2, pixel)       # 0.8 m down to 2.5 cm
     rock_w = np.clip((cover - 0.48) / 0.08, 0, 1)[..., None]
     tone = fbm(x, y, 6.0, 2, seed + 3, pixel)[..., None]
-    grass = np.array([92, 118, 58], np.float32) * (1 - tone) + np.array([150, 145, 85], np.float32) * tone
+    # col = grass (0.8 + 0.4 grain) (1 - rock_w) + rock rock_w, in place (an image's
+    # temporaries cost as much as the arithmetic), each product in the formula's order
+    col = np.array([92, 118, 58], np.float32) * (1 - tone)
+    col += np.array([150, 145, 85], np.float32) * tone                   # grass
+    col *= 0.8 + 0.4 * grain[..., None]
+    col *= 1 - rock_w
     rock = np.array([178, 176, 168], np.float32) * (0.75 + 0.5 * grain[..., None])
-    col = grass * (0.8 + 0.4 * grain[..., None]) * (1 - rock_w) + rock * rock_w
+    rock *= rock_w
+    col += rock
     # Karst cracks: thin dark lines where a noise field crosses its median.
     crack = np.abs(fbm(x, y, 1.5, 3, seed + 4, pixel) - 0.5) < 0.015
     col[crack & (rock_w[..., 0] > 0.5)] *= 0.55
@@ -244,11 +250,10 @@ def ground_colour(x: np.ndarray, y: np.ndarray, seed: int, pixel: float, sun: Su
     sd = sun.shadow_direction() * (5.0 / math.tan(sun.elevation))
     shade = tree_crowns(x - sd[0], y - sd[1], seed, pixel)  # shrubs cast none
     col[shade & ~trees] *= 0.5
-    leaf = fbm(x, y, 0.6, 4, seed + 6, pixel)[..., None]
-    tree_col = np.array([30, 62, 28], np.float32) * (0.6 + 0.8 * leaf)
-    shrub_col = np.array([62, 88, 40], np.float32) * (0.6 + 0.8 * leaf)
-    col = np.where(trees[..., None], tree_col, col)
-    col = np.where(shrubs[..., None], shrub_col, col)
+    leaf = fbm(x, y, 0.6, 4, seed + 6, pixel)
+    # trees and shrubs are disjoint: each coloured where it is only
+    col[trees] = np.array([30, 62, 28], np.float32) * (0.6 + 0.8 * leaf[trees])[:, None]
+    col[shrubs] = np.array([62, 88, 40], np.float32) * (0.6 + 0.8 * leaf[shrubs])[:, None]
     return col, trees | shrubs
 
 
@@ -578,6 +583,9 @@ def render_image(
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
     if sensor_noise > 0:
         noise_rng = rng if rng is not None else np.random.default_rng([seed & 0xFFFFFFFF, int(time * 1000) & 0xFFFFFFFF])
-        img = img + noise_rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sensor_noise)
-    image = np.clip(img, 0, 255).astype(np.uint8)
+        noise = noise_rng.standard_normal(img.shape, dtype=np.float32)
+        noise *= np.float32(sensor_noise)
+        noise += img
+        img = noise
+    image = np.clip(img, 0, 255, out=img).astype(np.uint8)
     return RenderResult(image, views, s, ground)
