@@ -13,7 +13,6 @@ equivalent for real ROS 2 installs.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
@@ -344,25 +343,38 @@ class MissionMonitor:
         self.last_detected_ns: dict[str, int] = {}
         self._last_detection_wall = time.monotonic()
         for uav_id in detector_uav_ids or []:
-            def on_capture(data: bytes, uav_id: str = uav_id) -> None:
-                with contextlib.suppress(cdr.CdrDecodeError), self._lock:
-                    self.last_capture_ns[uav_id] = max(self.last_capture_ns.get(uav_id, -1), cdr.header_stamp_ns(data))
-
-            def on_detections(data: bytes, uav_id: str = uav_id) -> None:
-                with contextlib.suppress(cdr.CdrDecodeError), self._lock:
-                    stamp_ns = cdr.header_stamp_ns(data)
-                    self.last_detected_ns[uav_id] = max(self.last_detected_ns.get(uav_id, -1), stamp_ns)
-                    self._last_detection_wall = time.monotonic()
-
-            self._node.create_subscription(CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE), on_capture,
-                                           qos.CAPTURES, raw=True)
-            self._node.create_subscription(DetectionArray, names.uav_topic(uav_id, names.DETECTIONS), on_detections,
-                                           qos.RELIABLE, raw=True)
+            self._node.create_subscription(
+                CameraCapture, names.uav_topic(uav_id, names.CAMERA_CAPTURE),
+                self._latest_stamp_into(self.last_capture_ns, uav_id, "capture"), qos.CAPTURES, raw=True)
+            self._node.create_subscription(
+                DetectionArray, names.uav_topic(uav_id, names.DETECTIONS),
+                self._latest_stamp_into(self.last_detected_ns, uav_id, "detections", answered=True), qos.RELIABLE,
+                raw=True)
         self._executor = default_executor(self._context)
         self._executor.add_node(self._node)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def _latest_stamp_into(self, latest_ns: dict[str, int], uav_id: str, what: str,
+                           answered: bool = False) -> Callable[[bytes], None]:
+        """A raw subscription's callback keeping ``latest_ns[uav_id]``, the newest header stamp
+        [ns] of ``uav_id``'s ``what``; ``answered``: a detector's answer (times the drain).
+        Bytes without a readable header are logged and skipped."""
+        from sar_common import cdr
+
+        def on_message(data: bytes) -> None:
+            try:
+                stamp_ns = cdr.header_stamp_ns(data)
+            except cdr.CdrDecodeError as exc:
+                self._node.get_logger().error(f"ignoring {uav_id}'s {what}: {exc}", throttle_duration_sec=5.0)
+                return
+            with self._lock:
+                latest_ns[uav_id] = max(latest_ns.get(uav_id, -1), stamp_ns)
+                if answered:
+                    self._last_detection_wall = time.monotonic()
+
+        return on_message
 
     def _spin(self) -> None:
         while not self._stop.is_set() and self._context.ok():

@@ -50,7 +50,8 @@ CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknow
 
 
 class _Io:
-    """One vehicle's topics and reused messages."""
+    """One vehicle's topics and reused messages: camera images if ``images``, the detector's
+    answers to them if ``detections`` (the caller's wait for them, which needs images)."""
 
     def __init__(self, node: SimUav, v: sim_world.SimVehicle, images: bool, detections: bool) -> None:
         self.v = v
@@ -65,7 +66,7 @@ class _Io:
                                                      lambda data: node._on_setpoint(self, data), qos.RELIABLE, raw=True)
         self.detections_sub = node.create_subscription(  # raw: only the stamp of the image answered is read
             DetectionArray, topic(names.DETECTIONS), lambda data: node._on_detections(self, data), qos.RELIABLE,
-            raw=True) if images and detections else None
+            raw=True) if detections else None
         self.msgs = state_msgs.StateMessages(v.base_link)
 
 
