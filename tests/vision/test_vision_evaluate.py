@@ -86,6 +86,7 @@ def test_cli_writes_table(labelled_set, tmp_path, capsys):
     assert [r["recall"] for r in rows][:2] == ["0.7500", "1.0000"]
     # Wilson 95 % interval of 3/4 (centre 0.6275, half-width 0.3269) and precision 3/(3+1)
     assert (rows[0]["recall_ci95_lo"], rows[0]["recall_ci95_hi"], rows[0]["precision"]) == ("0.3006", "0.9544", "0.7500")
+    assert b"\r" not in out.read_bytes()  # one line ending, the comments' and the rows'
     # Bins with fewer people than --min-people are refused
     assert main(["--images", str(labelled_set / "images"), "--labels", str(labelled_set / "labels"),
                  "--gsd-csv", str(labelled_set / "gsd.csv"), "--predictions", str(labelled_set / "preds"),
@@ -108,3 +109,24 @@ def test_matching_is_one_to_one_and_bad_labels_are_reported(tmp_path):
     bad.write_text("0 0.5 abc 0.1 0.1\n")
     with pytest.raises(EvaluationError, match="not a number"):
         read_yolo_file(bad, 10, 10)
+
+
+def test_a_detector_is_given_each_images_gsd(labelled_set):
+    """The GSD of the CSV reaches the detector (it selects GSD-normalised inference)."""
+    from yolo_detector.detector import Detections
+    from yolo_detector.evaluate import read_gsd_csv
+
+    class Recording:
+        def __init__(self):
+            self.calls = []
+
+        def detect(self, image, gsd_cm=None):
+            self.calls.append((image.shape, gsd_cm))
+            return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=int))
+
+    detector = Recording()
+    gsd = read_gsd_csv(labelled_set / "gsd.csv")
+    records = evaluate(labelled_set / "images", labelled_set / "labels", gsd, detector=detector)
+    assert [g for _, g in detector.calls] == [0.7, 0.9, 0.95, 1.2, 6.5, 3.1]  # images a-f, sorted
+    assert all(shape == (H, W, 3) for shape, _ in detector.calls)
+    assert [r[2] for r in records] == [0] * 6

@@ -87,3 +87,35 @@ def test_int8_model_keeps_most_of_the_float_recall(held_out):
     (hf, ff, _), (hq, fq, _) = found["float"], found["int8"]
     assert hq >= 0.8 * hf, found
     assert hq / max(hq + fq, 1) >= 0.8 * hf / max(hf + ff, 1), found
+
+
+def test_fine_images_are_detected_at_the_inference_gsd_and_boxes_come_back_full_size():
+    """GSD-normalised inference: 0.5-1.0 cm/px renders (people hundreds of pixels tall; a seed
+    no table or training set uses) downscaled to 2.5 cm/px first find more people than at
+    full size (41 against 34 of 52 when written), with the boxes in the full image's pixels."""
+    det = PersonDetector(backend="onnxruntime", confidence=0.5)
+    assert det.inference_gsd_cm == 2.5
+    assert det.inference_scale(1.25) == pytest.approx(0.5)
+    assert det.inference_scale(2.5) == det.inference_scale(6.0) == det.inference_scale(None) == 1.0
+    assert det.inference_scale(float("nan")) == det.inference_scale(0.0) == 1.0
+    scenes = [render_sample(4343, "test", i, gsd_range=(0.5, 1.0)) for i in range(28)]
+    people = hits_full = hits_scaled = 0
+    for image, boxes, gsd, _ in scenes:
+        full, scaled = det.detect(image), det.detect(image, gsd)
+        assert full.scale == 1.0 and scaled.scale == pytest.approx(gsd / 2.5, rel=0.01)
+        assert scaled.tiles <= full.tiles
+        if len(scaled):
+            h, w = image.shape[:2]
+            assert scaled.boxes[:, [0, 1]].min() >= -1.0
+            assert scaled.boxes[:, 2].max() <= w + 1.0 and scaled.boxes[:, 3].max() <= h + 1.0
+        people += len(boxes)
+        hits_full += match(boxes, full.boxes, full.scores, 0.5)[0]
+        hits_scaled += match(boxes, scaled.boxes, scaled.scores, 0.5)[0]
+    assert people >= 40
+    assert hits_scaled > hits_full, (hits_scaled, hits_full, people)
+    # off: the image as it is
+    off = PersonDetector(backend="onnxruntime", confidence=0.5, inference_gsd_cm=0.0)
+    image, _, gsd, _ = scenes[0]
+    assert off.detect(image, gsd).scale == 1.0
+    with pytest.raises(DetectorError, match="inference_gsd_cm"):
+        PersonDetector(inference_gsd_cm=-1.0)

@@ -9,6 +9,8 @@ yolo_detector:
     batch_size: 8             # tiles per forward pass (1 to 256)
     tile_size: 512            # [px] the paper's tiles
     min_overlap: 100          # [px] least overlap between neighbouring tiles
+    inference_gsd_cm: 2.5     # [cm/px] finer images are downscaled to this first (0 = never); the recall
+                              #   table (evaluate_detector --inference-gsd) must be measured with the same
     threads: 0                # CPU threads for inference, 0 = all cores
     queue_size: 2             # images waiting; beyond this the oldest is dropped and counted
     capture_wait: 1.0         # [s wall] wait for the capture message matching an image's stamp

@@ -6,6 +6,15 @@ same pre-processing and the same greedy NMS as ultralytics, so the boxes agree).
 
 Images are RGB ``(H, W, 3)`` uint8 arrays. Tiles are 512 x 512 with >= 100 px overlap
 (``tiling``); per-tile NMS, then class-wise merging across overlaps on the full image.
+
+GSD-normalised inference: an image whose ground sampling distance (given by the caller)
+is finer than ``inference_gsd_cm`` is first downscaled to it (area interpolation), and the
+boxes are scaled back. People seen at 0.5-2 cm/px are hundreds of pixels tall, larger
+than most of what the model was trained on; at 2.5 cm/px it finds more of them (recall
+0.5-1.0 cm/px 0.40 -> 0.60, 1.0-2.5 cm/px 0.78 -> 0.84 on 140 held-out renders, seeds
+40-41, used for this choice only), and a finer image costs fewer tiles. Coarser images
+are untouched. The recall table must be measured with the same setting
+(``evaluate_detector --inference-gsd``).
 """
 from __future__ import annotations
 
@@ -22,6 +31,7 @@ from yolo_detector.tiling import (
 
 BACKENDS = ("ultralytics", "onnxruntime")
 MAX_DET_PER_TILE = 300
+DEFAULT_INFERENCE_GSD_CM = 2.5   # finer images are downscaled to this GSD first (0: never)
 
 
 def default_model_path() -> Path:
@@ -50,6 +60,7 @@ class Detections:
     names: dict = field(default_factory=dict)
     tiles: int = 0
     seconds: float = 0.0
+    scale: float = 1.0                # the image was detected at this fraction of its size
 
     def __len__(self) -> int:
         return int(self.scores.size)
@@ -175,9 +186,13 @@ class PersonDetector:
 
     def __init__(self, model_path: str | Path | None = None, *, backend: str = "ultralytics",
                  confidence: float = 0.5, iou: float = 0.5, batch: int = 8, tile: int = DEFAULT_TILE,
-                 min_overlap: int = DEFAULT_MIN_OVERLAP, merge_ios: float = 0.7, threads: int | None = None):
+                 min_overlap: int = DEFAULT_MIN_OVERLAP, merge_ios: float = 0.7, threads: int | None = None,
+                 inference_gsd_cm: float = DEFAULT_INFERENCE_GSD_CM):
         if backend not in BACKENDS:
             raise DetectorError(f"unknown backend {backend!r}; use one of {', '.join(BACKENDS)}")
+        if not (np.isfinite(inference_gsd_cm) and inference_gsd_cm >= 0.0):
+            raise DetectorError(f"inference_gsd_cm must be >= 0 (0: off), got {inference_gsd_cm}")
+        self.inference_gsd_cm = float(inference_gsd_cm)
         for label, v in (("confidence", confidence), ("iou", iou), ("merge_ios", merge_ios)):
             if not (np.isfinite(v) and 0.0 <= v <= 1.0):
                 raise DetectorError(f"{label} must be in [0, 1], got {v}")
@@ -203,10 +218,25 @@ class PersonDetector:
         """Raw per-tile detections of a stack of RGB tiles ``(n, tile, tile, 3)``."""
         return self._backend(tiles, self.confidence, self.iou, self.batch)
 
-    def detect(self, image) -> Detections:
-        """Detections of one RGB image in full-image pixel coordinates."""
+    def inference_scale(self, gsd_cm: float | None) -> float:
+        """The fraction of its size an image of (nadir) GSD ``gsd_cm`` is detected at: 1
+        unless it is finer than ``inference_gsd_cm`` (unknown or non-finite GSD: 1)."""
+        if gsd_cm is None or not (np.isfinite(gsd_cm) and gsd_cm > 0.0) or gsd_cm >= self.inference_gsd_cm:
+            return 1.0
+        return float(gsd_cm) / self.inference_gsd_cm
+
+    def detect(self, image, gsd_cm: float | None = None) -> Detections:
+        """Detections of one RGB image in full-image pixel coordinates; ``gsd_cm``, the
+        image's GSD where known, selects GSD-normalised inference (module docstring)."""
         t0 = time.perf_counter()
         image = validate_image(image)
+        full_h, full_w = image.shape[:2]
+        scale = self.inference_scale(gsd_cm)
+        if scale < 1.0:
+            import cv2
+
+            size = (max(1, round(full_w * scale)), max(1, round(full_h * scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
         h, w = image.shape[:2]
         tiles = tile_grid(w, h, self.tile, self.min_overlap)
         crops = crop_tiles(image, tiles, self.tile)
@@ -223,7 +253,10 @@ class PersonDetector:
             boxes, scores, classes = boxes[keep], scores[keep], classes[keep]
         else:
             boxes, scores, classes = np.zeros((0, 4)), np.zeros(0), np.zeros(0, dtype=int)
-        return Detections(boxes, scores, classes, self.names, len(tiles), time.perf_counter() - t0)
+        if (w, h) != (full_w, full_h):
+            boxes = boxes * np.array([full_w / w, full_h / h, full_w / w, full_h / h])
+        return Detections(boxes, scores, classes, self.names, len(tiles), time.perf_counter() - t0,
+                          w / full_w)
 
 
 def draw_detections(image: np.ndarray, det: Detections, colour=(255, 0, 255)) -> np.ndarray:

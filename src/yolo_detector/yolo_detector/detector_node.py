@@ -99,11 +99,13 @@ class DetectorNode(Node):
         backend, conf, tile, overlap, batch = c.backend, c.confidence, c.tile_size, c.min_overlap, c.batch_size
         try:
             self.detector = PersonDetector(c.model_path or None, backend=backend, confidence=conf, iou=c.iou,
-                                           batch=batch, tile=tile, min_overlap=overlap, threads=c.threads or None)
+                                           batch=batch, tile=tile, min_overlap=overlap, threads=c.threads or None,
+                                           inference_gsd_cm=c.inference_gsd_cm)
         except DetectorError as exc:
             raise ParameterError(str(exc)) from exc
         self.get_logger().info(f"model {self.detector.model_path} ({backend}), confidence {conf}, "
-                               f"tiles {tile} px with >= {overlap} px overlap, batch {batch}")
+                               f"tiles {tile} px with >= {overlap} px overlap, batch {batch}, images finer than "
+                               f"{c.inference_gsd_cm:g} cm/px downscaled to it")
         self.counts = {"received": 0, "processed": 0, "dropped": 0, "rejected": 0, "ungeoreferenced": 0}
         self._lock = threading.Condition()
         self._queue: deque = deque()
@@ -180,7 +182,7 @@ class DetectorNode(Node):
 
     def _process(self, msg: Image) -> None:
         image = image_from_msg(msg)
-        det = self.detector.detect(image)
+        # the capture first: its GSD selects the inference scale (detector.inference_gsd_cm)
         capture = self._capture_for(msg.header.stamp)
         with self._lock:
             terrain = self._terrain
@@ -188,13 +190,11 @@ class DetectorNode(Node):
         out.header = msg.header
         out.uav_id = self.uav_id
         out.image_width, out.image_height = image.shape[1], image.shape[0]
-        pts = np.full((len(det), 3), np.nan)
-        valid = np.zeros(len(det), dtype=bool)
-        lla = np.full((len(det), 3), np.nan)
         georef = capture is not None and terrain is not None
         if capture is not None:
             out.image_sequence = int(capture.sequence)
             out.camera_pose = capture.camera_pose
+        out.gsd = float("nan")
         if georef:
             from coverage_tracker.sensing import camera_spec_from, rotation_from_quaternion
 
@@ -205,12 +205,16 @@ class DetectorNode(Node):
             rot = rotation_from_quaternion([o.x, o.y, o.z, o.w])
             ground_z = float(grid.sample_bilinear(elevation, cam[0], cam[1])) if grid.contains(cam[0], cam[1]) else float("nan")
             out.gsd = float(nadir_gsd_cm(spec, cam[2] - ground_z)) if math.isfinite(ground_z) else float("nan")
+        det = self.detector.detect(image, out.gsd)
+        pts = np.full((len(det), 3), np.nan)
+        valid = np.zeros(len(det), dtype=bool)
+        lla = np.full((len(det), 3), np.nan)
+        if georef:
             if len(det):
                 pts, valid = boxes_to_ground(det.boxes, spec, cam, rot, grid, elevation)
                 if valid.any():
                     lla[valid] = enu_to_geodetic(anchor, pts[valid])
         else:
-            out.gsd = float("nan")
             with self._lock:
                 self.counts["ungeoreferenced"] += 1
             why = "no capture message with its stamp" if capture is None else "no terrain yet"

@@ -148,7 +148,7 @@ def write_recall_csv(path: Path, bins: list[BinResult], empty: str = "error", he
     with open(path, "w", newline="", encoding="utf-8") as f:
         for line in header.splitlines():
             f.write(f"# {line}\n")
-        w = csv.writer(f)
+        w = csv.writer(f, lineterminator="\n")  # one line ending in the file (the comments have \n)
         w.writerow(["gsd_min_cm", "gsd_max_cm", "recall", "recall_ci95_lo", "recall_ci95_hi", "precision", "people",
                     "detected", "false_positives", "images"])
         for b, r in rows:
@@ -189,7 +189,7 @@ def evaluate(images_dir: Path, labels_dir: Path, gsd: dict[str, float], *, detec
         gt, gcls, _ = read_yolo_file(Path(labels_dir) / f"{img_path.stem}.txt", w, h)
         gt = gt[gcls == class_id]
         if detector is not None:
-            det = detector.detect(bgr[..., ::-1])
+            det = detector.detect(bgr[..., ::-1], gsd[img_path.stem])
             db, ds = det.boxes[det.classes == class_id], det.scores[det.classes == class_id]
         else:
             db, dc, ds = read_yolo_file(Path(predictions_dir) / f"{img_path.stem}.txt", w, h, with_score=True)
@@ -214,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--confidence", type=float, default=0.5)
     ap.add_argument("--iou", type=float, default=0.5, help="NMS IoU")
     ap.add_argument("--match-iou", type=float, default=0.5)
+    ap.add_argument("--inference-gsd", type=float, default=None,
+                    help="images finer than this GSD [cm/px] are downscaled to it before detection, as the "
+                         "node does (default: the node's default; 0: never)")
     ap.add_argument("--gsd-min", type=float, default=0.5)
     ap.add_argument("--gsd-max", type=float, default=6.5)
     ap.add_argument("--bin-width", type=float, default=0.5)
@@ -225,17 +228,21 @@ def main(argv: list[str] | None = None) -> int:
         gsd = read_gsd_csv(Path(a.gsd_csv))
         detector = None
         if not a.predictions:
-            from yolo_detector.detector import PersonDetector
+            from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, PersonDetector
 
-            detector = PersonDetector(a.model, backend=a.backend, confidence=a.confidence, iou=a.iou)
+            inference_gsd = DEFAULT_INFERENCE_GSD_CM if a.inference_gsd is None else a.inference_gsd
+            detector = PersonDetector(a.model, backend=a.backend, confidence=a.confidence, iou=a.iou,
+                                      inference_gsd_cm=inference_gsd)
         records = evaluate(Path(a.images), Path(a.labels), gsd, detector=detector,
                            predictions_dir=Path(a.predictions) if a.predictions else None,
                            match_iou=a.match_iou, progress=True)
         bins = recall_table(records, gsd_bins(a.gsd_min, a.gsd_max, a.bin_width))
         source = a.predictions or str(detector.model_path)
+        scaled = (f", images finer than {detector.inference_gsd_cm:g} cm/px downscaled to it"
+                  if detector is not None and detector.inference_gsd_cm > 0 else "")
         write_recall_csv(Path(a.out), bins, a.empty_bins, min_people=a.min_people,
                          header=f"Recall per GSD bin of {Path(source).name} on {a.images}\n"
-                                f"confidence {a.confidence}, match IoU {a.match_iou}, backend {a.backend}; "
+                                f"confidence {a.confidence}, match IoU {a.match_iou}, backend {a.backend}{scaled}; "
                                 f"recall_ci95: Wilson score interval; written by evaluate_detector")
     except (EvaluationError, OSError, RuntimeError) as exc:
         print(f"evaluate_detector: {exc}", file=sys.stderr)

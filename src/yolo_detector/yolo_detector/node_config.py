@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 from sar_common.parameters import param
 
-from yolo_detector.detector import BACKENDS
+from yolo_detector.detector import BACKENDS, DEFAULT_INFERENCE_GSD_CM
 
 
 @dataclass(frozen=True)
@@ -21,6 +21,9 @@ class DetectorNodeConfig:
     tile_size: int = field(default=512, metadata=param("tile edge [px]", min_value=32, max_value=4096))
     min_overlap: int = field(default=100, metadata=param(
         "least overlap of neighbouring tiles [px]", min_value=0, max_value=2048))
+    inference_gsd_cm: float = field(default=DEFAULT_INFERENCE_GSD_CM, metadata=param(
+        "images finer than this nadir GSD [cm/px] are downscaled to it before tiling (0 = never); "
+        "the recall table must be measured with the same value", min_value=0.0, max_value=100.0))
     threads: int = field(default=0, metadata=param(
         "CPU threads for inference (0 = all cores)", min_value=0, max_value=256))
     queue_size: int = field(default=2, metadata=param(

@@ -204,9 +204,9 @@ def run(photos: Path, out: Path, detector, camera: CameraSpec | None = None, pro
         except (MetadataError, OSError) as exc:
             skipped.append((path.name, str(exc)))
             continue
-        det = detector.detect(rgb)
-        lla, enu, valid = locate(det.boxes, pose)
         gsd = 100.0 * 2 * pose.relative_altitude * math.tan(pose.horizontal_fov / 2) / pose.width
+        det = detector.detect(rgb, gsd)  # the nadir GSD selects the inference scale
+        lla, enu, valid = locate(det.boxes, pose)
         if len(det) and not valid.any():
             skipped.append((path.name, "camera looks above the horizon: no ground position"))
         for k in range(len(det)):
@@ -243,16 +243,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--confidence", type=float, default=0.5)
     ap.add_argument("--iou", type=float, default=0.5)
     ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--inference-gsd", type=float, default=None,
+                    help="photos finer than this GSD [cm/px] are downscaled to it before detection "
+                         "(default: the node's default; 0: never)")
     ap.add_argument("--camera", choices=camera_names(), help="camera preset for the FOV (else EXIF 35 mm focal length)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if not Path(a.photos).is_dir():
         print(f"detect_photos: {a.photos} is not a folder", file=sys.stderr)
         return 2
-    from yolo_detector.detector import DetectorError, PersonDetector
+    from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, DetectorError, PersonDetector
 
     try:
-        detector = PersonDetector(a.model, backend=a.backend, confidence=a.confidence, iou=a.iou, batch=a.batch)
+        detector = PersonDetector(a.model, backend=a.backend, confidence=a.confidence, iou=a.iou, batch=a.batch,
+                                  inference_gsd_cm=DEFAULT_INFERENCE_GSD_CM if a.inference_gsd is None
+                                  else a.inference_gsd)
     except DetectorError as exc:
         print(f"detect_photos: {exc}", file=sys.stderr)
         return 2
