@@ -24,6 +24,7 @@ import signal
 import threading
 import time
 from collections import OrderedDict, deque
+from typing import NamedTuple
 
 import numpy as np
 import rclpy
@@ -34,6 +35,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from sar_interfaces.msg import CameraCapture, Detection, DetectionArray, RasterField
 
 from sar_common import names
+from sar_common.presets import CameraSpec
 from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import qos
@@ -82,6 +84,31 @@ def image_to_msg(image: np.ndarray, header) -> Image:
 
 def _stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class _View(NamedTuple):
+    """Where an image looked: its camera, the terrain under it, its nadir GSD [cm/px]."""
+
+    spec: CameraSpec
+    camera: np.ndarray       # (3,) ENU
+    rotation: np.ndarray     # optical frame in ENU
+    grid: GridSpec
+    elevation: np.ndarray
+    anchor: GeoAnchor
+    gsd: float               # NaN where the terrain under the camera is unknown
+
+
+def _camera_view(capture: CameraCapture, terrain: tuple, shape: tuple[int, ...]) -> _View:
+    """The view of an image of ``shape`` from its capture message and ``(grid, elevation, anchor)``."""
+    from coverage_tracker.sensing import camera_spec_from, rotation_from_quaternion
+
+    grid, elevation, anchor = terrain
+    spec = camera_spec_from(capture.horizontal_fov, capture.vertical_fov, shape[1], shape[0])
+    p, o = capture.camera_pose.position, capture.camera_pose.orientation
+    cam = np.array([p.x, p.y, p.z])
+    ground_z = float(grid.sample_bilinear(elevation, cam[0], cam[1])) if grid.contains(cam[0], cam[1]) else math.nan
+    gsd = float(nadir_gsd_cm(spec, cam[2] - ground_z)) if math.isfinite(ground_z) else math.nan
+    return _View(spec, cam, rotation_from_quaternion([o.x, o.y, o.z, o.w]), grid, elevation, anchor, gsd)
 
 
 class DetectorNode(Node):
@@ -172,48 +199,46 @@ class DetectorNode(Node):
                 self.get_logger().error(f"image stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} "
                                         f"rejected: {exc}")
 
-    def _capture_for(self, stamp) -> CameraCapture | None:
+    def _capture_for(self, stamp, wait: bool = True) -> CameraCapture | None:
+        """The capture message stamped ``stamp``, waited for up to ``capture_wait`` if ``wait``."""
         key = _stamp_ns(stamp)
-        deadline = time.monotonic() + float(self.capture_wait)
+        deadline = time.monotonic() + (float(self.capture_wait) if wait else 0.0)
         with self._lock:
             while key not in self._captures and time.monotonic() < deadline and not self._stop.is_set():
                 self._lock.wait(timeout=max(0.0, min(0.05, deadline - time.monotonic())))
             return self._captures.get(key)
 
-    def _process(self, msg: Image) -> None:
-        image = image_from_msg(msg)
-        # the capture first: its GSD selects the inference scale (detector.inference_gsd_cm)
-        capture = self._capture_for(msg.header.stamp)
+    def _view(self, stamp, shape: tuple[int, ...], wait: bool) -> tuple[CameraCapture | None, _View | None]:
+        """The image's capture message (None: none with its stamp) and, with the terrain, its view."""
+        capture = self._capture_for(stamp, wait)
         with self._lock:
             terrain = self._terrain
+        return capture, (_camera_view(capture, terrain, shape) if capture is not None and terrain is not None else None)
+
+    def _process(self, msg: Image) -> None:
+        image = image_from_msg(msg)
+        # the capture first, where it comes in time: its GSD selects the inference scale
+        capture, view = self._view(msg.header.stamp, image.shape, wait=True)
+        det = self.detector.detect(image, view.gsd if view is not None else None)
+        if view is None:  # the capture (or the terrain) may have come while the detector ran
+            capture, view = self._view(msg.header.stamp, image.shape, wait=False)
         out = DetectionArray()
         out.header = msg.header
         out.uav_id = self.uav_id
         out.image_width, out.image_height = image.shape[1], image.shape[0]
-        georef = capture is not None and terrain is not None
         if capture is not None:
             out.image_sequence = int(capture.sequence)
             out.camera_pose = capture.camera_pose
-        out.gsd = float("nan")
-        if georef:
-            from coverage_tracker.sensing import camera_spec_from, rotation_from_quaternion
-
-            grid, elevation, anchor = terrain
-            spec = camera_spec_from(capture.horizontal_fov, capture.vertical_fov, image.shape[1], image.shape[0])
-            p, o = capture.camera_pose.position, capture.camera_pose.orientation
-            cam = np.array([p.x, p.y, p.z])
-            rot = rotation_from_quaternion([o.x, o.y, o.z, o.w])
-            ground_z = float(grid.sample_bilinear(elevation, cam[0], cam[1])) if grid.contains(cam[0], cam[1]) else float("nan")
-            out.gsd = float(nadir_gsd_cm(spec, cam[2] - ground_z)) if math.isfinite(ground_z) else float("nan")
-        det = self.detector.detect(image, out.gsd)
+        out.gsd = view.gsd if view is not None else float("nan")
         pts = np.full((len(det), 3), np.nan)
         valid = np.zeros(len(det), dtype=bool)
         lla = np.full((len(det), 3), np.nan)
-        if georef:
+        if view is not None:
             if len(det):
-                pts, valid = boxes_to_ground(det.boxes, spec, cam, rot, grid, elevation)
+                pts, valid = boxes_to_ground(det.boxes, view.spec, view.camera, view.rotation, view.grid,
+                                             view.elevation)
                 if valid.any():
-                    lla[valid] = enu_to_geodetic(anchor, pts[valid])
+                    lla[valid] = enu_to_geodetic(view.anchor, pts[valid])
         else:
             with self._lock:
                 self.counts["ungeoreferenced"] += 1
