@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, PersonDetector
 from yolo_detector.tiling import pairwise_overlap
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -214,9 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--confidence", type=float, default=0.5)
     ap.add_argument("--iou", type=float, default=0.5, help="NMS IoU")
     ap.add_argument("--match-iou", type=float, default=0.5)
-    ap.add_argument("--inference-gsd", type=float, default=None,
+    ap.add_argument("--inference-gsd", type=float, default=DEFAULT_INFERENCE_GSD_CM,
                     help="images finer than this GSD [cm/px] are downscaled to it before detection, as the "
-                         "node does (default: the node's default; 0: never)")
+                         "node does (default: the node's, %(default)s; 0: never)")
     ap.add_argument("--gsd-min", type=float, default=0.5)
     ap.add_argument("--gsd-max", type=float, default=6.5)
     ap.add_argument("--bin-width", type=float, default=0.5)
@@ -228,11 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         gsd = read_gsd_csv(Path(a.gsd_csv))
         detector = None
         if not a.predictions:
-            from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, PersonDetector
-
-            inference_gsd = DEFAULT_INFERENCE_GSD_CM if a.inference_gsd is None else a.inference_gsd
             detector = PersonDetector(a.model, backend=a.backend, confidence=a.confidence, iou=a.iou,
-                                      inference_gsd_cm=inference_gsd)
+                                      inference_gsd_cm=a.inference_gsd)
         records = evaluate(Path(a.images), Path(a.labels), gsd, detector=detector,
                            predictions_dir=Path(a.predictions) if a.predictions else None,
                            match_iou=a.match_iou, progress=True)

@@ -35,6 +35,8 @@ import numpy as np
 from sar_common.geodesy import GeoAnchor
 from sar_common.presets import CameraSpec, camera_names, camera_spec
 
+from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, DetectorError, PersonDetector
+
 JPEG_SUFFIXES = (".jpg", ".jpeg")
 GROUND_MODEL = "flat_at_takeoff"
 _XMP_KEYS = ("RelativeAltitude", "AbsoluteAltitude", "GimbalYawDegree", "GimbalPitchDegree",
@@ -243,21 +245,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--confidence", type=float, default=0.5)
     ap.add_argument("--iou", type=float, default=0.5)
     ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--inference-gsd", type=float, default=None,
+    ap.add_argument("--inference-gsd", type=float, default=DEFAULT_INFERENCE_GSD_CM,
                     help="photos finer than this GSD [cm/px] are downscaled to it before detection "
-                         "(default: the node's default; 0: never)")
+                         "(default: the node's, %(default)s; 0: never)")
     ap.add_argument("--camera", choices=camera_names(), help="camera preset for the FOV (else EXIF 35 mm focal length)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if not Path(a.photos).is_dir():
         print(f"detect_photos: {a.photos} is not a folder", file=sys.stderr)
         return 2
-    from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, DetectorError, PersonDetector
-
     try:
         detector = PersonDetector(a.model, backend=a.backend, confidence=a.confidence, iou=a.iou, batch=a.batch,
-                                  inference_gsd_cm=DEFAULT_INFERENCE_GSD_CM if a.inference_gsd is None
-                                  else a.inference_gsd)
+                                  inference_gsd_cm=a.inference_gsd)
     except DetectorError as exc:
         print(f"detect_photos: {exc}", file=sys.stderr)
         return 2
