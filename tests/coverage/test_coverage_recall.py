@@ -4,8 +4,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coverage_tracker.recall import (RecallTable, RecallTableError, default_table_path, measured_table_path,
-                                     model_table_path, paper_table_path)
+from coverage_tracker.recall import (RECALL_DETECTOR_SETTINGS, RecallTable, RecallTableError, default_table_path,
+                                     measured_table_path, measured_with_comment, model_table_path, paper_table_path)
 
 PAPER_TABLE_1 = [
     (0.5, 1.0, 0.95), (1.0, 1.5, 0.977), (1.5, 2.0, 0.956), (2.0, 2.5, 0.953),
@@ -73,6 +73,10 @@ def test_coverage_recall_generic_loader_with_extra_columns(tmp_path):
         ("gsd_min_cm,gsd_max_cm,recall\n", "no bins"),
         ("# only comments\n", "no header"),
         ("gsd_min_cm,gsd_max_cm,recall\n1,2,nan\n", "finite"),
+        ("# measured_with: {confidence: 0.5}\ngsd_min_cm,gsd_max_cm,recall\n1,2,0.5\n", ":1: 'measured_with:' is not JSON"),
+        ("# measured_with: [0.5]\ngsd_min_cm,gsd_max_cm,recall\n1,2,0.5\n", "must be a JSON object"),
+        ('# measured_with: {}\n#measured_with: {"iou": 0.5}\ngsd_min_cm,gsd_max_cm,recall\n1,2,0.5\n',
+         ":2: a second 'measured_with:'"),
     ],
 )
 def test_coverage_recall_bad_files(tmp_path, text, message):
@@ -85,3 +89,38 @@ def test_coverage_recall_bad_files(tmp_path, text, message):
 def test_coverage_recall_missing_file(tmp_path):
     with pytest.raises(RecallTableError, match="cannot read"):
         RecallTable.load(tmp_path / "nope.csv")
+
+
+def test_a_table_records_the_detector_settings_it_was_measured_at(tmp_path):
+    settings = {"confidence": 0.5, "iou": 0.45, "tile_size": 512, "min_overlap": 100, "inference_gsd_cm": 2.5,
+                "model": "m.onnx"}
+    path = tmp_path / "t.csv"
+    path.write_text(f"# a table\n# {measured_with_comment(settings)}\ngsd_min_cm,gsd_max_cm,recall\n1,2,0.9\n")
+    table = RecallTable.load(path)
+    assert table.measured_with == settings
+    flown = {"confidence": 0.5, "iou": 0.45, "tile_size": 512, "min_overlap": 100, "inference_gsd_cm": 2.5}
+    assert table.setting_mismatches(flown) == []
+    assert table.setting_mismatches({**flown, "confidence": 0.4, "inference_gsd_cm": 0.0}) == [
+        "confidence 0.4 (table: 0.5)", "inference_gsd_cm 0.0 (table: 2.5)"]
+    assert table.setting_mismatches({"confidence": 0.5 + 1e-13}) == []  # a YAML float, not another value
+    # a table that does not say (hand-written, or older) cannot be checked: nothing to compare
+    assert RecallTable.load(paper_table_path()).measured_with == {}
+    assert RecallTable.load(paper_table_path()).setting_mismatches({**flown, "confidence": 0.1}) == []
+
+
+def test_the_shipped_tables_record_the_shipped_models_and_the_nodes_defaults():
+    """Retrained weights or a changed node default without a re-measured table fail here."""
+    import hashlib
+
+    import yaml
+
+    models = Path(__file__).resolve().parents[2] / "src" / "yolo_detector" / "models"
+    node = yaml.safe_load((models.parent / "config" / "yolo_detector.yaml").read_text())["yolo_detector"]
+    defaults = node["ros__parameters"]
+    for table_path, model in ((measured_table_path(), "person_yolov8n.onnx"),
+                              (models / "person_yolov8n_int8.recall.csv", "person_yolov8n_int8.onnx")):
+        table = RecallTable.load(table_path)
+        assert table.measured_with["model"] == model
+        assert table.measured_with["model_sha256"] == hashlib.sha256((models / model).read_bytes()).hexdigest()
+        assert table.setting_mismatches(defaults) == []
+        assert set(RECALL_DETECTOR_SETTINGS) <= set(table.measured_with) & set(defaults)

@@ -5,8 +5,10 @@ the X5S resolution (660 x 371, so 8 x the preset's GSD) and one yolo_detector on
 What the detector can see: at 55 m such an image has 10.6 cm/px and a 0.5 m person is
 about 5 px, beyond the 0.5-6.5 cm/px the model was trained on; during the climb over
 the home point (5 to 45 m) the two operators standing there are at 1 to 8 cm/px. The
-zones are hundreds of metres away, so the people found are the operators. The shipped
-model scores such small people at about 0.4-0.6, so the test runs it at confidence 0.35.
+zones are hundreds of metres away, so the people found are the operators. The detector
+runs at its defaults, the settings its recall table was measured at (the mission refuses
+others); the shipped model finds both operators at confidence 0.5 (8 detections, the
+first scored 0.54 and 0.68).
 
 Everything is checked from the MCAP with rosbags, independently of the report's code.
 """
@@ -51,7 +53,7 @@ def detection_run(tmp_path_factory, new_ros_domain):
     config.end_eta_target = 1.0
     config.controller = "simple"
     config.camera = CameraConfig(images=True, downscale=DOWNSCALE, detector=True)
-    config.nodes = {"detector_uav0": {"backend": "onnxruntime", "confidence": 0.35}}
+    config.nodes = {"detector_uav0": {"backend": "onnxruntime"}}
     run_dir = tmp_path_factory.mktemp("detection")
     result = run_mission(config, run_dir, domain_id=new_ros_domain(), progress=False)
     return run_dir, result
@@ -168,4 +170,5 @@ def test_figure14_data_is_consistent_with_ground_truth(detection_run):
     sensing = summary["sensing_model"]
     assert Path(sensing["recall_table"]).name == "recall_measured_yolov8n.csv" and sensing["detector_in_loop"]
     assert sensing["recall_table_gsd_cm"][1] >= sensing["nadir_gsd_cm_min_goal"]["uav0"][1]
+    assert sensing["detector_settings"]["uav0"]["confidence"] == sensing["recall_table_measured_with"]["confidence"]
     assert det["final_eta"] > 0

@@ -55,3 +55,30 @@ def test_a_table_short_of_the_missions_gsd_is_an_error(tmp_path):
         node_parameters(config, tmp_path, "r2")
     config.camera = CameraConfig(images=True, detector=True, downscale=4.0)  # 5.3 cm/px
     assert node_parameters(config, tmp_path, "r3")["coverage_node"]["recall_table"] == str(short)
+
+
+def test_a_detector_flying_other_settings_than_its_table_is_refused(tmp_path):
+    config = _mission(images=True, detector=True, downscale=4.0)
+    record = sensing_model(config)  # the node's defaults: the shipped table's settings
+    assert record["detector_settings"]["uav0"] == {"confidence": 0.5, "iou": 0.5, "tile_size": 512,
+                                                   "min_overlap": 100, "inference_gsd_cm": 2.5}
+    assert record["recall_table_measured_with"]["inference_gsd_cm"] == 2.5
+    for setting, value in (("confidence", 0.4), ("inference_gsd_cm", 0.0), ("tile_size", 640)):
+        config.nodes = {"detector_uav0": {setting: value}}
+        with pytest.raises(MissionConfigError, match=rf"detector_uav0 flies {setting} {value} \(table: "):
+            node_parameters(config, tmp_path, "r4")
+    # the user's own table, chosen by hand, is checked too if it records its settings
+    mine = tmp_path / "mine.csv"
+    mine.write_text('# measured_with: {"confidence": 0.4}\ngsd_min_cm,gsd_max_cm,recall\n0.5,12,0.7\n')
+    config.nodes = {"coverage_node": {"recall_table": str(mine)}, "detector_uav0": {"confidence": 0.4}}
+    assert sensing_model(config)["recall_table_measured_with"] == {"confidence": 0.4}
+    config.nodes["detector_uav0"] = {}
+    with pytest.raises(MissionConfigError, match=r"confidence 0\.5 \(table: 0\.4\)"):
+        sensing_model(config)
+    # a table that does not say cannot be checked: flown, and the record says so
+    mine.write_text("gsd_min_cm,gsd_max_cm,recall\n0.5,12,0.7\n")
+    record = json.loads(node_parameters(config, tmp_path, "r5")["mcap_recorder"]["metadata"])["sensing_model"]
+    assert json.loads(record["recall_table_measured_with"]) is None
+    assert json.loads(record["detector_settings"])["uav0"]["confidence"] == 0.5
+    # image-free: the paper's detector, no detector settings
+    assert sensing_model(_mission())["detector_settings"] is None

@@ -97,6 +97,30 @@ def test_cli_writes_table(labelled_set, tmp_path, capsys):
                  "--out", str(tmp_path / "x.csv")]) == 2
 
 
+def test_a_table_measured_with_a_model_records_its_settings(labelled_set, tmp_path):
+    import hashlib
+
+    from coverage_tracker.recall import RECALL_DETECTOR_SETTINGS
+    from yolo_detector.detector import default_model_path
+
+    out = tmp_path / "model.csv"
+    assert main(["--images", str(labelled_set / "images"), "--labels", str(labelled_set / "labels"),
+                 "--gsd-csv", str(labelled_set / "gsd.csv"), "--backend", "onnxruntime", "--confidence", "0.4",
+                 "--inference-gsd", "3", "--empty-bins", "zero", "--out", str(out)]) == 0
+    recorded = RecallTable.load(out).measured_with
+    model = default_model_path().with_suffix(".onnx")
+    assert set(RECALL_DETECTOR_SETTINGS) <= set(recorded)
+    assert (recorded["confidence"], recorded["inference_gsd_cm"], recorded["iou"]) == (0.4, 3.0, 0.5)
+    assert (recorded["tile_size"], recorded["min_overlap"], recorded["backend"]) == (512, 100, "onnxruntime")
+    assert recorded["model"] == model.name
+    assert recorded["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    # detections from elsewhere: the settings are unknown, so the table records none
+    main(["--images", str(labelled_set / "images"), "--labels", str(labelled_set / "labels"),
+          "--gsd-csv", str(labelled_set / "gsd.csv"), "--predictions", str(labelled_set / "preds"),
+          "--empty-bins", "zero", "--out", str(tmp_path / "preds.csv")])
+    assert RecallTable.load(tmp_path / "preds.csv").measured_with == {}
+
+
 def test_matching_is_one_to_one_and_bad_labels_are_reported(tmp_path):
     gt = np.array([[0, 0, 10, 10.0]])
     det = np.array([[0, 0, 10, 10.0], [0, 0, 10, 10.0]])

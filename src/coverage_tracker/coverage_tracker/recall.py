@@ -2,7 +2,9 @@
 
 A recall table is a CSV file with the columns ``gsd_min_cm``, ``gsd_max_cm`` and
 ``recall`` (further columns are ignored; lines starting with ``#`` and blank lines are
-comments). Bins are half-open ``[gsd_min, gsd_max)`` except the last, which includes
+comments). One comment may record, as a JSON object, the detector settings the table was
+measured at: ``# measured_with: {"confidence": 0.5, ...}`` (``evaluate_detector`` writes it;
+:data:`RECALL_DETECTOR_SETTINGS` are the ones a mission must fly the same). Bins are half-open ``[gsd_min, gsd_max)`` except the last, which includes
 its upper edge; they must be sorted, contiguous and non-overlapping.
 
 ``recall_at`` extends the table as follows:
@@ -18,7 +20,9 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, field
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +37,10 @@ PAPER_TABLE_NAME = "recall_paper_table1.csv"
 MEASURED_TABLE_NAME = "recall_measured_yolov8n.csv"
 # A detector model's own table lies beside it: <model without suffix> + this.
 MODEL_TABLE_SUFFIX = ".recall.csv"
+# The yolo_detector settings (its parameter names) that change recall: a table measured at
+# one value says nothing about another, so a mission flying other values is refused.
+RECALL_DETECTOR_SETTINGS = ("confidence", "iou", "tile_size", "min_overlap", "inference_gsd_cm")
+MEASURED_WITH_TAG = "measured_with:"  # after the '#' of the comment that records them
 _EDGE_TOL = 1e-9  # [cm] tolerance when checking that bins are contiguous
 
 
@@ -97,6 +105,8 @@ class RecallTable:
     gsd_max_cm: np.ndarray  # (n,) upper bin edges
     recall: np.ndarray      # (n,) recall in [0, 1]
     source: str = ""
+    # detector settings the table was measured at (the ``measured_with`` comment); {} if unknown
+    measured_with: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         lo = np.asarray(self.gsd_min_cm, dtype=float)
@@ -151,6 +161,7 @@ class RecallTable:
 
     @classmethod
     def from_csv_text(cls, text: str, source: str = "<text>") -> "RecallTable":
+        measured_with = _measured_with(text, source)
         lines = [
             (number, line)
             for number, line in enumerate(text.splitlines(), start=1)
@@ -180,11 +191,27 @@ class RecallTable:
             raise RecallTableError(f"{source}: header but no bins")
         data = np.array(rows, dtype=float)
         try:
-            return cls(data[:, 0], data[:, 1], data[:, 2], source=source)
+            return cls(data[:, 0], data[:, 1], data[:, 2], source=source, measured_with=measured_with)
         except RecallTableError:
             raise
         except ValueError as exc:  # pragma: no cover - defensive
             raise RecallTableError(f"{source}: {exc}") from None
+
+    def setting_mismatches(self, settings: dict[str, Any]) -> list[str]:
+        """``"name value (table: measured)"`` for each of :data:`RECALL_DETECTOR_SETTINGS`
+        that ``settings`` (a detector's parameters) and the table both give, with other values."""
+        out = []
+        for name in RECALL_DETECTOR_SETTINGS:
+            if name not in settings or name not in self.measured_with:
+                continue
+            flown, measured = settings[name], self.measured_with[name]
+            try:
+                same = bool(np.isclose(float(flown), float(measured), rtol=1e-9, atol=1e-12))
+            except (TypeError, ValueError):
+                same = flown == measured
+            if not same:
+                out.append(f"{name} {flown} (table: {measured})")
+        return out
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "RecallTable":
@@ -195,3 +222,28 @@ class RecallTable:
         except OSError as exc:
             raise RecallTableError(f"cannot read recall table {p}: {exc}") from None
         return cls.from_csv_text(text, source=str(p))
+
+
+def measured_with_comment(settings: dict[str, Any]) -> str:
+    """The comment text (without ``#``) that records the settings a table was measured at."""
+    return f"{MEASURED_WITH_TAG} {json.dumps(settings, sort_keys=True)}"
+
+
+def _measured_with(text: str, source: str) -> dict[str, Any]:
+    found: dict[str, Any] | None = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        body = line.strip()
+        if not body.startswith("#"):
+            continue
+        body = body[1:].strip()
+        if not body.startswith(MEASURED_WITH_TAG):
+            continue
+        if found is not None:
+            raise RecallTableError(f"{source}:{number}: a second '{MEASURED_WITH_TAG}' comment")
+        try:
+            found = json.loads(body[len(MEASURED_WITH_TAG):])
+        except json.JSONDecodeError as exc:
+            raise RecallTableError(f"{source}:{number}: '{MEASURED_WITH_TAG}' is not JSON ({exc})") from None
+        if not isinstance(found, dict):
+            raise RecallTableError(f"{source}:{number}: '{MEASURED_WITH_TAG}' must be a JSON object")
+    return found or {}

@@ -561,6 +561,18 @@ def recall_table_for(config: MissionConfig) -> tuple[Path, str]:
     return table, f"detector in the loop: measured for {model}"
 
 
+def detector_recall_settings(config: MissionConfig) -> dict[str, dict[str, Any]]:
+    """Per UAV, the detector parameters the recall depends on as its node will start with them
+    (``coverage_tracker.recall.RECALL_DETECTOR_SETTINGS``); empty without a detector in the loop."""
+    from coverage_tracker.recall import RECALL_DETECTOR_SETTINGS
+
+    if not config.camera.detector:
+        return {}
+    return {u.id: {name: _resolved(config, f"detector_{u.id}", "yolo_detector", "yolo_detector", name)
+                   for name in RECALL_DETECTOR_SETTINGS}
+            for u in config.uavs}
+
+
 def mission_gsd_range(config: MissionConfig) -> dict[str, tuple[float, float]]:
     """Nadir GSD [cm/px] per UAV at the scenario's minimum and its goal height above the terrain, at the
     resolution the coverage model is told (the rendered one when images are rendered)."""
@@ -588,6 +600,14 @@ def sensing_model(config: MissionConfig) -> dict[str, Any]:
         table = RecallTable.load(path)
     except (RecallTableError, FileNotFoundError) as exc:
         raise MissionConfigError(f"{config.source or 'mission'}: recall table: {exc}") from None
+    detectors = detector_recall_settings(config)
+    for uav_id, settings in detectors.items():
+        mismatches = table.setting_mismatches(settings)
+        if mismatches:
+            raise MissionConfigError(
+                f"{config.source or 'mission'}: detector_{uav_id} flies {', '.join(mismatches)}: the recall "
+                f"table {path} was measured at other settings, so eta would not be this detector's. Fly the "
+                "table's settings, or measure a table at these (evaluate_detector, yolo_detector README)")
     gsd = mission_gsd_range(config)
     for uav_id, (_, at_goal) in gsd.items():
         if at_goal > table.max_gsd_cm:
@@ -608,6 +628,8 @@ def sensing_model(config: MissionConfig) -> dict[str, Any]:
         "coverage_model": str(_resolved(config, "coverage_node", "coverage_tracker", "coverage_node",
                                         "coverage_model") or "independent_looks"),
         "detector_in_loop": config.camera.detector,
+        "recall_table_measured_with": table.measured_with or None,
+        "detector_settings": detectors or None,
         "nadir_gsd_cm_min_goal": {u: list(v) for u, v in gsd.items()},
         "capture_interval_s": intervals,
     }

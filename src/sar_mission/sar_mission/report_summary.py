@@ -38,7 +38,10 @@ summary.json layout (units in the key names; null where a quantity is unavailabl
     notes:      strings (missing presets, topics absent from the recording)
     sensing_model: (MCAP metadata ``sensing_model``, written by run_mission) recall_table,
                 recall_table_sha256, recall_table_reason, recall_table_gsd_cm [min, max],
-                coverage_model, detector_in_loop, nadir_gsd_cm_min_goal {uav: [min, goal]},
+                coverage_model, detector_in_loop, recall_table_measured_with (the detector settings
+                the table records, null if it does not), detector_settings {uav: {confidence, iou,
+                tile_size, min_overlap, inference_gsd_cm}} (null without a detector in the loop),
+                nadir_gsd_cm_min_goal {uav: [min, goal]},
                 capture_interval_s {uav}, capture_nadir_gsd_cm {uav: {mean, max,
                 fraction_beyond_table}}; null without the record
     detection:  (only when the MCAP holds /<uav>/detections) match_radius_m, people, people_in_view,

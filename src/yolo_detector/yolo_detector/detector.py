@@ -214,6 +214,12 @@ class PersonDetector:
         self._backend = cls(path, self.tile, threads)
         self.names = self._backend.names
 
+    def recall_settings(self) -> dict[str, float | int]:
+        """The settings that change recall, by the node's parameter names
+        (``coverage_tracker.recall.RECALL_DETECTOR_SETTINGS``): a recall table records them."""
+        return {"confidence": self.confidence, "iou": self.iou, "tile_size": self.tile,
+                "min_overlap": self.min_overlap, "inference_gsd_cm": self.inference_gsd_cm}
+
     def detect_tiles(self, tiles: np.ndarray):
         """Raw per-tile detections of a stack of RGB tiles ``(n, tile, tile, 3)``."""
         return self._backend(tiles, self.confidence, self.iou, self.batch)

@@ -14,7 +14,9 @@ the columns ``gsd_min_cm, gsd_max_cm, recall`` read by ``coverage_tracker.recall
 plus ``recall_ci95_lo, recall_ci95_hi`` (the Wilson score interval of the binomial
 proportion, 95 %), ``precision`` (detected / (detected + false positives) in the bin),
 ``people, detected, false_positives, images``. ``--min-people`` refuses a table with a
-bin of fewer labelled people (too wide an interval to steer a search by).
+bin of fewer labelled people (too wide an interval to steer a search by). With a model, a
+``# measured_with:`` comment records the detector settings (and the model's SHA-256) the
+table holds for; a mission flying other settings refuses the table.
 
 Bins without labelled people cannot be measured: they are an error unless
 ``--empty-bins zero`` (recall 0: the coverage model must take no credit there).
@@ -30,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coverage_tracker.recall import file_sha256, measured_with_comment
 from yolo_detector.detector import DEFAULT_INFERENCE_GSD_CM, PersonDetector
 from yolo_detector.tiling import pairwise_overlap
 
@@ -238,10 +241,14 @@ def main(argv: list[str] | None = None) -> int:
         source = a.predictions or str(detector.model_path)
         scaled = (f", images finer than {detector.inference_gsd_cm:g} cm/px downscaled to it"
                   if detector is not None and detector.inference_gsd_cm > 0 else "")
-        write_recall_csv(Path(a.out), bins, a.empty_bins, min_people=a.min_people,
-                         header=f"Recall per GSD bin of {Path(source).name} on {a.images}\n"
-                                f"confidence {a.confidence}, match IoU {a.match_iou}, backend {a.backend}{scaled}; "
-                                f"recall_ci95: Wilson score interval; written by evaluate_detector")
+        header = (f"Recall per GSD bin of {Path(source).name} on {a.images}\n"
+                  f"confidence {a.confidence}, match IoU {a.match_iou}, backend {a.backend}{scaled}; "
+                  f"recall_ci95: Wilson score interval; written by evaluate_detector")
+        if detector is not None:
+            header += "\n" + measured_with_comment({
+                **detector.recall_settings(), "backend": a.backend, "match_iou": a.match_iou,
+                "model": detector.model_path.name, "model_sha256": file_sha256(detector.model_path)})
+        write_recall_csv(Path(a.out), bins, a.empty_bins, min_people=a.min_people, header=header)
     except (EvaluationError, OSError, RuntimeError) as exc:
         print(f"evaluate_detector: {exc}", file=sys.stderr)
         return 2
