@@ -155,3 +155,79 @@ def test_detector_node(harness):
     assert len(got) == c["processed"]
     assert "detector cannot keep up: dropped image" in log.read_text()
     assert proc.poll() is None
+
+
+def test_a_capture_that_comes_while_the_detector_runs_still_georeferences(new_ros_context):
+    """The node detects an image whose capture message has not come (at full size: no GSD),
+    and looks the capture up again before georeferencing. The node runs in this process so
+    that the test holds the detector until the capture is in: the order is forced, not raced."""
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from wait_testlib import scaled
+    from yolo_detector.detector_node import DetectorNode
+
+    context, domain = new_ros_context()
+    session = RosSession(domain, "late_capture_driver")
+    got = session.collect(DetectionArray, names.uav_topic(UAV, names.DETECTIONS), qos.RELIABLE)
+    terrain_pub = session.node.create_publisher(RasterField, names.TERRAIN_ELEVATION, qos.LATCHED)
+    image_pub = session.node.create_publisher(Image, names.uav_topic(UAV, names.CAMERA_IMAGE), qos.RELIABLE)
+    capture_pub = session.node.create_publisher(CameraCapture, names.uav_topic(UAV, names.CAMERA_CAPTURE),
+                                                qos.RELIABLE)
+    node = DetectorNode(context=context, namespace=f"/{UAV}", parameter_overrides=[
+        Parameter("backend", value="onnxruntime"), Parameter("capture_wait", value=0.0),
+        Parameter("publish_debug_image", value=False)])
+    detecting, release, gsd_given = threading.Event(), threading.Event(), []
+    detect = node.detector.detect
+
+    def held_detect(image, gsd_cm=None):
+        gsd_given.append(gsd_cm)
+        detecting.set()
+        release.wait(scaled(30.0))
+        return detect(image, gsd_cm)
+
+    node.detector.detect = held_detect
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin)
+    spinner.start()
+    try:
+        grid = GridSpec(-60.0, -60.0, 2.0, 60, 60)
+        elev = np.zeros(grid.shape)
+        spec = camera_spec("zenmuse_z30")
+        cam = np.array([0.0, 0.0, 22.0])
+        people = [Person(x=-3.0, y=1.0, heading=0.3, clothing=0, trousers=5),
+                  Person(x=4.0, y=-2.0, heading=1.2, clothing=3, trousers=5)]
+        r = render_image(grid, elev, cam, spec, yaw=0.0, people=people, downscale=2, seed=3)
+        session.wait_for_subscribers([terrain_pub, image_pub, capture_pub], 30.0)
+        terrain_pub.publish(raster_to_msg(grid, elev, "elevation", "m", PAPER_HOME))
+        session.spin_until(lambda: node._terrain is not None, 20.0, "the terrain at the node")
+        image_pub.publish(_image_msg(r.image, 7.0))
+        session.spin_until(detecting.is_set, 30.0, "the detector to start on the image")
+        assert gsd_given == [None]  # no capture yet: detected at full size
+        capture_pub.publish(_capture(7.0, 42, cam, 0.0, spec))
+        session.spin_until(lambda: node._capture_for(seconds_to_time(7.0), wait=False) is not None, 20.0,
+                           "the capture at the node")
+        release.set()
+        session.spin_until(lambda: got, 60.0, "the DetectionArray")
+    finally:
+        release.set()
+        stop.set()
+        spinner.join()
+        node.close()
+        executor.shutdown()
+        node.destroy_node()
+        session.close()
+    msg = got[0]
+    assert msg.image_sequence == 42 and msg.gsd == pytest.approx(max(r.spec.gsd_cm(22.0)), rel=1e-3)
+    assert msg.camera_pose.position.z == 22.0
+    assert msg.detections and all(d.ground_valid for d in msg.detections)
+    assert node.counts["ungeoreferenced"] == 0
