@@ -248,6 +248,21 @@ def test_coverage_ack_blocks_the_clock(new_ros_context, tmp_path):
 
 
 @pytest.mark.timeout(60)
+def test_lockstep_is_held_to_its_real_time_factor_and_stays_exact(new_ros_context, tmp_path):
+    """real_time_factor in lockstep is a ceiling: 2 s of simulated time in no less than 0.5 s of
+    wall time at 4x (unpaced, about 0.05 s here), every step still answered in order."""
+    params = {**TWO_UAVS, "max_sim_time": 2.0, "real_time_factor": 4.0}
+    peer, log, rc = run_sim(*new_ros_context(), params, tmp_path)
+    assert rc == 0, log[-3000:]
+    assert peer.clock == [k * DT_NS for k in range(21)]
+    for uav in ("uav0", "uav1"):
+        assert [t for t, _ in peer.sent[uav]] == peer.clock
+    # the state at 2.0 s goes out after the pace of the step from 1.9 s: 1.9 / 4 s after the
+    # first step, and the first clock went out before it
+    assert peer.clock_wall[-1] - peer.clock_wall[0] >= 1.9 / 4.0
+
+
+@pytest.mark.timeout(60)
 def test_free_running_paced_and_hovering_without_setpoints(new_ros_context, tmp_path):
     params = {
         "uav_ids": ["uav0", "uav1"],

@@ -16,7 +16,7 @@ from sim_uav import people as people_model
 from sim_uav import world as w
 from sim_uav.camera_render import scaled_spec
 from sim_uav.lockstep_waits import LockstepWaits
-from sim_uav.loop import (GroundLink, LoopConfig, PhaseTimes, RunStats, UavEndpoints, missing_peers,
+from sim_uav.loop import (GroundLink, LoopConfig, Pace, PhaseTimes, RunStats, UavEndpoints, missing_peers,
                           pose_due, pose_period_ns, setpoint_report, start_line)
 
 from test_sim_world import GRID, GROUND, make_world, package_defaults
@@ -211,7 +211,7 @@ def test_pace_free_brakes_only_the_silent_vehicles():
     assert b.state.vx > 1.0
     waits, _, _ = waits_for(world, ScriptedWaiter(), timeout=60.0)
     waits.setpoint_answered(a)  # uav1 never answered: silent since wall 0
-    waits.pace_free(wall_start=0.0, real_time_factor=0.0)
+    waits.pace_free(Pace(0.0))
     assert a.held.vx == 4.0 and 0.0 < b.held.vx < min(4.0, b.state.vx)
 
 
@@ -268,3 +268,14 @@ def test_pose_goes_out_at_the_multiples_of_its_period_a_multiple_of_the_step():
     assert all(pose_due(k * dt_ns, pose_period_ns(0.0, dt_ns)) for k in range(3))  # 0: every step
     with pytest.raises(ValueError, match="multiple of dt"):
         pose_period_ns(0.25, dt_ns)
+
+
+def test_pace_holds_simulated_time_to_its_factor_and_does_not_burst_after_a_stall():
+    assert Pace(0.0).wall_target(5.0, 10 * w.NS) is None  # 0: no limit
+    pace = Pace(4.0, catch_up_s=1.0)
+    assert pace.wall_target(100.0, 0) == 100.0                       # counts from the first ask
+    assert pace.wall_target(100.01, 2 * w.NS) == pytest.approx(100.5)  # 2 s of sim: 0.5 s of wall at 4x
+    assert pace.wall_target(101.2, 4 * w.NS) == pytest.approx(101.0)   # 0.2 s behind: made up (no wait)
+    # a 3 s stall (more than catch_up_s behind): the pace counts from it, no burst to catch up
+    assert pace.wall_target(104.0, 5 * w.NS) == 104.0
+    assert pace.wall_target(104.1, 6 * w.NS) == pytest.approx(104.25)

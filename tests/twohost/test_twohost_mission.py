@@ -75,12 +75,24 @@ def _point_in_polygon(x: float, y: float, polygon: np.ndarray) -> bool:
 def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
     """The link goes down for 15 s mid-mission (longer than the DDS lease): the aircraft
     flies its last route, then holds, inside the guard; simulated time runs on; every
-    capture reaches the coverage after the link returns; the recording marks the gap."""
+    capture reaches the coverage after the link returns; the recording marks the gap.
+
+    The cut is timed by the aircraft's progress lines (every 2 wall seconds), so the
+    simulated time it falls at depends on the loop's speed: unbounded, a fast machine cut
+    at 98 of 110 s and the aircraft ended its mission during the cut, unheard by the ground.
+    The aircraft's lockstep is held to at most 4x real time (sim_uav real_time_factor), so
+    the cut falls in the first half of the flight on any machine."""
+    import yaml
+
     from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
 
     duration, cut_at, cut_s = 110.0, 40.0, 15.0
+    mission = yaml.safe_load(DEFAULT_MISSION.read_text())
+    mission["nodes"] = {"sim_uav": {"real_time_factor": 4.0}}
+    config = tmp_path / "mission_paced.yaml"
+    config.write_text(yaml.safe_dump(mission))
     net = network("t13b", ["g", "a"], 12)
-    runs = ground_and_onboard(tmp_path, net, DEFAULT_MISSION, duration)
+    runs = ground_and_onboard(tmp_path, net, config, duration)
     cut = {}
 
     def cut_link(runs: list[RoleRun]) -> None:
@@ -95,6 +107,7 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
     ground = summary_of(runs[0].out)
     # simulated time ran on while the link was down (the aircraft's own lockstep, paced at wall time)
     assert cut["sim_at_up"] - cut["sim_before"] >= 0.5 * cut_s
+    assert cut["sim_before"] <= 0.6 * duration, cut  # the pace held the cut in the first half
 
     # the ground marks the gap: one link_lost .. link_restored, in /mission/events and summary.json
     (gap,) = ground["link"]["gaps"]

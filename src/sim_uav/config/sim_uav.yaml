@@ -16,7 +16,7 @@ sim_uav:
     lockstep: true                       # wait for every controller's setpoint each step
     lockstep_timeout: 10.0               # longest wait for a setpoint / coverage acknowledgement [wall s]
     startup_timeout: 30.0                # longest wait for the controllers to be discovered [wall s]
-    real_time_factor: 0.0                # free-running pace (lockstep false); 0 = as fast as possible
+    real_time_factor: 0.0                # at most this many times real time (lockstep or free); 0 = as fast as possible
     max_sim_time: 0.0                    # stop after this simulated time [s]; 0 = unlimited
     wait_for_coverage_ack: true          # wait for /search/status to count each capture
     ground_link_timeout: 0.0             # [wall s] /search/status silence = ground unreachable (onboard role: 3); 0 = off

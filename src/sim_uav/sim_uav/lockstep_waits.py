@@ -14,7 +14,7 @@ from typing import Any, Callable
 
 from sar_common import names
 from sar_common.rate_limit import should_log
-from sim_uav.loop import GroundLink, setpoint_report
+from sim_uav.loop import GroundLink, Pace, setpoint_report
 from sim_uav.world import ACCEPTED, NS, SimVehicle, SimWorld
 
 
@@ -91,11 +91,16 @@ class LockstepWaits:
                 return absent
             self.waiter.spin_once(0.05)
 
-    def pace_free(self, wall_start: float, real_time_factor: float) -> None:
-        """Free-running mode: keep ``real_time_factor`` (0: none), take in the latest setpoints,
-        brake towards hover a UAV whose controller has been silent for ``timeout``."""
-        if real_time_factor > 0.0:
-            self.spin_until(wall_start + (self.world.now_ns / NS) / real_time_factor)
+    def pace(self, pace: Pace) -> None:
+        """Spin until the wall time ``pace`` allows for the current simulated time."""
+        target = pace.wall_target(time.monotonic(), self.world.now_ns)
+        if target is not None:
+            self.spin_until(target)
+
+    def pace_free(self, pace: Pace) -> None:
+        """Free-running mode: keep the pace, take in the latest setpoints, brake towards hover
+        a UAV whose controller has been silent for ``timeout``."""
+        self.pace(pace)
         while self.waiter.drain():
             pass
         now = time.monotonic()

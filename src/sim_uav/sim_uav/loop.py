@@ -3,7 +3,8 @@ rclpy, no wall clock read).
 
 :class:`LoopConfig` holds the node's parameters that are not the world's
 (:class:`sim_uav.world.WorldConfig`, :class:`sim_uav.world.FleetParameters`): the waits of
-the lockstep, the pacing, what is published. :class:`GroundLink` decides when a silent
+the lockstep, the pacing, what is published. :class:`Pace` holds simulated time to
+``real_time_factor``; :class:`GroundLink` decides when a silent
 coverage node means the ground is unreachable and how fast simulated time runs meanwhile
 (docs/ARCHITECTURE.md, "Simulated time and lockstep"); the node passes it wall times.
 :func:`missing_peers` names whom the first step still waits for, :func:`setpoint_report`
@@ -34,7 +35,8 @@ class LoopConfig:
     startup_timeout: float = field(default=30.0, metadata=param(
         "longest wait for the controllers to appear before the first step [wall s]", min_value=0.0, max_value=3600.0))
     real_time_factor: float = field(default=0.0, metadata=param(
-        "pace of the free-running sim (lockstep false): 0 = as fast as possible", min_value=0.0, max_value=1e6))
+        "at most this many times real time (a lockstep no faster, for watching or a test's wall-clock "
+        "events); the free-running sim's pace; 0 = as fast as possible", min_value=0.0, max_value=1e6))
     max_sim_time: float = field(default=0.0, metadata=param(
         "stop after this simulated time [s] (0: unlimited)", min_value=0.0, max_value=1e7))
     wait_for_coverage_ack: bool = field(default=True, metadata=param(
@@ -111,6 +113,31 @@ def pose_due(now_ns: int, period_ns: int) -> bool:
     """Whether pose and tf go out at ``now_ns``: at the multiples of the period (so at t = 0
     and at every planning epoch that is a multiple of it), every step for 0."""
     return period_ns <= 0 or now_ns % period_ns == 0
+
+
+class Pace:
+    """Simulated time at most ``factor`` times the wall clock (0: no limit; ``real_time_factor``).
+
+    Short stretches slower than the pace are made up (the rate holds on average), but a stall
+    longer than ``catch_up_s`` wall seconds (a lockstep timeout, a link cut paced at its own
+    rate) is not: the pace starts again from it instead of bursting to catch up.
+    """
+
+    def __init__(self, factor: float, catch_up_s: float = 1.0) -> None:
+        self.factor, self.catch_up_s = float(factor), float(catch_up_s)
+        self._anchor: tuple[float, int] | None = None  # (wall s, sim ns) the pace counts from
+
+    def wall_target(self, wall: float, now_ns: int) -> float | None:
+        """The wall time simulated time ``now_ns`` may be reached at, asked at ``wall``; None: no limit."""
+        if self.factor <= 0.0:
+            return None
+        if self._anchor is None:
+            self._anchor = (wall, now_ns)
+        target = self._anchor[0] + (now_ns - self._anchor[1]) / NS / self.factor
+        if target < wall - self.catch_up_s:
+            self._anchor = (wall, now_ns)
+            return wall
+        return target
 
 
 class GroundLink:

@@ -17,7 +17,7 @@ from typing import Callable
 
 from sar_common import names
 from sim_uav.lockstep_waits import LockstepWaits
-from sim_uav.loop import LoopConfig, PhaseTimes, RunStats, start_line
+from sim_uav.loop import LoopConfig, Pace, PhaseTimes, RunStats, start_line
 from sim_uav.world import NS, Capture, SimVehicle
 
 # After the controllers matched, let discovery finish in the other direction too
@@ -77,14 +77,17 @@ class SimRun:
         waits.event("started", uav_ids=[v.uav_id for v in world.vehicles], dt=world.dt_ns / NS, lockstep=lockstep)
         out.state()
         stats = RunStats(time.monotonic(), waits.waiter.blocked_time, time.process_time())
+        pace = Pace(config.real_time_factor)
         clock = time.perf_counter
         while True:
             # the last state's setpoints are awaited too: they confirm it was delivered
+            if lockstep:  # a ceiling on the pace; outside the phases (the controllers answer meanwhile)
+                waits.pace(pace)
             t0 = clock()
             if lockstep:
                 waits.wait_for_setpoints()
             else:
-                waits.pace_free(stats.wall_start, config.real_time_factor)
+                waits.pace_free(pace)
             t1 = clock()
             if max_ns and world.now_ns >= max_ns:
                 self.phases.add(t1 - t0, 0.0, 0.0)
