@@ -137,6 +137,7 @@ def test_capture_time_is_the_simulated_time_when_it_runs():
 # --- position stamps ----------------------------------------------------------------------
 def test_position_stamps_move_samples_onto_the_ros_clock_with_a_held_offset():
     stamps = PositionStamps(rate=0.0)
+    assert stamps.last_taken == -float("inf")
     reads: list[float] = []
 
     def offset(value: float):
@@ -147,8 +148,10 @@ def test_position_stamps_move_samples_onto_the_ros_clock_with_a_held_offset():
 
     stamp, note = stamps.take(10.0, 1000.0, offset(-900.0))
     assert stamp == pytest.approx(100.0) and note[0] == "info" and "first sample" in note[1]
-    # the same sample again: not published, and the clocks are not read
+    # the same sample again: not published, and the clocks are not read; it was still taken
+    # then (what the guard dead-reckons from), on the monotonic clock
     assert stamps.take(10.0, 1000.5, offset(-800.0)) == (None, None) and reads == [-900.0]
+    assert stamps.last_taken == pytest.approx(1000.0)
     # jitter of the clock reading within the tolerance keeps the held offset
     stamp, note = stamps.take(10.1, 1000.1, offset(-900.01))
     assert stamp == pytest.approx(100.1) and note is None

@@ -217,7 +217,7 @@ class MavlinkBridge(Node):
             lambda: bracketed_offset(lambda: self.get_clock().now().nanoseconds * 1e-9, time.monotonic))
         # the guard dead-reckons from when the sample was taken (the link's delay and any
         # stall of this thread included)
-        self._anchor.set_state(state, now, self._stamps.odometry.last_taken)
+        self._anchor.set_state(state, now, self._stamps.last_taken)
         if note is not None:  # the stamps jumped (first sample, reboot, estimate far off)
             self._log(*note)
         if taken is None:

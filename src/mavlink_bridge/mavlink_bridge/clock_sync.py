@@ -179,6 +179,11 @@ class PositionStamps:
         self.odometry = OdometryStamps(rate)
         self.ros_minus_mono = HeldOffset()
 
+    @property
+    def last_taken(self) -> float:
+        """When the latest sample was taken [s, monotonic], published or not (-inf before one)."""
+        return self.odometry.last_taken
+
     def take(self, boot_s: float, received: float,
              ros_minus_mono: Callable[[], float]) -> tuple[float | None, tuple[str, str] | None]:
         """The ROS stamp of the sample taken at autopilot boot time ``boot_s`` (None: not to
