@@ -98,3 +98,10 @@ python3-foxglove-sdk-pip:
   debian:
     pip:
       packages: [foxglove-sdk==0.30.3]
+python3-threadpoolctl-pip:
+  ubuntu:
+    pip:
+      packages: [threadpoolctl==3.8.0]
+  debian:
+    pip:
+      packages: [threadpoolctl==3.8.0]

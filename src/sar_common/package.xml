@@ -12,6 +12,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-threadpoolctl-pip</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-pymap3d-pip</exec_depend>
   <exec_depend>python3-shapely</exec_depend>

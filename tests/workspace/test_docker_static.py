@@ -47,6 +47,7 @@ IMPORT_KEYS = {
     "mcap_ros2": {"python3-mcap-ros2-support-pip"}, "rosbags": {"python3-rosbags-pip"},
     "pymavlink": {"python3-pymavlink-pip"}, "ultralytics": {"python3-ultralytics-pip"},
     "onnxruntime": {"python3-onnxruntime-pip"}, "onnx": {"python3-onnx-pip"}, "zstandard": {"python3-zstandard-pip"},
+    "threadpoolctl": {"python3-threadpoolctl-pip"},
     "PIL": {"python3-pil"}, "serial": {"python3-serial"}, "torch": {"python3-ultralytics-pip", "python3-torch-pip"},
     "piexif": {"python3-piexif-pip"}, "mavsdk": {"python3-mavsdk-pip"}, "tqdm": {"python3-tqdm"},
     "rclpy": {"rclpy"}, "launch": {"launch"}, "launch_ros": {"launch_ros"},

@@ -33,6 +33,7 @@ from sar_common import cdr, frames, names
 from sar_common.ros import qos, state_msgs
 from sar_common.ros.conversions import polygon_from_msg, take_message, take_terrain
 from sar_common.ros.params import ParameterError, declare_dataclass
+from sar_common.threads import single_threaded_blas
 from sim_uav import people as people_model
 from sim_uav import world as sim_world
 from sim_uav.fast_wait import ShutdownRequested, SubscriptionWaiter
@@ -274,6 +275,7 @@ class SimUav(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    single_threaded_blas()  # the render's matrix products: one thread (sar_common.threads)
     rclpy.init(args=args)
     node = None
     code = 0

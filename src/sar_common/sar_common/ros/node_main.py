@@ -7,7 +7,8 @@ One behaviour for the whole graph, which the harness relies on:
   and the process exits 0;
 - a parameter the node refuses (out of range, wrong type) is logged as FATAL, exit code 2;
 - any other failure to start (a DEM that cannot be read, ...) is logged as FATAL, exit 1;
-- a node may set ``failed = True`` to stop itself with exit code 1.
+- a node may set ``failed = True`` to stop itself with exit code 1;
+- BLAS runs on one thread (``sar_common.threads``): the graph's parallelism is its processes.
 
 Executor: rclpy's C++ ``EventsExecutor`` by default: it dispatches each message from the
 middleware's listener without rebuilding a wait set in Python, which cost the
@@ -32,6 +33,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from sar_common.ros.params import ParameterError
+from sar_common.threads import single_threaded_blas
 
 EXECUTOR_ENV = "SAR_EXECUTOR"
 EXECUTORS = ("events", "single")
@@ -79,6 +81,7 @@ def run_node(
     executor_factory: Callable[[], Executor] = default_executor,
 ) -> int:
     """Build the node with ``factory`` and spin it; returns the process exit code."""
+    single_threaded_blas()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
