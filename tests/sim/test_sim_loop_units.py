@@ -279,3 +279,18 @@ def test_pace_holds_simulated_time_to_its_factor_and_does_not_burst_after_a_stal
     # a 3 s stall (more than catch_up_s behind): the pace counts from it, no burst to catch up
     assert pace.wall_target(104.0, 5 * w.NS) == 104.0
     assert pace.wall_target(104.1, 6 * w.NS) == pytest.approx(104.25)
+    # anchored where it is made (the ground link's pace counts from the loss)
+    assert Pace(1.0, anchor=(50.0, 10 * w.NS)).wall_target(50.2, 11 * w.NS) == pytest.approx(51.0)
+
+
+def test_a_lost_ground_link_paces_simulated_time_from_the_loss():
+    link = GroundLink(timeout=3.0, loss_real_time_factor=2.0)
+    assert link.pace_target(10.0, 0) is None  # not lost
+    link.heard(10.0)
+    assert not link.check_lost(12.0, 5 * w.NS) and link.check_lost(13.0, 5 * w.NS)
+    assert link.pace_target(13.1, 6 * w.NS) == pytest.approx(13.5)  # 1 s of sim at 2x from the loss
+    link.heard(14.0)
+    assert link.pace_target(14.1, 7 * w.NS) is None  # restored: the lockstep's own pace again
+    free = GroundLink(timeout=3.0, loss_real_time_factor=0.0)
+    free.heard(0.0)
+    assert free.check_lost(3.0, 0) and free.pace_target(3.1, 10 * w.NS) is None  # 0: not paced

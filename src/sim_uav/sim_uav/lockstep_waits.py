@@ -141,7 +141,7 @@ class LockstepWaits:
     def pace_without_ground(self) -> None:
         """While the ground is unreachable, simulated time runs at ``ground_link_loss_real_time_factor``
         times the wall clock (the lockstep alone would run it far faster than a flight)."""
-        target = self.link.pace_target(self.world.now_ns)
+        target = self.link.pace_target(time.monotonic(), self.world.now_ns)
         if target is None:
             return
         while self.link.lost:

@@ -123,9 +123,9 @@ class Pace:
     rate) is not: the pace starts again from it instead of bursting to catch up.
     """
 
-    def __init__(self, factor: float, catch_up_s: float = 1.0) -> None:
+    def __init__(self, factor: float, catch_up_s: float = 1.0, anchor: tuple[float, int] | None = None) -> None:
         self.factor, self.catch_up_s = float(factor), float(catch_up_s)
-        self._anchor: tuple[float, int] | None = None  # (wall s, sim ns) the pace counts from
+        self._anchor = anchor  # (wall s, sim ns) the pace counts from; None: the first ask
 
     def wall_target(self, wall: float, now_ns: int) -> float | None:
         """The wall time simulated time ``now_ns`` may be reached at, asked at ``wall``; None: no limit."""
@@ -153,7 +153,7 @@ class GroundLink:
         self.loss_rtf = loss_real_time_factor
         self.lost = False
         self.status_wall: float | None = None  # [wall s] last status; None: not heard yet
-        self._lost_wall, self._lost_ns = 0.0, 0
+        self._pace: Pace | None = None  # while lost: from the moment it was lost
 
     def heard(self, wall: float) -> bool:
         """A status came at ``wall``; whether that restored a lost link."""
@@ -170,16 +170,17 @@ class GroundLink:
         link is lost now (it then stays lost until :meth:`heard`)."""
         if self.timeout > 0.0 and self.status_wall is not None and wall - self.status_wall >= self.timeout:
             self.lost = True
-            self._lost_wall, self._lost_ns = wall, now_ns
+            self._pace = Pace(self.loss_rtf, anchor=(wall, now_ns))
             return True
         return False
 
-    def pace_target(self, now_ns: int) -> float | None:
-        """While lost: the wall time simulated time ``now_ns`` may be reached at
-        (``ground_link_loss_real_time_factor``); None when not paced."""
-        if not self.lost or self.loss_rtf <= 0.0:
+    def pace_target(self, wall: float, now_ns: int) -> float | None:
+        """While lost, asked at ``wall``: the wall time simulated time ``now_ns`` may be reached
+        at (``ground_link_loss_real_time_factor`` from the loss on, :class:`Pace`); None when
+        not paced."""
+        if not self.lost or self._pace is None:
             return None
-        return self._lost_wall + (now_ns - self._lost_ns) / NS / self.loss_rtf
+        return self._pace.wall_target(wall, now_ns)
 
 
 @dataclass(frozen=True)
