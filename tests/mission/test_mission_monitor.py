@@ -55,6 +55,7 @@ def test_sim_time_follows_the_first_uavs_pose_and_bad_bytes_leave_it(new_ros_con
         assert wait_until(lost_heard, 20.0), monitor.link_events
         (lost,) = [e for e in monitor.link_events if e["event"] == "link_lost"]
         assert lost["uav_id"] == "uav1" and lost["t"] == 40.0
+        assert monitor.links_lost() == {"uav1": 40.0}  # what a stall's reason names
     finally:
         node.destroy_node()
         monitor.close()

@@ -16,7 +16,7 @@ from sar_common.grid import GridSpec
 from sar_common.presets import uav_limits
 from sar_common.safety import SafetyLimits
 from sar_mission.link_profile import LinkProfileError, link_profile_xml
-from sar_mission.link_watch import LinkWatch
+from sar_mission.link_watch import LinkWatch, stall_reason
 from sar_mission.mcap_data import link_summary
 from sar_mission.mission_config import (
     MissionConfigError,
@@ -122,10 +122,17 @@ def test_link_watch_marks_each_gap_once() -> None:
     assert watch.poll(12.9) == []
     (lost,) = watch.poll(13.0)
     assert lost["event"] == "link_lost" and lost["uav_id"] == "uav0" and lost["t"] == 5.0
-    assert watch.poll(20.0) == [] and watch.lost() == ["uav0"]
+    assert watch.poll(20.0) == [] and watch.lost() == {"uav0": 5.0}
     restored = watch.heard("uav0", 25.0, 20.0)
     assert restored["event"] == "link_restored" and restored["gap_wall_s"] == 15.0 and restored["gap_sim_s"] == 15.0
-    assert watch.lost() == [] and watch.heard("uav0", 25.1, 20.1) is None
+    assert watch.lost() == {} and watch.heard("uav0", 25.1, 20.1) is None
+
+
+def test_a_stall_behind_a_lost_link_says_so() -> None:
+    assert stall_reason(98.0, 60.0, {}) == "simulated time stalled at 98.0 s for 60 s (see logs/)"
+    assert stall_reason(98.0, 60.0, {"uav1": 97.5, "uav0": 98.0}) == (
+        "simulated time stalled at 98.0 s for 60 s: no link to uav0 since t = 98.0 s, uav1 since t = 97.5 s; "
+        "the aircraft may have ended its mission while the link was down (its onboard recording holds the rest)")
 
 
 def test_link_summary_pairs_the_events() -> None:

@@ -46,7 +46,7 @@ from sar_mission.mission_config import (
     SPLIT_STARTUP_TIMEOUT_S,
 )
 from sar_mission.link_profile import write_link_profile
-from sar_mission.link_watch import LinkWatch
+from sar_mission.link_watch import LinkWatch, stall_reason
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
 
@@ -409,6 +409,11 @@ class MissionMonitor:
                 return missing
             time.sleep(0.05)
 
+    def links_lost(self) -> dict[str, float]:
+        """The aircraft whose link is down now (:meth:`LinkWatch.lost`); empty without a watch."""
+        with self._lock:
+            return self.link_watch.lost() if self.link_watch is not None else {}
+
     def stop_link_watch(self) -> None:
         """The mission is over: the aircraft going quiet now is no link loss."""
         with self._lock:
@@ -631,7 +636,7 @@ def run_mission(
                 last_sim_time, last_advance_wall = sim_time, now
             elif now - last_advance_wall > (stall_timeout if sim_time > 0.0 or role == "all"
                                             else SPLIT_STARTUP_TIMEOUT_S):  # the other hosts may start later
-                reason = f"simulated time stalled at {sim_time:.1f} s for {stall_timeout:.0f} s (see logs/)"
+                reason = stall_reason(sim_time, stall_timeout, monitor.links_lost())
                 break
             if progress and now - last_progress >= 2.0:
                 print(_progress_line(sim_time, end_time, eta, images, now - wall_start), flush=True)

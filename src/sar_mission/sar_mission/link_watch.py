@@ -62,6 +62,18 @@ class LinkWatch:
                                "silent_wall_s": round(wall - uav.last_wall, 3)})
         return events
 
-    def lost(self) -> list[str]:
-        """UAVs whose link is down now."""
-        return [u for u, s in self._uavs.items() if s.lost_at_wall is not None]
+    def lost(self) -> dict[str, float]:
+        """UAVs whose link is down now, with the simulated time they were last heard at."""
+        return {u: s.lost_at_sim for u, s in self._uavs.items() if s.lost_at_wall is not None}
+
+
+def stall_reason(sim_time: float, stall_s: float, lost: dict[str, float]) -> str:
+    """Why a mission stopped whose simulated time stood still for ``stall_s`` wall seconds;
+    ``lost`` (:meth:`LinkWatch.lost`): the aircraft silent since a link loss, whose end the
+    ground cannot have heard, say so."""
+    stalled = f"simulated time stalled at {sim_time:.1f} s for {stall_s:.0f} s"
+    if not lost:
+        return f"{stalled} (see logs/)"
+    since = ", ".join(f"{u} since t = {t:.1f} s" for u, t in sorted(lost.items()))
+    return (f"{stalled}: no link to {since}; the aircraft may have ended its mission while the link was down "
+            "(its onboard recording holds the rest)")
