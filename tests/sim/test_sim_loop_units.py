@@ -48,10 +48,10 @@ class ScriptedWaiter:
 
 
 def waits_for(world: w.SimWorld, waiter: ScriptedWaiter, timeout: float = 5.0,
-              link: GroundLink | None = None) -> tuple[LockstepWaits, RecordingLog, list]:
+              link: GroundLink | None = None, event_readers=lambda: 0) -> tuple[LockstepWaits, RecordingLog, list]:
     log, events = RecordingLog(), []
     waits = LockstepWaits(world, waiter, link or GroundLink(0.0, 1.0), timeout, log,
-                          lambda name, **fields: events.append((name, fields)))
+                          lambda name, **fields: events.append((name, fields)), event_readers)
     return waits, log, events
 
 
@@ -289,8 +289,73 @@ def test_a_lost_ground_link_paces_simulated_time_from_the_loss():
     link.heard(10.0)
     assert not link.check_lost(12.0, 5 * w.NS) and link.check_lost(13.0, 5 * w.NS)
     assert link.pace_target(13.1, 6 * w.NS) == pytest.approx(13.5)  # 1 s of sim at 2x from the loss
+    # a stall during the cut is made up: the cut lasts as long in flight as on the wall clock
+    assert link.pace_target(17.0, 7 * w.NS) == pytest.approx(14.0)
     link.heard(14.0)
     assert link.pace_target(14.1, 7 * w.NS) is None  # restored: the lockstep's own pace again
     free = GroundLink(timeout=3.0, loss_real_time_factor=0.0)
     free.heard(0.0)
     assert free.check_lost(3.0, 0) and free.pace_target(3.1, 10 * w.NS) is None  # 0: not paced
+
+
+def test_the_end_waits_for_the_ground_to_acknowledge_the_held_captures():
+    world = make_world(uav_ids=["uav0", "uav1"])
+    v0, v1 = world.by_id["uav0"], world.by_id["uav1"]
+    v0.captures_sent, v1.captures_sent, v1.images_acked = 5, 3, 3
+    link = GroundLink(timeout=1.0, loss_real_time_factor=1.0)
+    waiter = ScriptedWaiter()
+    waits, log, events = waits_for(world, waiter, link=link)
+    link.heard(0.0)
+    assert link.check_lost(1.0, world.now_ns)
+    # the link comes back: a status acknowledges two of uav0's five, the next all of them
+    waiter.deliveries = [lambda: None, lambda: waits.status_heard({"uav0": 2, "uav1": 3}),
+                         lambda: waits.status_heard({"uav0": 5, "uav1": 3}), lambda: pytest.fail("spun after the acks")]
+    assert waits.wait_for_ground_at_end(30.0) == {}
+    assert len(waiter.timeouts) == 3 and max(waiter.timeouts) <= 0.25
+    assert log.texts("warning")[0].startswith("mission over at t=0.000 s with captures the ground has not "
+                                              "acknowledged (the ground link is lost): {'uav0': 5}")
+    assert log.texts("info")[-1] == "the ground acknowledged every capture"
+    assert [name for name, _ in events] == ["ground_link_restored"] and not link.lost
+    # nothing held: no wait at all; a ground that never answers: bounded, logged, an event
+    assert waits.wait_for_ground_at_end(30.0) == {} and len(waiter.timeouts) == 3
+    v0.captures_sent = 6
+    waits, log, events = waits_for(world, ScriptedWaiter(), link=link)
+    assert waits.wait_for_ground_at_end(0.05) == {"uav0": 1}
+    assert log.texts("error") == ["the ground did not acknowledge {'uav0': 1} capture(s) within 0.05 s "
+                                  "(they are in the onboard recording)"]
+    assert events == [("ground_unacknowledged_at_end", {"unacknowledged": {"uav0": 1}})]
+    assert waits.wait_for_ground_at_end(0.0) == {"uav0": 1}  # 0: no wait
+
+
+def test_after_the_held_captures_the_end_waits_for_the_grounds_readers_to_be_back():
+    """The coverage node acknowledging is one reader back; the ground's recorder may take a
+    moment longer to rediscover the simulator: its end ('finished') waits for every reader of
+    /mission/events there was when the link was lost."""
+    import time
+
+    world = make_world(uav_ids=["uav0"])
+    v = world.by_id["uav0"]
+    v.captures_sent = 4
+    readers = [3]
+    link = GroundLink(timeout=1.0, loss_real_time_factor=1.0)
+    waiter = ScriptedWaiter()
+    waits, log, events = waits_for(world, waiter, timeout=60.0, link=link, event_readers=lambda: readers[0])
+    link.heard(time.monotonic() - 5.0)
+    waits.wait_for_acks([v])  # silent for 5 s: lost, with 3 readers of the events
+    assert link.lost and waits.event_readers_at_loss == 3
+    readers[0] = 1  # the lease dropped the ground's two
+
+    def back(n):
+        def deliver():
+            readers[0] = n
+        return deliver
+
+    waiter.deliveries = [lambda: waits.status_heard({"uav0": 4}), back(2), back(3), lambda: pytest.fail("spun on")]
+    assert waits.wait_for_ground_at_end(30.0) == {}
+    assert readers[0] == 3 and len(waiter.deliveries) == 1 and log.texts("error") == []
+    # readers that never come back: bounded by the same wait, and said
+    readers[0], v.captures_sent = 1, 5
+    waits.event_readers_at_loss = 3
+    waiter.deliveries = [lambda: waits.status_heard({"uav0": 5})]
+    assert waits.wait_for_ground_at_end(0.3) == {}
+    assert log.texts("warning")[-1] == "only 1 of the 3 readers of /mission/events before the link was lost are back"

@@ -70,6 +70,18 @@ def _point_in_polygon(x: float, y: float, polygon: np.ndarray) -> bool:
     return inside
 
 
+def _paced_mission(tmp_path: Path) -> Path:
+    """The default mission with the aircraft's lockstep held to at most 4x real time (the
+    tests time their cuts in wall seconds from the aircraft's progress lines)."""
+    import yaml
+
+    mission = yaml.safe_load(DEFAULT_MISSION.read_text())
+    mission["nodes"] = {"sim_uav": {"real_time_factor": 4.0}}
+    path = tmp_path / "mission_paced.yaml"
+    path.write_text(yaml.safe_dump(mission))
+    return path
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
@@ -82,17 +94,11 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
     at 98 of 110 s and the aircraft ended its mission during the cut, unheard by the ground.
     The aircraft's lockstep is held to at most 4x real time (sim_uav real_time_factor), so
     the cut falls in the first half of the flight on any machine."""
-    import yaml
-
     from sar_common.ros.conversions import polygon_from_msg, raster_from_msg
 
     duration, cut_at, cut_s = 110.0, 40.0, 15.0
-    mission = yaml.safe_load(DEFAULT_MISSION.read_text())
-    mission["nodes"] = {"sim_uav": {"real_time_factor": 4.0}}
-    config = tmp_path / "mission_paced.yaml"
-    config.write_text(yaml.safe_dump(mission))
     net = network("t13b", ["g", "a"], 12)
-    runs = ground_and_onboard(tmp_path, net, config, duration)
+    runs = ground_and_onboard(tmp_path, net, _paced_mission(tmp_path), duration)
     cut = {}
 
     def cut_link(runs: list[RoleRun]) -> None:
@@ -161,3 +167,43 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
             assert height >= h_min - 0.5, (odom.header.stamp, height)
             assert _point_in_polygon(p.x, p.y, fence), (p.x, p.y)
     assert airborne
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_the_mission_ends_during_a_link_cut(tmp_path: Path, network) -> None:
+    """The aircraft ends its mission while the link is down (at most 4x real time before the
+    cut, 1x during it: the 60 s mission is over 8-25 s into a 35 s cut). Its simulator waits
+    for the ground, its writers alive; once the link is back the ground takes every capture
+    held, hears the simulator finish, and ends as a success with the gap closed."""
+    duration, cut_at, cut_s = 60.0, 40.0, 35.0
+    net = network("t13c", ["g", "a"], 14)
+    runs = ground_and_onboard(tmp_path, net, _paced_mission(tmp_path), duration)
+    cut = {}
+
+    def cut_link(runs: list[RoleRun]) -> None:
+        wait_until(lambda: runs[1].sim_time >= cut_at, 600, f"simulated time {cut_at} s on the aircraft")
+        cut["sim_before"] = runs[1].sim_time
+        net.hosts[1].link_down()
+        time.sleep(cut_s)
+        # the aircraft's mission is over and its simulator waits for the ground
+        cut["waiting_in_cut"] = any("hand the ground the captures" in line for line in runs[1].lines)
+        net.hosts[1].link_up()
+
+    run_roles(runs, timeout=900, during=cut_link)
+    assert cut["sim_before"] < duration - 5.0 and cut["waiting_in_cut"], cut  # the end fell in the cut
+    assert runs[0].result()["ok"] and runs[1].result()["ok"]
+    assert runs[0].result()["reason"].startswith("every aircraft's simulator finished")
+    ground = summary_of(runs[0].out)
+    (gap,) = ground["link"]["gaps"]  # closed by the simulator's 'finished' event
+    assert gap["uav_id"] == "uav0" and ground["link"]["open_at_end"] == []
+    events = mission_events(runs[0].out / "mission.mcap")
+    (finished,) = [e for e in events if e.get("source") == "sim_uav" and e["event"] == "finished"]
+    sent = finished["counters"]["uav0"]["captures"]
+    assert finished["t"] >= duration and sent >= duration / 2.0 - 1
+    # every capture reached the ground's coverage, those taken during the cut too
+    assert ground["images"]["total"] == sent
+    assert "missed 0" in (runs[0].out / "logs" / "coverage_node.log").read_text()
+    sim_log = (runs[1].out / "logs" / "sim_uav.log").read_text()
+    assert "with captures the ground has not acknowledged (the ground link is lost)" in sim_log
+    assert "the ground acknowledged every capture" in sim_log

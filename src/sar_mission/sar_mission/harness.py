@@ -41,6 +41,7 @@ from sar_mission.mission_config import (
     resolved_parameters,
     role_process_specs,
     sensing_model,
+    sim_end_wait_s,
     split_role_parameters,
     ONBOARD_RECORDER,
     SPLIT_STARTUP_TIMEOUT_S,
@@ -56,6 +57,7 @@ RECORDER_NODE = "mcap_recorder"
 RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the recorder to subscribe to them
 GROUND_GATE = "coverage_node"  # the simulator waits for its /search/status (sim_uav wait_for_coverage_ack)
 MONITOR_STOP_TIMEOUT_S = 10.0  # [wall s] for the monitor's spin thread to return (spin_once waits 0.1 s)
+SIM_END_MARGIN_S = 10.0  # [wall s] beyond the simulator's own end wait before it is stopped
 ONBOARD_LINGER_S = 5.0  # [wall s] an aircraft's nodes stay up after the end: the ground takes the last samples
 # [wall s] at the end, the detectors' answers to their last images are awaited while they keep
 # coming; this long without one, the rest is given up (a detector answers an image in ~1 s)
@@ -295,6 +297,7 @@ class MissionMonitor:
         self.link_watch = link_watch
         self._watching_link = True
         self.link_events: list[dict[str, Any]] = []
+        self.aircraft_finished: dict[str, float] = {}  # uav id -> simulated time its simulator finished at
         watched = set(link_watch.uav_ids) if link_watch is not None else set()
         if link_watch is not None:
             events_pub = self._node.create_publisher(String, names.MISSION_EVENTS, qos.LATCHED)
@@ -314,6 +317,28 @@ class MissionMonitor:
                 publish_link_events(events)
 
             self._node.create_timer(0.5, poll_link)
+
+            # An aircraft that ended its mission during a link cut sends no pose after it: its
+            # simulator's 'finished' event (published once the ground acknowledged the held
+            # captures) says it is over, and that its link is back.
+            def on_event(msg: String) -> None:
+                try:
+                    event = json.loads(msg.data)
+                except json.JSONDecodeError:
+                    return
+                if not isinstance(event, dict) or event.get("source") != "sim_uav" or event.get("event") != "finished":
+                    return
+                t = float(event.get("t", 0.0))
+                restored = []
+                with self._lock:
+                    for uav_id in event.get("counters") or {}:
+                        if uav_id in watched:
+                            self.aircraft_finished[uav_id] = t
+                            if self._watching_link:
+                                restored.append(link_watch.heard(uav_id, time.monotonic(), t))
+                publish_link_events([e for e in restored if e is not None])
+
+            self._node.create_subscription(String, names.MISSION_EVENTS, on_event, qos.LATCHED)
         # One pose subscription per UAV heard (raw, decoded by sar_common.cdr): the simulated
         # time, the wall-clock mission's start, the link watch. The pose comes every
         # pose_period (2 Hz); the odometry would wake this process at every step.
@@ -409,6 +434,11 @@ class MissionMonitor:
                 return missing
             time.sleep(0.05)
 
+    def finished_aircraft(self) -> dict[str, float]:
+        """The aircraft whose simulator announced its end (ground role), with its simulated time."""
+        with self._lock:
+            return dict(self.aircraft_finished)
+
     def links_lost(self) -> dict[str, float]:
         """The aircraft whose link is down now (:meth:`LinkWatch.lost`); empty without a watch."""
         with self._lock:
@@ -486,6 +516,19 @@ def recorder_topic_filter(run_dir: Path) -> Callable[[str], bool]:
     with open(run_dir / "params" / f"{RECORDER_NODE}.yaml", encoding="utf-8") as handle:
         params = yaml.safe_load(handle)["/**"]["ros__parameters"]
     return TopicFilter(params.get("topics_include") or [], params.get("topics_exclude") or [])
+
+
+def _await_simulator_end(simulators: list[NodeProcess], end_wait_s: float, progress: bool) -> None:
+    """An onboard simulator ends by itself just after the mission's end, once the ground has
+    acknowledged every capture (at most ``end_wait_s``, sim_uav ``ground_link_end_wait``): it
+    is not stopped before, or the captures held through a link cut would die with it."""
+    for process in simulators:
+        if process.wait(2.0):
+            continue
+        if progress:
+            print(f"[mission] waiting up to {end_wait_s:.0f} s for {process.name} to hand the ground the captures "
+                  "it holds", flush=True)
+        process.wait(end_wait_s + SIM_END_MARGIN_S)
 
 
 def _progress_line(sim_time: float, end_time: float, eta: float, images: int, wall: float) -> str:
@@ -629,6 +672,10 @@ def run_mission(
                     else "simulated time"
                 ok, reason = True, f"{clock} reached {end_time:.0f} s"
                 break
+            finished = monitor.finished_aircraft() if role == "ground" else {}
+            if finished and set(finished) >= set(config.uav_ids):
+                ok, reason = True, f"every aircraft's simulator finished (at t = {max(finished.values()):.1f} s)"
+                break
             if eta >= config.end_eta_target:
                 ok, reason = True, f"eta reached the target {config.end_eta_target}"
                 break
@@ -654,6 +701,7 @@ def run_mission(
         # the recorder has not taken yet while every publisher is still alive, then stop
         # the nodes and, last, the recorder.
         if role == "onboard" and ok:
+            _await_simulator_end([p for p in nodes if p.name == "sim_uav"], sim_end_wait_s(config), progress)
             time.sleep(ONBOARD_LINGER_S)
         simulators = [p for p in nodes if p.name in simulator_names]
         others = [p for p in nodes if p not in simulators]

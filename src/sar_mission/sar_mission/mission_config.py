@@ -527,6 +527,12 @@ def _resolved(config: MissionConfig, process: str, package: str, node_file: str,
     return entry[key] if key in entry else package_defaults(package, node_file).get(key)
 
 
+def sim_end_wait_s(config: MissionConfig) -> float:
+    """How long the simulator may wait at the end for the ground's acknowledgements [wall s]
+    (sim_uav ``ground_link_end_wait``; on when the ground is on another host)."""
+    return float(_resolved(config, "sim_uav", "sim_uav", "sim_uav", "ground_link_end_wait") or 0.0)
+
+
 def recall_table_for(config: MissionConfig) -> tuple[Path, str]:
     """The recall table the coverage model must use, and why (one rule: the recall of the
     detector that produces the detections).

@@ -21,6 +21,7 @@ sim_uav:
     wait_for_coverage_ack: true          # wait for /search/status to count each capture
     ground_link_timeout: 0.0             # [wall s] /search/status silence = ground unreachable (onboard role: 3); 0 = off
     ground_link_loss_real_time_factor: 1.0  # sim time pace while the ground is unreachable; 0 = as fast as possible
+    ground_link_end_wait: 60.0           # [wall s] at the end, wait for the ground to acknowledge the held captures
     setpoint_decay_time: 1.0             # decay to hover of a setpoint not renewed in time [s]; 0 = hover at once
     publish_tf: true                     # /tf and /tf_static (needs tf2_msgs)
     pose_period: 0.5                     # [s sim] pose and /tf at its multiples, a multiple of dt (0 = every step); odometry every step

@@ -20,10 +20,12 @@ from sim_uav.world import ACCEPTED, NS, SimVehicle, SimWorld
 
 class LockstepWaits:
     def __init__(self, world: SimWorld, waiter: Any, link: GroundLink, timeout: float, log: Any,
-                 event: Callable[..., None]) -> None:
+                 event: Callable[..., None], event_readers: Callable[[], int] = lambda: 0) -> None:
         self.world, self.waiter, self.link, self.timeout = world, waiter, link, timeout
         self.log = log            # an rclpy logger (warning, error, info)
         self.event = event        # (event name, **fields) to /mission/events
+        self.event_readers = event_readers  # readers matched to /mission/events now
+        self.event_readers_at_loss = 0      # ... when the ground link was last lost (the ground's among them)
         # [monotonic s] per UAV id, the last setpoint that answered a step (free-running decay)
         self.answered_wall = {v.uav_id: 0.0 for v in world.vehicles}
         self.detection_wait_s = 0.0  # [wall s] spent in wait_for_detection, summed
@@ -119,6 +121,7 @@ class LockstepWaits:
                 return
             now = time.monotonic()
             if self.link.check_lost(now, self.world.now_ns):
+                self.event_readers_at_loss = self.event_readers()  # before the lease drops the ground's
                 self.log.warning(
                     f"ground link lost at t={t:.3f} s: no {names.SEARCH_STATUS} for "
                     f"{self.link.silence(now):.1f} s; going on in lockstep with the onboard controllers, "
@@ -137,6 +140,41 @@ class LockstepWaits:
                             f"(timeout #{v.ack_timeouts}); going on")
                 return
             self.waiter.spin_once(min(remaining, 0.25) if self.link.timeout > 0.0 else remaining)
+
+    def unacknowledged(self) -> dict[str, int]:
+        """Per UAV, the captures sent that the ground has not acknowledged (only those with any)."""
+        return {v.uav_id: v.captures_sent - v.images_acked for v in self.world.vehicles
+                if v.images_acked < v.captures_sent}
+
+    def wait_for_ground_at_end(self, timeout: float) -> dict[str, int]:
+        """At the end of a mission split over hosts: until the ground has acknowledged every
+        capture sent (those held through a link cut included, which reach it only while their
+        writers live), at most ``timeout`` wall seconds; what is still unacknowledged."""
+        missing = self.unacknowledged()
+        if not missing or timeout <= 0.0:
+            return missing
+        lost = " (the ground link is lost)" if self.link.lost else ""
+        self.log.warning(f"mission over at t={self.world.now_ns / NS:.3f} s with captures the ground has not "
+                         f"acknowledged{lost}: {missing}; waiting up to {timeout:g} s for it")
+        deadline = time.monotonic() + timeout
+        while missing:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                self.log.error(f"the ground did not acknowledge {missing} capture(s) within {timeout:g} s "
+                               "(they are in the onboard recording)")
+                self.event("ground_unacknowledged_at_end", unacknowledged=missing)
+                return missing
+            self.waiter.spin_once(min(remaining, 0.25))
+            missing = self.unacknowledged()
+        self.log.info("the ground acknowledged every capture")
+        # the coverage node is back; the ground's other readers (its recorder) of what the
+        # simulator still publishes, its end, may be rediscovered a moment later
+        back = self.spin_while(lambda: self.event_readers() < self.event_readers_at_loss,
+                               max(deadline - time.monotonic(), 0.0))
+        if back:
+            self.log.warning(f"only {self.event_readers()} of the {self.event_readers_at_loss} readers of "
+                             f"{names.MISSION_EVENTS} before the link was lost are back")
+        return missing
 
     def pace_without_ground(self) -> None:
         """While the ground is unreachable, simulated time runs at ``ground_link_loss_real_time_factor``

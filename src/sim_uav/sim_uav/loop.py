@@ -13,6 +13,7 @@ judges a setpoint's outcome, :class:`PhaseTimes` and :class:`RunStats` sum up th
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
@@ -47,6 +48,10 @@ class LoopConfig:
     ground_link_loss_real_time_factor: float = field(default=1.0, metadata=param(
         "pace of simulated time while the ground is unreachable (a cut of so many wall seconds lasts as long in "
         "flight); 0 = as fast as possible", min_value=0.0, max_value=1000.0))
+    ground_link_end_wait: float = field(default=60.0, metadata=param(
+        "with ground_link_timeout > 0: wall seconds the simulator waits at the mission's end for the ground to "
+        "acknowledge every capture (those held through a link cut), its writers alive; 0 = do not wait",
+        min_value=0.0, max_value=3600.0))
     publish_tf: bool = field(default=True, metadata=param("publish /tf and /tf_static"))
     # every delivery costs CPU on the lockstep's critical path (docs/ARCHITECTURE.md): pose and
     # tf serve the readers that need no state between (viewers, the recording, the planner at
@@ -170,7 +175,8 @@ class GroundLink:
         link is lost now (it then stays lost until :meth:`heard`)."""
         if self.timeout > 0.0 and self.status_wall is not None and wall - self.status_wall >= self.timeout:
             self.lost = True
-            self._pace = Pace(self.loss_rtf, anchor=(wall, now_ns))
+            # a cut of so many wall seconds lasts as long in flight: a stall during it is made up
+            self._pace = Pace(self.loss_rtf, catch_up_s=math.inf, anchor=(wall, now_ns))
             return True
         return False
 

@@ -112,6 +112,8 @@ class SimRun:
         if config.publish_images and config.wait_for_detections:
             for v in world.vehicles:  # the last images' answers, before the end
                 waits.wait_for_detection(v)
+        if config.ground_link_timeout > 0.0 and wait_ack:  # a ground on another host: hand it the held captures
+            waits.wait_for_ground_at_end(config.ground_link_end_wait)
         if not lockstep:
             waits.spin_until(time.monotonic() + FREE_RUN_FLUSH_S)
         self.log.info(stats.summary(time.monotonic(), waits.waiter.blocked_time, time.process_time(),

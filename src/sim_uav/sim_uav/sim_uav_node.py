@@ -121,7 +121,7 @@ class SimUav(Node):
         subs += [io.detections_sub for io in self._io if io.detections_sub is not None]
         self._waiter = SubscriptionWaiter(self, subs)
         self._waits = LockstepWaits(self._world, self._waiter, self._link, c.lockstep_timeout, self.get_logger(),
-                                    self._event)
+                                    self._event, self._events_pub.get_subscription_count)
         self._run = SimRun(self._waits, c, Outputs(self._publish_state, self._publish_captures,
                                                    self._publish_ground_truth, self._publish_static_tf))
         self.get_logger().info(config_line(self._world, c))
