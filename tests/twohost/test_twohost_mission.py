@@ -11,6 +11,7 @@ import math
 import subprocess
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import pytest
@@ -82,6 +83,22 @@ def _paced_mission(tmp_path: Path) -> Path:
     return path
 
 
+def _link_cut(net, cut_at: float, cut_s: float, record: dict[str, Any],
+              at_up: Callable[[list[RoleRun]], dict[str, Any]]) -> Callable[[list[RoleRun]], None]:
+    """What run_roles does while the roles run: once the aircraft's progress reaches ``cut_at``
+    simulated seconds, the link goes down for ``cut_s`` wall seconds; ``record`` gets the
+    simulated time at the cut (``sim_before``) and, just before the link is back, ``at_up(runs)``."""
+    def cut_link(runs: list[RoleRun]) -> None:
+        wait_until(lambda: runs[1].sim_time >= cut_at, 600, f"simulated time {cut_at} s on the aircraft")
+        record["sim_before"] = runs[1].sim_time
+        net.hosts[1].link_down()
+        time.sleep(cut_s)
+        record.update(at_up(runs))
+        net.hosts[1].link_up()
+
+    return cut_link
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
@@ -100,16 +117,8 @@ def test_link_cut_for_15_s(tmp_path: Path, network) -> None:
     net = network("t13b", ["g", "a"], 12)
     runs = ground_and_onboard(tmp_path, net, _paced_mission(tmp_path), duration)
     cut = {}
-
-    def cut_link(runs: list[RoleRun]) -> None:
-        wait_until(lambda: runs[1].sim_time >= cut_at, 600, f"simulated time {cut_at} s on the aircraft")
-        cut["sim_before"] = runs[1].sim_time
-        net.hosts[1].link_down()
-        time.sleep(cut_s)
-        cut["sim_at_up"] = runs[1].sim_time
-        net.hosts[1].link_up()
-
-    run_roles(runs, timeout=900, during=cut_link)
+    run_roles(runs, timeout=900, during=_link_cut(net, cut_at, cut_s, cut,
+                                                  lambda runs: {"sim_at_up": runs[1].sim_time}))
     ground = summary_of(runs[0].out)
     # simulated time ran on while the link was down (the aircraft's own lockstep, paced at wall time)
     assert cut["sim_at_up"] - cut["sim_before"] >= 0.5 * cut_s
@@ -181,16 +190,10 @@ def test_the_mission_ends_during_a_link_cut(tmp_path: Path, network) -> None:
     runs = ground_and_onboard(tmp_path, net, _paced_mission(tmp_path), duration)
     cut = {}
 
-    def cut_link(runs: list[RoleRun]) -> None:
-        wait_until(lambda: runs[1].sim_time >= cut_at, 600, f"simulated time {cut_at} s on the aircraft")
-        cut["sim_before"] = runs[1].sim_time
-        net.hosts[1].link_down()
-        time.sleep(cut_s)
-        # the aircraft's mission is over and its simulator waits for the ground
-        cut["waiting_in_cut"] = any("hand the ground the captures" in line for line in runs[1].lines)
-        net.hosts[1].link_up()
+    def at_up(runs: list[RoleRun]) -> dict[str, bool]:  # the mission is over, its simulator waits for the ground
+        return {"waiting_in_cut": any("hand the ground the captures" in line for line in runs[1].lines)}
 
-    run_roles(runs, timeout=900, during=cut_link)
+    run_roles(runs, timeout=900, during=_link_cut(net, cut_at, cut_s, cut, at_up))
     assert cut["sim_before"] < duration - 5.0 and cut["waiting_in_cut"], cut  # the end fell in the cut
     assert runs[0].result()["ok"] and runs[1].result()["ok"]
     assert runs[0].result()["reason"].startswith("every aircraft's simulator finished")
