@@ -169,9 +169,9 @@ class LockstepWaits:
         self.log.info("the ground acknowledged every capture")
         # the coverage node is back; the ground's other readers (its recorder) of what the
         # simulator still publishes, its end, may be rediscovered a moment later
-        back = self.spin_while(lambda: self.event_readers() < self.event_readers_at_loss,
-                               max(deadline - time.monotonic(), 0.0))
-        if back:
+        readers_short = self.spin_while(lambda: self.event_readers() < self.event_readers_at_loss,
+                                        max(deadline - time.monotonic(), 0.0))
+        if readers_short:
             self.log.warning(f"only {self.event_readers()} of the {self.event_readers_at_loss} readers of "
                              f"{names.MISSION_EVENTS} before the link was lost are back")
         return missing
