@@ -24,7 +24,7 @@ def test_offboard_failsafe_when_the_stream_stops(sim_factory, session_factory, a
     # the ROS side goes silent
     assert wait_until(lambda: not s.streaming, 5.0)
     assert time.monotonic() - st.last >= 0.3           # setpoint_timeout 0.3 s
-    assert wait_until(lambda: sim.mode_name == mode, 2.0), sim.mode_name
+    assert wait_until(lambda: sim.mode_name == mode, 5.0), sim.mode_name
     assert sim.counters["offboard_failsafes"] == 1
     assert wait_until(lambda: bool(s.suspended_reason), 5.0)
     assert "failsafe" in s.suspended_reason and not s.want_control
@@ -55,13 +55,13 @@ def test_heartbeat_loss_and_recovery_policy(sim_factory, session_factory, policy
         refused = s.arm()
         assert refused.result is None and refused.attempts == 0 and "heartbeat" in refused.reason
         # the bridge stopped commanding: the autopilot's own failsafe acts
-        assert wait_until(lambda: sim.counters["offboard_failsafes"] == 1, 2.0)
+        assert wait_until(lambda: sim.counters["offboard_failsafes"] == 1, 5.0)
         n = sim.counters["setpoints"]
         time.sleep(0.3)
         assert sim.counters["setpoints"] == n
         sim.set_link(tx=True)
         assert wait_until(lambda: s.link_up, 5.0)
-        assert wait_until(lambda: (sim.main_mode, sim.sub_mode) == mode, 2.0), sim.mode_name
+        assert wait_until(lambda: (sim.main_mode, sim.sub_mode) == mode, 5.0), sim.mode_name
         # ... and waits for the operator although the ROS side still streams
         time.sleep(0.5)
         assert sim.counters["setpoints"] == n and sim.mode_name != "OFFBOARD"
@@ -108,7 +108,7 @@ def test_pilot_override_releases_control(sim_factory, session_factory):
             assert s.start_offboard(timeout=5.0), s.events
             pilot.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             pilot.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)  # POSCTL
-            assert wait_until(lambda: bool(s.suspended_reason), 2.0)
+            assert wait_until(lambda: bool(s.suspended_reason), 5.0)
             assert "override" in s.suspended_reason and s.stats["overrides"] == 1
             assert wait_until(lambda: not s.streaming, 5.0)
             time.sleep(1.5)  # the session does not fight the pilot

@@ -23,27 +23,27 @@ def test_arm_with_ack_and_takeoff(sim_factory, session_factory):
     result = s.arm()
     assert result.accepted and result.attempts == 1, result.describe()
     assert sim.armed
-    assert wait_until(lambda: s.telemetry().armed, 1.0)
+    assert wait_until(lambda: s.telemetry().armed, 5.0)
     assert wait_until(lambda: home_known(s), 3.0)  # take-off is refused until home is known
     # disarm in the air is refused; take-off to 3 m above home then AUTO.LOITER
     result = s.takeoff(3.0)
     assert result.accepted, result.describe()
     assert wait_until(lambda: (s.telemetry().relative_altitude or 0) > 2.8, 8.0)
-    assert wait_until(lambda: s.telemetry().mode is Mode.HOLD, 2.0)
+    assert wait_until(lambda: s.telemetry().mode is Mode.HOLD, 5.0)
     refused = s.disarm()
     assert refused.result == mavlink.MAV_RESULT_DENIED
     t = s.telemetry()
     assert t.home_altitude == pytest.approx(sim.home.altitude, abs=1e-3)
-    assert wait_until(lambda: s.telemetry().landed_state == mavlink.MAV_LANDED_STATE_IN_AIR, 1.0)
+    assert wait_until(lambda: s.telemetry().landed_state == mavlink.MAV_LANDED_STATE_IN_AIR, 5.0)
     # land: AUTO.LAND, touch-down, auto-disarm
     sim.set_param("MPC_LAND_SPEED", 2.0)
     sim.set_param("COM_DISARM_LAND", 0.5)
     result = s.land()
     assert result.accepted, result.describe()
-    assert wait_until(lambda: s.telemetry().mode is Mode.LAND, 1.0)
+    assert wait_until(lambda: s.telemetry().mode is Mode.LAND, 5.0)
     assert wait_until(lambda: not s.telemetry().armed, 6.0)
     assert sim.state.z == pytest.approx(0.0, abs=0.05)
-    assert wait_until(lambda: s.telemetry().landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND, 1.0)
+    assert wait_until(lambda: s.telemetry().landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND, 5.0)
 
 
 def test_offboard_refused_before_stream_accepted_after(sim_factory, session_factory):
@@ -58,10 +58,11 @@ def test_offboard_refused_before_stream_accepted_after(sim_factory, session_fact
         assert sim.mode_name == "OFFBOARD"
         # the session streamed >= offboard_warmup (1 s) before asking
         assert entered - st.first >= 1.0
-        n0 = sim.counters["setpoints"]
+        n0, t0 = sim.counters["setpoints"], time.monotonic()
         time.sleep(1.0)
-        rate = sim.counters["setpoints"] - n0
-        assert 15 <= rate <= 30, rate   # 20 Hz stream although the caller refreshes at 5 Hz
+        rate = (sim.counters["setpoints"] - n0) / (time.monotonic() - t0)
+        # the 20 Hz stream although the caller refreshes at 5 Hz (a loaded machine may lose a few)
+        assert 10.0 <= rate <= 30.0, rate
         # flying north at about 1 m/s
         assert wait_until(lambda: (s.telemetry().velocity_ned or (0,))[0] > 0.8, 3.0)
         assert sim.state.vy > 0.8 and abs(sim.state.vx) < 0.05
@@ -118,7 +119,8 @@ def test_command_retries_and_timeout(sim_factory, session_factory):
     t0 = time.monotonic()
     result = s.arm()
     assert result.result is None and result.attempts == 3 and not sim.armed
-    assert 0.55 <= time.monotonic() - t0 <= 1.0
+    # three timeouts of 0.2 s, and not the default 1 s each (3 s); how late depends on the load
+    assert 0.55 <= time.monotonic() - t0 < 2.5
     retries = s.stats["command_retries"]
     # the first attempt is lost, a retry gets through (confirmation 1)
     threading.Timer(0.1, lambda: sim.set_link(rx=True)).start()

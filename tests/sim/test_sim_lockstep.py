@@ -33,6 +33,19 @@ def counters_from_log(text: str) -> dict:
     return json.loads(match.group(1).replace("'", '"'))
 
 
+def wall_from_log(text: str) -> float:
+    """The wall seconds of the sim's stepping, from its final log line (measured by the sim from
+    before its first step to after its last: the pace's guarantee, free of delivery latency)."""
+    match = re.search(r"max_sim_time reached: \d+ steps in ([0-9.]+) s wall", text)
+    assert match, f"no final summary in the sim log:\n{text[-2000:]}"
+    return float(match.group(1))
+
+
+# [wall s] what delivery latency may take off a span seen at the peer (the first clock may be
+# received late, the last on time); the unpaced runs here take about 0.05 s
+DELIVERY_MARGIN_S = 0.25
+
+
 def run_sim(ctx, domain_id: int, params: dict, tmp_path: Path, wall_limit: float = 40.0, **peer_kwargs):
     """Start the sim, echo until it exits at max_sim_time; return (peer, log text, rc)."""
     log_path = tmp_path / f"sim_{domain_id}_{time.monotonic_ns()}.log"
@@ -257,9 +270,10 @@ def test_lockstep_is_held_to_its_real_time_factor_and_stays_exact(new_ros_contex
     assert peer.clock == [k * DT_NS for k in range(21)]
     for uav in ("uav0", "uav1"):
         assert [t for t, _ in peer.sent[uav]] == peer.clock
-    # the state at 2.0 s goes out after the pace of the step from 1.9 s: 1.9 / 4 s after the
-    # first step, and the first clock went out before it
-    assert peer.clock_wall[-1] - peer.clock_wall[0] >= 1.9 / 4.0
+    # the sim paces the step from 2.0 s (its last setpoint wait) to 2.0 / 4 s after its first
+    assert wall_from_log(log) >= 2.0 / 4.0, log[-2000:]
+    # seen from outside: the state at 2.0 s went out after the pace of the step from 1.9 s
+    assert peer.clock_wall[-1] - peer.clock_wall[0] >= 1.9 / 4.0 - DELIVERY_MARGIN_S
 
 
 @pytest.mark.timeout(60)
@@ -276,8 +290,10 @@ def test_free_running_paced_and_hovering_without_setpoints(new_ros_context, tmp_
     peer, log, rc = run_sim(*new_ros_context(), params, tmp_path, answer_until=-1.0)
     assert rc == 0, log[-3000:]
     assert peer.clock == [k * DT_NS for k in range(21)]
-    paced = peer.clock_wall[-1] - peer.clock_wall[0]
-    assert 0.4 <= paced <= 1.5  # real_time_factor 4: 2 s of sim in about 0.5 s (unpaced: ~0.02 s)
+    # real_time_factor 4: 2 s of sim in no less than 0.5 s (unpaced: ~0.02 s); a ceiling, so
+    # a slow machine may take longer
+    assert wall_from_log(log) >= 2.0 / 4.0, log[-2000:]
+    assert peer.clock_wall[-1] - peer.clock_wall[0] >= 1.9 / 4.0 - DELIVERY_MARGIN_S
     for uav, start in (("uav0", (10.0, -20.0)), ("uav1", (5.0, 0.0))):
         positions = {(o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z) for o in peer.odom[uav]}
         assert positions == {(start[0], start[1], GROUND + 50.0)}  # hover: nothing commanded

@@ -1,7 +1,5 @@
-"""Built-in karst terrain: deterministic, grid independent, fast, and realistic for Ucka."""
+"""Built-in karst terrain: deterministic, grid independent and realistic for Ucka (its speed: bench/bench_terrain.py)."""
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import pytest
@@ -60,16 +58,10 @@ def test_same_ground_on_any_grid(paper):
     np.testing.assert_allclose(z_sub, z0[60:150, 80:200], atol=1e-4)
 
 
-def test_fast_on_2km_square():
-    grid = GridSpec(-1000.0, -1000.0, 5.0, 400, 400)
-    generate_karst_terrain(GridSpec(0.0, 0.0, 5.0, 4, 4), seed=3)  # warm the FFT
-    elapsed = []
-    for _ in range(2):  # CPU time, best of two: other jobs share this machine's cores
-        start = time.process_time()
-        z = generate_karst_terrain(grid, seed=3)
-        elapsed.append(time.process_time() - start)
+def test_generates_a_2km_square():
+    """A grid of the default scenario's size; its CPU time is bench/bench_terrain.py's."""
+    z = generate_karst_terrain(GridSpec(-1000.0, -1000.0, 5.0, 400, 400), seed=3)
     assert z.shape == (400, 400) and np.isfinite(z).all()
-    assert min(elapsed) < 1.0, elapsed
 
 
 def test_relief_and_slopes_are_mountainous(paper):
