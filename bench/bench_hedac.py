@@ -32,12 +32,14 @@ from sar_common.grid import GridSpec
 ALPHA, BETA = DEFAULT_ALPHA, DEFAULT_BETA
 
 
-def best_of(fn, repeat: int) -> float:
+def best_of(fn, repeat: int, clock=time.perf_counter) -> float:
+    """The least of ``repeat`` timings of ``fn()`` on ``clock`` (wall by default; best of,
+    since other jobs share the cores)."""
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return min(times)
 
 

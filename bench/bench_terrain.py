@@ -17,18 +17,9 @@ import time
 
 import numpy as np
 
+from bench_hedac import best_of  # bench/ is the script's directory, so on sys.path
 from sar_common.grid import GridSpec
 from terrain_server.builtin_terrain import generate_karst_terrain
-
-
-def best_cpu(fn, repeat: int) -> float:
-    """The least process CPU seconds of ``repeat`` calls of ``fn``."""
-    times = []
-    for _ in range(repeat):
-        start = time.process_time()
-        fn()
-        times.append(time.process_time() - start)
-    return min(times)
 
 
 def main() -> None:
@@ -42,9 +33,9 @@ def main() -> None:
     for side in args.sides:
         n = int(round(side / args.spacing))
         grid = GridSpec(-side / 2.0, -side / 2.0, args.spacing, n, n)
-        terrain = best_cpu(lambda: generate_karst_terrain(grid, seed=3), args.repeat)
+        terrain = best_of(lambda: generate_karst_terrain(grid, seed=3), args.repeat, time.process_time)
         field = np.random.default_rng(0).standard_normal((n, n))
-        fft = best_cpu(lambda: np.fft.fft2(field), args.repeat)
+        fft = best_of(lambda: np.fft.fft2(field), args.repeat, time.process_time)
         print(f"{side:9.0f} {n * n:9d} {terrain:16.3f} {1e6 * terrain / (n * n):14.2f} {fft:13.4f} {terrain / fft:7.1f}")
 
 
