@@ -16,7 +16,7 @@ from sar_common.grid import GridSpec
 from sar_common.presets import uav_limits
 from sar_common.safety import SafetyLimits
 from sar_mission.link_profile import LinkProfileError, link_profile_xml
-from sar_mission.link_watch import LinkWatch, stall_reason
+from sar_mission.link_watch import LinkWatch, parse_event, simulator_finished, stall_reason
 from sar_mission.mcap_data import link_summary
 from sar_mission.mission_config import (
     MissionConfigError,
@@ -133,6 +133,22 @@ def test_a_stall_behind_a_lost_link_says_so() -> None:
     assert stall_reason(98.0, 60.0, {"uav1": 97.5, "uav0": 98.0}) == (
         "simulated time stalled at 98.0 s for 60 s: no link to uav0 since t = 98.0 s, uav1 since t = 97.5 s; "
         "the aircraft may have ended its mission while the link was down (its onboard recording holds the rest)")
+
+
+def test_the_simulators_end_is_read_from_its_event_and_bad_events_are_ignored() -> None:
+    finished = '{"source": "sim_uav", "event": "finished", "t": 61.0, "counters": {"uav0": {}, "uav1": {}}}'
+    assert simulator_finished(parse_event(finished)) == (61.0, ["uav0", "uav1"])
+    assert simulator_finished(parse_event(finished.encode())) == (61.0, ["uav0", "uav1"])  # CDR bytes too
+    for text in ("not json", "[1, 2]", "\"finished\"", b"\xff\xfe{"):
+        assert parse_event(text) is None, text
+    for event in ({"source": "sim_uav", "event": "started", "t": 0.0},
+                  {"source": "link_watch", "event": "finished", "t": 61.0, "counters": {"uav0": {}}},
+                  {"source": "sim_uav", "event": "finished", "t": "late", "counters": {"uav0": {}}},
+                  {"source": "sim_uav", "event": "finished", "t": float("nan"), "counters": {"uav0": {}}},
+                  {"source": "sim_uav", "event": "finished", "t": True, "counters": {"uav0": {}}},
+                  {"source": "sim_uav", "event": "finished", "t": 61.0, "counters": ["uav0"]}):
+        assert simulator_finished(event) is None, event
+    assert simulator_finished({"source": "sim_uav", "event": "finished"}) == (0.0, [])
 
 
 def test_link_summary_pairs_the_events() -> None:

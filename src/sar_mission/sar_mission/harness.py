@@ -47,7 +47,7 @@ from sar_mission.mission_config import (
     SPLIT_STARTUP_TIMEOUT_S,
 )
 from sar_mission.link_profile import write_link_profile
-from sar_mission.link_watch import LinkWatch, stall_reason
+from sar_mission.link_watch import LinkWatch, parse_event, simulator_finished, stall_reason
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
 
@@ -322,16 +322,14 @@ class MissionMonitor:
             # simulator's 'finished' event (published once the ground acknowledged the held
             # captures) says it is over, and that its link is back.
             def on_event(msg: String) -> None:
-                try:
-                    event = json.loads(msg.data)
-                except json.JSONDecodeError:
+                event = parse_event(msg.data)
+                finished = simulator_finished(event) if event is not None else None
+                if finished is None:
                     return
-                if not isinstance(event, dict) or event.get("source") != "sim_uav" or event.get("event") != "finished":
-                    return
-                t = float(event.get("t", 0.0))
+                t, flown = finished
                 restored = []
                 with self._lock:
-                    for uav_id in event.get("counters") or {}:
+                    for uav_id in flown:
                         if uav_id in watched:
                             self.aircraft_finished[uav_id] = t
                             if self._watching_link:

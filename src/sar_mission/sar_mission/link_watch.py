@@ -9,6 +9,8 @@ and summary.json show every gap.
 """
 from __future__ import annotations
 
+import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -77,3 +79,23 @@ def stall_reason(sim_time: float, stall_s: float, lost: dict[str, float]) -> str
     since = ", ".join(f"{u} since t = {t:.1f} s" for u, t in sorted(lost.items()))
     return (f"{stalled}: no link to {since}; the aircraft may have ended its mission while the link was down "
             "(its onboard recording holds the rest)")
+
+
+def parse_event(text: str | bytes) -> dict[str, Any] | None:
+    """One ``/mission/events`` message as its JSON object; None for text that is not one."""
+    try:
+        event = json.loads(text)
+    except (UnicodeDecodeError, ValueError):
+        return None
+    return event if isinstance(event, dict) else None
+
+
+def simulator_finished(event: dict[str, Any]) -> tuple[float, list[str]] | None:
+    """For sim_uav's ``finished`` event: the simulated time it finished at and the UAVs it flew
+    (its ``counters``' keys); None for any other event or one whose fields are malformed."""
+    if event.get("source") != "sim_uav" or event.get("event") != "finished":
+        return None
+    t, counters = event.get("t", 0.0), event.get("counters") or {}
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or not isinstance(counters, dict):
+        return None
+    return float(t), [str(uav_id) for uav_id in counters]

@@ -389,10 +389,11 @@ def recording_losses(mcap_path: str | Path) -> dict[str, int] | None:
 def mission_events(mcap_path: str | Path) -> list[dict[str, Any]]:
     """The JSON events of ``/mission/events`` (std_msgs/String), in recording order; lines that
     are not JSON objects are skipped."""
-    import json
     import struct
 
     from mcap.reader import make_reader
+
+    from sar_mission.link_watch import parse_event
 
     events = []
     with open(mcap_path, "rb") as handle:
@@ -402,11 +403,8 @@ def mission_events(mcap_path: str | Path) -> list[dict[str, Any]]:
                 continue
             endian = "<" if data[1] == 1 else ">"
             (length,) = struct.unpack(endian + "I", data[4:8])
-            try:
-                event = json.loads(data[8:8 + length].rstrip(b"\0").decode("utf-8"))
-            except (UnicodeDecodeError, ValueError):
-                continue
-            if isinstance(event, dict):
+            event = parse_event(data[8:8 + length].rstrip(b"\0"))
+            if event is not None:
                 events.append(event)
     return events
 
