@@ -337,3 +337,68 @@ def test_terrain_block_max_bounds_every_cell_around_it():
                     br, bc = r // TERRAIN_BLOCK + dr, c // TERRAIN_BLOCK + dc
                     if 0 <= br < len(bound) and 0 <= bc < len(bound[0]):
                         assert values[r, c] <= bound[br][bc]
+
+
+def _reader_of_the_sim(domain_id: int, tmp_path: Path, name: str):
+    """A reliable reader of every topic of the sim in its own process: the recorder."""
+    import subprocess
+    import sys
+
+    from ros_testlib import ros_env
+
+    log_path = tmp_path / f"{name}.log"
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mission_recorder.recorder_node", "--ros-args",
+             "-p", f"output:={tmp_path / (name + '.mcap')}"],
+            env=ros_env(domain_id, PYTHONUNBUFFERED="1"), stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True)
+    return proc, log_path
+
+
+UNACKNOWLEDGED = "not yet acknowledged by every reader"
+
+
+@pytest.mark.timeout(120)
+def test_a_signal_stops_the_sim_after_its_readers_acknowledged_what_it_sent(new_ros_context, tmp_path):
+    """SIGINT stops the loop with the context still valid, so the sim waits (bounded) until its
+    readers acknowledged its last samples. A reader that cannot answer (stopped with SIGSTOP)
+    leaves them unacknowledged: the sim says which topics, and still exits 0."""
+    import signal
+
+    from wait_testlib import scaled
+
+    ctx, domain_id = new_ros_context()
+    params = {"uav_ids": ["uav0"], "lockstep": False, "real_time_factor": 1.0, "max_sim_time": 0.0,
+              "wait_for_coverage_ack": False, "wait_for_recorder": "mcap_recorder"}
+    peer = EchoPeer(params["uav_ids"], ground=GROUND, context=ctx, answer_until=-1.0)
+    reader, reader_log = _reader_of_the_sim(domain_id, tmp_path, "reader")
+    try:
+        for run, stop_reader in (("live", False), ("stopped", True)):
+            log_path = tmp_path / f"sim_{run}.log"
+            proc = start_sim(params, domain_id, log_path)
+            try:
+                start = len(peer.clock)
+                assert peer.spin_until(lambda: len(peer.clock) >= start + 5 or proc.poll() is not None,
+                                       scaled(60.0)), log_path.read_text()[-3000:]
+                assert proc.poll() is None, log_path.read_text()[-3000:]
+                if stop_reader:
+                    reader.send_signal(signal.SIGSTOP)
+                    seen = len(peer.clock)
+                    assert peer.spin_until(lambda: len(peer.clock) >= seen + 3, scaled(30.0))  # sent, unanswered
+                proc.send_signal(signal.SIGINT)
+                assert peer.spin_until(lambda: proc.poll() is not None, scaled(30.0)), log_path.read_text()[-3000:]
+            finally:
+                if stop_reader:
+                    reader.send_signal(signal.SIGCONT)
+                stop(proc)
+            log = log_path.read_text()
+            assert proc.returncode == 0, log[-3000:]
+            if stop_reader:
+                assert UNACKNOWLEDGED in log and names.uav_topic("uav0", names.ODOMETRY) in log, log[-3000:]
+            else:
+                assert UNACKNOWLEDGED not in log, log[-3000:]
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        stop(reader)
+        peer.close()

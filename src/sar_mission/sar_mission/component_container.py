@@ -10,9 +10,10 @@ One EventsExecutor (the graph's default, ``sar_common.ros.node_main``) spins eve
 in the main thread, except the simulator: its lockstep loop dispatches its own wait set
 (``sim_uav.fast_wait``) and blocks between steps, so it runs in a thread of its own.
 
-Stopping (SIGINT or SIGTERM, as the harness sends): the simulator stops first, the other
-nodes are spun for a settle time so the recorder takes what is in flight, then each
-node's ``finish(executor)`` and ``close()`` run (recorder last) while the context is valid.
+Stopping (SIGINT or SIGTERM, as the harness sends): the simulator stops first (waiting for
+its readers' acknowledgements), then each node's ``finish(executor)`` and ``close()`` run
+(recorder last: its finish spins the executor until what its readers hold is taken) and
+each waits for its own acknowledgements, while the context is valid.
 Exit codes follow ``node_main``: 0, 1 (a node failed), 2 (a parameter was refused).
 """
 from __future__ import annotations
@@ -32,9 +33,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from sar_common.ros.node_main import EXIT_BAD_PARAMETER, EXIT_FAILED, EXIT_OK, default_executor
+from sar_common.ros.node_main import EXIT_BAD_PARAMETER, EXIT_FAILED, EXIT_OK, acknowledge_before_close, default_executor
 from sar_common.ros.params import ParameterError
-from sar_mission.harness import SETTLE_BEFORE_STOP_S  # spinning after the simulator stopped, as the harness waits
 from sar_mission.mission_config import node_arguments
 
 # (package, executable) -> "module:NodeClass": the class each entry point's main() builds
@@ -157,9 +157,6 @@ def compose(entries: list[dict[str, str]]) -> int:
             simulator.request_stop()
             simulation.join(timeout=SIMULATOR_STOP_TIMEOUT_S)
             simulator.close()
-        settle = time.monotonic() + SETTLE_BEFORE_STOP_S
-        while time.monotonic() < settle and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
         ordered = [node for node in spun if node is not recorder] + ([recorder] if recorder is not None else [])
         for node in ordered:
             finish = getattr(node, "finish", None)
@@ -168,6 +165,7 @@ def compose(entries: list[dict[str, str]]) -> int:
             close = getattr(node, "close", None)
             if callable(close):
                 close()
+            acknowledge_before_close(node)
     finally:
         for _, node in reversed(nodes):
             try:

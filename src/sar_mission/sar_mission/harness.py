@@ -51,7 +51,7 @@ from sar_mission.link_watch import LinkWatch, parse_event, simulator_finished, s
 from sar_mission.processes import ExecutableNotFound, NodeProcess, find_executable, stop_all
 
 
-SETTLE_BEFORE_STOP_S = 2.0
+GROUND_SETTLE_BEFORE_STOP_S = 2.0  # [wall s] the ground's recorder takes what the aircraft sent last
 ANCHOR_TIMEOUT_S = 120.0  # [wall s] for the terrain server's search area (MAVLink vehicles' home)
 RECORDER_NODE = "mcap_recorder"
 RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the recorder to subscribe to them
@@ -695,9 +695,11 @@ def run_mission(
         monitor.stop_link_watch()
         sim_time, eta, _, images = monitor.snapshot()
         cpu_meter.stop(sim_time, processes)
-        # Freeze the graph (simulator first), give DDS a moment to deliver and repair what
-        # the recorder has not taken yet while every publisher is still alive, then stop
-        # the nodes and, last, the recorder.
+        # Freeze the graph (simulator first), then stop the nodes and, last, the recorder.
+        # Each node waits before its writers go until every reader acknowledged what it
+        # published (sar_common.ros.node_main), and the recorder takes what its readers hold
+        # before it closes: no settle time is needed, but on the ground, whose recorder
+        # also takes what the aircraft's hosts sent last.
         if role == "onboard" and ok:
             _await_simulator_end([p for p in nodes if p.name == "sim_uav"], sim_end_wait_s(config), progress)
             time.sleep(ONBOARD_LINGER_S)
@@ -710,8 +712,8 @@ def run_mission(
                 print(f"[mission] warning: no detections for the last images of {unanswered} (capture stamps [s]) "
                       f"within {DETECTION_DRAIN_IDLE_S:.0f} s of the last answer; stopping the detectors",
                       file=sys.stderr, flush=True)
-        if simulators or role == "ground":  # the ground's recorder takes what the aircraft sent last
-            time.sleep(SETTLE_BEFORE_STOP_S)
+        if role == "ground":  # the aircraft's writers are on their own hosts, and stay up a while
+            time.sleep(GROUND_SETTLE_BEFORE_STOP_S)
         exit_codes.update(stop_all(others, grace=10.0 if compose else 5.0))
         if recorder is not None:
             exit_codes.update(stop_all([recorder], grace=10.0))

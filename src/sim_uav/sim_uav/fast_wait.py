@@ -19,6 +19,9 @@ from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.subscription import Subscription
 
 
+MAX_BLOCK_S = 0.1  # [wall s] the longest a wait blocks in rcl before Python runs again
+
+
 class ShutdownRequested(Exception):
     """The context was shut down (Ctrl-C or rclpy.shutdown) while waiting."""
 
@@ -45,17 +48,15 @@ class SubscriptionWaiter:
         """Wait up to ``timeout`` seconds for messages; dispatch all queued ones; return how many."""
         if self._stop_requested or not self._context.ok():
             raise ShutdownRequested()
-        ws = self._wait_set
-        ws.clear_entities()
-        for sub in self._subs:
-            ws.add_subscription(sub.handle)
-        ws.add_guard_condition(self._sigint.handle)
         start = time.perf_counter()
-        ws.wait(max(0, int(timeout * 1e9)))
+        deadline = start + max(timeout, 0.0)
+        while True:  # in slices: a Python signal handler (the node's stop) runs between them
+            ready = self._wait(min(deadline - time.perf_counter(), MAX_BLOCK_S))
+            if ready or self._stop_requested or time.perf_counter() >= deadline or not self._context.ok():
+                break
         self.blocked_time += time.perf_counter() - start
         if self._stop_requested or not self._context.ok():
             raise ShutdownRequested()
-        ready = ws.get_ready_entities("subscription")
         taken = 0
         if ready:
             for sub in self._subs:
@@ -69,6 +70,16 @@ class SubscriptionWaiter:
                     self.last_info = info[1]
                     sub.callback(info[0])
         return taken
+
+    def _wait(self, timeout: float) -> list:
+        """One rcl wait of at most ``timeout`` seconds; the subscriptions ready."""
+        ws = self._wait_set
+        ws.clear_entities()
+        for sub in self._subs:
+            ws.add_subscription(sub.handle)
+        ws.add_guard_condition(self._sigint.handle)
+        ws.wait(max(0, int(timeout * 1e9)))
+        return ws.get_ready_entities("subscription")
 
     def drain(self) -> int:
         """Dispatch whatever is queued without waiting."""

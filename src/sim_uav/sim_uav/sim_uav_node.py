@@ -12,17 +12,17 @@ bit-identical trajectories.
 from __future__ import annotations
 
 import json
+import signal
 import sys
-import time
 
 import rclpy
-from rclpy.duration import Duration
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rclpy.type_description_service import START_TYPE_DESCRIPTION_SERVICE_PARAM
 from rosgraph_msgs.msg import Clock
 from sar_interfaces.msg import CameraCapture, DetectionArray, RasterField, SearchArea, SearchStatus
@@ -31,6 +31,7 @@ from std_msgs.msg import String
 
 from sar_common import cdr, frames, names
 from sar_common.ros import qos, state_msgs
+from sar_common.ros.node_main import acknowledge_before_close
 from sar_common.ros.conversions import polygon_from_msg, take_message, take_terrain
 from sar_common.ros.params import ParameterError, declare_dataclass
 from sar_common.threads import single_threaded_blas
@@ -47,7 +48,6 @@ except ImportError:  # pragma: no cover - depends on the installation
     TFMessage = None
 
 NS = sim_world.NS
-CLOSE_ACK_TIMEOUT_S = 3.0  # [wall s] at most, at the end, for readers to acknowledge the last samples
 
 
 class _Io:
@@ -264,40 +264,47 @@ class SimUav(Node):
     def close(self) -> None:
         # A reliable sample still in flight (a large image just before the end) is lost for
         # good once its writer is gone: wait, bounded, until every reader acknowledged it.
-        if rclpy.ok():
-            deadline = time.monotonic() + CLOSE_ACK_TIMEOUT_S
-            for publisher in self.publishers:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0 or not publisher.wait_for_all_acked(Duration(seconds=remaining)):
-                    break
+        acknowledge_before_close(self)
         self._waiter.close()
         self.destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
     single_threaded_blas()  # the render's matrix products: one thread (sar_common.threads)
-    rclpy.init(args=args)
+    # SIGINT / SIGTERM stop the loop (request_stop), not rclpy's handlers: those shut the
+    # context down at once, and close() could no longer wait for the last acknowledgements.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    stop_requested = False
+
+    def stop(*_: object) -> None:
+        nonlocal stop_requested
+        stop_requested = True
+        if node is not None:
+            node.request_stop()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, stop)
     code = 0
     try:
         node = SimUav()
-        node.run()
+        if not stop_requested:
+            node.run()
     except ParameterError as exc:
         print(f"sim_uav: {exc}", file=sys.stderr)
         code = 2
-    except (KeyboardInterrupt, ShutdownRequested, ExternalShutdownException):
+    except (ShutdownRequested, ExternalShutdownException):
         pass
     except _rclpy.RCLError:
-        if rclpy.ok():
+        if rclpy.ok() and not stop_requested:
             raise  # a real failure, not a publish racing a shutdown
     finally:
         if node is not None:
             try:
                 node.close()
-            except (Exception, KeyboardInterrupt):  # noqa: BLE001 - best effort at shutdown; the
-                pass  # harness's SIGINT may meet a sim closing after its max_sim_time
-        if rclpy.ok():
-            rclpy.shutdown()
+            except Exception:  # noqa: BLE001 - best effort at shutdown
+                pass
+        rclpy.try_shutdown()
     return code
 
 

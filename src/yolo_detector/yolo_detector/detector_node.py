@@ -20,17 +20,14 @@ with ``ground_valid = false`` for every detection, and counted as ``ungeoreferen
 from __future__ import annotations
 
 import math
-import signal
 import threading
 import time
 from collections import OrderedDict, deque
 from typing import NamedTuple
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image
 from sar_interfaces.msg import CameraCapture, Detection, DetectionArray, RasterField
 
@@ -40,6 +37,7 @@ from sar_common.geodesy import GeoAnchor
 from sar_common.grid import GridSpec
 from sar_common.ros import qos
 from sar_common.ros.conversions import take_raster
+from sar_common.ros.node_main import run_node
 from sar_common.ros.params import ParameterError, declare_dataclass
 
 from yolo_detector import offline_env  # noqa: F401 - before ultralytics
@@ -280,29 +278,8 @@ class DetectorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    node = None
-    code = 0
-    try:
-        node = DetectorNode()
-        executor = MultiThreadedExecutor(num_threads=2)
-        executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except ParameterError as exc:
-        rclpy.logging.get_logger("yolo_detector").fatal(str(exc))
-        code = 2
-    except ExternalShutdownException:
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # two threads: an image's callback must not hold up the watchdog and the parameter services
+    return run_node(DetectorNode, "yolo_detector", args, executor_factory=lambda: MultiThreadedExecutor(num_threads=2))
 
 
 if __name__ == "__main__":

@@ -8,6 +8,10 @@ One behaviour for the whole graph, which the harness relies on:
 - a parameter the node refuses (out of range, wrong type) is logged as FATAL, exit code 2;
 - any other failure to start (a DEM that cannot be read, ...) is logged as FATAL, exit 1;
 - a node may set ``failed = True`` to stop itself with exit code 1;
+- before its writers go, the node waits (bounded, :data:`ACK_TIMEOUT_S`) until every reader
+  acknowledged what it published (:func:`wait_for_acknowledgements`): a reliable sample still
+  being repaired is lost for good once its writer is destroyed, so the harness needs no
+  settle time before it stops the nodes;
 - BLAS runs on one thread (``sar_common.threads``): the graph's parallelism is its processes.
 
 Executor: rclpy's C++ ``EventsExecutor`` by default: it dispatches each message from the
@@ -23,13 +27,16 @@ import inspect
 import os
 import signal
 import threading
-from typing import Any, Callable
+import time
+from typing import Any, Callable, Iterable
 
 import rclpy
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 
 from sar_common.ros.params import ParameterError
@@ -41,6 +48,9 @@ EXECUTORS = ("events", "single")
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_PARAMETER = 2
+# [wall s] at most, at a node's end, for its readers to acknowledge the last samples (a live
+# reader acknowledges within a writer heartbeat, 0.1 s with the project's DDS profile)
+ACK_TIMEOUT_S = 3.0
 
 
 def default_executor(context: Context | None = None) -> Executor:
@@ -72,6 +82,31 @@ def with_message_info(callback: Callable[[Any, dict], None]) -> Callable[..., No
         inspect.Parameter("info", inspect.Parameter.POSITIONAL_ONLY),
     ])
     return dispatch
+
+
+def wait_for_acknowledgements(publishers: Iterable[Publisher], timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
+    """Wait, ``timeout_s`` wall seconds at most for all of them, until every matched reader
+    acknowledged what each publisher published (best-effort publishers need none); the topics
+    still unacknowledged, [] when all were. Call it while the context is valid."""
+    deadline = time.monotonic() + timeout_s
+    unacknowledged = []
+    for publisher in publishers:
+        remaining = max(deadline - time.monotonic(), 0.0)
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9))):
+            unacknowledged.append(publisher.topic_name)
+    return unacknowledged
+
+
+def acknowledge_before_close(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> None:
+    """:func:`wait_for_acknowledgements` on ``node``'s publishers, a warning naming what was not
+    acknowledged (a reader gone silent, e.g. behind a lost link); nothing once rclpy is shut down."""
+    if not node.context.ok():
+        return
+    unacknowledged = wait_for_acknowledgements(node.publishers, timeout_s)
+    if unacknowledged:
+        node.get_logger().warning(
+            f"stopping with samples not yet acknowledged by every reader after {timeout_s:.1f} s on "
+            f"{', '.join(unacknowledged)} (a reader that stopped answering keeps what it has)")
 
 
 def run_node(
@@ -120,6 +155,7 @@ def run_node(
             close = getattr(node, "close", None)
             if callable(close):
                 close()
+            acknowledge_before_close(node)
             node.destroy_node()
         rclpy.try_shutdown()
     return code
