@@ -523,9 +523,9 @@ def _await_simulator_end(simulators: list[NodeProcess], end_wait_s: float, progr
     for process in simulators:
         if process.wait(2.0):
             continue
-        if progress:
-            print(f"[mission] waiting up to {end_wait_s:.0f} s for {process.name} to hand the ground the captures "
-                  "it holds", flush=True)
+        if progress:  # it may only be flying its last simulated second on a slow machine
+            print(f"[mission] waiting up to {end_wait_s:.0f} s for {process.name} to end (it first hands the ground "
+                  "any captures it still holds)", flush=True)
         process.wait(end_wait_s + SIM_END_MARGIN_S)
 
 
