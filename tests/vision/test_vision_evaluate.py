@@ -114,11 +114,25 @@ def test_a_table_measured_with_a_model_records_its_settings(labelled_set, tmp_pa
     assert (recorded["tile_size"], recorded["min_overlap"], recorded["backend"]) == (512, 100, "onnxruntime")
     assert recorded["model"] == model.name
     assert recorded["model_sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+    # and the CPU it ran on: an int8 model's detections depend on the CPU's integer kernels
+    measured_on = [line for line in out.read_text().splitlines() if line.startswith("# measured on: ")]
+    assert len(measured_on) == 1 and "onnxruntime " in measured_on[0], out.read_text()[:600]
     # detections from elsewhere: the settings are unknown, so the table records none
     main(["--images", str(labelled_set / "images"), "--labels", str(labelled_set / "labels"),
           "--gsd-csv", str(labelled_set / "gsd.csv"), "--predictions", str(labelled_set / "preds"),
           "--empty-bins", "zero", "--out", str(tmp_path / "preds.csv")])
     assert RecallTable.load(tmp_path / "preds.csv").measured_with == {}
+
+
+def test_the_cpu_description_names_the_model_and_its_integer_kernel_flags(tmp_path):
+    from yolo_detector.evaluate import cpu_description
+
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse avx2 avx512f avx512_vnni\n")
+    assert cpu_description(cpuinfo) == "AMD EPYC; avx2 avx512f avx512_vnni"
+    cpuinfo.write_text("processor\t: 0\nmodel name\t: Old CPU\nflags\t\t: fpu sse sse2\n")
+    assert cpu_description(cpuinfo) == "Old CPU; no avx2 or vnni"
+    assert cpu_description(tmp_path / "missing") == "unknown CPU"
 
 
 def test_matching_is_one_to_one_and_bad_labels_are_reported(tmp_path):

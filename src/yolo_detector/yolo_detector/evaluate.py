@@ -207,6 +207,35 @@ def evaluate(images_dir: Path, labels_dir: Path, gsd: dict[str, float], *, detec
     return records
 
 
+# CPU features that choose ONNX Runtime's and torch's integer kernels: an int8 model's
+# detections can differ between CPUs with and without VNNI (models/README.md)
+INT8_CPU_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8")
+
+
+def cpu_description(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
+    """``"<model name>; <the INT8_CPU_FLAGS it has>"``, or "unknown CPU" where /proc/cpuinfo
+    (Linux) is not readable."""
+    try:
+        text = cpuinfo.read_text(errors="replace")
+    except OSError:
+        return "unknown CPU"
+    fields = dict(line.split(":", 1) for line in text.splitlines()[:60] if ":" in line)
+    fields = {key.strip(): value.strip() for key, value in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    present = [flag for flag in INT8_CPU_FLAGS if flag in flags]
+    return f"{fields.get('model name', 'unknown CPU')}; {' '.join(present) or 'no avx2 or vnni'}"
+
+
+def _runtime_version(backend: str) -> str:
+    package = "onnxruntime" if backend == "onnxruntime" else "torch"
+    try:
+        from importlib.metadata import version
+
+        return f"{package} {version(package)}"
+    except Exception:  # noqa: BLE001 - a version we cannot read is only left out
+        return package
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Recall per GSD bin of a detector on a labelled image set.")
     ap.add_argument("--images", required=True, help="folder of images")
@@ -245,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"confidence {a.confidence}, match IoU {a.match_iou}, backend {a.backend}{scaled}; "
                   f"recall_ci95: Wilson score interval; written by evaluate_detector")
         if detector is not None:
+            header += f"\nmeasured on: {cpu_description()}; {_runtime_version(a.backend)}"
             header += "\n" + measured_with_comment({
                 **detector.recall_settings(), "backend": a.backend, "match_iou": a.match_iou,
                 "model": detector.model_path.name, "model_sha256": file_sha256(detector.model_path)})
