@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
+from sar_mission.harness import AWAITING_SIMULATOR_END
 from twohost_testlib import (DEFAULT_MISSION, RoleRun, ground_and_onboard, mission_events, read_mcap, run_roles,
                              summary_of, wait_until)
 
@@ -191,7 +192,7 @@ def test_the_mission_ends_during_a_link_cut(tmp_path: Path, network) -> None:
     cut = {}
 
     def at_up(runs: list[RoleRun]) -> dict[str, bool]:  # the mission is over, its simulator waits for the ground
-        return {"waiting_in_cut": any("hand the ground the captures" in line for line in runs[1].lines)}
+        return {"waiting_in_cut": any(AWAITING_SIMULATOR_END in line for line in runs[1].lines)}
 
     run_roles(runs, timeout=900, during=_link_cut(net, cut_at, cut_s, cut, at_up))
     assert cut["sim_before"] < duration - 5.0 and cut["waiting_in_cut"], cut  # the end fell in the cut

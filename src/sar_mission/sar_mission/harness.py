@@ -58,6 +58,8 @@ RECORDER_READY_TIMEOUT_S = 60.0  # [wall s] for the nodes to come up and the rec
 GROUND_GATE = "coverage_node"  # the simulator waits for its /search/status (sim_uav wait_for_coverage_ack)
 MONITOR_STOP_TIMEOUT_S = 10.0  # [wall s] for the monitor's spin thread to return (spin_once waits 0.1 s)
 SIM_END_MARGIN_S = 10.0  # [wall s] beyond the simulator's own end wait before it is stopped
+# what the onboard harness prints while its simulator has not ended 2 s after the mission's end
+AWAITING_SIMULATOR_END = "to end (it first hands the ground any captures it still holds)"
 ONBOARD_LINGER_S = 5.0  # [wall s] an aircraft's nodes stay up after the end: the ground takes the last samples
 # [wall s] at the end, the detectors' answers to their last images are awaited while they keep
 # coming; this long without one, the rest is given up (a detector answers an image in ~1 s)
@@ -524,8 +526,7 @@ def _await_simulator_end(simulators: list[NodeProcess], end_wait_s: float, progr
         if process.wait(2.0):
             continue
         if progress:  # it may only be flying its last simulated second on a slow machine
-            print(f"[mission] waiting up to {end_wait_s:.0f} s for {process.name} to end (it first hands the ground "
-                  "any captures it still holds)", flush=True)
+            print(f"[mission] waiting up to {end_wait_s:.0f} s for {process.name} {AWAITING_SIMULATOR_END}", flush=True)
         process.wait(end_wait_s + SIM_END_MARGIN_S)
 
 
