@@ -219,8 +219,9 @@ def cpu_description(cpuinfo: Path = Path("/proc/cpuinfo")) -> str:
         text = cpuinfo.read_text(errors="replace")
     except OSError:
         return "unknown CPU"
-    fields = dict(line.split(":", 1) for line in text.splitlines()[:60] if ":" in line)
-    fields = {key.strip(): value.strip() for key, value in fields.items()}
+    first_processor = text.split("\n\n", 1)[0]
+    fields = {key.strip(): value.strip() for key, _, value in
+              (line.partition(":") for line in first_processor.splitlines() if ":" in line)}
     flags = set(fields.get("flags", "").split())
     present = [flag for flag in INT8_CPU_FLAGS if flag in flags]
     return f"{fields.get('model name', 'unknown CPU')}; {' '.join(present) or 'no avx2 or vnni'}"
