@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +26,31 @@ from wait_testlib import scaled
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
     """The environment of a node process on ``domain_id``."""
     return dict(os.environ, ROS_DOMAIN_ID=str(domain_id), **extra)
+
+
+def unbuffered_ros_env(domain_id: int) -> dict[str, str]:
+    """:func:`ros_env` with the node's output and log lines unbuffered (its log is read live)."""
+    env = ros_env(domain_id, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    return env
+
+
+def start_recorder(output: Path, domain_id: int, log_path: Path, params: dict[str, str] | None = None,
+                   params_file: Path | None = None) -> subprocess.Popen:
+    """The recorder as its own process (``python -m mission_recorder.recorder_node``): the
+    recorder tests' node under test, and a real reliable reader of anything for the others."""
+    cmd = [sys.executable, "-m", "mission_recorder.recorder_node", "--ros-args"]
+    if params_file is not None:
+        cmd += ["--params-file", str(params_file)]
+    cmd += ["-p", f"output:={output}"]
+    for key, value in (params or {}).items():
+        cmd += ["-p", f"{key}:={value}"]
+    env = unbuffered_ros_env(domain_id)
+    log = open(log_path, "wb")  # noqa: SIM115 - the child owns it
+    try:
+        return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    finally:
+        log.close()
 
 
 def read_log(path: Path | None) -> str:

@@ -9,40 +9,19 @@ import array
 import math
 import signal
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import ros_testlib
-from ros_testlib import RosSession, read_log  # noqa: F401 - the recorder tests' driver, from the shared one
+from ros_testlib import RosSession, read_log, start_recorder  # noqa: F401 - the recorder tests' driver and node, shared
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "src" / "mission_recorder" / "config" / "mcap_recorder.yaml"
 
 
-def ros_env(domain_id: int) -> dict[str, str]:
-    env = ros_testlib.ros_env(domain_id, PYTHONUNBUFFERED="1", RCUTILS_LOGGING_BUFFERED_STREAM="0")
-    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    return env
-
-
-def start_recorder(output: Path, domain_id: int, log_path: Path, params: dict[str, str] | None = None,
-                   params_file: Path | None = None) -> subprocess.Popen:
-    """The recorder as its own process (``python -m mission_recorder.recorder_node``)."""
-    cmd = [sys.executable, "-m", "mission_recorder.recorder_node", "--ros-args"]
-    if params_file is not None:
-        cmd += ["--params-file", str(params_file)]
-    cmd += ["-p", f"output:={output}"]
-    for key, value in (params or {}).items():
-        cmd += ["-p", f"{key}:={value}"]
-    log = open(log_path, "wb")  # noqa: SIM115 - the child owns it
-    try:
-        return subprocess.Popen(cmd, env=ros_env(domain_id), stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-    finally:
-        log.close()
+ros_env = ros_testlib.unbuffered_ros_env
 
 
 def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 10.0) -> int:

@@ -16,6 +16,7 @@ import pytest
 from sim_uav.echo_peer import NS, EchoPeer, start_sim, stamp_ns, stop
 
 from sar_common import names
+from sar_common.ros.node_main import UNACKNOWLEDGED_WARNING
 from sar_common.presets import camera_spec, uav_limits
 from sar_common import frames
 from sim_uav.kinematics import Setpoint, VehicleState, step
@@ -339,24 +340,6 @@ def test_terrain_block_max_bounds_every_cell_around_it():
                         assert values[r, c] <= bound[br][bc]
 
 
-def _reader_of_the_sim(domain_id: int, tmp_path: Path, name: str):
-    """A reliable reader of every topic of the sim in its own process: the recorder."""
-    import subprocess
-    import sys
-
-    from ros_testlib import ros_env
-
-    log_path = tmp_path / f"{name}.log"
-    with open(log_path, "wb") as log:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "mission_recorder.recorder_node", "--ros-args",
-             "-p", f"output:={tmp_path / (name + '.mcap')}"],
-            env=ros_env(domain_id, PYTHONUNBUFFERED="1"), stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
-    return proc, log_path
-
-
-UNACKNOWLEDGED = "not yet acknowledged by every reader"
 
 
 @pytest.mark.timeout(120)
@@ -366,13 +349,14 @@ def test_a_signal_stops_the_sim_after_its_readers_acknowledged_what_it_sent(new_
     leaves them unacknowledged: the sim says which topics, and still exits 0."""
     import signal
 
+    from ros_testlib import start_recorder
     from wait_testlib import scaled
 
     ctx, domain_id = new_ros_context()
     params = {"uav_ids": ["uav0"], "lockstep": False, "real_time_factor": 1.0, "max_sim_time": 0.0,
               "wait_for_coverage_ack": False, "wait_for_recorder": "mcap_recorder"}
     peer = EchoPeer(params["uav_ids"], ground=GROUND, context=ctx, answer_until=-1.0)
-    reader, reader_log = _reader_of_the_sim(domain_id, tmp_path, "reader")
+    reader = start_recorder(tmp_path / "reader.mcap", domain_id, tmp_path / "reader.log")  # a real reliable reader
     try:
         for run, stop_reader in (("live", False), ("stopped", True)):
             log_path = tmp_path / f"sim_{run}.log"
@@ -395,9 +379,9 @@ def test_a_signal_stops_the_sim_after_its_readers_acknowledged_what_it_sent(new_
             log = log_path.read_text()
             assert proc.returncode == 0, log[-3000:]
             if stop_reader:
-                assert UNACKNOWLEDGED in log and names.uav_topic("uav0", names.ODOMETRY) in log, log[-3000:]
+                assert UNACKNOWLEDGED_WARNING in log and names.uav_topic("uav0", names.ODOMETRY) in log, log[-3000:]
             else:
-                assert UNACKNOWLEDGED not in log, log[-3000:]
+                assert UNACKNOWLEDGED_WARNING not in log, log[-3000:]
     finally:
         reader.send_signal(signal.SIGCONT)
         stop(reader)

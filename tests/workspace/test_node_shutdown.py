@@ -9,20 +9,17 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
-from pathlib import Path
 
 import pytest
 from std_msgs.msg import String
 
 from sar_common.ros import qos
-from ros_testlib import RosSession, read_log, ros_env
-from wait_testlib import scaled
+from sar_common.ros.node_main import UNACKNOWLEDGED_WARNING
+from ros_testlib import RosSession, read_log, start_recorder, unbuffered_ros_env
 
 pytestmark = pytest.mark.slow
 
 TOPIC = "/shutdown_test/chatter"
-UNACKNOWLEDGED = "not yet acknowledged by every reader"
 # A node that publishes reliably at 50 Hz until it is stopped, run by run_node like every node.
 TALKER = f"""
 import sys
@@ -41,12 +38,6 @@ sys.exit(run_node(Talker, "talker"))
 """
 
 
-def start(cmd: list[str], domain_id: int, log_path: Path) -> subprocess.Popen:
-    with open(log_path, "wb") as log:
-        return subprocess.Popen(cmd, env=ros_env(domain_id, PYTHONUNBUFFERED="1"), stdout=log,
-                                stderr=subprocess.STDOUT, start_new_session=True)
-
-
 def finish(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGCONT)
@@ -62,10 +53,11 @@ def finish(proc: subprocess.Popen) -> None:
 @pytest.mark.parametrize("reader_stopped", [False, True], ids=["reader_answers", "reader_stopped"])
 def test_a_stopped_node_first_waits_for_its_readers_acknowledgements(reader_stopped, ros_domain, tmp_path):
     session = RosSession(ros_domain)
-    reader = start([sys.executable, "-m", "mission_recorder.recorder_node", "--ros-args",
-                    "-p", f"output:={tmp_path / 'reader.mcap'}"], ros_domain, tmp_path / "reader.log")
+    reader = start_recorder(tmp_path / "reader.mcap", ros_domain, tmp_path / "reader.log")
     talker_log = tmp_path / "talker.log"
-    talker = start([sys.executable, "-c", TALKER], ros_domain, talker_log)
+    with open(talker_log, "wb") as log:
+        talker = subprocess.Popen([sys.executable, "-c", TALKER], env=unbuffered_ros_env(ros_domain), stdout=log,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
     session.watch(reader, tmp_path / "reader.log")
     session.watch(talker, talker_log)
     try:
@@ -79,15 +71,13 @@ def test_a_stopped_node_first_waits_for_its_readers_acknowledgements(reader_stop
             seen = len(heard)
             session.spin_until(lambda: len(heard) >= seen + 5, 30.0, "samples sent while the reader cannot answer")
         talker.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + scaled(30.0)
-        while talker.poll() is None and time.monotonic() < deadline:
-            session.executor.spin_once(timeout_sec=0.05)
+        session.poll_until(lambda: talker.poll() is not None, 30.0)
         log = read_log(talker_log)
         assert talker.returncode == 0, log[-3000:]
         if reader_stopped:
-            assert UNACKNOWLEDGED in log and TOPIC in log, log[-3000:]
+            assert UNACKNOWLEDGED_WARNING in log and TOPIC in log, log[-3000:]
         else:
-            assert UNACKNOWLEDGED not in log, log[-3000:]
+            assert UNACKNOWLEDGED_WARNING not in log, log[-3000:]
     finally:
         finish(talker)
         finish(reader)

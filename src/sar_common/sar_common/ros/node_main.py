@@ -51,6 +51,7 @@ EXIT_BAD_PARAMETER = 2
 # [wall s] at most, at a node's end, for its readers to acknowledge the last samples (a live
 # reader acknowledges within a writer heartbeat, 0.1 s with the project's DDS profile)
 ACK_TIMEOUT_S = 3.0
+UNACKNOWLEDGED_WARNING = "not yet acknowledged by every reader"  # in the warning that names them
 
 
 def default_executor(context: Context | None = None) -> Executor:
@@ -105,7 +106,7 @@ def acknowledge_before_close(node: Node, timeout_s: float = ACK_TIMEOUT_S) -> No
     unacknowledged = wait_for_acknowledgements(node.publishers, timeout_s)
     if unacknowledged:
         node.get_logger().warning(
-            f"stopping with samples not yet acknowledged by every reader after {timeout_s:.1f} s on "
+            f"stopping with samples {UNACKNOWLEDGED_WARNING} after {timeout_s:.1f} s on "
             f"{', '.join(unacknowledged)} (a reader that stopped answering keeps what it has)")
 
 
